@@ -106,7 +106,7 @@ def test_save_is_atomic_and_checks_the_suffix(tmp_path, grid):
         tmp.write_text("half")
         raise Boom
 
-    from facedrive.mesh import atomic_write
+    from facedrive.files import atomic_write
 
     with pytest.raises(Boom):
         atomic_write(target, failing)

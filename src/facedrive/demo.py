@@ -28,7 +28,8 @@ import numpy as np
 from .datasets import load_face_model, sample_pair, static_vertices
 from .drivers import driver_names, make_driver
 from .errors import FaceDriveError
-from .mesh import atomic_write, save_mesh
+from .files import atomic_write
+from .mesh import save_mesh
 from .solve import rms
 
 N_RANDOM_MARKERS = 200

@@ -1,11 +1,31 @@
-"""The one exception type facedrive raises for bad input.
+"""The one exception type facedrive raises for bad input, and the checks that raise it.
 
 Every check at the public boundary raises :class:`FaceDriveError` with a one-line message
 that names the offending file or argument and what was expected; the CLI turns it into
 exit code 2 without a traceback.
+
+The small validation vocabulary below (scikit-learn's parameter-constraints idea without
+its framework) is the one way facedrive checks a scalar or a choice: ``one_of``,
+``positive_int``, ``non_negative_int``, ``positive_number`` and ``vertex_indices``. Every
+function takes the value and the name to put in the message (``"--beta"`` on the command
+line, ``"beta"`` in the API), so a message always names the thing the user typed.
 """
 
 from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+__all__ = [
+    "FaceDriveError",
+    "one_of",
+    "positive_int",
+    "non_negative_int",
+    "positive_number",
+    "vertex_indices",
+]
 
 
 class FaceDriveError(ValueError):
@@ -15,20 +35,151 @@ class FaceDriveError(ValueError):
     """
 
 
-def positive_number(value, name: str) -> float:
-    """``value`` as a float, or a :class:`FaceDriveError` naming ``name`` unless it is finite and > 0.
+def one_of(value, choices, name: str):
+    """``value`` if it is one of ``choices``, else a :class:`FaceDriveError` listing them.
+
+    Parameters
+    ----------
+    value : object
+    choices : iterable of str (or other hashables)
+    name : str
+        What to call the argument in the message.
+
+    Examples
+    --------
+    >>> one_of("ltsa", ("ltsa", "lle"), "method")
+    'ltsa'
+    >>> one_of("pca", ("ltsa", "lle"), "method")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: method must be one of ltsa, lle, got 'pca'
+    """
+    choices = tuple(choices)
+    try:
+        ok = value in choices
+    except TypeError:  # unhashable or uncomparable
+        ok = False
+    if not ok:
+        raise FaceDriveError(f"{name} must be one of {', '.join(map(str, choices))}, got {value!r}")
+    return value
+
+
+def _integer(value, name: str, what: str) -> int:
+    # One rule for every integer argument: Python or numpy integers, never booleans and
+    # never floats (2.0 is refused like 2.5, so a typo cannot silently truncate).
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise FaceDriveError(f"{name} must be {what}, got {value!r}")
+    return int(value)
+
+
+def positive_int(value, name: str, *, minimum: int = 1) -> int:
+    """``value`` as an int, or a :class:`FaceDriveError` unless it is an integer >= ``minimum``.
+
+    Booleans and floats (even ``2.0``) are refused: one rule for every integer argument.
+
+    Examples
+    --------
+    >>> positive_int(3, "k")
+    3
+    >>> positive_int(True, "k")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: k must be an integer >= 1, got True
+    """
+    what = f"an integer >= {minimum}"
+    number = _integer(value, name, what)
+    if number < minimum:
+        raise FaceDriveError(f"{name} must be {what}, got {value!r}")
+    return number
+
+
+def non_negative_int(value, name: str) -> int:
+    """``value`` as an int, or a :class:`FaceDriveError` unless it is an integer >= 0.
+
+    Examples
+    --------
+    >>> non_negative_int(0, "seed")
+    0
+    """
+    return positive_int(value, name, minimum=0)
+
+
+def positive_number(value, name: str, *, allow_inf: bool = False) -> float:
+    """``value`` as a float, or a :class:`FaceDriveError` naming ``name`` unless it is > 0.
+
+    Parameters
+    ----------
+    value : number or numeric string
+    name : str
+    allow_inf : bool
+        Accept ``inf`` (for example ``beta=inf``, hard constraints). NaN is always refused.
 
     Examples
     --------
     >>> positive_number("30", "frame rate")
     30.0
+    >>> positive_number(float("inf"), "beta", allow_inf=True)
+    inf
     """
-    import math
-
+    if isinstance(value, (bool, np.bool_)) or isinstance(value, complex):
+        raise FaceDriveError(f"{name} must be a number, got {value!r}")
     try:
         number = float(value)
     except (TypeError, ValueError):
         raise FaceDriveError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number) or number <= 0:
-        raise FaceDriveError(f"{name} must be positive, got {value!r}")
+    if math.isnan(number) or number <= 0 or (math.isinf(number) and not allow_inf):
+        raise FaceDriveError(f"{name} must be positive{'' if allow_inf else ' and finite'}, got {value!r}")
     return number
+
+
+def vertex_indices(indices, n_vertices: int, name: str, *, allow_empty: bool = False, unique: bool = True) -> np.ndarray:
+    """Check vertex indices: a 1-D array of integers in ``0..n_vertices-1``, distinct.
+
+    Parameters
+    ----------
+    indices : (m,) array-like of int
+    n_vertices : int
+    name : str
+    allow_empty : bool
+        Accept an empty list (for example no anchors).
+    unique : bool
+        Refuse an index listed twice.
+
+    Returns
+    -------
+    (m,) int64 array
+
+    Examples
+    --------
+    >>> vertex_indices([0, 2], 3, "markers")
+    array([0, 2])
+    >>> vertex_indices([0, 3], 3, "markers")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: markers: index 3 (entry 1) is outside the mesh's 0..2
+    """
+    if isinstance(indices, (str, bytes)):
+        raise FaceDriveError(f"{name}: expected a 1-D array of vertex indices, got a string")
+    try:
+        arr = np.asarray(indices)
+    except (TypeError, ValueError):
+        raise FaceDriveError(f"{name}: expected a 1-D array of vertex indices") from None
+    if arr.ndim != 1 or (arr.size == 0 and not allow_empty):
+        raise FaceDriveError(f"{name}: expected a non-empty 1-D array of vertex indices, got shape {arr.shape}")
+    if arr.size == 0:
+        return arr.astype(np.int64)
+    if arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer):
+        if not (np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))):
+            raise FaceDriveError(f"{name}: vertex indices must be integers")
+    arr = arr.astype(np.int64)
+    bad = (arr < 0) | (arr >= n_vertices)
+    if bad.any():
+        raise FaceDriveError(
+            f"{name}: index {int(arr[bad][0])} (entry {int(np.flatnonzero(bad)[0])}) is outside the mesh's "
+            f"0..{n_vertices - 1}"
+        )
+    if unique:
+        uniq, counts = np.unique(arr, return_counts=True)
+        if (counts > 1).any():
+            raise FaceDriveError(f"{name}: vertex {int(uniq[counts > 1][0])} is listed more than once")
+    return arr

@@ -15,8 +15,6 @@ size, shorter polygons padded with -1 at the end (the layout of the ICT model it
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import FaceDriveError
+from .files import atomic_write
 
 __all__ = [
     "Mesh",
@@ -33,7 +32,6 @@ __all__ = [
     "triangulate",
     "edges",
     "connected_components",
-    "atomic_write",
     "MESH_SUFFIXES",
 ]
 
@@ -343,33 +341,6 @@ def _read_meshio(path: Path) -> Mesh:
 
 
 # ----------------------------------------------------------------------------- writing
-
-
-def atomic_write(path, write_to) -> None:
-    """Write a file through a temporary sibling and rename it into place.
-
-    ``write_to(tmp_path)`` writes the content; the target appears only when it succeeded,
-    so a failure never leaves a half-written file and never clobbers the old one.
-    """
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.exists():
-        raise FaceDriveError(f"{path}: output folder {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=directory)
-    os.close(fd)
-    try:
-        write_to(Path(tmp))
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def obj_text(vertices: np.ndarray, faces: np.ndarray, uv=None, face_uv=None, header: str = "") -> str:

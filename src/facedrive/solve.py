@@ -35,7 +35,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .alignment import METHODS, alignment_matrix
-from .errors import FaceDriveError
+from .errors import FaceDriveError, vertex_indices
 from .mesh import Mesh, as_mesh
 from .patches import PATCH_KINDS, Patches, as_patches, patches as make_patches
 
@@ -89,26 +89,7 @@ def validate_markers(markers, n_vertices: int, *, name: str = "markers") -> np.n
     -------
     (m,) int64 array
     """
-    try:
-        arr = np.asarray(markers)
-    except (TypeError, ValueError):
-        raise FaceDriveError(f"{name}: expected a 1-D array of vertex indices") from None
-    if arr.ndim != 1 or arr.size == 0:
-        raise FaceDriveError(f"{name}: expected a non-empty 1-D array of vertex indices, got shape {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer):
-        if not (np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))):
-            raise FaceDriveError(f"{name}: vertex indices must be integers")
-    arr = arr.astype(np.int64)
-    bad = (arr < 0) | (arr >= n_vertices)
-    if bad.any():
-        raise FaceDriveError(
-            f"{name}: index {int(arr[bad][0])} (entry {int(np.flatnonzero(bad)[0])}) is outside the mesh's "
-            f"0..{n_vertices - 1}"
-        )
-    uniq, counts = np.unique(arr, return_counts=True)
-    if (counts > 1).any():
-        raise FaceDriveError(f"{name}: vertex {int(uniq[counts > 1][0])} is listed more than once")
-    return arr
+    return vertex_indices(markers, n_vertices, name)
 
 
 class _Factor:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError
-from ..mesh import atomic_write
+from ..files import atomic_write
 
 __all__ = [
     "EXPERIMENTS",

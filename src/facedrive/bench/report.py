@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..mesh import atomic_write
+from ..files import atomic_write
 from .common import PAPER_MEAN_RMS, PAPER_TO_OURS, BenchConfig, ExperimentResult, markdown_table, sslpa_configuration
 
 __all__ = ["experiment_markdown", "results_markdown", "write_results", "verdict_lines"]

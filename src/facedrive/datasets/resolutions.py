@@ -51,7 +51,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FaceDriveError
-from ..mesh import atomic_write, connected_components, triangulate
+from ..files import atomic_write
+from ..mesh import connected_components, triangulate
 from .ict import FaceModel, load_face_model
 
 __all__ = [

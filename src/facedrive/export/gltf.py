@@ -31,7 +31,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FaceDriveError, positive_number
-from ..mesh import Mesh, _vertex_block, as_mesh, atomic_write, obj_face_block, save_mesh
+from ..files import atomic_write
+from ..mesh import Mesh, _vertex_block, as_mesh, obj_face_block, save_mesh
 
 __all__ = [
     "GlbReport",

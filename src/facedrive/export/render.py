@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError, positive_number
-from ..mesh import as_mesh, atomic_write
+from ..files import atomic_write
+from ..mesh import as_mesh
 from .gltf import _checked_frames
 
 __all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet", "preview_gif"]

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError, positive_number
-from ..mesh import atomic_write
+from ..files import atomic_write
 
 __all__ = [
     "Take",

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError
-from ..mesh import atomic_write
+from ..files import atomic_write
 from .io import Take, _name_list
 
 __all__ = [

@@ -577,7 +577,7 @@ def load_bundled_take(folder=None) -> SyntheticTake:
 
 def write_bundled_take(synthetic: SyntheticTake, folder) -> dict[str, Path]:
     """Write a synthetic take as the bundled-take files (C3D, marker-map JSON, truth NPZ) into ``folder``."""
-    from ..mesh import atomic_write
+    from ..files import atomic_write
     from .io import write_c3d
     from .markers import write_marker_map
 
