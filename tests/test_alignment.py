@@ -43,7 +43,7 @@ def _dense_reference(x, patches, method, dim=2, reg=1e-3):
 @pytest.mark.parametrize("method,dim", [("lle", 2), ("ltsa", 1), ("ltsa", 2), ("ltsa", 3)])
 def test_sparse_assembly_equals_dense_reference(make_mesh, kind, method, dim):
     mesh = make_mesh()
-    P = fd.patches(mesh, kind=kind)
+    P = fd.make_patches(mesh, kind=kind)
     L = fd.alignment_matrix(mesh.vertices, P, method=method, dim=dim)
     assert sp.issparse(L) and L.format == "csr"
     ref = _dense_reference(mesh.vertices, list(P), method, dim)
@@ -52,7 +52,7 @@ def test_sparse_assembly_equals_dense_reference(make_mesh, kind, method, dim):
 
 
 def test_alignment_matrix_accepts_kind_and_list_of_arrays(grid):
-    P = fd.patches(grid, kind="face-ring")
+    P = fd.make_patches(grid, kind="face-ring")
     from_kind = fd.alignment_matrix(grid, "face-ring", method="ltsa")
     from_list = fd.alignment_matrix(grid.vertices, [np.asarray(p) for p in P], method="ltsa")
     np.testing.assert_allclose(from_kind.toarray(), from_list.toarray())
@@ -94,7 +94,7 @@ def test_ltsa_equals_scikit_learn(dim, monkeypatch):
 def test_lle_equals_scikit_learn_barycenter_weights(grid):
     from sklearn.manifold._locally_linear import barycenter_weights
 
-    P = fd.patches(grid, kind="face-ring")
+    P = fd.make_patches(grid, kind="face-ring")
     x = grid.vertices
     n = len(x)
     W = np.zeros((n, n))

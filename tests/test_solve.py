@@ -175,7 +175,7 @@ def test_isolated_vertex_is_left_alone_without_nan():
 
 def test_accepts_vertices_with_faces_and_explicit_patches(grid):
     mk = _markers(grid.n_vertices)
-    P = [np.asarray(p) for p in fd.patches(grid, kind="one-ring")]
+    P = [np.asarray(p) for p in fd.make_patches(grid, kind="one-ring")]
     a = fd.FaceDriver(grid.vertices, mk, faces=grid.faces, patches=P)
     b = fd.FaceDriver(grid, mk, patches="one-ring")
     y = _affine(grid.vertices)[mk]

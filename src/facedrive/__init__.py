@@ -4,9 +4,9 @@ local patch alignment (SSLPA; Zhang et al., Pattern Recognition 57, 2016).
 The pipeline, one module a stage::
 
     mesh.py            mesh in / out, file order kept             load_mesh, save_mesh, Mesh
-    patches.py         local patches from connectivity            patches
+    patches.py         local patches from connectivity            make_patches
     local_matrices.py  LLE (eq. 21-24) and LTSA (eq. 25-30) L_i   lle_patch_matrices, ltsa_patch_matrices
-    alignment.py       global alignment matrix (eq. 13-14)        alignment_matrix
+    alignment.py       global alignment matrix (eq. 12-14)        alignment_matrix
     solve.py           factored semi-supervised solve (eq. 16-20) FaceDriver, rms
 
 Around them: ``baselines/`` and ``drivers.py`` (make_driver: every method behind one
@@ -20,8 +20,10 @@ from .alignment import METHODS, alignment_matrix
 from .drivers import driver_names, make_driver
 from .errors import FaceDriveError
 from .mesh import Mesh, load_mesh, save_mesh
-from .patches import PATCH_KINDS, Patches, patches
+from . import patches  # the module; calling it is the deprecated alias of make_patches
+from .patches import PATCH_KINDS, Patches, make_patches
 from .solve import FORMULATIONS, FaceDriver, rms
+from .surface_points import SurfacePoints
 
 __version__ = "0.1.0"
 
@@ -38,7 +40,9 @@ __all__ = [
     "driver_names",
     "make_driver",
     "load_mesh",
+    "make_patches",
     "patches",
     "rms",
     "save_mesh",
+    "SurfacePoints",
 ]

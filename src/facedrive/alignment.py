@@ -12,7 +12,7 @@ import scipy.sparse as sp
 
 from .errors import FaceDriveError
 from .local_matrices import lle_patch_matrices, ltsa_patch_matrices
-from .patches import PATCH_KINDS, Patches, as_patches, patches as make_patches
+from .patches import PATCH_KINDS, Patches, as_patches, make_patches
 
 __all__ = ["alignment_matrix", "METHODS"]
 
@@ -22,14 +22,14 @@ METHODS = ("lle", "ltsa")
 
 def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, reg: float = 1e-3,
                      faces=None, k: int = 2) -> sp.csr_matrix:
-    """Assemble the global alignment matrix L (eq. 13-14).
+    """Assemble the global alignment matrix L (eq. 12-14).
 
     Parameters
     ----------
     vertices : (N, 3) array or Mesh
         Source face positions X_s.
     patches : Patches, sequence of index arrays, or str
-        The local patches, centre first: a :func:`facedrive.patches` result, a list of
+        The local patches, centre first: a :func:`facedrive.make_patches` result, a list of
         index arrays, or a patch kind (``"one-ring"``, ``"face-ring"``, ``"k-ring"``) that
         needs ``faces`` (or a Mesh for ``vertices``).
     method : {"lle", "ltsa"}
@@ -54,7 +54,7 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
     >>> import facedrive as fd
     >>> from facedrive.datasets import load_face_model
     >>> mesh = load_face_model().mesh()
-    >>> L = fd.alignment_matrix(mesh.vertices, fd.patches(mesh), method="ltsa", dim=2)
+    >>> L = fd.alignment_matrix(mesh.vertices, fd.make_patches(mesh), method="ltsa", dim=2)
     >>> L.shape
     (11248, 11248)
     """
@@ -89,7 +89,7 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
 
 
 class _AssemblyPlan:
-    """Where each entry of each local matrix lands in the CSR data of L (eq. 14).
+    """Where each entry of each local matrix lands in the CSR data of L (eq. 12-14).
 
     It depends on the patches only, never on coordinates, so it is computed once per
     :class:`Patches` object and reused for every source face with that connectivity.

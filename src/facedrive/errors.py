@@ -25,6 +25,7 @@ __all__ = [
     "non_negative_int",
     "positive_number",
     "vertex_indices",
+    "real_array",
 ]
 
 
@@ -183,3 +184,30 @@ def vertex_indices(indices, n_vertices: int, name: str, *, allow_empty: bool = F
         if (counts > 1).any():
             raise FaceDriveError(f"{name}: vertex {int(uniq[counts > 1][0])} is listed more than once")
     return arr
+
+
+def real_array(value, name: str) -> np.ndarray:
+    """``value`` as a float64 array, or a :class:`FaceDriveError` unless it holds real numbers.
+
+    Strings, arrays of strings or objects, booleans, complex numbers (which a plain
+    ``np.asarray(..., float)`` would silently cast or refuse with a raw error) and ragged
+    nested lists are all refused with a message naming ``name``.
+
+    Examples
+    --------
+    >>> real_array([[1, 2, 3]], "positions")
+    array([[1., 2., 3.]])
+    >>> real_array([1j], "positions")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: positions must hold real numbers, got dtype complex128
+    """
+    if isinstance(value, (str, bytes)):
+        raise FaceDriveError(f"{name} must be an array of numbers, got a string")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise FaceDriveError(f"{name} must be a rectangular array of numbers (ragged or mixed input)") from None
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise FaceDriveError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    return arr.astype(np.float64, copy=False)

@@ -19,16 +19,19 @@ group them by size and work on whole groups at once.
 
 from __future__ import annotations
 
+import sys
+import types
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import FaceDriveError
+from .errors import FaceDriveError, one_of, positive_int
 from .mesh import Mesh, as_mesh, edges
 
-__all__ = ["Patches", "patches", "one_ring_patches", "face_ring_patches", "k_ring_patches", "as_patches", "PATCH_KINDS"]
+__all__ = ["Patches", "make_patches", "patches", "one_ring_patches", "face_ring_patches", "k_ring_patches", "as_patches", "PATCH_KINDS"]
 
 PATCH_KINDS = ("one-ring", "face-ring", "k-ring")
 
@@ -50,9 +53,9 @@ class Patches:
     --------
     >>> import numpy as np, facedrive as fd
     >>> quad = fd.Mesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.]]), np.array([[0, 1, 2, 3]]))
-    >>> fd.patches(quad, kind="one-ring")[0]
+    >>> fd.make_patches(quad, kind="one-ring")[0]
     array([0, 1, 3])
-    >>> fd.patches(quad, kind="face-ring")[0]
+    >>> fd.make_patches(quad, kind="face-ring")[0]
     array([0, 1, 2, 3])
     """
 
@@ -170,7 +173,7 @@ def k_ring_patches(mesh: Mesh, k: int = 2) -> Patches:
     return _patches_from_adjacency(reach, f"{k}-ring" if k != 1 else "one-ring")
 
 
-def patches(mesh, kind: str = "face-ring", *, k: int = 2, faces=None) -> Patches:
+def make_patches(mesh, kind: str = "face-ring", *, k: int = 2, faces=None) -> Patches:
     """Local patches of a mesh from its connectivity.
 
     Parameters
@@ -194,20 +197,17 @@ def patches(mesh, kind: str = "face-ring", *, k: int = 2, faces=None) -> Patches
     --------
     >>> import facedrive as fd
     >>> from facedrive.datasets import load_face_model
-    >>> P = fd.patches(load_face_model().mesh(), kind="face-ring")
+    >>> P = fd.make_patches(load_face_model().mesh(), kind="face-ring")
     >>> len(P), int(P.sizes.max())
     (11248, 11)
     """
     mesh = as_mesh(mesh, faces)
+    one_of(kind, PATCH_KINDS, "kind")
     if kind == "one-ring":
         return one_ring_patches(mesh)
-    if kind == "face-ring":
-        return face_ring_patches(mesh)
     if kind == "k-ring":
-        if not isinstance(k, (int, np.integer)) or k < 2:
-            raise FaceDriveError(f"k: k-ring patches need an integer k >= 2, got {k!r}")
-        return k_ring_patches(mesh, k)
-    raise FaceDriveError(f"patches: unknown kind '{kind}'; choose one of {', '.join(PATCH_KINDS)}")
+        return k_ring_patches(mesh, positive_int(k, "k", minimum=2))
+    return face_ring_patches(mesh)
 
 
 def as_patches(spec, n_vertices: int) -> Patches:
@@ -247,3 +247,21 @@ def as_patches(spec, n_vertices: int) -> Patches:
             f"patches: vertex indices must lie in 0..{n_vertices - 1}, found {int(p.indices.min())}..{int(p.indices.max())}"
         )
     return p
+
+
+def patches(mesh, kind: str = "face-ring", *, k: int = 2, faces=None) -> Patches:
+    """Deprecated alias of :func:`make_patches` (the name shadowed the module ``facedrive.patches``)."""
+    warnings.warn("facedrive.patches(...) is deprecated; use facedrive.make_patches(...)", DeprecationWarning,
+                  stacklevel=2)
+    return make_patches(mesh, kind, k=k, faces=faces)
+
+
+class _CallableModule(types.ModuleType):
+    # ``fd.patches`` is this module (so ``import facedrive.patches`` works); calling it is the deprecated function
+    def __call__(self, *args, **kwargs):
+        warnings.warn("facedrive.patches(...) is deprecated; use facedrive.make_patches(...)", DeprecationWarning,
+                      stacklevel=2)
+        return make_patches(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

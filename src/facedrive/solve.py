@@ -1,29 +1,43 @@
 """Stage 5: the semi-supervised solve (method.md, eq. 16-20), factored once, driven many times.
 
-    min_X  trace(X L X^T) + beta ||X_l - Y||_F^2                              (eq. 16)
-    (L + beta S) X^T = beta S Y_full^T                                         (eq. 19-20)
+    min_X  trace(X L X^T) + beta ||S X - Y||_F^2                              (eq. 16)
+    (L + beta S^T S) X = beta S^T Y                                           (eq. 19-20)
 
-The matrix ``L + beta S`` depends on the mesh, the feature vertices and beta only, never on
-the motion data, so :class:`FaceDriver` builds and factors it once (like libigl's
-``arap_precomputation``) and every frame is then cheap (``arap_solve``): two triangular
-solves, or, when it fits a memory budget, one product with the precomputed N x m operator
-``K = beta (L + beta S)^-1 S_l``. A whole batch of frames is one matrix product.
+``S`` is the (m, N) constraint matrix: a selection of vertices for vertex markers, or
+rows of corner weights for markers bound to points on the surface
+(:class:`facedrive.surface_points.SurfacePoints`). The matrix ``L + beta S^T S`` depends
+on the mesh, the markers and beta only, never on the motion data, so :class:`FaceDriver`
+builds and factors it once (like libigl's ``arap_precomputation``) and every frame is then
+cheap: triangular solves, or, when it fits a memory budget, one product with the
+precomputed N x m operator ``K``. A whole batch of frames is one matrix product.
 
+Constraint modes, one small object each, chosen once
+    soft (finite beta)
+        ``K = beta (L + beta S^T S)^-1 S^T`` (eq. 19-20).
+    hard, vertex markers (``beta=inf``)
+        the feature vertices' rows are eliminated, as gpytoolbox's
+        ``min_quad_with_fixed_precompute`` does: ``L_uu X_u = -L_ul Y``.
+    hard, surface points (``beta=inf``)
+        ``S X = Y`` exactly, through the KKT saddle system. Adding ``rho S^T S`` to L
+        changes nothing on the constraint set but makes the block ``M = L + rho S^T S``
+        positive definite, so the multipliers follow from the m x m Schur complement
+        ``G = S M^-1 S^T`` and ``K = M^-1 S^T G^-1``.
 Formulations
     ``"absolute"`` solves eq. 19-20 as written. ``"displacement"`` solves the same system
-    for ``D = X - X_s`` with labels ``Y - X_s,l``: where ``L X_s != 0`` (LLE, LTSA with
+    for ``D = X - X_s`` with labels ``Y - S X_s``: where ``L X_s != 0`` (LLE, LTSA with
     d < 3) the absolute form pulls unlabelled regions toward L's null space and loses the
     source's own shape; the displacement form keeps it.
-Hard constraints
-    ``beta=inf`` pins the feature vertices: their rows are eliminated and the free
-    vertices solve ``L_uu X_u = -L_ul Y``.
+Scale
+    The solve runs on the source normalised by its centroid and bounding-box extent and
+    maps the result back, so a face in kilometres or in nanometres gives the same relative
+    result; extents float64 cannot hold are refused, and a non-finite result is an error.
 Missing markers
     A frame whose markers are partly missing (NaN) is the solve of the same system with
-    those labels removed, a rank-|M| change of the factored matrix. Instead of
-    refactoring, the missing labels are replaced by the values for which the full
-    system gives the same answer (a Woodbury / Schur-complement identity on m x m blocks
-    computed once), then the frame goes through the ordinary path. The small |M| x |M|
-    systems of all frames missing the same number of markers are solved in one batch.
+    those labels removed. Instead of refactoring, the missing labels are replaced by the
+    values for which the full system gives the same answer (a Woodbury / Schur-complement
+    identity on m x m blocks computed once), then the frame goes through the ordinary
+    path. The small systems of all frames missing the same number of markers are solved
+    in one batch.
 """
 
 from __future__ import annotations
@@ -31,25 +45,56 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .alignment import METHODS, alignment_matrix
-from .errors import FaceDriveError, vertex_indices
+from .errors import FaceDriveError, one_of, positive_int, positive_number, real_array, vertex_indices
+from .factor import SOLVERS, Factor
 from .mesh import Mesh, as_mesh
-from .patches import PATCH_KINDS, Patches, as_patches, patches as make_patches
+from .patches import PATCH_KINDS, Patches, as_patches, make_patches
+from .surface_points import SurfacePoints, constraint_matrix
 
-__all__ = ["FaceDriver", "rms", "validate_markers", "FORMULATIONS"]
+__all__ = [
+    "FaceDriver", "rms", "validate_markers",
+    "METHODS", "FORMULATIONS", "PATCH_KINDS", "UNLABELLED", "SOLVERS", "DTYPES", "MISSING",
+    "DEFAULT_METHOD", "DEFAULT_DIM", "DEFAULT_BETA", "DEFAULT_PATCHES", "DEFAULT_K", "DEFAULT_REG",
+    "DEFAULT_FORMULATION", "DEFAULT_UNLABELLED", "DEFAULT_MEMORY_BUDGET",
+]
 
+#: Unknowns of the solve: X itself (eq. 16 as written) or X - X_s.
 FORMULATIONS = ("absolute", "displacement")
+#: What to do with a connected component holding no marker: refuse, or leave it unchanged.
+UNLABELLED = ("error", "keep")
+#: Precision of the N x m operator.
+DTYPES = ("float64", "float32")
+#: What a NaN marker position means in :meth:`FaceDriver.drive`.
+MISSING = ("error", "solve")
+#: LTSA intrinsic dimensions.
+DIMS = (1, 2, 3)
+
+# Defaults chosen from benchmarks/bench_core.py across the ICT pairs (docs/method-choices.md).
+DEFAULT_METHOD = "ltsa"
+DEFAULT_DIM = 2
+DEFAULT_BETA = 10.0  # the paper's value
+DEFAULT_PATCHES = "face-ring"
+DEFAULT_K = 2
+DEFAULT_REG = 1e-3
+DEFAULT_FORMULATION = "displacement"
+DEFAULT_UNLABELLED = "error"
+DEFAULT_MEMORY_BUDGET = 512e6  # bytes the operator may take
+
 _IMPUTATION_CHUNK = 2_000_000  # entries of the per-frame gain matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the reduced system is singular
+_OPERATOR_BLOCK_COLUMNS = 256  # operator columns solved at once: bounds temporary memory
+_TRANSLATION_TOLERANCE = 1e-8  # a pure translation of every label must come back this exactly
+_SADDLE_RHO = 1.0  # augmentation of the hard surface-point system (normalised coordinates)
+_SMALLEST_EXTENT = 1e-290  # below this, normalising would leave subnormal coordinates
 _SINGULAR = (
     "the driving system L + beta S is not positive definite: the feature vertices do not pin every motion the "
     "patches leave free (for example LTSA with dim=3 on patches of 4 or 5 vertices, such as one-ring patches "
     "of a quad mesh); use larger patches, a smaller dim, or more feature vertices"
 )
-_SOLVE_CHUNK_COLUMNS = 768  # right-hand sides per triangular solve, bounds temporary memory
 
 
 def rms(X, truth) -> float:
@@ -69,12 +114,13 @@ def rms(X, truth) -> float:
     >>> fd.rms(np.zeros((4, 3)), np.ones((4, 3)))
     1.7320508075688772
     """
-    a = np.asarray(X, dtype=np.float64)
-    b = np.asarray(truth, dtype=np.float64)
-    if a.shape != b.shape or a.shape[-1] != 3:
+    a = real_array(X, "rms: X")
+    b = real_array(truth, "rms: truth")
+    if a.shape != b.shape or a.ndim < 2 or a.shape[-1] != 3:
         raise FaceDriveError(f"rms: shapes must match and end in 3, got {a.shape} and {b.shape}")
-    n = a.size // 3
-    return float(np.sqrt(np.sum((a - b) ** 2) / n))
+    if a.size == 0:
+        raise FaceDriveError(f"rms: no vertices to compare (shape {a.shape})")
+    return float(np.sqrt(np.sum((a - b) ** 2) / (a.size // 3)))
 
 
 def validate_markers(markers, n_vertices: int, *, name: str = "markers") -> np.ndarray:
@@ -88,66 +134,117 @@ def validate_markers(markers, n_vertices: int, *, name: str = "markers") -> np.n
     Returns
     -------
     (m,) int64 array
+
+    Examples
+    --------
+    >>> validate_markers([3, 1], 4)
+    array([3, 1])
     """
     return vertex_indices(markers, n_vertices, name)
 
 
-class _Factor:
-    """A sparse SPD factorisation with a multi-right-hand-side solve.
+# ---------------------------------------------------------------------------- constraint modes
+#
+# Each mode holds one factorisation and maps label values z (labels, r) to the vertices they
+# drive, K z (N, r), with ``solve``; ``columns`` gives K's columns, and ``imputation_blocks``
+# the m x m matrices (A, B) with which the missing labels M of a frame solve
+# ``A_MM z_M = B_Mk z_k`` (see FaceDriver._imputation_gains).
 
-    CHOLMOD-free: ``cholespy`` (a supernodal Cholesky that installs as a wheel) where
-    available, else scipy's SuperLU.
-    """
 
-    def __init__(self, A: sp.spmatrix, solver: str = "auto"):
-        A = sp.csr_matrix(A)
-        self.n = A.shape[0]
-        self.backend = None
-        if solver in ("auto", "cholespy"):
-            try:
-                import cholespy
-            except ImportError:
-                if solver == "cholespy":
-                    raise FaceDriveError("solver: 'cholespy' is not installed (pip install cholespy)") from None
-            else:
-                coo = A.tocoo()
-                try:
-                    self._chol = cholespy.CholeskySolverD(
-                        self.n, coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data.astype(np.float64),
-                        cholespy.MatrixType.COO,
-                    )
-                except ValueError as exc:  # cholespy's word for a matrix that is not positive definite
-                    raise FaceDriveError(_SINGULAR + f" ({exc})") from None
-                self.backend = "cholespy"
-        if self.backend is None:
-            if solver not in ("auto", "scipy", "cholespy"):
-                raise FaceDriveError(f"solver: unknown '{solver}'; choose auto, cholespy or scipy")
-            try:
-                self._lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                                     options={"SymmetricMode": True})
-            except RuntimeError as exc:
-                raise FaceDriveError(_SINGULAR + f" ({exc})") from None
-            self.backend = "scipy"
+class _SoftSystem:
+    """``(L + beta S^T S) X = beta S^T Z`` on the active vertices (eq. 19-20)."""
 
-    def solve(self, B: np.ndarray) -> np.ndarray:
-        """Solve ``A X = B`` for B of shape (n,) or (n, r)."""
-        B = np.ascontiguousarray(B, dtype=np.float64)
-        if self.backend == "scipy":
-            return self._lu.solve(B)
-        out = np.empty_like(B)
-        if B.ndim == 1:
-            self._chol.solve(B, out)
-            return out
-        for s in range(0, B.shape[1], _SOLVE_CHUNK_COLUMNS):
-            b = np.ascontiguousarray(B[:, s : s + _SOLVE_CHUNK_COLUMNS])
-            x = np.empty_like(b)
-            self._chol.solve(b, x)
-            out[:, s : s + _SOLVE_CHUNK_COLUMNS] = x
+    def __init__(self, L, S, active, beta, solver):
+        self._active, self._beta = active, beta
+        self._S = S[:, active].tocsr()
+        self._St = self._S.T.tocsr()
+        A = (L[active][:, active] + beta * (self._St @ self._S)).tocsc()
+        self.factor = Factor(A, solver, singular_message=_SINGULAR)
+        self._n = L.shape[0]
+
+    def solve(self, z):
+        out = np.zeros((self._n, z.shape[1]))
+        out[self._active] = self.factor.solve(self._beta * (self._St @ z))
         return out
+
+    def imputation_blocks(self, columns, S):
+        # Woodbury: the imputed labels equal their own driven values, z_M = (S K)_M z
+        driven = np.asarray(S @ columns)  # (labels, labels)
+        return np.eye(len(driven)) - driven, driven
+
+
+class _EliminatedSystem:
+    """Hard vertex labels: their rows are eliminated, ``L_uu X_u = -L_ul Z``."""
+
+    def __init__(self, L, label_vertices, active, solver):
+        is_label = np.zeros(L.shape[0], dtype=bool)
+        is_label[label_vertices] = True
+        self._labels = label_vertices
+        self._unknown = active[~is_label[active]]
+        L = L.tocsr()
+        rows = L[self._unknown]
+        self._L_ul = rows[:, label_vertices].tocsr()
+        self._L_ll = L[label_vertices][:, label_vertices].toarray()
+        self._L_lu = L[label_vertices][:, self._unknown].tocsr()
+        self.factor = Factor(rows[:, self._unknown], solver, singular_message=_SINGULAR) if len(self._unknown) else None
+        self._n = L.shape[0]
+
+    def solve(self, z):
+        out = np.zeros((self._n, z.shape[1]))
+        out[self._labels] = z
+        if self.factor is not None:
+            out[self._unknown] = self.factor.solve(-(self._L_ul @ z))
+        return out
+
+    def imputation_blocks(self, columns, S):
+        # Schur complement once the missing vertices become unknowns: H_MM z_M = -H_Mk z_k
+        schur = self._L_ll + np.asarray(self._L_lu @ columns[self._unknown])
+        return schur, -schur
+
+
+class _SaddleSystem:
+    """Hard surface-point labels ``S X = Z`` through the KKT system's m x m Schur complement."""
+
+    def __init__(self, L, S, active, solver):
+        self._active = active
+        self._S = S[:, active].tocsr()
+        self._St = self._S.T.tocsr()
+        # L + rho S^T S equals L on the constraint set, and is positive definite where S pins L's null space
+        self.factor = Factor((L[active][:, active] + _SADDLE_RHO * (self._St @ self._S)).tocsc(), solver,
+                             singular_message=_SINGULAR)
+        m = S.shape[0]
+        schur = np.empty((m, m))
+        for start in range(0, m, _OPERATOR_BLOCK_COLUMNS):
+            cols = slice(start, min(m, start + _OPERATOR_BLOCK_COLUMNS))
+            schur[:, cols] = self._S @ self.factor.solve(self._St[:, cols].toarray())
+        try:
+            self._schur = sla.cho_factor((schur + schur.T) / 2)
+            inverse = sla.cho_solve(self._schur, np.eye(m))
+        except np.linalg.LinAlgError:
+            raise FaceDriveError(
+                "markers: the hard surface-point constraints are dependent (two markers on one point, or "
+                "more markers than a polygon's corners can satisfy); use a finite beta"
+            ) from None
+        if not np.isfinite(inverse).all() or np.linalg.cond(schur) > 1e12:
+            raise FaceDriveError("markers: the hard surface-point constraints are (nearly) dependent; use a "
+                                 "finite beta")
+        self._gain = inverse - _SADDLE_RHO * np.eye(m)  # -multipliers per unit label: H in H_MM z_M = -H_Mk z_k
+        self._n = L.shape[0]
+
+    def solve(self, z):
+        out = np.zeros((self._n, z.shape[1]))
+        out[self._active] = self.factor.solve(self._St @ sla.cho_solve(self._schur, z))
+        return out
+
+    def imputation_blocks(self, columns, S):
+        return self._gain, -self._gain
+
+
+# ---------------------------------------------------------------------------- the driver
 
 
 class FaceDriver:
-    """Drive a neutral face from the new positions of its feature vertices (SSLPA).
+    """Drive a neutral face from the new positions of its markers (SSLPA).
 
     Set-up (patches, alignment matrix, factorisation, optional operator) happens once in
     the constructor; :meth:`drive` then maps motion data to meshes without refactoring.
@@ -156,8 +253,9 @@ class FaceDriver:
     ----------
     mesh : Mesh or (N, 3) array
         The neutral source face X_s; an array needs ``faces``.
-    markers : (m,) int array
-        Feature-vertex indices (the labelled vertices), in the order of the motion data.
+    markers : (m,) int array or SurfacePoints
+        Feature-vertex indices (the labelled vertices), or points on the surface
+        (a polygon and corner weights each), in the order of the motion data.
     faces : (F, K) int array, optional
         Polygons, when ``mesh`` is a vertex array.
     method : {"ltsa", "lle"}
@@ -185,8 +283,8 @@ class FaceDriver:
     dtype : {"float64", "float32"}
         Precision of the operator product; float32 halves its memory and time, with
         errors of about 1e-7 relative to the face's size.
-    solver : {"auto", "cholespy", "scipy"}
-        Sparse factorisation backend.
+    solver : {"auto", "cholmod", "cholespy", "scipy"}
+        Sparse factorisation backend (:class:`facedrive.factor.Factor`).
     anchors : (a,) int array, optional
         Vertices held at their source positions: labels that are not in the motion data.
         Useful where no marker reaches but nothing should move (the back of the head, the
@@ -208,149 +306,154 @@ class FaceDriver:
     True
     """
 
-    def __init__(self, mesh, markers, *, faces=None, method: str = "ltsa", dim: int = 2, beta: float = 10.0,
-                 patches="face-ring", k: int = 2, reg: float = 1e-3, formulation: str = "displacement",
-                 unlabelled: str = "error", operator="auto", memory_budget: float = 512e6,
-                 dtype="float64", solver: str = "auto", anchors=None):
+    def __init__(self, mesh, markers, *, faces=None, method: str = DEFAULT_METHOD, dim: int = DEFAULT_DIM,
+                 beta: float = DEFAULT_BETA, patches=DEFAULT_PATCHES, k: int = DEFAULT_K, reg: float = DEFAULT_REG,
+                 formulation: str = DEFAULT_FORMULATION, unlabelled: str = DEFAULT_UNLABELLED, operator="auto",
+                 memory_budget: float = DEFAULT_MEMORY_BUDGET, dtype="float64", solver: str = "auto", anchors=None):
+        # ---- validation: everything before any work
         self.mesh: Mesh = as_mesh(mesh, faces, name="mesh")
-        x_s = self.mesh.vertices
-        n = x_s.shape[0]
-        self.markers = validate_markers(markers, n)
-        if anchors is None:
-            self.anchors = np.zeros(0, dtype=np.int64)
-        else:
-            self.anchors = validate_markers(anchors, n, name="anchors")
-            both = np.intersect1d(self.markers, self.anchors)
+        n = self.mesh.n_vertices
+        self.method = one_of(method, METHODS, "method")
+        self.dim = one_of(positive_int(dim, "dim"), DIMS, "dim")
+        self.beta = positive_number(beta, "beta", allow_inf=True)
+        self.formulation = one_of(formulation, FORMULATIONS, "formulation")
+        one_of(unlabelled, UNLABELLED, "unlabelled")
+        one_of(solver, SOLVERS, "solver")
+        one_of(operator, ("auto", True, False), "operator")
+        memory_budget = positive_number(memory_budget, "memory_budget", allow_inf=True)
+        self.dtype = np.dtype(one_of(np.dtype(dtype).name if _is_dtype(dtype) else dtype, DTYPES, "dtype"))
+        if isinstance(patches, str):
+            one_of(patches, PATCH_KINDS, "patches")
+            k = positive_int(k, "k", minimum=2) if patches == "k-ring" else k
+        self.hard = math.isinf(self.beta)
+        marker_matrix, marker_vertices = constraint_matrix(markers, self.mesh)
+        self.markers = markers if marker_vertices is None else marker_vertices
+        self.anchors = (np.zeros(0, dtype=np.int64) if anchors is None
+                        else validate_markers(anchors, n, name="anchors"))
+        if marker_vertices is not None:
+            both = np.intersect1d(marker_vertices, self.anchors)
             if len(both):
                 raise FaceDriveError(f"anchors: vertex {int(both[0])} is also a marker; a vertex is one or the other")
+        anchor_matrix = sp.csr_matrix((np.ones(len(self.anchors)), (np.arange(len(self.anchors)), self.anchors)),
+                                      shape=(len(self.anchors), n))
         # anchors are labels whose value is always their source position
-        self._labels = np.concatenate([self.markers, self.anchors])
-        if method not in METHODS:
-            raise FaceDriveError(f"method: unknown '{method}'; choose one of {', '.join(METHODS)}")
-        if formulation not in FORMULATIONS:
-            raise FaceDriveError(f"formulation: unknown '{formulation}'; choose one of {', '.join(FORMULATIONS)}")
-        if unlabelled not in ("error", "keep"):
-            raise FaceDriveError(f"unlabelled: expected 'error' or 'keep', got {unlabelled!r}")
-        try:
-            beta = float(beta)
-        except (TypeError, ValueError):
-            raise FaceDriveError(f"beta: expected a positive number or inf, got {beta!r}") from None
-        if not beta > 0:
-            raise FaceDriveError(f"beta: must be positive (or inf for hard constraints), got {beta}")
-        self.dtype = np.dtype(dtype)
-        if self.dtype not in (np.float32, np.float64):
-            raise FaceDriveError(f"dtype: expected float32 or float64, got {dtype!r}")
-        self.method, self.dim, self.beta, self.formulation = method, dim, beta, formulation
-        self.hard = math.isinf(beta)
+        self._S = sp.vstack([marker_matrix, anchor_matrix]).tocsr()  # (labels, N), rows sum to 1
+        self._label_vertices = (None if marker_vertices is None
+                                else np.concatenate([marker_vertices, self.anchors]))
 
-        if isinstance(patches, str):
-            if patches not in PATCH_KINDS:
-                raise FaceDriveError(f"patches: unknown kind '{patches}'; choose one of {', '.join(PATCH_KINDS)}")
-            self.patches: Patches = make_patches(self.mesh, patches, k=k)
+        # ---- composition
+        self._centre, self._scale = _normalisation(self.mesh.vertices)
+        x_n = (self.mesh.vertices - self._centre) / self._scale
+        self.patches: Patches = (make_patches(self.mesh, patches, k=k) if isinstance(patches, str)
+                                 else as_patches(patches, n))
+        self.L = alignment_matrix(x_n, self.patches, self.method, dim=self.dim, reg=reg)
+        self._active = self._active_vertices(x_n, unlabelled)
+        active = np.flatnonzero(self._active)
+        if self.hard and self._label_vertices is not None:
+            self._system = _EliminatedSystem(self.L, self._label_vertices, active, solver)
+        elif self.hard:
+            self._system = _SaddleSystem(self.L, self._S, active, solver)
         else:
-            self.patches = as_patches(patches, n)
-        self.L = alignment_matrix(x_s, self.patches, method, dim=dim, reg=reg)
+            self._system = _SoftSystem(self.L, self._S, active, self.beta, solver)
+        factor = self._system.factor
+        self.solver = factor.backend if factor is not None else "none"
+        self._check_translation()
 
-        self._choose_active_vertices(unlabelled)
-        self._factor_system(solver)
-        self._offset = x_s[self._labels] if formulation == "displacement" else np.zeros((len(self._labels), 3))
-        base = np.zeros_like(x_s)
-        if formulation == "displacement":
-            base[:] = x_s
-        base[~self._active] = x_s[~self._active]  # components left unchanged
+        label_source = np.asarray(self._S @ x_n)
+        self._offset = label_source if self.formulation == "displacement" else np.zeros_like(label_source)
+        base = x_n.copy() if self.formulation == "displacement" else np.zeros_like(x_n)
+        base[~self._active] = x_n[~self._active]  # components left unchanged
         self._base = base
-        bytes_needed = n * (len(self._labels) + 3) * self.dtype.itemsize
+        self._x_n = x_n
+        bytes_needed = n * (self._n_labels + 3) * self.dtype.itemsize
         if operator == "auto":
             operator = bytes_needed <= memory_budget
-        self._K = self._build_operator() if operator else None
-        self._blocks = None
+        # rows: the operator K's columns (one per label), then the base X_0; so [z | 1] @ it = K z + X_0
+        self._operator_rows = self._build_operator() if operator else None
+        self._imputation = None
 
     # ------------------------------------------------------------------ set-up
 
-    def _choose_active_vertices(self, unlabelled: str) -> None:
+    def _active_vertices(self, x_n: np.ndarray, unlabelled: str) -> np.ndarray:
         graph = self.L.copy()
         graph.data = np.ones_like(graph.data)
         n_comp, comp = sp.csgraph.connected_components(graph, directed=False)
+        label_rows, label_cols = self._S.nonzero()
         labelled = np.zeros(n_comp, dtype=bool)
-        labelled[comp[self._labels]] = True
-        if not labelled.all():
+        labelled[comp[label_cols]] = True
+        if not labelled.all() and unlabelled == "error":
             missing = np.flatnonzero(~labelled)
             sizes = np.bincount(comp, minlength=n_comp)
-            if unlabelled == "error":
-                c = int(missing[0])
-                first = int(np.flatnonzero(comp == c)[0])
-                raise FaceDriveError(
-                    f"markers: connected component {c} ({int(sizes[c])} vertices, first vertex {first}) holds no "
-                    f"feature vertex, so the system is singular there"
-                    + (f" ({len(missing)} such components)" if len(missing) > 1 else "")
-                    + "; add a marker on it or pass unlabelled='keep' (--keep-unlabelled) to leave it unchanged"
-                )
-        self._active = labelled[comp]
+            c = int(missing[0])
+            first = int(np.flatnonzero(comp == c)[0])
+            raise FaceDriveError(
+                f"markers: connected component {c} ({int(sizes[c])} vertices, first vertex {first}) holds no "
+                f"feature vertex, so the system is singular there"
+                + (f" ({len(missing)} such components)" if len(missing) > 1 else "")
+                + "; add a marker on it or pass unlabelled='keep' (--keep-unlabelled) to leave it unchanged"
+            )
         if self.method == "ltsa" and self.dim == 3:
             # with d = 3 every affine map is free: each component needs 4 non-coplanar labels
-            for c in np.unique(comp[self._labels]):
-                pts = self.mesh.vertices[self._labels[comp[self._labels] == c]]
+            points = np.asarray(self._S @ x_n)
+            label_comp = np.zeros(self._S.shape[0], dtype=np.int64)
+            label_comp[label_rows] = comp[label_cols]
+            for c in np.unique(label_comp):
+                pts = points[label_comp == c]
                 if len(pts) < 4 or np.linalg.matrix_rank(pts[1:] - pts[0], tol=1e-9 * max(np.ptp(pts), 1e-300)) < 3:
                     raise FaceDriveError(
                         f"markers: LTSA with dim=3 leaves affine motion free, so component {int(c)} needs at least "
                         f"4 non-coplanar feature vertices (it has {len(pts)})"
                     )
+        return labelled[comp]
 
-    def _factor_system(self, solver: str) -> None:
-        n = self.mesh.n_vertices
-        active = np.flatnonzero(self._active)
-        is_label = np.zeros(n, dtype=bool)
-        is_label[self._labels] = True
-        L = self.L
-        if self.hard:
-            unknown = active[~is_label[active]]
-            self._unknown = unknown
-            self._L_ul = L[unknown][:, self._labels]  # (u, m), columns in marker order
-            A = L[unknown][:, unknown]
-        else:
-            self._unknown = active
-            sel = sp.csr_matrix((np.full(len(self._labels), self.beta), (self._labels, self._labels)), shape=(n, n))
-            A = (L + sel)[active][:, active]
-        self._position_in_system = np.full(n, -1, dtype=np.int64)
-        self._position_in_system[self._unknown] = np.arange(len(self._unknown))
-        self._factor = _Factor(A, solver) if len(self._unknown) else None
-        self.solver = self._factor.backend if self._factor else "none"
+    def _check_translation(self) -> None:
+        # L annihilates constants and S's rows sum to 1, so moving every label by one unit must move every
+        # driven vertex by exactly one unit; round-off pivots of a rank-deficient system break this first.
+        moved = self._system.solve(np.ones((self._n_labels, 1)))[self._active, 0]
+        if not np.max(np.abs(moved - 1.0), initial=0.0) <= _TRANSLATION_TOLERANCE:
+            raise FaceDriveError(_SINGULAR)
 
-    def _label_columns(self, cols: np.ndarray) -> np.ndarray:
-        """Columns ``cols`` of the operator, shape (N, len(cols)), by triangular solves."""
-        n = self.mesh.n_vertices
-        out = np.zeros((n, len(cols)))
-        if self.hard:
-            out[self._labels[cols], np.arange(len(cols))] = 1.0
-            if self._factor is not None:
-                rhs = -self._L_ul[:, cols].toarray()
-                out[self._unknown] = self._factor.solve(rhs)
-        else:
-            rhs = np.zeros((len(self._unknown), len(cols)))
-            rhs[self._position_in_system[self._labels[cols]], np.arange(len(cols))] = self.beta
-            out[self._unknown] = self._factor.solve(rhs)
-        return out
+    def _columns(self, cols: np.ndarray) -> np.ndarray:
+        """Columns ``cols`` of the operator K, shape (N, len(cols)), by multi-right-hand-side solves."""
+        unit = np.zeros((self._n_labels, len(cols)))
+        unit[cols, np.arange(len(cols))] = 1.0
+        return self._system.solve(unit)
 
     def _build_operator(self) -> np.ndarray:
-        # [K | base]: one matrix product with [Y; e_c] then gives K Y + base in one go
-        K = self._label_columns(np.arange(len(self._labels)))
-        return np.ascontiguousarray(np.concatenate([K, self._base], axis=1).T, dtype=self.dtype)  # (m+3, N)
+        n, m = self.mesh.n_vertices, self._n_labels
+        rows = np.empty((m + 3, n), dtype=self.dtype)
+        for start in range(0, m, _OPERATOR_BLOCK_COLUMNS):  # bounded temporary memory: N x block floats
+            cols = np.arange(start, min(m, start + _OPERATOR_BLOCK_COLUMNS))
+            rows[cols] = self._columns(cols).T
+        rows[m:] = self._base.T
+        return rows
+
+    def _operator_columns(self) -> np.ndarray:
+        """The whole operator K, (N, labels) float64."""
+        if self._operator_rows is not None:
+            return self._operator_rows[: self._n_labels].T.astype(np.float64)
+        return self._columns(np.arange(self._n_labels))
 
     # ------------------------------------------------------------------ properties
 
     @property
     def n_markers(self) -> int:
         """Number of markers: the rows of :meth:`drive`'s positions (anchors not counted)."""
-        return len(self.markers)
+        return self._S.shape[0] - len(self.anchors)
 
     @property
     def _n_labels(self) -> int:
-        return len(self._labels)
+        return self._S.shape[0]
 
     @property
     def has_operator(self) -> bool:
         """Whether frames go through the precomputed N x m operator."""
-        return self._K is not None
+        return self._operator_rows is not None
+
+    @property
+    def constraint_matrix(self) -> sp.csr_matrix:
+        """The markers' (m, N) constraint matrix S (eq. 16): a selection, or surface-point weights."""
+        return self._S[: self.n_markers]
 
     def affine_operator(self) -> tuple[np.ndarray, np.ndarray]:
         """The driver as one affine map of the marker positions: ``X = K @ Y + b``.
@@ -373,31 +476,31 @@ class FaceDriver:
         >>> bool(np.allclose(K @ y + b, drv.drive(y)))
         True
         """
-        if self._K is not None:
-            K_all = self._K[: self._n_labels].T.astype(np.float64)
-            base = self._K[self._n_labels :].T.astype(np.float64)
-        else:
-            K_all = self._label_columns(np.arange(self._n_labels))
-            base = self._base
+        K_all = self._operator_columns()
         m = self.n_markers
-        z_fixed = self._anchor_values()  # (a, 3)
-        b = base - K_all[:, :m] @ self._offset[:m] + K_all[:, m:] @ z_fixed
-        return K_all[:, :m], b
+        K = K_all[:, :m]
+        normalised = self._base - K @ self._offset[:m] + K_all[:, m:] @ self._anchor_values()
+        b = self._centre + self._scale * normalised - K.sum(axis=1)[:, None] * self._centre
+        return K, b
 
     def _anchor_values(self) -> np.ndarray:
-        """Label values of the anchors in the formulation's coordinates (0 as displacements)."""
-        m = self.n_markers
-        return self.mesh.vertices[self.anchors] - self._offset[m:]
+        """Label values of the anchors in the formulation's normalised coordinates (0 as displacements)."""
+        return self._x_n[self.anchors] - self._offset[self.n_markers :]
+
+    def _describe_label(self, j: int) -> str:
+        if self._label_vertices is not None:
+            return f"vertex {int(self._label_vertices[j])}"
+        return f"face {int(self.markers.faces[j])}"
 
     # ------------------------------------------------------------------ driving
 
     def drive(self, positions, *, missing: str = "error", out: np.ndarray | None = None) -> np.ndarray:
-        """Drive the source face with new feature-vertex positions.
+        """Drive the source face with new marker positions.
 
         Parameters
         ----------
         positions : (m, 3) or (F, m, 3) array
-            New positions of the feature vertices, in the order of ``markers``.
+            New positions of the markers, in the order of ``markers``.
         missing : {"error", "solve"}
             What a NaN position means: bad input (default), or a missing marker; then
             that frame is solved from the markers it has, without refactoring.
@@ -411,69 +514,72 @@ class FaceDriver:
         (N, 3) or (F, N, 3) array
             The driven face(s), in the source's vertex order. A batch may be returned as a
             transposed view of one contiguous block (no copy is made).
+
+        Raises
+        ------
+        FaceDriveError
+            On positions that are not real numbers of the right shape, on NaN with
+            ``missing="error"``, and where the result would not be finite in float64.
         """
-        y = np.asarray(positions, dtype=np.float64)
+        y = real_array(positions, "positions")
+        one_of(missing, MISSING, "missing")
         single = y.ndim == 2
         if single:
             y = y[None]
         m = self.n_markers
         if y.ndim != 3 or y.shape[1:] != (m, 3):
             raise FaceDriveError(
-                f"positions: expected shape ({m}, 3) or (F, {m}, 3) for the {m} markers, got {np.shape(positions)}"
+                f"positions: expected shape ({m}, 3) or (F, {m}, 3) for the {m} markers, got {y.shape}"
             )
-        if missing not in ("error", "solve"):
-            raise FaceDriveError(f"missing: expected 'error' or 'solve', got {missing!r}")
-        z = y - self._offset[None, :m]
+        if out is not None and (single or out.shape != (len(y), self.mesh.n_vertices, 3)):
+            raise FaceDriveError(f"out: expected shape ({len(y)}, {self.mesh.n_vertices}, 3) for a batch, got "
+                                 f"{getattr(out, 'shape', None)}")
+        if np.isinf(y).any() or (missing == "error" and np.isnan(y).any()):
+            f, j, _ = np.argwhere(~np.isfinite(y))[0]
+            raise FaceDriveError(f"positions: non-finite value for marker {int(j)} ({self._describe_label(j)})"
+                                 + (f" in frame {int(f)}" if not single else ""))
+        with np.errstate(over="ignore", invalid="ignore"):
+            z = (y - self._centre) / self._scale - self._offset[None, :m]
         if len(self.anchors):
             z = np.concatenate([z, np.broadcast_to(self._anchor_values(), (len(z), len(self.anchors), 3))], axis=1)
-        finite = np.isfinite(z)
-        if not finite.all():
-            if missing == "error" or np.isinf(y).any():
-                f, j, _ = np.argwhere(~finite)[0]
-                raise FaceDriveError(
-                    f"positions: non-finite value for marker {int(j)} (vertex {int(self._labels[j])})"
-                    + (f" in frame {int(f)}" if not single else "")
-                )
-            z = self._impute_missing(z, (~finite).any(axis=2))
-        if out is not None and (single or out.shape != (len(z), self.mesh.n_vertices, 3)):
-            raise FaceDriveError(f"out: expected shape ({len(z)}, {self.mesh.n_vertices}, 3) for a batch, got "
-                                 f"{getattr(out, 'shape', None)}")
+        gone = np.isnan(z)
+        if gone.any():
+            if (np.isnan(y) != gone[:, :m]).any():
+                raise FaceDriveError("positions: too large to normalise by the face's size in float64")
+            z = self._impute_missing(z, gone.any(axis=2))
         result = self._apply(z, out)
+        if not np.isfinite(result).all():
+            raise FaceDriveError("positions: the driven face is not finite in float64 (positions too far from the "
+                                 f"face, whose size is {self._scale:.3g})")
         return result[0] if single else result
 
     def _apply(self, z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """X = base + K z for label values z (F, m, 3) in the formulation's coordinates."""
+        """X = centre + scale (X_0 + K z) for normalised label values z (F, labels, 3)."""
         f, m, _ = z.shape
         n = self.mesh.n_vertices
-        if self._K is not None:
-            # rows (frame, coordinate); columns: the m labels, then 3 unit columns selecting base
-            lhs = np.zeros((f, 3, m + 3), dtype=self.dtype)
-            lhs[:, :, :m] = z.transpose(0, 2, 1)
-            lhs[:, [0, 1, 2], [m, m + 1, m + 2]] = 1.0
-            block = None
-            if out is not None:
-                candidate = out.transpose(0, 2, 1)
-                if candidate.flags.c_contiguous and candidate.dtype == self.dtype:
-                    block = candidate.reshape(f * 3, n)
-            product = np.matmul(lhs.reshape(f * 3, m + 3), self._K, out=block)  # (3F, N): the one big product
-            result = product.reshape(f, 3, n).transpose(0, 2, 1)
-            if out is not None and block is None:
-                out[...] = result
-                return out
-            return result
-        result = np.empty((f, n, 3))
-        result[:] = self._base
-        cols = z.transpose(1, 0, 2).reshape(m, f * 3)  # label values, one column per (frame, coordinate)
-        if self._factor is not None:
-            if self.hard:
-                sol = self._factor.solve(-(self._L_ul @ cols))
-            else:
-                rhs = np.zeros((len(self._unknown), f * 3))
-                rhs[self._position_in_system[self._labels]] = self.beta * cols
-                sol = self._factor.solve(rhs)
-            result[:, self._unknown] += sol.reshape(len(self._unknown), f, 3).transpose(1, 0, 2)
-        if self.hard:
-            result[:, self._labels] = self._base[self._labels] + z
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self._operator_rows is not None:
+                # rows (frame, coordinate); columns: the labels, then 3 unit columns selecting the base
+                lhs = np.zeros((f, 3, m + 3), dtype=self.dtype)
+                lhs[:, :, :m] = z.transpose(0, 2, 1)
+                lhs[:, [0, 1, 2], [m, m + 1, m + 2]] = 1.0
+                block = None
+                if out is not None:
+                    candidate = out.transpose(0, 2, 1)
+                    if candidate.flags.c_contiguous and candidate.dtype == self.dtype:
+                        block = candidate.reshape(f * 3, n)
+                product = np.matmul(lhs.reshape(f * 3, m + 3), self._operator_rows, out=block)  # the one big product
+                by_coordinate = product.reshape(f, 3, n)
+                by_coordinate *= self._scale
+                by_coordinate += self._centre.astype(self.dtype)[None, :, None]
+                result = by_coordinate.transpose(0, 2, 1)
+                if out is not None and block is None:
+                    out[...] = result
+                    return out
+                return result
+            cols = z.transpose(1, 0, 2).reshape(m, f * 3)  # label values, one column per (frame, coordinate)
+            driven = self._system.solve(cols).reshape(n, f, 3).transpose(1, 0, 2)
+            result = self._centre + self._scale * (self._base + driven)
         if out is not None:
             out[...] = result
             return out
@@ -490,10 +596,9 @@ class FaceDriver:
         if all_gone.any():
             raise FaceDriveError(f"positions: every marker is missing in frame {int(np.flatnonzero(all_gone)[0])}")
         n_missing = gone.sum(axis=1)
-        n_labels = self._n_labels
         for k in np.unique(n_missing[n_missing > 0]):
             frames = np.flatnonzero(n_missing == k)
-            step = max(1, int(_IMPUTATION_CHUNK // (k * n_labels)))  # bounds the (F, k, m) gains in memory
+            step = max(1, int(_IMPUTATION_CHUNK // (k * self._n_labels)))  # bounds the (F, k, m) gains in memory
             for s in range(0, len(frames), step):
                 chunk = frames[s : s + step]
                 miss = np.nonzero(gone[chunk])[1].reshape(len(chunk), k)  # (F_c, k), sorted per frame
@@ -501,42 +606,20 @@ class FaceDriver:
                 z[chunk[:, None], miss] = np.einsum("fkl,flc->fkc", gain, z[chunk])
         return z
 
-    def _label_blocks(self) -> tuple[np.ndarray, np.ndarray]:
-        """The m x m blocks every missing-marker pattern is solved from (computed once).
-
-        Soft labels: ``K_ll``, the operator's rows at the feature vertices. Hard labels: ``L_ll`` and ``L_lu K_u``, the coupling
-        of the labels to the free vertices through the factored block.
-        """
-        if self._blocks is None:
-            if self._K is not None:
-                k_marker_rows = self._K[: self._n_labels, self._labels].T.astype(np.float64)  # K[labels, :]
-                k_unknown = self._K[: self._n_labels, self._unknown].T.astype(np.float64) if self.hard else None
-            else:
-                full = self._label_columns(np.arange(self._n_labels))
-                k_marker_rows, k_unknown = full[self._labels], full[self._unknown]
-            if self.hard:
-                l_ll = self.L[self._labels][:, self._labels].toarray()
-                coupling = np.asarray(self.L[self._labels][:, self._unknown] @ k_unknown)  # (m, m)
-                self._blocks = (l_ll, coupling)
-            else:
-                self._blocks = (k_marker_rows, None)
-        return self._blocks
-
     def _imputation_gains(self, miss: np.ndarray, frames: np.ndarray) -> np.ndarray:
-        """Gains G with ``z_M = G z`` for each row of missing-label indices ``miss`` (P, k)."""
-        first, second = self._label_blocks()
+        """Gains G with ``z_M = G z`` for each row of missing-label indices ``miss`` (P, k).
+
+        The constraint mode gives two m x m blocks (A, B), computed once, with which the
+        missing labels M of a frame solve ``A_MM z_M = B_Mk z_k``.
+        """
+        if self._imputation is None:
+            self._imputation = self._system.imputation_blocks(self._operator_columns(), self._S)
+        system_block, rhs_block = self._imputation
         p, k = miss.shape
-        rows = np.arange(p)[:, None, None]
-        if self.hard:
-            # Schur complement once the missing feature vertices become unknowns:
-            # (L_MM + L_Mu K_uM) z_M = -(L_Ml + L_Mu K_ul) z_l
-            rhs = -(first[miss] + second[miss])  # (P, k, m)
-            system = -rhs[rows, np.arange(k)[None, :, None], miss[:, None, :]]
-        else:
-            # Woodbury: the imputed labels equal their own driven positions, z_M = K_Ml z
-            rhs = first[miss].copy()
-            system = np.eye(k)[None] - rhs[rows, np.arange(k)[None, :, None], miss[:, None, :]]
-        rhs[rows, np.arange(k)[None, :, None], miss[:, None, :]] = 0.0
+        rows, rank = np.arange(p)[:, None, None], np.arange(k)[None, :, None]
+        rhs = rhs_block[miss]  # (P, k, m), a copy
+        system = system_block[miss[:, :, None], miss[:, None, :]]  # (P, k, k)
+        rhs[rows, rank, miss[:, None, :]] = 0.0
         try:
             gain = np.linalg.solve(system, rhs)
         except np.linalg.LinAlgError:
@@ -551,6 +634,29 @@ class FaceDriver:
         return gain
 
     def __repr__(self) -> str:
-        return (f"FaceDriver(N={self.mesh.n_vertices}, m={self.n_markers}, anchors={len(self.anchors)}, method={self.method!r}, dim={self.dim}, "
-                f"beta={self.beta}, patches={self.patches.kind!r}, formulation={self.formulation!r}, "
-                f"solver={self.solver!r}, operator={self.has_operator})")
+        return (f"FaceDriver(N={self.mesh.n_vertices}, m={self.n_markers}, anchors={len(self.anchors)}, "
+                f"markers={'vertices' if self._label_vertices is not None else 'surface points'}, "
+                f"method={self.method!r}, dim={self.dim}, beta={self.beta}, patches={self.patches.kind!r}, "
+                f"formulation={self.formulation!r}, solver={self.solver!r}, operator={self.has_operator})")
+
+
+def _is_dtype(value) -> bool:
+    try:
+        np.dtype(value)
+    except TypeError:
+        return False
+    return True
+
+
+def _normalisation(x: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre (bounding-box middle) and extent (largest side) that map the face into [-1/2, 1/2]^3."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        low, high = x.min(axis=0), x.max(axis=0)
+        centre = low / 2 + high / 2
+        extent = float(np.max(high - low))
+    if not math.isfinite(extent):
+        raise FaceDriveError("mesh: its extent does not fit in float64; scale the mesh down")
+    if extent < _SMALLEST_EXTENT:
+        raise FaceDriveError(f"mesh: its extent {extent:.3g} is too small for float64 (every vertex at one point?)")
+    return centre, extent
+
