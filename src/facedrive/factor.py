@@ -169,6 +169,9 @@ class Factor:
                                  options={"SymmetricMode": True})
         except RuntimeError as exc:
             raise FaceDriveError(self._message) from exc
+        # with symmetric diagonal pivoting U's diagonal holds the LDL^T pivots: all positive iff A is definite
+        if not (self._lu.U.diagonal() > 0).all():
+            raise FaceDriveError(self._message)
 
     def _solve_block(self, B: np.ndarray) -> np.ndarray:
         if self.backend == "cholmod":

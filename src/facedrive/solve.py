@@ -87,7 +87,9 @@ DEFAULT_MEMORY_BUDGET = 512e6  # bytes the operator may take
 _IMPUTATION_CHUNK = 2_000_000  # entries of the per-frame gain matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the reduced system is singular
 _OPERATOR_BLOCK_COLUMNS = 256  # operator columns solved at once: bounds temporary memory
-_TRANSLATION_TOLERANCE = 1e-8  # a pure translation of every label must come back this exactly
+# A pure translation of every label must come back to 1e-10 per 100 vertices (at least 1e-8): round-off grows
+# with the mesh (1e-11 measured at 11k vertices), while a rank-deficient system is off by O(1).
+_TRANSLATION_TOLERANCE_PER_VERTEX = 1e-10
 _SADDLE_RHO = 1.0  # augmentation of the hard surface-point system (normalised coordinates)
 _SMALLEST_EXTENT = 1e-290  # below this, normalising would leave subnormal coordinates
 _SINGULAR = (
@@ -410,7 +412,8 @@ class FaceDriver:
         # L annihilates constants and S's rows sum to 1, so moving every label by one unit must move every
         # driven vertex by exactly one unit; round-off pivots of a rank-deficient system break this first.
         moved = self._system.solve(np.ones((self._n_labels, 1)))[self._active, 0]
-        if not np.max(np.abs(moved - 1.0), initial=0.0) <= _TRANSLATION_TOLERANCE:
+        tolerance = _TRANSLATION_TOLERANCE_PER_VERTEX * max(self.mesh.n_vertices, 100)
+        if not np.max(np.abs(moved - 1.0), initial=0.0) <= tolerance:
             raise FaceDriveError(_SINGULAR)
 
     def _columns(self, cols: np.ndarray) -> np.ndarray:
