@@ -200,7 +200,7 @@ def real_array(value, name: str) -> np.ndarray:
     >>> real_array([1j], "positions")
     Traceback (most recent call last):
     ...
-    facedrive.errors.FaceDriveError: positions must hold real numbers, got dtype complex128
+    facedrive.errors.FaceDriveError: positions must be real numeric values, got dtype complex128
     """
     if isinstance(value, (str, bytes)):
         raise FaceDriveError(f"{name} must be an array of numbers, got a string")
@@ -209,5 +209,5 @@ def real_array(value, name: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise FaceDriveError(f"{name} must be a rectangular array of numbers (ragged or mixed input)") from None
     if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
-        raise FaceDriveError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+        raise FaceDriveError(f"{name} must be real numeric values, got dtype {arr.dtype}")
     return arr.astype(np.float64, copy=False)

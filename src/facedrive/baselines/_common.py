@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, real_array
 from ..mesh import Mesh, as_mesh, connected_components
 from ..solve import validate_markers
+from ..surface_points import SurfacePoints
 
 
 class _MarkerDriver:
@@ -20,6 +21,11 @@ class _MarkerDriver:
 
     Subclasses set ``name`` and ``min_markers`` and implement ``_drive_frames``, which
     receives validated (F, m, 3) float64 positions with F >= 1 and returns (F, N, 3).
+
+    Markers may be vertex indices or :class:`facedrive.SurfacePoints`. For surface points,
+    ``source_markers`` holds the points' source positions and ``markers`` the corner of each
+    point with the largest weight, which methods that take vertex constraints only move by
+    the marker's displacement (see :meth:`_vertex_targets`).
     """
 
     name: str = ""
@@ -28,9 +34,23 @@ class _MarkerDriver:
 
     def __init__(self, mesh: Mesh, markers, *, faces=None) -> None:
         self.mesh = as_mesh(mesh, faces, name=f"{self.name}: mesh")
-        self.markers = _validated_markers(markers, self.mesh.n_vertices, self.min_markers, self.name)
-        #: Source (rest) positions of the markers, (m, 3).
-        self.source_markers = self.mesh.vertices[self.markers]
+        #: The surface points the markers are bound to, or None for vertex markers.
+        self.surface_points = markers if isinstance(markers, SurfacePoints) else None
+        if self.surface_points is not None:
+            nearest = markers.nearest_vertices(self.mesh)
+            self.markers = _validated_markers(nearest, self.mesh.n_vertices, self.min_markers,
+                                              f"{self.name}: surface points' largest-weight corners")
+            #: Source (rest) positions of the markers, (m, 3).
+            self.source_markers = markers.positions(self.mesh)
+        else:
+            self.markers = _validated_markers(markers, self.mesh.n_vertices, self.min_markers, self.name)
+            self.source_markers = self.mesh.vertices[self.markers]
+
+    def _vertex_targets(self, frames: np.ndarray) -> np.ndarray:
+        """Positions for the vertex ``markers``: each moves by its marker's displacement, (F, m, 3)."""
+        if self.surface_points is None:
+            return frames
+        return frames + (self.mesh.vertices[self.markers] - self.source_markers)
 
     @property
     def n_vertices(self) -> int:
@@ -80,10 +100,7 @@ def _validated_markers(markers, n_vertices: int, minimum: int, method: str) -> n
 
 
 def _validated_positions(positions, n_markers: int, method: str) -> tuple[np.ndarray, bool]:
-    try:
-        y = np.asarray(positions, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise FaceDriveError(f"{method}: positions are not numeric ({exc})") from None
+    y = real_array(positions, f"{method}: positions")
     if y.ndim == 2 and y.shape == (n_markers, 3):
         single = True
         y = y[None]

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of, positive_int
 from ..mesh import Mesh
 from ._common import _MarkerDriver, _require_connected_markers
 from .biharmonic import _harmonic_weights
@@ -42,8 +42,11 @@ class ARAPDriver(_MarkerDriver):
     mesh : facedrive.Mesh or (N, 3) array
         The source mesh (polygons are fan-triangulated); every vertex on a polygon and
         every connected component holding a marker.
-    markers : (m,) int array
-        Vertex indices of the handles, at least 1.
+    markers : (m,) int array or SurfacePoints
+        Vertex indices of the handles, at least 1. libigl's ARAP takes vertex handles
+        only: a surface point constrains the corner of its polygon with the largest
+        weight, which moves by the marker's displacement (the point itself then misses
+        its marker by up to the distance from the point to that corner).
     faces : (F, K) int array, optional
         Polygons, when ``mesh`` is a vertex array.
     max_iter : int
@@ -70,12 +73,8 @@ class ARAPDriver(_MarkerDriver):
 
     def __init__(self, mesh: Mesh, markers, *, faces=None, max_iter: int = 10, initial: str = "biharmonic") -> None:
         super().__init__(mesh, markers, faces=faces)
-        if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-            raise FaceDriveError(f"{self.name}: max_iter must be a positive integer, got {max_iter!r}")
-        if initial not in ARAP_INITIAL_GUESSES:
-            raise FaceDriveError(
-                f"{self.name}: initial must be one of {', '.join(ARAP_INITIAL_GUESSES)}, got {initial!r}"
-            )
+        max_iter = positive_int(max_iter, f"{self.name}: max_iter")
+        one_of(initial, ARAP_INITIAL_GUESSES, f"{self.name}: initial")
         _require_connected_markers(self.mesh, self.markers, self.name)
         import igl
 
@@ -101,10 +100,11 @@ class ARAPDriver(_MarkerDriver):
         else:
             disp = frames - self.source_markers
             guesses = source + np.einsum("nm,fmc->fnc", self._initial_operator, disp)
+        handles = self._vertex_targets(frames)
         out = np.empty((len(frames),) + source.shape)
         # nonlinear: every frame runs its own local/global iterations (shared factorisation)
         for f in range(len(frames)):
-            out[f] = igl.arap_solve(np.ascontiguousarray(frames[f]), self._data, np.ascontiguousarray(guesses[f]))
+            out[f] = igl.arap_solve(np.ascontiguousarray(handles[f]), self._data, np.ascontiguousarray(guesses[f]))
         if not np.all(np.isfinite(out)):
             raise FaceDriveError(f"{self.name}: the ARAP solve diverged (non-finite positions)")
         return out

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, positive_int
 from ..mesh import Mesh
 from ._common import _MarkerDriver, _require_connected_markers
 
@@ -30,8 +30,10 @@ class BiharmonicDriver(_MarkerDriver):
     mesh : facedrive.Mesh or (N, 3) array
         The source mesh (polygons are fan-triangulated); every vertex on a polygon and
         every connected component holding a marker.
-    markers : (m,) int array
-        Vertex indices of the markers, at least 1.
+    markers : (m,) int array or SurfacePoints
+        Vertex indices of the markers, at least 1. ``igl.harmonic`` takes vertex
+        constraints only: a surface point constrains the corner of its polygon with the
+        largest weight, which moves by the marker's displacement.
     faces : (F, K) int array, optional
         Polygons, when ``mesh`` is a vertex array.
     k : int
@@ -60,8 +62,7 @@ class BiharmonicDriver(_MarkerDriver):
 
     def __init__(self, mesh: Mesh, markers, *, faces=None, k: int = 2) -> None:
         super().__init__(mesh, markers, faces=faces)
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-            raise FaceDriveError(f"{self.name}: k must be a positive integer, got {k!r}")
+        k = positive_int(k, f"{self.name}: k")
         _require_connected_markers(self.mesh, self.markers, self.name)
         self.k = int(k)
         self.operator = _harmonic_weights(self.mesh, self.markers, self.k)

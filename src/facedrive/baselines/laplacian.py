@@ -19,8 +19,13 @@ whole energy is one linear least-squares problem in the 3N coordinates, ``||M V'
 with ``M = L (x) I_3 - B``. The source itself has ``M V = 0`` (s = 1, h = 0), so the
 system is solved for the displacement ``V' - V``: labels equal to the source give the
 source exactly. The normal-equations matrix depends on the mesh, the markers and the
-weight only; it is factored once (CHOLMOD through ``cholespy``) and a batch of frames is
-one multi-right-hand-side back-substitution.
+weight only; it is factored once (:class:`facedrive.factor.Factor`, CHOLMOD where it is
+installed) and a batch of frames is one multi-right-hand-side back-substitution.
+
+Markers on surface points (:class:`facedrive.SurfacePoints`) enter the soft marker term
+exactly, as ``weight * ||S V' - U||^2`` with S the points' corner-weight rows; the hard mode
+fixes vertices only, so there a point fixes the corner with the largest weight, moved by
+the marker's displacement.
 """
 
 from __future__ import annotations
@@ -28,8 +33,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of, positive_number
+from ..factor import Factor
 from ..mesh import Mesh, edges
+from ..surface_points import constraint_matrix
 from ._common import _MarkerDriver, _require_connected_markers
 
 __all__ = ["LaplacianDriver", "LAPLACIAN_WEIGHTS", "LAPLACIAN_CONSTRAINTS"]
@@ -48,9 +55,9 @@ class LaplacianDriver(_MarkerDriver):
     mesh : facedrive.Mesh or (N, 3) array
         The source mesh; every vertex on a polygon, every connected component holding a
         marker.
-    markers : (m,) int array
-        Vertex indices of the markers (at least 3: they must pin the 7 linearised
-        similarity degrees of freedom).
+    markers : (m,) int array or SurfacePoints
+        Vertex indices of the markers, or points on the surface (at least 3: they must
+        pin the 7 linearised similarity degrees of freedom).
     faces : (F, K) int array, optional
         Polygons, when ``mesh`` is a vertex array.
     laplacian : {"uniform", "cotangent"}
@@ -86,17 +93,9 @@ class LaplacianDriver(_MarkerDriver):
     def __init__(self, mesh: Mesh, markers, *, faces=None, laplacian: str = "uniform", constraints: str = "soft",
                  weight: float = 100.0) -> None:
         super().__init__(mesh, markers, faces=faces)
-        if laplacian not in LAPLACIAN_WEIGHTS:
-            raise FaceDriveError(
-                f"{self.name}: laplacian must be one of {', '.join(LAPLACIAN_WEIGHTS)}, got {laplacian!r}"
-            )
-        if constraints not in LAPLACIAN_CONSTRAINTS:
-            raise FaceDriveError(
-                f"{self.name}: constraints must be one of {', '.join(LAPLACIAN_CONSTRAINTS)}, got {constraints!r}"
-            )
-        weight = float(weight)
-        if not (np.isfinite(weight) and weight > 0):
-            raise FaceDriveError(f"{self.name}: weight must be a positive number, got {weight}")
+        one_of(laplacian, LAPLACIAN_WEIGHTS, f"{self.name}: laplacian")
+        one_of(constraints, LAPLACIAN_CONSTRAINTS, f"{self.name}: constraints")
+        weight = positive_number(weight, f"{self.name}: weight")
         _require_connected_markers(self.mesh, self.markers, self.name)
         self.laplacian = laplacian
         self.constraints = constraints
@@ -107,9 +106,11 @@ class LaplacianDriver(_MarkerDriver):
         n3 = 3 * self.n_vertices
         self._marker_dofs = (3 * self.markers[:, None] + np.arange(3)).ravel()
         if constraints == "soft":
-            mask = np.zeros(n3)
-            mask[self._marker_dofs] = weight
-            system = normal + sp.diags(mask)
+            # the marker rows S (a selection, or surface-point weights), one copy per coordinate
+            rows = constraint_matrix(self.surface_points if self.surface_points is not None else self.markers,
+                                     self.mesh)[0]
+            self._marker_rows_t = sp.kron(rows, sp.identity(3)).T.tocsr()  # (3N, 3m)
+            system = normal + weight * (self._marker_rows_t @ self._marker_rows_t.T)
             self._free_dofs = np.arange(n3)
         else:
             free = np.ones(n3, dtype=bool)
@@ -117,39 +118,21 @@ class LaplacianDriver(_MarkerDriver):
             self._free_dofs = np.flatnonzero(free)
             system = normal[self._free_dofs][:, self._free_dofs]
             self._coupling = normal[self._free_dofs][:, self._marker_dofs].tocsr()
-        self._solver = _cholesky(system, self.name)
+        self._factor = Factor(system, singular_message=(
+            f"{self.name}: the system is singular; the markers do not pin the mesh (too few, or all on one line)"))
 
     def _drive_frames(self, frames: np.ndarray) -> np.ndarray:
         n_frames = frames.shape[0]
         # marker displacements as (3m, F), dof order 3*vertex + coordinate
         disp = (frames - self.source_markers).reshape(n_frames, -1).T
-        solution = np.zeros((3 * self.n_vertices, n_frames))
         if self.constraints == "soft":
-            rhs = np.zeros_like(solution)
-            rhs[self._marker_dofs] = self.weight * disp
-            self._solver.solve(rhs, solution)
+            solution = self._factor.solve(self.weight * (self._marker_rows_t @ disp))
         else:
-            rhs = np.ascontiguousarray(-(self._coupling @ disp))
-            free = np.zeros_like(rhs)
-            self._solver.solve(rhs, free)
-            solution[self._free_dofs] = free
+            solution = np.zeros((3 * self.n_vertices, n_frames))
+            solution[self._free_dofs] = self._factor.solve(-(self._coupling @ disp))
             solution[self._marker_dofs] = disp
         moved = solution.T.reshape(n_frames, self.n_vertices, 3)
         return self.mesh.vertices + moved
-
-
-def _cholesky(matrix: sp.spmatrix, method: str):
-    from cholespy import CholeskySolverD, MatrixType
-
-    coo = sp.coo_matrix(matrix)
-    try:
-        return CholeskySolverD(coo.shape[0], coo.row.astype(np.int32), coo.col.astype(np.int32),
-                               coo.data.astype(np.float64), MatrixType.COO)
-    except ValueError as exc:
-        raise FaceDriveError(
-            f"{method}: the system is singular ({exc}); the markers do not pin the mesh "
-            "(too few, or all on one line)"
-        ) from None
 
 
 def _ring_laplacian(mesh: Mesh, laplacian: str) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:

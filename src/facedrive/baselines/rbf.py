@@ -28,7 +28,7 @@ import numpy as np
 import scipy.linalg
 from scipy.spatial.distance import cdist
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of, positive_number
 from ..mesh import Mesh
 from ._common import _MarkerDriver
 
@@ -50,9 +50,10 @@ class RBFDriver(_MarkerDriver):
     ----------
     mesh : facedrive.Mesh or (N, 3) array
         The source (neutral) mesh, N vertices.
-    markers : (m,) int array
-        Vertex indices of the markers; unique, at least 4 and not all on one plane (the
-        affine term needs them).
+    markers : (m,) int array or SurfacePoints
+        Vertex indices of the markers, or points on the surface (the kernels are centred
+        on the points themselves, so surface points are used exactly); unique, at least 4
+        and not all on one plane (the affine term needs them).
     faces : (F, K) int array, optional
         Polygons, when ``mesh`` is a vertex array.
     kernel : {"exponential", "thin_plate_spline"}
@@ -85,11 +86,8 @@ class RBFDriver(_MarkerDriver):
     def __init__(self, mesh: Mesh, markers, *, faces=None, kernel: str = "exponential",
                  length_scale: float = 64.0) -> None:
         super().__init__(mesh, markers, faces=faces)
-        if kernel not in RBF_KERNELS:
-            raise FaceDriveError(f"{self.name}: kernel must be one of {', '.join(RBF_KERNELS)}, got {kernel!r}")
-        length_scale = float(length_scale)
-        if not (np.isfinite(length_scale) and length_scale > 0):
-            raise FaceDriveError(f"{self.name}: length_scale must be a positive number, got {length_scale}")
+        one_of(kernel, RBF_KERNELS, f"{self.name}: kernel")
+        length_scale = positive_number(length_scale, f"{self.name}: length_scale")
         self.kernel = kernel
         self.length_scale = length_scale
         self.operator = self._build_operator()
