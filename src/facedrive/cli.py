@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import solve
 from .errors import FaceDriveError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
@@ -97,14 +98,20 @@ def _is_number(tok: str) -> bool:
 
 def _driver_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
-    g.add_argument("--method", choices=["ltsa", "lle"], default="ltsa", help="local patch model (default: ltsa)")
-    g.add_argument("--dim", type=int, choices=[1, 2, 3], default=None, help="LTSA intrinsic dimension (default: library default)")
-    g.add_argument("--beta", type=float, default=10.0, help="weight of the motion data, 'inf' pins the markers (default: 10)")
-    g.add_argument("--patches", choices=["face-ring", "one-ring", "k-ring"], default="face-ring",
-                   help="patch neighbourhood from the mesh connectivity (default: face-ring)")
-    g.add_argument("--k", type=int, default=2, help="ring radius for --patches k-ring (default: 2)")
-    g.add_argument("--formulation", choices=["displacement", "absolute"], default=None,
-                   help="solve for X - X_s or for X (eq. 16 exactly) (default: library default)")
+    g.add_argument("--method", choices=solve.METHODS, default=solve.DEFAULT_METHOD,
+                   help=f"local patch model (default: {solve.DEFAULT_METHOD})")
+    g.add_argument("--dim", type=int, choices=solve.DIMS, default=solve.DEFAULT_DIM,
+                   help=f"LTSA intrinsic dimension (default: {solve.DEFAULT_DIM})")
+    g.add_argument("--beta", type=float, default=solve.DEFAULT_BETA,
+                   help=f"weight of the motion data, 'inf' pins the markers (default: {solve.DEFAULT_BETA:g})")
+    g.add_argument("--patches", choices=solve.PATCH_KINDS, default=solve.DEFAULT_PATCHES,
+                   help=f"patch neighbourhood from the mesh connectivity (default: {solve.DEFAULT_PATCHES})")
+    g.add_argument("--k", type=int, default=solve.DEFAULT_K,
+                   help=f"ring radius for --patches k-ring (default: {solve.DEFAULT_K})")
+    g.add_argument("--formulation", choices=solve.FORMULATIONS, default=solve.DEFAULT_FORMULATION,
+                   help=f"solve for X - X_s or for X (eq. 16 exactly) (default: {solve.DEFAULT_FORMULATION})")
+    g.add_argument("--solver", choices=solve.SOLVERS, default="auto",
+                   help="sparse Cholesky backend (default: auto, the fastest installed)")
     g.add_argument("--keep-unlabelled", action="store_true",
                    help="leave connected components without any marker unchanged instead of refusing")
     g.add_argument("--anchors", metavar="FILE",
@@ -113,16 +120,13 @@ def _driver_options(p: argparse.ArgumentParser) -> None:
 
 
 def _driver_kwargs(args, n_vertices: int) -> dict:
-    kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k,
-              unlabelled="keep" if args.keep_unlabelled else "error")
+    kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k, dim=args.dim,
+              formulation=args.formulation, solver=args.solver,
+              unlabelled="keep" if args.keep_unlabelled else solve.DEFAULT_UNLABELLED)
     if args.anchors:
         from .datasets.features import load_feature_file
 
         kw["anchors"] = load_feature_file(args.anchors, n_vertices)[0]
-    if args.dim is not None:
-        kw["dim"] = args.dim
-    if args.formulation is not None:
-        kw["formulation"] = args.formulation
     return kw
 
 

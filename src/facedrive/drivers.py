@@ -7,7 +7,8 @@ expensive set-up and whose ``.drive(positions)`` maps (m, 3) -> (N, 3) and
 
 from __future__ import annotations
 
-from .errors import FaceDriveError
+from .errors import FaceDriveError, one_of
+from .mesh import Mesh
 from .solve import FaceDriver
 
 __all__ = ["make_driver", "driver_names"]
@@ -41,10 +42,11 @@ def make_driver(method: str, mesh, markers, **params):
     ----------
     method : str
         ``"sslpa-lle"``, ``"sslpa-ltsa"``, or a baseline: see :func:`driver_names`.
-    mesh : Mesh
-        The neutral source face.
-    markers : (m,) int array
-        Feature vertex indices.
+    mesh : Mesh or (V, F) tuple
+        The neutral source face: a Mesh, or a pair of vertex (N, 3) and face (F, K) arrays.
+    markers : (m,) int array or SurfacePoints
+        Feature vertex indices, or points on the surface (every driver takes them; see each
+        baseline for how it uses them).
     **params
         Passed to the driver's constructor (for SSLPA: dim, beta, patches, formulation, ...).
 
@@ -62,6 +64,9 @@ def make_driver(method: str, mesh, markers, **params):
     (11248, 3)
     """
     reg = _registry()
-    if method not in reg:
-        raise FaceDriveError(f"method: unknown driver '{method}'; choose one of {', '.join(reg)}")
+    one_of(method, tuple(reg), "method")
+    if isinstance(mesh, tuple):
+        if len(mesh) != 2:
+            raise FaceDriveError(f"mesh: a tuple mesh must be (vertices, faces), got {len(mesh)} items")
+        mesh = Mesh(mesh[0], mesh[1], source="mesh")
     return reg[method](mesh, markers, **params)

@@ -57,7 +57,7 @@ from .surface_points import SurfacePoints, constraint_matrix
 
 __all__ = [
     "FaceDriver", "rms", "validate_markers",
-    "METHODS", "FORMULATIONS", "PATCH_KINDS", "UNLABELLED", "SOLVERS", "DTYPES", "MISSING",
+    "METHODS", "FORMULATIONS", "PATCH_KINDS", "UNLABELLED", "SOLVERS", "DTYPES", "MISSING", "DIMS",
     "DEFAULT_METHOD", "DEFAULT_DIM", "DEFAULT_BETA", "DEFAULT_PATCHES", "DEFAULT_K", "DEFAULT_REG",
     "DEFAULT_FORMULATION", "DEFAULT_UNLABELLED", "DEFAULT_MEMORY_BUDGET",
 ]
