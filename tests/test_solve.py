@@ -280,3 +280,146 @@ def test_drive_writes_into_a_preallocated_batch(grid, operator):
     np.testing.assert_allclose(plain, view, atol=1e-12)
     with pytest.raises(fd.FaceDriveError, match="out"):
         drv.drive(frames, out=np.empty((3, grid.n_vertices, 3)))
+
+
+# ---------------------------------------------------------------- bad input, scale, singular systems (issue 12)
+
+
+@pytest.mark.parametrize("positions, message", [
+    ("abc", "string"),
+    ([["a", "b", "c"]] * 14, "numeric"),
+    (np.ones((14, 3)) * (1 + 1j), "complex"),
+    ([[0.0, 0.0, 0.0], [1.0, 2.0]], "rectangular"),
+])
+def test_drive_refuses_what_is_not_real_numbers(grid, positions, message):
+    drv = fd.FaceDriver(grid, _markers(grid.n_vertices))
+    with pytest.raises(fd.FaceDriveError, match=message):
+        drv.drive(positions)
+
+
+def test_rms_of_nothing_is_an_error():
+    with pytest.raises(fd.FaceDriveError, match="no vertices"):
+        fd.rms(np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+@pytest.mark.parametrize("reg", [np.inf, np.nan, -1.0])
+def test_lle_regulariser_must_be_a_positive_finite_number(grid, reg):
+    with pytest.raises(fd.FaceDriveError, match="reg"):
+        fd.FaceDriver(grid, _markers(grid.n_vertices), method="lle", reg=reg)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(k=True, patches="k-ring"), "k must be an integer"),
+    (dict(k=2.0, patches="k-ring"), "k must be an integer"),
+    (dict(dim=True), "dim must be an integer"),
+    (dict(dim=2.0), "dim must be an integer"),
+    (dict(dim=4), "dim must be one of"),
+    (dict(method="pca"), "method must be one of"),
+    (dict(formulation="relative"), "formulation must be one of"),
+    (dict(unlabelled="drop"), "unlabelled must be one of"),
+    (dict(patches="knn"), "patches must be one of"),
+    (dict(solver="umfpack"), "solver must be one of"),
+    (dict(dtype="float16"), "dtype must be one of"),
+    (dict(beta=0), "beta must be positive"),
+    (dict(beta=np.nan), "beta must be positive"),
+    (dict(beta="ten"), "beta must be a number"),
+])
+def test_arguments_are_validated_with_the_common_vocabulary(grid, kwargs, message):
+    with pytest.raises(fd.FaceDriveError, match=message):
+        fd.FaceDriver(grid, _markers(grid.n_vertices), **kwargs)
+
+
+@pytest.mark.parametrize("scale", [1e-200, 1e-80, 1e-12, 1.0, 1e12, 1e50, 1e100])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_results_do_not_depend_on_the_units(grid, scale, dtype):
+    mk = _markers(grid.n_vertices)
+    rng = np.random.default_rng(2)
+    y = grid.vertices[mk] + 0.05 * rng.standard_normal((len(mk), 3))
+    reference = fd.FaceDriver(grid, mk).drive(y)
+    if dtype == "float32" and not 1e-30 <= scale <= 1e30:
+        with pytest.raises(fd.FaceDriveError, match="float32 cannot hold"):
+            fd.FaceDriver(fd.Mesh(grid.vertices * scale, grid.faces), mk, dtype=dtype)
+        return
+    scaled = fd.FaceDriver(fd.Mesh(grid.vertices * scale, grid.faces), mk, dtype=dtype).drive(y * scale)
+    assert np.isfinite(scaled).all()
+    tolerance = 1e-9 if dtype == "float64" else 1e-5
+    np.testing.assert_allclose(scaled / scale, reference, atol=tolerance * np.ptp(grid.vertices))
+
+
+def test_extents_float64_cannot_hold_are_refused(grid):
+    with pytest.raises(fd.FaceDriveError, match="extent"):
+        fd.FaceDriver(fd.Mesh((2 * grid.vertices - 1) * 1.5e308, grid.faces), _markers(grid.n_vertices))
+    with pytest.raises(fd.FaceDriveError, match="extent"):
+        fd.FaceDriver(fd.Mesh(grid.vertices * 1e-300, grid.faces), _markers(grid.n_vertices))
+
+
+def test_a_result_that_overflows_is_an_error_not_inf(grid):
+    mk = np.flatnonzero(grid.vertices[:, 0] < 0.5)[::3]
+    huge = fd.Mesh(grid.vertices * 1e308, grid.faces)
+    drv = fd.FaceDriver(huge, mk)
+    with pytest.raises(fd.FaceDriveError, match="not finite"):
+        drv.drive(huge.vertices[mk] + np.array([1.2e308, 0, 0]))  # finite input, far side lands beyond 1.8e308
+
+
+@pytest.mark.parametrize("method,dim", CONFIGS)
+@pytest.mark.parametrize("beta", [10.0, np.inf])
+def test_one_quad_with_one_marker_is_refused_or_exact(method, dim, beta):
+    quad = fd.Mesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.]]), np.array([[0, 1, 2, 3]]))
+    try:
+        drv = fd.FaceDriver(quad, [0], method=method, dim=dim, beta=beta)
+    except fd.FaceDriveError as exc:
+        assert "not positive definite" in str(exc) or "non-coplanar" in str(exc)
+        return
+    shift = np.array([[0.5, -0.25, 2.0]])
+    np.testing.assert_allclose(drv.drive(quad.vertices[[0]] + shift), quad.vertices + shift, atol=1e-8)
+
+
+def test_one_quad_with_one_marker_and_ltsa_dim2_is_singular():
+    # LTSA d=2 on one planar quad: every in-plane affine map is free, one marker pins only translation
+    quad = fd.Mesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.]]), np.array([[0, 1, 2, 3]]))
+    with pytest.raises(fd.FaceDriveError, match="not positive definite"):
+        fd.FaceDriver(quad, [0], method="ltsa", dim=2, beta=np.inf)
+
+
+def test_repr_names_the_factor_backend(grid):
+    from facedrive.factor import available_solvers
+
+    assert f"solver={available_solvers()[0]!r}" in repr(fd.FaceDriver(grid, _markers(grid.n_vertices)))
+    assert "solver='scipy'" in repr(fd.FaceDriver(grid, _markers(grid.n_vertices), solver="scipy"))
+
+
+def test_operator_in_blocks_matches_solves_and_float32_is_close(grid, monkeypatch):
+    import facedrive.solve as solve
+
+    monkeypatch.setattr(solve, "_OPERATOR_BLOCK_COLUMNS", 3)  # several column blocks
+    mk = _markers(grid.n_vertices)
+    y = grid.vertices[mk] + 0.05
+    by_solves = fd.FaceDriver(grid, mk, operator=False).drive(y)
+    np.testing.assert_allclose(fd.FaceDriver(grid, mk, operator=True).drive(y), by_solves, atol=1e-12)
+    single = fd.FaceDriver(grid, mk, operator=True, dtype="float32").drive(y)
+    np.testing.assert_allclose(single, by_solves, atol=1e-5)
+
+
+def test_patches_module_and_deprecated_function():
+    import importlib
+
+    module = importlib.import_module("facedrive.patches")
+    assert fd.patches is module and callable(fd.make_patches)
+    quad = fd.Mesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.]]), np.array([[0, 1, 2, 3]]))
+    with pytest.warns(DeprecationWarning, match="make_patches"):
+        old = fd.patches(quad)
+    np.testing.assert_array_equal(old.indices, fd.make_patches(quad).indices)
+
+
+def test_public_choice_tuples_and_defaults_drive_the_cli():
+    import facedrive.solve as solve
+    from facedrive.cli import build_parser
+
+    actions = {a.dest: a for g in build_parser()._subparsers._group_actions for p in g.choices.values()
+               for a in p._actions if a.dest in ("method", "patches", "formulation", "beta", "k", "dim", "solver")}
+    assert tuple(actions["method"].choices) == solve.METHODS
+    assert tuple(actions["patches"].choices) == solve.PATCH_KINDS
+    assert tuple(actions["formulation"].choices) == solve.FORMULATIONS
+    assert tuple(actions["solver"].choices) == solve.SOLVERS
+    assert actions["beta"].default == solve.DEFAULT_BETA and actions["k"].default == solve.DEFAULT_K
+    assert actions["dim"].default == solve.DEFAULT_DIM

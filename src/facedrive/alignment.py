@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import FaceDriveError
+from .errors import FaceDriveError, one_of
 from .local_matrices import lle_patch_matrices, ltsa_patch_matrices
 from .patches import PATCH_KINDS, Patches, as_patches, make_patches
 
@@ -69,11 +69,9 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
         raise FaceDriveError(f"vertices: expected shape (N, 3), got {x.shape}")
     if not np.isfinite(x).all():
         raise FaceDriveError("vertices: NaN or infinite coordinates")
-    if method not in METHODS:
-        raise FaceDriveError(f"method: unknown local model '{method}'; choose one of {', '.join(METHODS)}")
+    one_of(method, METHODS, "method")
     if isinstance(patches, str):
-        if patches not in PATCH_KINDS:
-            raise FaceDriveError(f"patches: unknown kind '{patches}'; choose one of {', '.join(PATCH_KINDS)}")
+        one_of(patches, PATCH_KINDS, "patches")
         patches = make_patches(mesh if mesh is not None else x, patches, k=k, faces=faces)
     p: Patches = as_patches(patches, x.shape[0])
     n = x.shape[0]

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import FaceDriveError
+from .errors import FaceDriveError, one_of, positive_int, positive_number
 
 __all__ = ["lle_patch_matrices", "ltsa_patch_matrices"]
 
@@ -60,8 +60,7 @@ def lle_patch_matrices(patch_coords: np.ndarray, reg: float = 1e-3) -> np.ndarra
     x = np.asarray(patch_coords, dtype=np.float64)
     if x.ndim != 3 or x.shape[2] != 3 or x.shape[1] < 2:
         raise FaceDriveError(f"patch_coords: expected shape (B, k+1, 3) with k >= 1, got {x.shape}")
-    if not reg > 0:
-        raise FaceDriveError(f"reg: the LLE regulariser must be positive, got {reg}")
+    reg = positive_number(reg, "reg")  # inf or NaN would make every weight NaN
     b, size, _ = x.shape
     k = size - 1
     z = x[:, 1:, :] - x[:, :1, :]  # (B, k, 3): neighbours relative to the centre
@@ -104,8 +103,7 @@ def ltsa_patch_matrices(patch_coords: np.ndarray, dim: int = 2) -> np.ndarray:
     x = np.asarray(patch_coords, dtype=np.float64)
     if x.ndim != 3 or x.shape[2] != 3 or x.shape[1] < 1:
         raise FaceDriveError(f"patch_coords: expected shape (B, k+1, 3), got {x.shape}")
-    if dim not in (1, 2, 3):
-        raise FaceDriveError(f"dim: the LTSA intrinsic dimension must be 1, 2 or 3, got {dim!r}")
+    one_of(positive_int(dim, "dim"), (1, 2, 3), "dim")
     size = x.shape[1]
     centred = x - x.mean(axis=1, keepdims=True)  # X_i H, as (k+1, 3)
     # U_i U_i^T = centred M centred^T with M = V_d diag(1 / lambda_d) V_d^T from the 3 x 3

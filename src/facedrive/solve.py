@@ -91,6 +91,7 @@ _OPERATOR_BLOCK_COLUMNS = 256  # operator columns solved at once: bounds tempora
 # with the mesh (1e-11 measured at 11k vertices), while a rank-deficient system is off by O(1).
 _TRANSLATION_TOLERANCE_PER_VERTEX = 1e-10
 _SADDLE_RHO = 1.0  # augmentation of the hard surface-point system (normalised coordinates)
+_FLOAT32_RANGE = (1e-30, 1e30)  # extents a float32 result holds with its full 24-bit precision
 _SMALLEST_EXTENT = 1e-290  # below this, normalising would leave subnormal coordinates
 _SINGULAR = (
     "the driving system L + beta S is not positive definite: the feature vertices do not pin every motion the "
@@ -345,6 +346,10 @@ class FaceDriver:
 
         # ---- composition
         self._centre, self._scale = _normalisation(self.mesh.vertices)
+        largest = float(np.max(np.abs(self.mesh.vertices)))
+        if self.dtype == np.float32 and not (_FLOAT32_RANGE[0] <= self._scale and largest <= _FLOAT32_RANGE[1]):
+            raise FaceDriveError(f"dtype: float32 cannot hold this mesh's coordinates (extent {self._scale:.3g}, "
+                                 f"largest {largest:.3g}); use float64")
         x_n = (self.mesh.vertices - self._centre) / self._scale
         self.patches: Patches = (make_patches(self.mesh, patches, k=k) if isinstance(patches, str)
                                  else as_patches(patches, n))
