@@ -77,7 +77,7 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
     n = x.shape[0]
     plan = _assembly_plan(p, n)
     vals = []
-    for size, idx in plan.groups:
+    for _size, idx in plan.groups:
         coords = x[idx]
         local = lle_patch_matrices(coords, reg=reg) if method == "lle" else ltsa_patch_matrices(coords, dim=dim)
         vals.append(local.ravel())

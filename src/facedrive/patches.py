@@ -31,7 +31,8 @@ import scipy.sparse as sp
 from .errors import FaceDriveError, one_of, positive_int
 from .mesh import Mesh, as_mesh, edges
 
-__all__ = ["Patches", "make_patches", "patches", "one_ring_patches", "face_ring_patches", "k_ring_patches", "as_patches", "PATCH_KINDS"]
+__all__ = ["Patches", "make_patches", "patches", "one_ring_patches", "face_ring_patches", "k_ring_patches",
+           "as_patches", "PATCH_KINDS"]
 
 PATCH_KINDS = ("one-ring", "face-ring", "k-ring")
 
@@ -240,11 +241,13 @@ def as_patches(spec, n_vertices: int) -> Patches:
                     np.concatenate(arrays).astype(np.int64), "explicit")
     else:
         raise FaceDriveError(
-            f"patches: expected a patch kind, a facedrive.Patches or a sequence of index arrays, got {type(spec).__name__}"
+            "patches: expected a patch kind, a facedrive.Patches or a sequence of index arrays, got "
+            f"{type(spec).__name__}"
         )
     if p.indices.size and (p.indices.min() < 0 or p.indices.max() >= n_vertices):
         raise FaceDriveError(
-            f"patches: vertex indices must lie in 0..{n_vertices - 1}, found {int(p.indices.min())}..{int(p.indices.max())}"
+            f"patches: vertex indices must lie in 0..{n_vertices - 1}, "
+            f"found {int(p.indices.min())}..{int(p.indices.max())}"
         )
     return p
 

@@ -53,7 +53,7 @@ from .errors import FaceDriveError, one_of, positive_int, positive_number, real_
 from .factor import SOLVERS, Factor
 from .mesh import Mesh, as_mesh
 from .patches import PATCH_KINDS, Patches, as_patches, make_patches
-from .surface_points import SurfacePoints, constraint_matrix
+from .surface_points import constraint_matrix
 
 __all__ = [
     "FaceDriver", "rms", "validate_markers",

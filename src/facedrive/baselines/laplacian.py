@@ -205,6 +205,7 @@ def _similarity_invariant_residual(mesh: Mesh, laplacian: str) -> sp.csr_matrix:
     l_cols = (3 * lap_coo.col[:, None] + np.arange(3)).ravel()
     l_vals = np.repeat(lap_coo.data, 3)
     return sp.coo_matrix(
-        (np.concatenate([l_vals, -blocks.ravel()]), (np.concatenate([l_rows, b_rows]), np.concatenate([l_cols, b_cols]))),
+        (np.concatenate([l_vals, -blocks.ravel()]),
+         (np.concatenate([l_rows, b_rows]), np.concatenate([l_cols, b_cols]))),
         shape=(3 * n, 3 * n),
     ).tocsr()
