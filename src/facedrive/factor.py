@@ -7,8 +7,11 @@ eq. 19-20, and the Laplacian-editing baseline's normal equations) goes through
 ``"cholmod"``
     CHOLMOD's supernodal Cholesky with a fill-reducing AMD ordering, through
     scikit-sparse (``pip install "facedrive[fast]"``, which needs Debian's
-    ``libsuitesparse-dev``). It uses BLAS on dense supernodes, which matters above
-    ~100k vertices.
+    ``libsuitesparse-dev``). It uses BLAS on dense supernodes: on SSLPA's system it
+    factored in 0.67x, 0.38x and 0.32x cholespy's time at 11k, 45k and 179k vertices
+    (benchmarks/bench_factor.py). AMD was measured against METIS, NESDIS and CHOLMOD's
+    default choice at 45k and 179k: METIS/NESDIS give ~25 % less fill but their ordering
+    costs more than it saves (AMD 1.2 s / 6.3 s, METIS 2.0 s / 9.4 s, NESDIS 1.7 s / 8.3 s).
 ``"cholespy"``
     CHOLMOD again, but its *simplicial* (row-by-row, no BLAS) factorisation, shipped as
     a wheel, so it is always installed.
