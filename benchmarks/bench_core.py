@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 
 import facedrive as fd
+from facedrive.factor import available_solvers
 from facedrive.datasets import load_face_model, sample_pair
 from timing import best_time  # benchmarks/timing.py
 
@@ -153,7 +154,7 @@ def speed(model, n_frames: int, repeats: int) -> dict:
     frames = (pair.target[mk][None] + 0.01 * rng.standard_normal((n_frames, len(mk), 3)))
     one = frames[0]
     out["setup"] = {}
-    for solver in ("cholespy", "scipy"):
+    for solver in available_solvers():  # every installed backend, fastest first
         t_setup = best_time(lambda: fd.FaceDriver(mesh, mk, solver=solver), max(1, repeats // 2))
         t_setup_nop = best_time(lambda: fd.FaceDriver(mesh, mk, solver=solver, operator=False), max(1, repeats // 2))
         drv_nop = fd.FaceDriver(mesh, mk, solver=solver, operator=False)
