@@ -8,6 +8,8 @@ The pipeline, one module a stage::
     local_matrices.py  LLE (eq. 21-24) and LTSA (eq. 25-30) L_i   lle_patch_matrices, ltsa_patch_matrices
     alignment.py       global alignment matrix (eq. 12-14)        alignment_matrix
     solve.py           factored semi-supervised solve (eq. 16-20) FaceDriver, rms
+    factor.py          the one sparse SPD Cholesky (CHOLMOD ...)  Factor
+    surface_points.py  markers on polygons with corner weights     SurfacePoints
 
 Around them: ``baselines/`` and ``drivers.py`` (make_driver: every method behind one
 interface), ``datasets/`` (the ICT face model), ``motion/`` (mocap takes), ``animate.py``
