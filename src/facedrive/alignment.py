@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import FaceDriveError
+from .errors import FaceDriveError, one_of
 from .local_matrices import lle_patch_matrices, ltsa_patch_matrices
-from .patches import PATCH_KINDS, Patches, as_patches, patches as make_patches
+from .patches import PATCH_KINDS, Patches, as_patches, make_patches
 
 __all__ = ["alignment_matrix", "METHODS"]
 
@@ -22,14 +22,14 @@ METHODS = ("lle", "ltsa")
 
 def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, reg: float = 1e-3,
                      faces=None, k: int = 2) -> sp.csr_matrix:
-    """Assemble the global alignment matrix L (eq. 13-14).
+    """Assemble the global alignment matrix L (eq. 12-14).
 
     Parameters
     ----------
     vertices : (N, 3) array or Mesh
         Source face positions X_s.
     patches : Patches, sequence of index arrays, or str
-        The local patches, centre first: a :func:`facedrive.patches` result, a list of
+        The local patches, centre first: a :func:`facedrive.make_patches` result, a list of
         index arrays, or a patch kind (``"one-ring"``, ``"face-ring"``, ``"k-ring"``) that
         needs ``faces`` (or a Mesh for ``vertices``).
     method : {"lle", "ltsa"}
@@ -54,7 +54,7 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
     >>> import facedrive as fd
     >>> from facedrive.datasets import load_face_model
     >>> mesh = load_face_model().mesh()
-    >>> L = fd.alignment_matrix(mesh.vertices, fd.patches(mesh), method="ltsa", dim=2)
+    >>> L = fd.alignment_matrix(mesh.vertices, fd.make_patches(mesh), method="ltsa", dim=2)
     >>> L.shape
     (11248, 11248)
     """
@@ -69,17 +69,15 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
         raise FaceDriveError(f"vertices: expected shape (N, 3), got {x.shape}")
     if not np.isfinite(x).all():
         raise FaceDriveError("vertices: NaN or infinite coordinates")
-    if method not in METHODS:
-        raise FaceDriveError(f"method: unknown local model '{method}'; choose one of {', '.join(METHODS)}")
+    one_of(method, METHODS, "method")
     if isinstance(patches, str):
-        if patches not in PATCH_KINDS:
-            raise FaceDriveError(f"patches: unknown kind '{patches}'; choose one of {', '.join(PATCH_KINDS)}")
+        one_of(patches, PATCH_KINDS, "patches")
         patches = make_patches(mesh if mesh is not None else x, patches, k=k, faces=faces)
     p: Patches = as_patches(patches, x.shape[0])
     n = x.shape[0]
     plan = _assembly_plan(p, n)
     vals = []
-    for size, idx in plan.groups:
+    for _size, idx in plan.groups:
         coords = x[idx]
         local = lle_patch_matrices(coords, reg=reg) if method == "lle" else ltsa_patch_matrices(coords, dim=dim)
         vals.append(local.ravel())
@@ -89,7 +87,7 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
 
 
 class _AssemblyPlan:
-    """Where each entry of each local matrix lands in the CSR data of L (eq. 14).
+    """Where each entry of each local matrix lands in the CSR data of L (eq. 12-14).
 
     It depends on the patches only, never on coordinates, so it is computed once per
     :class:`Patches` object and reused for every source face with that connectivity.
