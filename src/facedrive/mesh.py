@@ -15,6 +15,7 @@ size, shorter polygons padded with -1 at the end (the layout of the ICT model it
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -82,25 +83,13 @@ class Mesh:
     def n_faces(self) -> int:
         return int(self.faces.shape[0])
 
-    def with_vertices(self, vertices: np.ndarray) -> "Mesh":
-        """Return the same mesh (polygons, UVs) with new vertex positions of shape (N, 3)."""
-        vertices = np.asarray(vertices, dtype=np.float64)
-        if vertices.shape != self.vertices.shape:
-            raise FaceDriveError(
-                f"new vertices have shape {vertices.shape}, expected {self.vertices.shape}"
-            )
-        return Mesh(vertices, self.faces, self.uv, self.face_uv, self.source)
-
     def triangles(self) -> np.ndarray:
         """Fan-triangulated polygons, shape (T, 3); see :func:`triangulate`."""
         return triangulate(self.faces)
 
 
 def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.ndarray]:
-    try:
-        vertices = np.asarray(vertices, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise FaceDriveError(f"{source}: vertices are not numeric ({exc})") from None
+    vertices = _real_array(vertices, source, "vertices")
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise FaceDriveError(f"{source}: vertices must have shape (N, 3), got {vertices.shape}")
     if vertices.shape[0] == 0:
@@ -112,14 +101,18 @@ def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.nd
             f"{source}: {int(bad.sum())} vertices have NaN or infinite coordinates "
             f"(first: vertex {first})"
         )
-    faces = np.asarray(faces)
+    try:
+        faces = np.asarray(faces)
+    except (TypeError, ValueError):
+        raise FaceDriveError(
+            f"{source}: faces must be an (F, K) integer array; pad polygons with fewer corners with -1"
+        ) from None
     if faces.size == 0:
         raise FaceDriveError(f"{source}: the mesh has no faces (a face driver needs connectivity)")
     if faces.ndim != 2 or faces.shape[1] < 3:
         raise FaceDriveError(f"{source}: faces must have shape (F, K) with K >= 3, got {faces.shape}")
-    if not np.issubdtype(faces.dtype, np.integer):
-        if not np.all(np.mod(faces, 1) == 0):
-            raise FaceDriveError(f"{source}: face indices must be integers")
+    if faces.dtype.kind not in "iuf" or (faces.dtype.kind == "f" and not np.all(np.mod(faces, 1) == 0)):
+        raise FaceDriveError(f"{source}: face indices must be integers, got {faces.dtype}")
     faces = faces.astype(np.int64)
     n = vertices.shape[0]
     if faces.max() >= n or (faces < -1).any():
@@ -134,6 +127,17 @@ def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.nd
     if (pad[:, :-1] & ~pad[:, 1:]).any():
         raise FaceDriveError(f"{source}: -1 padding must come after a polygon's corners")
     return vertices, faces
+
+
+def _real_array(values, source: str, what: str) -> np.ndarray:
+    """A float64 array of real numbers; strings, booleans, complex and ragged input refused."""
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError):
+        raise FaceDriveError(f"{source}: {what} must be a numeric array (ragged or mixed input?)") from None
+    if array.dtype.kind not in "iuf":  # complex would lose its imaginary part, strings would be parsed
+        raise FaceDriveError(f"{source}: {what} must be real numbers, got an array of {array.dtype}")
+    return array.astype(np.float64)
 
 
 def as_mesh(mesh_or_vertices, faces=None, *, name: str = "mesh") -> Mesh:
@@ -262,61 +266,137 @@ def load_mesh(path) -> Mesh:
         raise FaceDriveError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from None
 
 
+# the rest of each v, vt or f line (blanks around it removed), in file order
+_REST = r"(?:[ \t]+((?:[^\n]*\S)?)[ \t]*|[ \t]*)$"
+_V_LINE = re.compile(r"^[ \t]*v" + _REST, re.M)
+_VT_LINE = re.compile(r"^[ \t]*vt" + _REST, re.M)
+_F_LINE = re.compile(r"^[ \t]*f" + _REST, re.M)
+_KEYWORD = re.compile(r"^[ \t]*(v|vt|f)(?![^ \t\n])", re.M)
+_THREE_NUMBERS = re.compile(r"^(\S+)[ \t]+(\S+)[ \t]+(\S+)", re.M)
+_TWO_NUMBERS = re.compile(r"^(\S+)(?:[ \t]+(\S+))?", re.M)
+
+
 def _read_obj(path: Path) -> Mesh:
+    # Whole-file regular expressions, str methods and numpy do the per-line work in C: no
+    # Python loop runs per vertex, corner or face line.
     text = path.read_bytes().decode("utf-8", errors="strict")
-    vertex_rows, uv_rows, face_rows = [], [], []
-    for line in text.splitlines():
-        if line.startswith("v "):
-            vertex_rows.append(line)
-        elif line.startswith("f "):
-            face_rows.append(line)
-        elif line.startswith("vt "):
-            uv_rows.append(line)
-    if not vertex_rows:
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    if "\\" in text:
+        text = re.sub(r"\\[ \t]*\n", " ", text)  # a backslash at the end of a line continues it
+    if "#" in text:
+        text = re.sub(r"#[^\n]*", "", text)  # comments, also at the end of a line
+    v_rows = _V_LINE.findall(text)
+    if not v_rows:
         raise FaceDriveError(f"{path}: no vertices ('v' lines) found; is this an OBJ file?")
-    try:
-        vertices = np.array([r.split()[1:4] for r in vertex_rows], dtype=np.float64)
-    except ValueError:
-        raise FaceDriveError(f"{path}: a 'v' line does not hold three numbers") from None
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise FaceDriveError(f"{path}: every 'v' line must hold x y z")
-    if not face_rows:
+    vertices = _obj_numbers(path, v_rows, _THREE_NUMBERS, "v", "three numbers x y z")
+    f_rows = _F_LINE.findall(text)
+    if not f_rows:
         raise FaceDriveError(f"{path}: the mesh has no faces ('f' lines); a face driver needs connectivity")
-    corners = [r.split()[1:] for r in face_rows]
-    k = max(len(c) for c in corners)
-    n_corners = np.array([len(c) for c in corners])
+    face_rows = np.array(re.sub(r"[ \t]+", " ", "\n".join(f_rows)).split("\n"), dtype=str)
+    n_corners = np.where(np.char.str_len(face_rows) > 0, np.char.count(face_rows, " ") + 1, 0)
     if n_corners.min() < 3:
-        raise FaceDriveError(f"{path}: face {int(np.argmin(n_corners))} has fewer than 3 corners")
-    flat = [tok for c in corners for tok in c]
-    parts = [tok.split("/") for tok in flat]
-    try:
-        vi = np.array([p[0] for p in parts], dtype=np.int64)
-        has_uv = bool(uv_rows) and all(len(p) > 1 and p[1] for p in parts)
-        ti = np.array([p[1] for p in parts], dtype=np.int64) if has_uv else None
-    except ValueError:
-        raise FaceDriveError(f"{path}: a face corner is not an integer index") from None
-    n = len(vertices)
-    vi = np.where(vi < 0, n + vi, vi - 1)  # OBJ is 1-based; negative indices count back
+        raise FaceDriveError(f"{path}: face {int(np.argmax(n_corners < 3)) + 1} has fewer than 3 corners")
+    corner_text = " ".join(face_rows)
+    vi, ti = _corner_indices(path, corner_text, int(n_corners.sum()))
+    vt_rows = _VT_LINE.findall(text)
+    face_of_corner = np.repeat(np.arange(len(face_rows)), n_corners)
+    v_so_far = t_so_far = None
+    if "-" in corner_text:  # relative indices count back from the last element read before the face line
+        kinds = np.array(_KEYWORD.findall(text))
+        face_line = np.flatnonzero(kinds == "f")[face_of_corner]
+        v_so_far = np.cumsum(kinds == "v")[face_line]
+        t_so_far = np.cumsum(kinds == "vt")[face_line]
+    vi = _resolved(path, vi, v_so_far, len(vertices), "vertex")
+    k = int(n_corners.max())
     offsets = np.concatenate([[0], np.cumsum(n_corners)[:-1]])
-    rows = np.repeat(np.arange(len(corners)), n_corners)
-    cols = np.arange(len(flat)) - np.repeat(offsets, n_corners)
-    faces = np.full((len(corners), k), -1, dtype=np.int64)
-    faces[rows, cols] = vi
+    cols = np.arange(len(vi)) - np.repeat(offsets, n_corners)
+    faces = np.full((len(face_rows), k), -1, dtype=np.int64)
+    faces[face_of_corner, cols] = vi
     uv = face_uv = None
-    if has_uv:
-        try:
-            uv = np.array([r.split()[1:3] for r in uv_rows], dtype=np.float64)
-        except ValueError:
-            raise FaceDriveError(f"{path}: a 'vt' line does not hold two numbers") from None
-        ti = np.where(ti < 0, len(uv) + ti, ti - 1)
+    if vt_rows and ti is not None:
+        uv = _obj_numbers(path, vt_rows, _TWO_NUMBERS, "vt", "two numbers u v")
+        ti = np.where(ti < 0, (t_so_far if t_so_far is not None else 0) + ti, ti - 1)
         if ti.min() < 0 or ti.max() >= len(uv):
-            uv = face_uv = None  # broken UV references: keep the geometry, drop the UVs
+            uv = None  # broken UV references: keep the geometry, drop the UVs
         else:
             face_uv = np.full_like(faces, -1)
-            face_uv[rows, cols] = ti
-    if vi.min() < 0 or vi.max() >= n:
-        raise FaceDriveError(f"{path}: a face refers to a vertex outside 1..{n}")
+            face_uv[face_of_corner, cols] = ti
     return Mesh(vertices, faces, uv, face_uv, source=str(path))
+
+
+def _corner_indices(path: Path, corner_text: str, n_corners: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Vertex and texture indices of the space-separated corners ``v``, ``v/vt``, ``v//vn``, ``v/vt/vn``.
+
+    Returns the vertex indices and the texture indices (None unless every corner has one),
+    both as written (1-based, or negative for relative).
+    """
+    tokens = np.array(corner_text.split(" "), dtype=str)
+    slashes = np.char.count(tokens, "/")
+    malformed = f"{path}: a face corner is not an index of the form v, v/vt, v//vn or v/vt/vn"
+    if slashes.max() > 2:
+        raise FaceDriveError(malformed)
+    # "v//vn" has no texture index: write it as 0 (an index OBJ never uses), then split at
+    # every slash; a token yields at most slashes + 1 numbers, so the total matches only if
+    # every token is well formed
+    numbers = corner_text.replace("//", "/0/").replace("/", " ").split()
+    try:
+        values = np.array(numbers, dtype=np.int64)
+    except (ValueError, OverflowError):
+        raise FaceDriveError(malformed) from None
+    per_token = slashes + 1
+    if len(values) != int(per_token.sum()) or len(tokens) != n_corners:
+        raise FaceDriveError(malformed)
+    first = np.concatenate([[0], np.cumsum(per_token)[:-1]])
+    vi = values[first]
+    if (slashes == 0).any():
+        return vi, None
+    ti = values[first + 1]
+    return vi, (None if (ti == 0).any() else ti)
+
+
+def _integers(path: Path, texts) -> np.ndarray:
+    try:
+        return np.array(texts, dtype=np.int64)
+    except (ValueError, OverflowError):
+        raise FaceDriveError(f"{path}: a face index is too large") from None
+
+
+def _resolved(path: Path, index: np.ndarray, so_far: np.ndarray | None, total: int, what: str) -> np.ndarray:
+    if (index == 0).any():
+        raise FaceDriveError(f"{path}: a face refers to {what} 0 (OBJ indices start at 1)")
+    resolved = np.where(index < 0, (so_far if so_far is not None else 0) + index, index - 1)
+    if resolved.min() < 0 or resolved.max() >= total:
+        raise FaceDriveError(f"{path}: a face refers to a {what} outside 1..{total}")
+    return resolved
+
+
+def _obj_numbers(path: Path, rows: list[str], pattern, keyword: str, fields: str) -> np.ndarray:
+    found = pattern.findall("\n".join(rows))
+    if len(found) != len(rows):
+        raise FaceDriveError(f"{path}: {keyword} line {_first_bad_row(rows, pattern)}: must hold {fields}")
+    if keyword == "vt":
+        found = [(u, v or "0") for u, v in found]  # a 1-D texture coordinate has v = 0
+    try:
+        values = np.array(found, dtype=np.float64)
+    except ValueError:
+        line = _first_bad_row(rows, pattern, numeric=True)
+        raise FaceDriveError(f"{path}: {keyword} line {line}: must hold {fields}") from None
+    return values.reshape(-1, 3 if keyword == "v" else 2)
+
+
+def _first_bad_row(rows: list[str], pattern, numeric: bool = False) -> int:
+    # the error path only: find the row to name (1-based among the lines of its kind)
+    for number, row in enumerate(rows, start=1):
+        match = pattern.match(row)
+        if match is None:
+            return number
+        if numeric:
+            try:
+                [float(x) for x in match.groups() if x]
+            except ValueError:
+                return number
+    return 1
 
 
 def _read_meshio(path: Path) -> Mesh:
@@ -344,18 +424,56 @@ def _read_meshio(path: Path) -> Mesh:
 
 
 def obj_text(vertices: np.ndarray, faces: np.ndarray, uv=None, face_uv=None, header: str = "") -> str:
-    """The OBJ text of a mesh: ``v`` lines, optional ``vt`` lines, then ``f`` lines in order."""
-    out = [f"# {header}\n" if header else "", _vertex_block(vertices)]
+    """The OBJ text of a mesh: ``v`` lines, optional ``vt`` lines, then ``f`` lines in order.
+
+    Numbers are written in the shortest form that reads back to the same value (see
+    :func:`obj_vertex_block`), so a mesh round-trips exactly at any scale.
+    """
+    out = [f"# {header}\n" if header else "", obj_vertex_block(vertices)]
     if uv is not None and face_uv is not None:
-        out.append(("vt %.6f %.6f\n" * len(uv)) % tuple(np.asarray(uv, dtype=np.float64).ravel()))
+        out.append(obj_uv_block(uv))
     out.append(obj_face_block(faces, face_uv if uv is not None else None))
     return "".join(out)
 
 
-def _vertex_block(vertices: np.ndarray) -> str:
-    # one C-level format call for all vertices: fast enough for per-frame OBJ sequences
-    v = np.asarray(vertices, dtype=np.float64)
-    return ("v %.6f %.6f %.6f\n" * len(v)) % tuple(v.ravel())
+def obj_vertex_block(vertices: np.ndarray) -> str:
+    """The ``v`` lines of an OBJ file, every number in its shortest round-trip form.
+
+    float64 data is written with Python's ``repr`` (the shortest string that parses back
+    to the same double), float32 data with ``%.9g`` (enough digits for any float32), so
+    ``1e-12`` stays ``1e-12`` and nothing is rounded to a fixed number of decimals.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float array
+
+    Examples
+    --------
+    >>> obj_vertex_block(np.array([[0.1, 1e-12, -3.0]]))
+    'v 0.1 1e-12 -3.0\\n'
+    """
+    return _number_lines("v", vertices, 3)
+
+
+def obj_uv_block(uv: np.ndarray) -> str:
+    """The ``vt`` lines of an OBJ file, numbers as in :func:`obj_vertex_block`.
+
+    Examples
+    --------
+    >>> obj_uv_block(np.array([[0.25, 0.5]]))
+    'vt 0.25 0.5\\n'
+    """
+    return _number_lines("vt", uv, 2)
+
+
+def _number_lines(keyword: str, values, width: int) -> str:
+    # one C-level format call for all rows: fast enough for per-frame OBJ sequences
+    values = np.asarray(values)
+    if values.dtype == np.float32:
+        number, flat = "%.9g", values.astype(np.float64).ravel().tolist()
+    else:
+        number, flat = "%r", np.asarray(values, dtype=np.float64).ravel().tolist()
+    return ((keyword + f" {number}" * width + "\n") * (len(flat) // width)) % tuple(flat)
 
 
 def obj_face_block(faces: np.ndarray, face_uv: np.ndarray | None = None) -> str:
@@ -397,7 +515,17 @@ def save_mesh(path, mesh: Mesh, vertices: np.ndarray | None = None) -> None:
     Raises
     ------
     FaceDriveError
-        On an unknown suffix or a missing output folder; nothing is written then.
+        On an unknown suffix, a missing output folder, a folder given as ``path``, or NaN or
+        infinite vertices; nothing is written then.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, numpy as np, facedrive as fd
+    >>> mesh = fd.Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "tiny.obj"
+    >>> fd.save_mesh(path, mesh, mesh.vertices * 1e-12)
+    >>> bool((fd.load_mesh(path).vertices == mesh.vertices * 1e-12).all())
+    True
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -405,9 +533,17 @@ def save_mesh(path, mesh: Mesh, vertices: np.ndarray | None = None) -> None:
         raise FaceDriveError(
             f"{path}: unknown output mesh format '{suffix or '(none)'}'; use one of {', '.join(MESH_SUFFIXES)}"
         )
-    verts = mesh.vertices if vertices is None else np.asarray(vertices, dtype=np.float64)
+    if path.is_dir():
+        raise FaceDriveError(f"{path}: is a folder; give a mesh file name such as {path / 'result.obj'}")
+    verts = mesh.vertices if vertices is None else _real_array(vertices, str(path), "vertices")
     if verts.shape != mesh.vertices.shape:
         raise FaceDriveError(f"{path}: vertices have shape {verts.shape}, expected {mesh.vertices.shape}")
+    bad = ~np.isfinite(verts).all(axis=1)
+    if bad.any():  # never write nan/inf: no mesh tool reads them back
+        raise FaceDriveError(
+            f"{path}: refusing to write {int(bad.sum())} vertices with NaN or infinite coordinates "
+            f"(first: vertex {int(np.flatnonzero(bad)[0])})"
+        )
     if suffix == ".obj":
         text = obj_text(verts, mesh.faces, mesh.uv, mesh.face_uv, header="written by facedrive")
         atomic_write(path, lambda tmp: tmp.write_text(text))
@@ -431,7 +567,7 @@ def _cell_blocks(faces: np.ndarray) -> list[tuple[str, np.ndarray]]:
     ends = np.concatenate([breaks, [len(faces)]])
     names = {3: "triangle", 4: "quad"}
     blocks = []
-    for s, e in zip(starts, ends):
+    for s, e in zip(starts, ends, strict=True):
         k = int(n_corners[s])
         blocks.append((names.get(k, "polygon"), faces[s:e, :k]))
     return blocks

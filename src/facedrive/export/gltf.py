@@ -18,11 +18,8 @@ weights at 0 a viewer shows the undriven face.
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 import struct
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,8 +28,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FaceDriveError, positive_number
-from ..files import atomic_write
-from ..mesh import Mesh, _vertex_block, as_mesh, obj_face_block, save_mesh
+from ..files import atomic_folder, atomic_write
+from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
 
 __all__ = [
     "GlbReport",
@@ -599,37 +596,21 @@ def write_obj_sequence(folder, mesh: Mesh, frames, suffix: str = ".obj") -> list
             )
     width = max(5, len(str(len(frames) - 1)))
     names = [f"frame_{i:0{width}d}{suffix}" for i in range(len(frames))]
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=parent))
-    try:
+    with atomic_folder(folder) as staging:  # crash-safe replace, one writer at a time
         if suffix == ".obj":
             # the polygons (and UVs) are the same in every frame: format them once
             shared = ""
             if mesh.uv is not None and mesh.face_uv is not None:
-                shared = ("vt %.6f %.6f\n" * len(mesh.uv)) % tuple(mesh.uv.ravel())
+                shared = obj_uv_block(mesh.uv)
             shared += obj_face_block(mesh.faces, mesh.face_uv if mesh.uv is not None else None)
-            for name, vertices in zip(names, frames):
+            for name, vertices in zip(names, frames, strict=True):
                 (staging / name).write_text(
-                    f"# written by facedrive: {name}\n" + _vertex_block(vertices) + shared
+                    f"# written by facedrive: {name}\n" + obj_vertex_block(vertices) + shared
                 )
         else:
-            for name, vertices in zip(names, frames):
+            for name, vertices in zip(names, frames, strict=True):
                 save_mesh(staging / name, mesh, vertices)
-        _replace_folder(staging, folder)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return [folder / name for name in names]
-
-
-def _replace_folder(staging: Path, folder: Path) -> None:
-    if not folder.exists():
-        os.replace(staging, folder)
-        return
-    # swap the old sequence aside, move the new one in, then drop the old one
-    retired = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
-    os.replace(folder, retired / folder.name)
-    os.replace(staging, folder)
-    shutil.rmtree(retired, ignore_errors=True)
 
 
 def write_point_cache(path, mesh: Mesh, frames, frame_rate: float) -> Path:
