@@ -31,19 +31,33 @@ def _info(msg: str) -> None:
 # ----------------------------------------------------------------------------- shared checks
 
 
-def _check_output(out: Path, inputs: list[Path], suffixes: tuple[str, ...] | None = None) -> None:
-    """Refuse an output that would overwrite an input, lacks a folder or has a wrong suffix."""
+def _check_output(out: Path, inputs: list[Path], suffixes: tuple[str, ...] | None = None, *,
+                  option: str = "-o", folder: bool = False) -> None:
+    """Refuse an output that would overwrite an input, is of the wrong kind, has a wrong suffix or no writable folder.
+
+    ``folder`` says whether ``out`` is meant to be a folder (of frame files) or a file.
+    """
     for p in inputs:
         if p is None:
             continue
         # samefile also catches a hard link or a second path to the same file
         if out.resolve() == p.resolve() or (out.exists() and p.exists() and os.path.samefile(out, p)):
-            raise FaceDriveError(f"-o {out}: the output path is the same file as the input {p}; refusing to overwrite it")
+            raise FaceDriveError(
+                f"{option} {out}: the output path is the same file as the input {p}; refusing to overwrite it"
+            )
+    if folder and out.exists() and not out.is_dir():
+        raise FaceDriveError(f"{option} {out}: is an existing file, not a folder; give a folder for the frame files")
+    if not folder and out.is_dir():
+        raise FaceDriveError(f"{option} {out}: is a folder; give a file name")
     if suffixes is not None and out.suffix.lower() not in suffixes:
-        raise FaceDriveError(f"-o {out}: unknown output format '{out.suffix or '(none)'}'; use one of {', '.join(suffixes)}")
+        raise FaceDriveError(
+            f"{option} {out}: unknown output format '{out.suffix or '(none)'}'; use one of {', '.join(suffixes)}"
+        )
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
-        raise FaceDriveError(f"-o {out}: the folder {parent} does not exist")
+        raise FaceDriveError(f"{option} {out}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise FaceDriveError(f"{option} {out}: the folder {parent} is not writable")
 
 
 def load_positions(path: Path, n_markers: int) -> np.ndarray:
@@ -55,6 +69,8 @@ def load_positions(path: Path, n_markers: int) -> np.ndarray:
         On a missing or unreadable file, a wrong row count or non-finite values.
     """
     path = Path(path)
+    if path.is_dir():
+        raise FaceDriveError(f"--positions {path}: is a directory, not a positions file")
     if not path.is_file():
         raise FaceDriveError(f"--positions {path}: no such file")
     suffix = path.suffix.lower()
@@ -183,17 +199,18 @@ def cmd_animate(args) -> int:
 
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
     kind = _output_kind(out)
-    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None])
-    if kind == "folder" and out.exists() and any(out.iterdir()):
-        if not all(p.name.startswith("frame_") for p in out.iterdir()):
-            raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
+    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None],
+                  folder=kind == "folder")
+    if kind == "folder" and out.is_dir() and not all(p.name.startswith("frame_") for p in out.iterdir()):
+        raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
     if args.preview:
         preview = Path(args.preview)
-        _check_output(preview, [mesh_path, motion_path, map_path, out], (".gif", ".png"))
+        _check_output(preview, [mesh_path, motion_path, map_path, out], (".gif", ".png"), option="--preview")
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
+    _check_markers_seen(take, mapping, stable, stabilise=not args.no_stabilise)
     progress = stderr_progress(f"driving {take.n_frames} frames")
     with progress as bar:
         task = bar.add_task("drive", total=take.n_frames)
@@ -217,6 +234,31 @@ def cmd_animate(args) -> int:
     print(f"wrote {out} ({take.n_frames} frames at {result.frame_rate:g} fps, {len(result.markers)} markers)")
     print(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
     return EXIT_OK
+
+
+def _check_markers_seen(take, mapping: dict, stable, *, stabilise: bool) -> None:
+    """Name the markers missing in every frame: refuse if stabilisation needs them, else warn."""
+    from .motion.stabilise import DEFAULT_STABLE_MARKERS
+
+    never = [take.marker_names[j] for j in np.flatnonzero(~take.present.any(axis=0))]
+    if not never:
+        return
+    rigid = stable if stable is not None else [m for m in DEFAULT_STABLE_MARKERS if m in take.marker_names]
+    lost = [m for m in never if m in rigid] if stabilise else []
+    if lost:
+        raise FaceDriveError(
+            f"{take.source}: stable marker {_quoted(lost)} is missing in every frame; choose others with "
+            "--stable-markers or pass --no-stabilise"
+        )
+    unused = [m for m in never if m in mapping]
+    if unused:
+        _info(f"warning: {take.source}: marker {_quoted(unused)} is missing in every frame; "
+              f"its vertex is not driven")
+
+
+def _quoted(names, limit: int = 5) -> str:
+    shown = ", ".join(f"'{n}'" for n in names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
 def _frame_list(frames, limit: int = 10) -> str:
@@ -264,7 +306,9 @@ def _write_preview(path: Path, mesh, result) -> None:
 
 def cmd_demo(args) -> int:
     from .demo import run_demo
+    from .errors import non_negative_int
 
+    non_negative_int(args.seed, "--seed")  # before any work
     return run_demo(Path(args.output), seed=args.seed)
 
 
@@ -277,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Drive a neutral 3D face mesh from sparse motion data by semi-supervised local patch alignment.",
     )
     from . import __version__
+    from .mesh import MESH_SUFFIXES
 
     parser.add_argument("--version", action="version", version=f"facedrive {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -291,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--positions", metavar="FILE", help="new positions, CSV or NPY, one x y z row per marker")
     src.add_argument("--target", metavar="MESH", help="take positions from this mesh and report the error against it")
-    p.add_argument("-o", "--output", required=True, metavar="OUT", help="output mesh (.obj, .ply, .off, .stl, .vtk)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help=f"output mesh ({', '.join(MESH_SUFFIXES)})")
     _driver_options(p)
     p.set_defaults(func=cmd_drive)
 
@@ -324,8 +369,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames that cannot be solved: hold the nearest solved frame and report them, or refuse (default hold)")
     g = p.add_argument_group("processing")
     g.add_argument("--no-stabilise", action="store_true", help="do not remove the rigid head motion")
-    g.add_argument("--stable-markers", metavar="A,B,C", help="markers on rigid parts of the head (default: forehead_c, "
-                   "forehead_l, forehead_r, nose_bridge, temple_l, temple_r where present)")
+    from .motion.stabilise import DEFAULT_STABLE_MARKERS
+
+    g.add_argument("--stable-markers", metavar="A,B,C", help="markers on rigid parts of the head (default: "
+                   f"{', '.join(DEFAULT_STABLE_MARKERS)} where present)")
     g.add_argument("--neutral-frames", default="0:1", metavar="A:B", help="the actor's neutral frames (default 0:1)")
     g.add_argument("--scaling", choices=["global", "region", "none", "off"], default="global",
                    help="retarget displacements with global, per-region or no scaling; 'off' uses the marker "
@@ -357,11 +404,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         _err("interrupted")
         return 130
-    except Exception as exc:  # an internal error: one line, the traceback only on request
-        if os.environ.get("FACEDRIVE_DEBUG"):
-            raise
-        _err(f"internal error: {exc.__class__.__name__}: {exc} (set FACEDRIVE_DEBUG=1 for the traceback)")
+    except OSError as exc:
+        if exc.filename is None:
+            return _internal_error(exc)
+        # the file system refused (permission, full disk, a path that changed under us): the
+        # file is named, nothing was half-written (every write goes through facedrive.files)
+        _err(f"{exc.filename}: {exc.strerror or exc}")
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        _err("out of memory: the input is too large for this machine")
         return EXIT_INTERNAL
+    except Exception as exc:
+        return _internal_error(exc)
+
+
+def _internal_error(exc: BaseException) -> int:
+    """One line, the traceback only on request."""
+    if os.environ.get("FACEDRIVE_DEBUG"):
+        raise exc
+    first = (str(exc).strip().splitlines() or [""])[0]
+    _err(f"internal error: {exc.__class__.__name__}: {first} (set FACEDRIVE_DEBUG=1 for the traceback)")
+    return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -92,6 +92,17 @@ def _normalised_rate(rate, where: str) -> float:
     return positive_number(rate, f"{where}: frame rate")
 
 
+def _check_key_times(rate: float, n_frames: int, where: str) -> None:
+    """Refuse a rate whose frame times collapse or overflow as float32 (how glTF stores key times)."""
+    with np.errstate(over="ignore"):
+        times = (np.arange(n_frames) / rate).astype(np.float32)
+    if not (np.isfinite(times[-1]) and (np.diff(times) > 0).all()):
+        raise FaceDriveError(
+            f"{where}: frame rate {rate:g} gives {n_frames} frame times that do not increase in float32 "
+            "(the precision of animation key times); give the frame rate in frames per second"
+        )
+
+
 @dataclass
 class Take:
     """A motion-capture take: marker positions per frame, with their meaning.
@@ -165,6 +176,7 @@ class Take:
         self.positions = positions
         self.marker_names = names
         self.frame_rate = _normalised_rate(self.frame_rate, where)
+        _check_key_times(self.frame_rate, positions.shape[0], where)
         self.units = _normalised_units(self.units, where)
         self.up_axis = _normalised_up_axis(self.up_axis, where)
 
@@ -309,13 +321,11 @@ def read_take(path, *, units: str | None = None, up_axis: str | None = None,
 
 
 def _read_c3d(path: Path):
-    import ezc3d
+    from . import _c3d_sandbox
 
     where = str(path)
-    try:
-        c3d = ezc3d.c3d(str(path))
-    except (OSError, RuntimeError, ValueError, IndexError) as exc:
-        raise FaceDriveError(f"{where}: not a readable C3D file ({_first_line(exc)})") from None
+    # untrusted bytes: check the structure here, then let ezc3d parse in a sandboxed child
+    _c3d_sandbox.check_structure(path)
     # ezc3d quietly reads what is there of a cut file and rewrites its header to match
     promised, needed = _c3d_promised_size(path)
     if needed is not None and path.stat().st_size < needed:
@@ -323,27 +333,28 @@ def _read_c3d(path: Path):
             f"{where}: truncated C3D file ({path.stat().st_size} bytes; its header promises {promised} frames "
             f"in {needed} bytes)"
         )
-    points = np.asarray(c3d["data"]["points"], dtype=np.float64)
-    if points.ndim != 3:
+    parsed = _c3d_sandbox.parse(path)
+    points = parsed["points"]
+    if points.ndim != 3 or points.shape[0] < 3:
         raise FaceDriveError(f"{where}: the C3D file holds no 3D point data")
-    params = c3d["parameters"]["POINT"]
+    params = parsed["point"]
     names = _c3d_strings(params, "LABELS")
     if points.shape[1] != len(names):
         raise FaceDriveError(f"{where}: {points.shape[1]} points but {len(names)} labels")
     if points.shape[1] == 0 or points.shape[2] == 0:
         raise FaceDriveError(f"{where}: empty take ({points.shape[2]} frames, {points.shape[1]} points)")
     positions = np.transpose(points[:3], (2, 1, 0)).copy()  # (4, m, F) -> (F, m, 3)
-    residuals = c3d["data"]["meta_points"]["residuals"]
-    if np.size(residuals):
+    residuals = parsed["residuals"]
+    if np.size(residuals) and np.shape(residuals)[1:] == points.shape[1:]:
         positions[np.asarray(residuals)[0].T < 0] = np.nan
     stated: dict = {}
-    rate = float(np.asarray(params["RATE"]["value"]).ravel()[0]) if "RATE" in params else 0.0
-    if rate > 0:
+    rate = _float_or_none(params["RATE"][0]) if params.get("RATE") else None
+    if rate is not None and rate > 0:
         stated["frame_rate"] = float(str(np.float32(rate)))  # C3D stores float32: 59.94 comes back as 59.9399986
-    units = _c3d_strings(params, "UNITS") if "UNITS" in params else []
+    units = _c3d_strings(params, "UNITS")
     if units and units[0].strip():
         stated["units"] = units[0]
-    y_screen = _c3d_strings(params, "Y_SCREEN") if "Y_SCREEN" in params else []
+    y_screen = _c3d_strings(params, "Y_SCREEN")
     if y_screen and y_screen[0].strip().lower().lstrip("+-") in ("y", "z"):
         stated["up_axis"] = y_screen[0].strip().lower().lstrip("+-")
     return positions, [n.strip() for n in names], stated
@@ -371,11 +382,11 @@ def _c3d_promised_size(path: Path) -> tuple[int, int | None]:
     return frames, (data_start - 1) * 512 + frames * frame_bytes
 
 
-def _c3d_strings(params, key: str) -> list[str]:
-    values = list(params[key]["value"]) if key in params else []
+def _c3d_strings(params: dict, key: str) -> list[str]:
+    values = list(params.get(key, []))
     i = 2
     while f"{key}{i}" in params:  # C3D splits long lists into LABELS, LABELS2, ...
-        values.extend(params[f"{key}{i}"]["value"])
+        values.extend(params[f"{key}{i}"])
         i += 1
     return [str(v) for v in values]
 
@@ -399,7 +410,7 @@ def _numbers(cells: np.ndarray, where: str, what: str) -> np.ndarray:
     try:
         return cells.astype(np.float64)
     except ValueError:
-        for index in zip(*np.nonzero(np.ones(cells.shape, dtype=bool))):
+        for index in zip(*np.nonzero(np.ones(cells.shape, dtype=bool)), strict=True):
             try:
                 float(cells[index])
             except ValueError:
@@ -436,7 +447,7 @@ def _read_trc(path: Path):
         raise FaceDriveError(f"{where}: not a TRC file (no 'PathFileType' header line)")
     keys = [k.strip() for k in lines[1].split("\t")]
     values = [v.strip() for v in lines[2].split("\t")]
-    meta = dict(zip(keys, values))
+    meta = dict(zip(keys, values, strict=False))  # a short value line leaves keys out
     name_cells = lines[3].split("\t")
     if len(name_cells) < 2 or name_cells[0].strip().lower() not in ("frame#", "frame"):
         raise FaceDriveError(f"{where}: the fourth line must start with 'Frame#' and 'Time'")
@@ -763,7 +774,7 @@ def write_trc(path, take: Take) -> None:
     ]
     data = _number_block(take.positions.reshape(take.n_frames, -1), "\t")
     times = _number_block(take.times[:, None], "\t", "%.8f")
-    lines += [f"{f + 1}\t{t}\t{row}" for f, (t, row) in enumerate(zip(times, data))]
+    lines += [f"{f + 1}\t{t}\t{row}" for f, (t, row) in enumerate(zip(times, data, strict=True))]
     text = "\n".join(lines) + "\n"
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
@@ -798,9 +809,10 @@ def write_csv(path, take: Take, *, layout: str = "wide") -> None:
     writer = csv.writer(buffer, lineterminator="\n")
     if layout == "wide":
         writer.writerow(["frame", "time"] + [f"{n}_{a}" for n in take.marker_names for a in "xyz"])
-        prefix = [f"{f},{t}" for f, t in zip(range(take.n_frames), _number_block(take.times[:, None], ",", "%.8f"))]
+        prefix = [f"{f},{t}" for f, t in zip(range(take.n_frames), _number_block(take.times[:, None], ",", "%.8f"),
+                                              strict=True)]
         rows = _number_block(take.positions.reshape(take.n_frames, -1), ",")
-        body = "".join(f"{p},{r}\n" for p, r in zip(prefix, rows))
+        body = "".join(f"{p},{r}\n" for p, r in zip(prefix, rows, strict=True))
     else:
         writer.writerow(["frame", "time", "marker", "x", "y", "z"])
         frame_of_row = np.repeat(np.arange(take.n_frames), take.n_markers)
@@ -809,7 +821,7 @@ def write_csv(path, take: Take, *, layout: str = "wide") -> None:
         csv.writer(names_out, lineterminator="\n").writerows([[n] for n in take.marker_names])
         quoted = names_out.getvalue().splitlines() * take.n_frames
         rows = _number_block(take.positions.reshape(-1, 3), ",")
-        body = "".join(f"{f},{t},{n},{r}\n" for f, t, n, r in zip(frame_of_row, times, quoted, rows))
+        body = "".join(f"{f},{t},{n},{r}\n" for f, t, n, r in zip(frame_of_row, times, quoted, rows, strict=True))
     text = buffer.getvalue() + body
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 

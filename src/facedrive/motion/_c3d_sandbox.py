@@ -1,0 +1,324 @@
+"""Reading untrusted C3D files without letting a crash or a huge allocation take us down.
+
+``ezc3d`` is a C++ library: on a corrupt file it can segfault (one changed byte was enough
+in a sweep of 400 mutated files), throw ``std::bad_alloc`` or ask for gigabytes because a
+header field says so. Two layers keep that away from the caller:
+
+1. :func:`check_structure` walks the header and the parameter section in pure Python and
+   refuses a file whose sizes, offsets or parameter records do not fit inside it, before
+   any byte reaches ``ezc3d``;
+2. :func:`parse` runs ``ezc3d`` in a child process (one kept alive and reused, so a take of
+   many files pays the start-up once) under an address-space limit (``RLIMIT_AS``) and a
+   time limit. A signal, ``bad_alloc``, a hang or any exception in the child becomes a
+   :class:`~facedrive.errors.FaceDriveError` naming the file; the child is replaced.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import os
+import pickle
+import select
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FaceDriveError
+
+#: Memory the child may use beyond what it holds after start-up: this floor, or this many
+#: times the file size, whichever is larger (ezc3d keeps every sample as an object, about
+#: ten times its size on disk).
+MEMORY_FLOOR = 768 * 2**20
+MEMORY_PER_FILE_BYTE = 40
+
+#: Seconds a parse may take: this floor plus this many per MB of file.
+TIME_FLOOR_S = 60.0
+TIME_PER_MB_S = 5.0
+
+_BLOCK = 512
+_PROCESSORS = {84: "<", 85: "<", 86: ">"}  # Intel, DEC (little-endian words), MIPS (big-endian)
+_POINT_KEYS = ("LABELS", "RATE", "UNITS", "Y_SCREEN")
+
+
+def _unreadable(path: Path, why: str) -> FaceDriveError:
+    return FaceDriveError(f"{path}: not a readable C3D file ({why})")
+
+
+# ----------------------------------------------------------------------------- structure
+
+
+def check_structure(path: Path) -> None:
+    """Refuse a C3D file whose header or parameter section does not fit inside it.
+
+    Checks the signature, the processor type, that the parameter section and the data
+    start lie within the file, and that every group and parameter record (name, offset,
+    type, dimensions, data, description) lies within the parameter section and points
+    forward. Reads only the header and the parameter section.
+
+    Raises
+    ------
+    FaceDriveError
+        ``FILE: not a readable C3D file (...)`` naming the first inconsistency.
+    """
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        header = handle.read(_BLOCK)
+        if len(header) < _BLOCK:
+            raise _unreadable(path, f"{size} bytes, shorter than the 512-byte header")
+        if header[1] != 0x50:
+            raise _unreadable(path, "no C3D signature (0x50) in the header")
+        first_block = header[0]
+        start = (first_block - 1) * _BLOCK
+        if first_block < 2 or start + 4 > size:
+            raise _unreadable(path, f"the parameter section starts at block {first_block}, outside the file")
+        handle.seek(start)
+        head = handle.read(4)
+        n_blocks, processor = head[2], head[3]
+        if processor not in _PROCESSORS:
+            raise _unreadable(path, f"unknown processor type {processor} in the parameter section")
+        end = start + n_blocks * _BLOCK
+        if n_blocks == 0 or end > size:
+            raise _unreadable(path, f"the parameter section claims {n_blocks} blocks, past the end of the file")
+        handle.seek(start)
+        section = handle.read(n_blocks * _BLOCK)
+    order = _PROCESSORS[processor]
+    data_start = struct.unpack(f"{order}H", header[16:18])[0]
+    if data_start < first_block + n_blocks or (data_start - 1) * _BLOCK > size:
+        raise _unreadable(path, f"the data start block {data_start} is inside the parameters or past the end")
+    _check_records(path, section, order)
+
+
+def _check_records(path: Path, section: bytes, order: str) -> None:
+    # a loop over parameter records (tens to hundreds), never over samples
+    end = len(section)
+    pos = 4
+    while pos + 2 <= end:
+        n_chars = abs(struct.unpack("b", section[pos:pos + 1])[0])
+        if n_chars == 0:
+            return  # the end of the parameters
+        record_id = struct.unpack("b", section[pos + 1:pos + 2])[0]
+        offset_at = pos + 2 + n_chars
+        if record_id == 0 or offset_at + 2 > end:
+            raise _unreadable(path, f"parameter record at byte {pos} runs past the parameter section")
+        offset = struct.unpack(f"{order}h", section[offset_at:offset_at + 2])[0]
+        body = offset_at + 2
+        if record_id > 0:  # a parameter: type, dimensions, data
+            if body + 2 > end:
+                raise _unreadable(path, f"parameter record at byte {pos} runs past the parameter section")
+            kind = struct.unpack("b", section[body:body + 1])[0]
+            n_dims = section[body + 1]
+            if kind not in (-1, 1, 2, 4) or n_dims > 7:
+                raise _unreadable(path, f"parameter record at byte {pos} has type {kind} and {n_dims} dimensions")
+            dims = section[body + 2:body + 2 + n_dims]
+            count = int(np.prod(list(dims))) if n_dims else 1
+            body += 2 + n_dims + abs(kind) * count
+        if body + 1 > end or body + 1 + section[body] > end:
+            raise _unreadable(path, f"parameter record at byte {pos} runs past the parameter section")
+        if offset == 0:
+            return  # the last record
+        following = offset_at + offset
+        if offset < 0 or following <= pos or following > end:
+            raise _unreadable(path, f"parameter record at byte {pos} points to byte {following}")
+        pos = following
+
+
+# ----------------------------------------------------------------------------- child process
+
+
+def parse(path: Path) -> dict:
+    """Parse a C3D file with ezc3d in the sandbox child; see the module docstring.
+
+    Returns
+    -------
+    dict
+        ``points`` (4, m, F) float64, ``residuals`` (1, m, F) or empty, and ``point``, the
+        values of the POINT parameters LABELS*, RATE, UNITS*, Y_SCREEN (lists).
+    """
+    size = path.stat().st_size
+    limit = max(MEMORY_FLOOR, MEMORY_PER_FILE_BYTE * size)
+    timeout = TIME_FLOOR_S + TIME_PER_MB_S * size / 1e6
+    with _LOCK:
+        worker = _worker()
+        try:
+            reply = worker.ask((str(path), limit), timeout)
+        except _ChildDied as died:
+            _retire()
+            raise _unreadable(path, str(died)) from None
+    status, payload = reply
+    if status != "ok":
+        if payload.startswith("MemoryError"):
+            _retire()  # a child that ran out of memory may be in a bad state: start afresh next time
+        raise _unreadable(path, payload)
+    return payload
+
+
+class _ChildDied(Exception):
+    pass
+
+
+class _Worker:
+    def __init__(self) -> None:
+        env = dict(os.environ)
+        # one thread: RLIMIT_AS counts address space, and each BLAS thread reserves some
+        env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        # the child must import this very facedrive, whatever put it on sys.path
+        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        code = "from facedrive.motion._c3d_sandbox import _serve; _serve()"
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL, env=env, close_fds=True,
+        )
+        self.owner = os.getpid()
+
+    def alive(self) -> bool:
+        return self.owner == os.getpid() and self.process.poll() is None
+
+    def ask(self, request, timeout: float):
+        try:
+            _send(self.process.stdin, request)
+            return _receive(self.process.stdout, timeout)
+        except (BrokenPipeError, EOFError, OSError, pickle.UnpicklingError, struct.error):
+            raise _ChildDied(self._death()) from None
+        except TimeoutError:
+            self.process.kill()
+            self.process.wait()
+            raise _ChildDied(f"parsing took longer than {timeout:.0f} s") from None
+
+    def _death(self) -> str:
+        try:
+            code = self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            code = self.process.wait()
+        if code < 0:
+            try:
+                name = signal.Signals(-code).name
+            except ValueError:
+                name = f"signal {-code}"
+            return f"the C3D parser crashed with {name}"
+        return f"the C3D parser exited with status {code}"
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            try:
+                self.process.stdin.close()
+                self.process.wait(timeout=2)
+            except (OSError, subprocess.TimeoutExpired):
+                self.process.kill()
+                self.process.wait()
+
+
+_LOCK = threading.Lock()
+_CURRENT: list[_Worker] = []
+
+
+def _worker() -> _Worker:
+    if _CURRENT and _CURRENT[0].alive():
+        return _CURRENT[0]
+    _retire()
+    _CURRENT.append(_Worker())
+    return _CURRENT[0]
+
+
+def _retire() -> None:
+    while _CURRENT:
+        worker = _CURRENT.pop()
+        if worker.owner == os.getpid():
+            worker.stop()
+
+
+atexit.register(_retire)
+
+
+def _send(stream, message) -> None:
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(struct.pack("<Q", len(data)) + data)
+    stream.flush()
+
+
+def _receive(stream, timeout: float | None):
+    deadline = None if timeout is None else time.monotonic() + timeout
+    size = struct.unpack("<Q", _read_exact(stream, 8, deadline))[0]
+    return pickle.loads(_read_exact(stream, size, deadline))
+
+
+def _read_exact(stream, count: int, deadline: float | None) -> bytes:
+    fd = stream.fileno()
+    chunks, missing = [], count
+    while missing:
+        if deadline is not None:
+            ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                raise TimeoutError
+        chunk = os.read(fd, min(missing, 1 << 20))
+        if not chunk:
+            raise EOFError
+        chunks.append(chunk)
+        missing -= len(chunk)
+    return b"".join(chunks)
+
+
+def _serve() -> None:
+    """The child's loop: one request (path, memory limit) in, one reply out, until EOF."""
+    # keep the protocol stream to ourselves: anything the C++ library prints goes to stderr
+    protocol_out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    requests = sys.stdin.buffer
+    while True:
+        try:
+            path, limit = _receive(requests, None)
+        except EOFError:
+            return
+        _limit_memory(limit)
+        try:
+            reply = ("ok", _parse_here(path))
+        except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent as text
+            text = str(exc).strip().splitlines()
+            reply = ("error", f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__)
+        try:
+            _send(protocol_out, reply)
+        except MemoryError:
+            _send(protocol_out, ("error", "MemoryError: the take does not fit in the memory limit"))
+
+
+def _limit_memory(extra: int) -> None:
+    try:
+        import resource
+    except ImportError:  # not POSIX: only the process isolation remains
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    wanted = _address_space() + extra
+    if hard != resource.RLIM_INFINITY:
+        wanted = min(wanted, hard)
+    with contextlib.suppress(ValueError, OSError):  # a limit the system refuses: isolation remains
+        resource.setrlimit(resource.RLIMIT_AS, (wanted, hard))
+
+
+def _address_space() -> int:
+    try:
+        with open("/proc/self/statm") as statm:
+            return int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError):
+        return 512 * 2**20
+
+
+def _parse_here(path: str) -> dict:
+    import ezc3d
+
+    c3d = ezc3d.c3d(path)
+    points = np.asarray(c3d["data"]["points"], dtype=np.float64)
+    residuals = np.asarray(c3d["data"]["meta_points"]["residuals"]) if "meta_points" in c3d["data"] else np.empty(0)
+    params = c3d["parameters"]["POINT"]
+    point = {}
+    for key in params:
+        if key.rstrip("0123456789") in _POINT_KEYS:
+            values = np.asarray(params[key]["value"]).ravel()
+            point[key] = [v.item() if isinstance(v, np.generic) else v for v in values]
+    return {"points": points, "residuals": residuals, "point": point}
