@@ -150,7 +150,7 @@ def parse(path: Path) -> dict:
             reply = worker.ask((str(path), limit), timeout)
         except _ChildDied as died:
             _retire()
-            raise _unreadable(path, str(died)) from None
+            raise _unreadable(path, f"{died}; memory limit {limit / 2**20:.0f} MiB") from None
     status, payload = reply
     if status != "ok":
         if payload.startswith("MemoryError"):
@@ -184,12 +184,12 @@ class _Worker:
         try:
             _send(self.process.stdin, request)
             return _receive(self.process.stdout, timeout)
-        except (BrokenPipeError, EOFError, OSError, pickle.UnpicklingError, struct.error):
-            raise _ChildDied(self._death()) from None
-        except TimeoutError:
+        except TimeoutError:  # before OSError, its base class
             self.process.kill()
             self.process.wait()
             raise _ChildDied(f"parsing took longer than {timeout:.0f} s") from None
+        except (BrokenPipeError, EOFError, OSError, pickle.UnpicklingError, struct.error):
+            raise _ChildDied(self._death()) from None
 
     def _death(self) -> str:
         try:
