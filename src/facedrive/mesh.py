@@ -342,7 +342,9 @@ def _corner_indices(path: Path, corner_text: str, n_corners: int) -> tuple[np.nd
     numbers = corner_text.replace("//", "/0/").replace("/", " ").split()
     try:
         values = np.array(numbers, dtype=np.int64)
-    except (ValueError, OverflowError):
+    except OverflowError:
+        raise FaceDriveError(f"{path}: a face index is too large") from None
+    except ValueError:
         raise FaceDriveError(malformed) from None
     per_token = slashes + 1
     if len(values) != int(per_token.sum()) or len(tokens) != n_corners:
