@@ -7,6 +7,7 @@ parser failed). Set FACEDRIVE_C3D_MUTATIONS to run more than the default 240 cas
 
 from __future__ import annotations
 
+import importlib
 import os
 import signal
 
@@ -14,13 +15,18 @@ import numpy as np
 import pytest
 
 import facedrive as fd
-from facedrive.motion import _c3d_sandbox, read_take
+from facedrive.motion import read_take
 from facedrive.motion.io import Take
 
 from tests.reliability.conftest import BUNDLED_C3D, assert_refused, run_cli
 from tests.reliability.mutations import mutate
 
 N_MUTATIONS = int(os.environ.get("FACEDRIVE_C3D_MUTATIONS", "240"))
+
+
+@pytest.fixture
+def sandbox():
+    return importlib.import_module("facedrive.motion._c3d_sandbox")
 
 
 def _check_contract(path, outcome):
@@ -55,31 +61,31 @@ def test_seeded_mutations_of_the_bundled_c3d_read_or_fail_cleanly(tmp_path):
     assert sum(read for _, read in kinds.values()) > 0
 
 
-def test_a_crash_in_the_parser_becomes_a_one_line_error(tmp_path, monkeypatch):
-    worker = _c3d_sandbox._worker()
+def test_a_crash_in_the_parser_becomes_a_one_line_error(sandbox, monkeypatch):
+    worker = sandbox._worker()
     os.kill(worker.process.pid, signal.SIGSEGV)  # what ezc3d did on a one-byte mutation
     worker.process.wait()
-    monkeypatch.setattr(_c3d_sandbox, "_worker", lambda: worker)
+    monkeypatch.setattr(sandbox, "_worker", lambda: worker)
     with pytest.raises(fd.FaceDriveError, match=r"not a readable C3D file \(the C3D parser crashed with SIGSEGV"):
         read_take(BUNDLED_C3D)
     monkeypatch.undo()
     assert read_take(BUNDLED_C3D).n_frames > 0  # the next read gets a fresh child
 
 
-def test_memory_is_capped_in_the_child(monkeypatch):
-    monkeypatch.setattr(_c3d_sandbox, "MEMORY_FLOOR", 1)
-    monkeypatch.setattr(_c3d_sandbox, "MEMORY_PER_FILE_BYTE", 0)
+def test_memory_is_capped_in_the_child(sandbox, monkeypatch):
+    monkeypatch.setattr(sandbox, "MEMORY_FLOOR", 1)
+    monkeypatch.setattr(sandbox, "MEMORY_PER_FILE_BYTE", 0)
     with pytest.raises(fd.FaceDriveError, match=r"not a readable C3D file \(.*(Memory|alloc|crashed)"):
         read_take(BUNDLED_C3D)
     monkeypatch.undo()
     assert read_take(BUNDLED_C3D).n_frames > 0
 
 
-def test_a_hang_in_the_parser_is_cut_short(monkeypatch):
-    worker = _c3d_sandbox._worker()
+def test_a_hang_in_the_parser_is_cut_short(sandbox, monkeypatch):
+    worker = sandbox._worker()
     os.kill(worker.process.pid, signal.SIGSTOP)  # a parser that never answers
-    monkeypatch.setattr(_c3d_sandbox, "TIME_FLOOR_S", 0.5)
-    monkeypatch.setattr(_c3d_sandbox, "TIME_PER_MB_S", 0.0)
+    monkeypatch.setattr(sandbox, "TIME_FLOOR_S", 0.5)
+    monkeypatch.setattr(sandbox, "TIME_PER_MB_S", 0.0)
     with pytest.raises(fd.FaceDriveError, match="longer than"):
         read_take(BUNDLED_C3D)
     monkeypatch.undo()

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import facedrive as fd
+from facedrive import files
 from facedrive.export import write_obj_sequence
-from facedrive.files import atomic_folder, atomic_write, recover_folder
 
 from tests.helpers import quad_grid
 from tests.reliability.conftest import run_python
@@ -79,7 +79,7 @@ def test_kill_at_every_step_of_a_folder_replacement(tmp_path, step, expected):
     # before recovery the folder may be missing (steps 3), but something restorable is there
     leftovers = [p.name for p in tmp_path.iterdir() if p.name != "seq"]
     assert leftovers, "a killed replacement leaves its staging or old folder behind"
-    recover_folder(folder)
+    files.recover_folder(folder)
     assert _contents(folder) == {f"frame_{i:05d}.obj": expected for i in range(3)}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
 
@@ -121,7 +121,7 @@ def test_sigkill_at_random_moments_of_real_sequence_writes(tmp_path):
         time.sleep(delay)
         child.kill()
         child.wait()
-        recover_folder(folder)
+        files.recover_folder(folder)
         assert _contents(folder) == expected  # every writer writes the same frames: whole or nothing
         assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
 
@@ -143,7 +143,7 @@ def test_kill_during_a_file_write_keeps_the_old_file_and_the_next_write_cleans_u
     assert target.read_bytes() == b"the old take"
     partial = [p.name for p in tmp_path.iterdir() if p.name.startswith(".take.glb.partial.")]
     assert len(partial) == 1 and partial[0].endswith(".glb")
-    atomic_write(target, lambda tmp: tmp.write_bytes(b"the new take"))
+    files.atomic_write(target, lambda tmp: tmp.write_bytes(b"the new take"))
     assert target.read_bytes() == b"the new take"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]
 
@@ -179,7 +179,7 @@ def test_two_processes_racing_on_one_folder(tmp_path):
     start.touch()
     results = [child.communicate(timeout=120) + (child.returncode,) for child in children]
     start.unlink()
-    for out, err, code in results:
+    for _out, err, code in results:
         assert code == 0, err  # no raw OSError / FileNotFoundError escaped
         assert "Traceback" not in err
     assert sum(int(out) for out, _, _ in results) > 0, "the writers never met: the race was not exercised"
@@ -193,7 +193,7 @@ def test_two_processes_racing_on_one_folder(tmp_path):
 
 def test_a_second_writer_gets_a_clear_error_while_the_first_holds_the_folder(tmp_path):
     folder = tmp_path / "seq"
-    with atomic_folder(folder) as staging:
+    with files.atomic_folder(folder) as staging:
         (staging / "frame_00000.obj").write_text("first")
         other = run_python(
             "import sys\nfrom facedrive.files import atomic_folder\n"
@@ -219,7 +219,7 @@ def umask():
                                                            (0o002, 0o664, 0o775)])
 def test_new_files_and_folders_follow_the_umask(tmp_path, umask, mask, file_mode, folder_mode):
     umask(mask)
-    atomic_write(tmp_path / "a.txt", lambda tmp: tmp.write_text("x"))
+    files.atomic_write(tmp_path / "a.txt", lambda tmp: tmp.write_text("x"))
     mesh = quad_grid(3, 3)
     write_obj_sequence(tmp_path / "seq", mesh, mesh.vertices[None])
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == file_mode
@@ -239,3 +239,22 @@ def test_replacing_keeps_the_mode_of_what_is_replaced(tmp_path, umask):
     folder.chmod(0o750)
     write_obj_sequence(folder, mesh, mesh.vertices[None] + 1.0)
     assert folder.stat().st_mode & 0o777 == 0o750
+
+
+def test_leftovers_of_facedrive_0_1_are_recovered(tmp_path):
+    # 0.1 moved the old sequence to .seq.old.XXXXXXXX/seq, then the new one in: a kill between left no seq/
+    retired = tmp_path / ".seq.old.k2j4h5g6"
+    (retired / "seq").mkdir(parents=True)
+    (retired / "seq" / "frame_00000.obj").write_text("old")
+    files.recover_folder(tmp_path / "seq")
+    assert _contents(tmp_path / "seq") == {"frame_00000.obj": "old"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seq"]
+
+
+def test_recovery_leaves_look_alike_names_of_other_folders_alone(tmp_path):
+    (tmp_path / "seq").mkdir()
+    keep = [tmp_path / ".seq.old.notatoken", tmp_path / ".seq2.staging.abcdefgh", tmp_path / ".other.old.abcdefgh"]
+    for path in keep:
+        path.mkdir()
+    files.recover_folder(tmp_path / "seq")
+    assert all(path.exists() for path in keep)
