@@ -206,6 +206,10 @@ def cmd_animate(args) -> int:
     if args.preview:
         preview = Path(args.preview)
         _check_output(preview, [mesh_path, motion_path, map_path, out], (".gif", ".png"), option="--preview")
+    if motion_path.suffix.lower() == ".c3d":
+        from .motion._c3d_sandbox import prestart
+
+        prestart()  # the C3D parser's process starts while the mesh loads
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)

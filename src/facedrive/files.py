@@ -175,7 +175,7 @@ def recover_folder(path) -> None:
     --------
     >>> import tempfile, pathlib
     >>> parent = pathlib.Path(tempfile.mkdtemp())
-    >>> (parent / ".seq.old.abc").mkdir()   # what a kill between two renames leaves
+    >>> (parent / ".seq.old.k2j4h5g6").mkdir()  # what a kill between two renames leaves
     >>> recover_folder(parent / "seq")
     >>> sorted(p.name for p in parent.iterdir())
     ['seq']

@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError
+if __name__ != "__main__":  # the child runs this file as a script and needs nothing else of facedrive
+    from ..errors import FaceDriveError
 
 #: Memory the child may use beyond what it holds after start-up: this floor, or this many
 #: times the file size, whichever is larger (ezc3d keeps every sample as an object, about
@@ -159,6 +160,12 @@ def parse(path: Path) -> dict:
     return payload
 
 
+def prestart() -> None:
+    """Start the sandbox child now, so that its start-up overlaps other work (loading the mesh)."""
+    with _LOCK:
+        _worker()
+
+
 class _ChildDied(Exception):
     pass
 
@@ -168,11 +175,10 @@ class _Worker:
         env = dict(os.environ)
         # one thread: RLIMIT_AS counts address space, and each BLAS thread reserves some
         env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        # the child must import this very facedrive, whatever put it on sys.path
-        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
-        code = "from facedrive.motion._c3d_sandbox import _serve; _serve()"
+        # this file as a script: the child imports only numpy and ezc3d, not facedrive (a
+        # fraction of the start-up); -P keeps this folder (which holds io.py) off sys.path
         self.process = subprocess.Popen(
-            [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            [sys.executable, "-P", __file__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL, env=env, close_fds=True,
         )
         self.owner = os.getpid()
@@ -322,3 +328,7 @@ def _parse_here(path: str) -> dict:
             values = np.asarray(params[key]["value"]).ravel()
             point[key] = [v.item() if isinstance(v, np.generic) else v for v in values]
     return {"points": points, "residuals": residuals, "point": point}
+
+
+if __name__ == "__main__":
+    _serve()
