@@ -61,8 +61,8 @@ def atomic_write(path, write_to) -> None:
     Raises
     ------
     FaceDriveError
-        If the folder does not exist or cannot be written, ``path`` is a folder, or another
-        process is writing the same file at this moment.
+        If the folder does not exist or cannot be written (also a full disk), ``path`` is a
+        folder, or another process is writing the same file at this moment.
 
     Examples
     --------
@@ -87,6 +87,9 @@ def atomic_write(path, write_to) -> None:
             write_to(Path(tmp))
             os.chmod(tmp, _mode_for(path, 0o666))  # mkstemp makes 0600
             os.replace(tmp, path)
+        except OSError as exc:  # a full disk, a quota, a folder that vanished: name the target, not the temp file
+            Path(tmp).unlink(missing_ok=True)
+            raise FaceDriveError(f"{path}: cannot write ({exc.strerror or exc})") from None
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
@@ -140,7 +143,10 @@ def atomic_folder(path):
         except OSError as exc:
             raise FaceDriveError(f"{path}: cannot write in {parent} ({exc.strerror})") from None
         try:
-            yield staging
+            try:
+                yield staging
+            except OSError as exc:
+                raise FaceDriveError(f"{path}: cannot write ({exc.strerror or exc})") from None
             os.chmod(staging, _mode_for(path, 0o777))  # mkdtemp makes 0700
             token = staging.name.rsplit(".", 1)[-1]
             complete = parent / f".{path.name}.new.{token}"

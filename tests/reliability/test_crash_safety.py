@@ -258,3 +258,21 @@ def test_recovery_leaves_look_alike_names_of_other_folders_alone(tmp_path):
         path.mkdir()
     files.recover_folder(tmp_path / "seq")
     assert all(path.exists() for path in keep)
+
+
+def test_a_failing_disk_names_the_target_and_leaves_nothing(tmp_path):
+    import errno
+
+    def full_disk(tmp):
+        tmp.write_bytes(b"half")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp))
+
+    target = tmp_path / "take.glb"
+    target.write_bytes(b"old")
+    with pytest.raises(fd.FaceDriveError, match="No space left") as info:
+        files.atomic_write(target, full_disk)
+    assert str(info.value).startswith(f"{target}: cannot write")
+    with pytest.raises(fd.FaceDriveError, match="No space left"), files.atomic_folder(tmp_path / "seq") as staging:
+        full_disk(staging / "frame_00000.obj")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]
+    assert target.read_bytes() == b"old"

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError, positive_number
+from ..errors import FaceDriveError, one_of, positive_number
 from ..files import atomic_write
 
 __all__ = [
@@ -54,11 +54,15 @@ __all__ = [
     "write_trc",
     "write_csv",
     "TAKE_SUFFIXES",
+    "CSV_LAYOUTS",
     "UNITS",
 ]
 
 #: File suffixes :func:`read_take` understands (:func:`write_take` writes all but ``.npy``).
 TAKE_SUFFIXES = (".c3d", ".trc", ".csv", ".npy", ".npz")
+
+#: Row layouts :func:`write_csv` writes (and :func:`read_take` reads).
+CSV_LAYOUTS = ("wide", "long")
 
 #: Length units a take may be in, and their size in metres.
 UNITS: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
@@ -803,8 +807,7 @@ def write_csv(path, take: Take, *, layout: str = "wide") -> None:
     25.0
     """
     take = _checked_take(take)
-    if layout not in ("wide", "long"):
-        raise FaceDriveError(f"layout: expected 'wide' or 'long', got '{layout}'")
+    one_of(layout, CSV_LAYOUTS, "layout")
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     if layout == "wide":
