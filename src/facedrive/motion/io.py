@@ -147,9 +147,12 @@ class Take:
     def __post_init__(self) -> None:
         where = self.source
         try:
-            positions = np.asarray(self.positions, dtype=np.float64)
+            positions = np.asarray(self.positions)
         except (TypeError, ValueError) as exc:
             raise FaceDriveError(f"{where}: marker positions are not numeric ({exc})") from None
+        if positions.dtype.kind not in "iuf":  # complex would lose its imaginary part, strings would be parsed
+            raise FaceDriveError(f"{where}: marker positions must be real numbers, got an array of {positions.dtype}")
+        positions = positions.astype(np.float64)
         if positions.ndim != 3 or positions.shape[2] != 3:
             raise FaceDriveError(f"{where}: marker positions must have shape (F, m, 3), got {positions.shape}")
         if positions.shape[0] == 0 or positions.shape[1] == 0:
