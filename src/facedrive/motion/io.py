@@ -740,11 +740,11 @@ def write_c3d(path, take: Take) -> None:
     atomic_write(path, write_to)
 
 
-def _number_block(values: np.ndarray, separator: str, fmt: str = "%.6f") -> list[str]:
-    """Rows of formatted numbers, one format call for the whole array; NaN becomes ''."""
+def _number_block(values: np.ndarray, separator: str) -> list[str]:
+    """Rows of numbers in their shortest round-trip form (``repr``), one format call for the whole array; NaN -> ''."""
     values = np.asarray(values, dtype=np.float64)
-    row = separator.join([fmt] * values.shape[1])
-    text = ((row + "\n") * values.shape[0]) % tuple(values.ravel())
+    row = separator.join(["%r"] * values.shape[1])
+    text = ((row + "\n") * values.shape[0]) % tuple(values.ravel().tolist())
     return text.replace("nan", "").splitlines()
 
 
@@ -780,7 +780,7 @@ def write_trc(path, take: Take) -> None:
         "",
     ]
     data = _number_block(take.positions.reshape(take.n_frames, -1), "\t")
-    times = _number_block(take.times[:, None], "\t", "%.8f")
+    times = _number_block(take.times[:, None], "\t")
     lines += [f"{f + 1}\t{t}\t{row}" for f, (t, row) in enumerate(zip(times, data, strict=True))]
     text = "\n".join(lines) + "\n"
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
@@ -815,14 +815,14 @@ def write_csv(path, take: Take, *, layout: str = "wide") -> None:
     writer = csv.writer(buffer, lineterminator="\n")
     if layout == "wide":
         writer.writerow(["frame", "time"] + [f"{n}_{a}" for n in take.marker_names for a in "xyz"])
-        prefix = [f"{f},{t}" for f, t in zip(range(take.n_frames), _number_block(take.times[:, None], ",", "%.8f"),
+        prefix = [f"{f},{t}" for f, t in zip(range(take.n_frames), _number_block(take.times[:, None], ","),
                                               strict=True)]
         rows = _number_block(take.positions.reshape(take.n_frames, -1), ",")
         body = "".join(f"{p},{r}\n" for p, r in zip(prefix, rows, strict=True))
     else:
         writer.writerow(["frame", "time", "marker", "x", "y", "z"])
         frame_of_row = np.repeat(np.arange(take.n_frames), take.n_markers)
-        times = _number_block(take.times[frame_of_row][:, None], ",", "%.8f")
+        times = _number_block(take.times[frame_of_row][:, None], ",")
         names_out = io.StringIO()
         csv.writer(names_out, lineterminator="\n").writerows([[n] for n in take.marker_names])
         quoted = names_out.getvalue().splitlines() * take.n_frames
