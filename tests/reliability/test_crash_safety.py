@@ -276,3 +276,37 @@ def test_a_failing_disk_names_the_target_and_leaves_nothing(tmp_path):
         full_disk(staging / "frame_00000.obj")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]
     assert target.read_bytes() == b"old"
+
+
+WRITE_GLB_FOREVER = r'''
+import sys, numpy as np
+from facedrive.export import write_glb
+from tests.helpers import quad_grid
+mesh = quad_grid(60, 60)
+frames = np.stack([mesh.vertices + 0.01 * np.sin(i) for i in range(40)])
+print("ready", flush=True)
+while True:
+    write_glb(sys.argv[1], mesh, frames, 30.0)
+'''
+
+
+def test_sigkill_at_random_moments_of_real_glb_writes(tmp_path):
+    from facedrive.export import read_glb, write_glb
+
+    mesh = quad_grid(60, 60)
+    frames = np.stack([mesh.vertices + 0.01 * np.sin(i) for i in range(40)])
+    target = tmp_path / "take.glb"
+    write_glb(target, mesh, frames, 30.0)
+    expected = read_glb(target)
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+    for delay in np.random.default_rng(7).uniform(0.05, 0.8, size=3):
+        child = subprocess.Popen([sys.executable, "-c", WRITE_GLB_FOREVER, str(target)], env=env,
+                                 stdout=subprocess.PIPE, text=True)
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(delay)
+        child.kill()
+        child.wait()
+        back = read_glb(target)  # never a truncated file: a complete GLB that decodes to the same frames
+        np.testing.assert_allclose(back.frames, expected.frames)
+    write_glb(target, mesh, frames, 30.0)  # the next write deletes what the killed writers left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]
