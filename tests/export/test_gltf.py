@@ -257,7 +257,7 @@ def test_sequence_failure_leaves_no_partial_folder(grid, tmp_path, monkeypatch):
         path.write_text("partial")
 
     monkeypatch.setattr(gltf, "save_mesh", failing_save)
-    with pytest.raises(OSError, match="disk full"):
+    with pytest.raises(FaceDriveError, match=r"cannot write \(disk full\)"):  # named, not a raw OSError
         write_obj_sequence(tmp_path / "seq", grid, np.stack([grid.vertices] * 3), suffix=".ply")
     assert list(tmp_path.iterdir()) == []
 
