@@ -207,15 +207,18 @@ def _parent(path: Path) -> Path:
 
 def _leftovers(parent: Path, name: str, kinds: tuple[str, ...]) -> dict[str, list[Path]]:
     pattern = re.compile(_LEFTOVER.format(name=re.escape(name), kinds="|".join(kinds)))
+    prefix = f".{name}."
     found: dict[str, list[Path]] = {kind: [] for kind in kinds}
     try:
-        entries = list(parent.iterdir())
+        # scandir and a prefix test: cheap even when a folder of thousands of frames is scanned per file
+        with os.scandir(parent) as entries:
+            names = sorted(entry.name for entry in entries if entry.name.startswith(prefix))
     except OSError:
         return found
-    for entry in sorted(entries):
-        match = pattern.fullmatch(entry.name)
+    for entry_name in names:
+        match = pattern.fullmatch(entry_name)
         if match:
-            found[match.group("kind")].append(entry)
+            found[match.group("kind")].append(parent / entry_name)
     return found
 
 

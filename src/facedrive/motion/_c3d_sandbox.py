@@ -67,6 +67,17 @@ def check_structure(path: Path) -> None:
     ------
     FaceDriveError
         ``FILE: not a readable C3D file (...)`` naming the first inconsistency.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from facedrive.motion._c3d_sandbox import check_structure
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "bad.c3d"
+    >>> _ = path.write_bytes(bytes([2, 0x50]) + bytes(510))  # a header whose parameter block is missing
+    >>> check_structure(path)
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: ...: not a readable C3D file (the parameter section starts at block 2, ...)
     """
     size = path.stat().st_size
     with open(path, "rb") as handle:
@@ -141,6 +152,14 @@ def parse(path: Path) -> dict:
     dict
         ``points`` (4, m, F) float64, ``residuals`` (1, m, F) or empty, and ``point``, the
         values of the POINT parameters LABELS*, RATE, UNITS*, Y_SCREEN (lists).
+
+    Examples
+    --------
+    >>> from importlib.resources import files
+    >>> from facedrive.motion._c3d_sandbox import parse
+    >>> parsed = parse(files("facedrive") / "data" / "takes" / "synthetic_talk_10s.c3d")
+    >>> parsed["points"].shape, parsed["point"]["RATE"]
+    ((4, 100, 300), [30.0])
     """
     size = path.stat().st_size
     limit = max(MEMORY_FLOOR, MEMORY_PER_FILE_BYTE * size)
