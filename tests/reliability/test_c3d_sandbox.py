@@ -103,3 +103,22 @@ def test_cli_on_a_mutated_c3d_exits_0_or_2_with_one_line(tmp_path, capsys, seed,
     # the grid mesh has no vertex for these markers' names: the run stops at the first bad input
     assert_refused(code, err)
     assert not out.exists()
+
+
+def _long_take_header(data: bytes) -> bytes:
+    # header last frame 65535: "too long for the header, see POINT:FRAMES" (300 here)
+    return data[:8] + (0xFFFF).to_bytes(2, "little") + data[10:]
+
+
+def test_a_cut_long_take_is_refused_before_parsing(tmp_path):
+    path = tmp_path / "cut_long.c3d"
+    path.write_bytes(_long_take_header(BUNDLED_C3D.read_bytes())[:98000])
+    with pytest.raises(fd.FaceDriveError, match=r"truncated C3D file .*POINT:FRAMES promises 300 frames") as info:
+        read_take(path)
+    assert str(info.value).startswith(str(path))
+
+
+def test_a_whole_long_take_still_reads(tmp_path):
+    path = tmp_path / "long.c3d"
+    path.write_bytes(_long_take_header(BUNDLED_C3D.read_bytes()))
+    assert read_take(path).n_frames == read_take(BUNDLED_C3D).n_frames == 300

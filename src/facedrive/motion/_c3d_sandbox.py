@@ -55,13 +55,20 @@ def _unreadable(path: Path, why: str) -> FaceDriveError:
 # ----------------------------------------------------------------------------- structure
 
 
-def check_structure(path: Path) -> None:
+def check_structure(path: Path) -> dict:
     """Refuse a C3D file whose header or parameter section does not fit inside it.
 
     Checks the signature, the processor type, that the parameter section and the data
     start lie within the file, and that every group and parameter record (name, offset,
     type, dimensions, data, description) lies within the parameter section and points
     forward. Reads only the header and the parameter section.
+
+    Returns
+    -------
+    dict
+        ``point_frames``: the POINT:FRAMES parameter as written in the file (None if absent),
+        the frame count of a take too long for the header's 16-bit frame numbers. (ezc3d
+        reports it rewritten to what it managed to read, so it cannot tell a cut file.)
 
     Raises
     ------
@@ -104,18 +111,35 @@ def check_structure(path: Path) -> None:
     data_start = struct.unpack(f"{order}H", header[16:18])[0]
     if data_start < first_block + n_blocks or (data_start - 1) * _BLOCK > size:
         raise _unreadable(path, f"the data start block {data_start} is inside the parameters or past the end")
-    _check_records(path, section, order)
+    groups, parameters = _check_records(path, section, order)
+    point = [gid for gid, name in groups.items() if name == "POINT"]
+    frames = parameters.get((point[0], "FRAMES")) if point else None
+    return {"point_frames": _decoded(frames, order, processor)}
 
 
-def _check_records(path: Path, section: bytes, order: str) -> None:
+def _decoded(parameter, order: str, processor: int) -> float | None:
+    if parameter is None:
+        return None
+    kind, data = parameter
+    if kind == 2 and len(data) >= 2:
+        return float(struct.unpack(f"{order}H", data[:2])[0])  # frame counts are unsigned in practice
+    if kind == 4 and len(data) >= 4 and processor != 85:  # DEC (VAX) floats are not IEEE: skip
+        return float(struct.unpack(f"{order}f", data[:4])[0])
+    return None
+
+
+def _check_records(path: Path, section: bytes, order: str) -> tuple[dict, dict]:
     # a loop over parameter records (tens to hundreds), never over samples
     end = len(section)
     pos = 4
+    groups: dict[int, str] = {}
+    parameters: dict[tuple[int, str], tuple[int, bytes]] = {}
     while pos + 2 <= end:
         n_chars = abs(struct.unpack("b", section[pos:pos + 1])[0])
         if n_chars == 0:
-            return  # the end of the parameters
+            return groups, parameters  # the end of the parameters
         record_id = struct.unpack("b", section[pos + 1:pos + 2])[0]
+        name = section[pos + 2:pos + 2 + n_chars].decode("ascii", errors="replace").strip().upper()
         offset_at = pos + 2 + n_chars
         if record_id == 0 or offset_at + 2 > end:
             raise _unreadable(path, f"parameter record at byte {pos} runs past the parameter section")
@@ -130,15 +154,20 @@ def _check_records(path: Path, section: bytes, order: str) -> None:
                 raise _unreadable(path, f"parameter record at byte {pos} has type {kind} and {n_dims} dimensions")
             dims = section[body + 2:body + 2 + n_dims]
             count = int(np.prod(list(dims))) if n_dims else 1
-            body += 2 + n_dims + abs(kind) * count
+            data_at = body + 2 + n_dims
+            body = data_at + abs(kind) * count
+            parameters[(record_id, name)] = (kind, section[data_at:min(body, end)])
+        else:
+            groups[-record_id] = name
         if body + 1 > end or body + 1 + section[body] > end:
             raise _unreadable(path, f"parameter record at byte {pos} runs past the parameter section")
         if offset == 0:
-            return  # the last record
+            return groups, parameters  # the last record
         following = offset_at + offset
         if offset < 0 or following <= pos or following > end:
             raise _unreadable(path, f"parameter record at byte {pos} points to byte {following}")
         pos = following
+    return groups, parameters
 
 
 # ----------------------------------------------------------------------------- child process

@@ -332,13 +332,18 @@ def _read_c3d(path: Path):
 
     where = str(path)
     # untrusted bytes: check the structure here, then let ezc3d parse in a sandboxed child
-    _c3d_sandbox.check_structure(path)
+    layout = _c3d_sandbox.check_structure(path)
     # ezc3d quietly reads what is there of a cut file and rewrites its header to match
     promised, needed = _c3d_promised_size(path)
+    where_stated = "header"
+    if needed is None and layout["point_frames"]:
+        # a long take (65535 frames or more) states its length only in POINT:FRAMES
+        promised, needed = _c3d_promised_size(path, int(layout["point_frames"]))
+        where_stated = "POINT:FRAMES"
     if needed is not None and path.stat().st_size < needed:
         raise FaceDriveError(
-            f"{where}: truncated C3D file ({path.stat().st_size} bytes; its header promises {promised} frames "
-            f"in {needed} bytes)"
+            f"{where}: truncated C3D file ({path.stat().st_size} bytes; its {where_stated} promises {promised} "
+            f"frames in {needed} bytes)"
         )
     parsed = _c3d_sandbox.parse(path)
     points = parsed["points"]
@@ -367,8 +372,11 @@ def _read_c3d(path: Path):
     return positions, [n.strip() for n in names], stated
 
 
-def _c3d_promised_size(path: Path) -> tuple[int, int | None]:
-    """Frame count and file size the raw C3D header promises (None where it cannot say)."""
+def _c3d_promised_size(path: Path, frames: int | None = None) -> tuple[int, int | None]:
+    """Frame count and file size the raw C3D header promises (None where it cannot say).
+
+    ``frames`` overrides the header's frame count (for long takes, whose count is POINT:FRAMES).
+    """
     with open(path, "rb") as handle:
         header = handle.read(512)
         if len(header) < 512 or header[0] < 2:
@@ -382,9 +390,12 @@ def _c3d_promised_size(path: Path) -> tuple[int, int | None]:
     data_start = int(np.frombuffer(header[16:18], dtype=f"{order}u2")[0])
     sign_byte = {84: header[15], 85: header[13], 86: header[12]}[processor[0]]
     bytes_per_value = 4 if sign_byte & 0x80 else 2  # a negative scale factor means float storage
-    frames = int(last - first + 1)
-    if last >= 65535 or frames <= 0 or data_start < 2:
-        return max(frames, 0), None  # long takes keep their frame count elsewhere
+    if frames is None:
+        frames = int(last - first + 1)
+        if last >= 65535:
+            return max(frames, 0), None  # long takes keep their frame count elsewhere
+    if frames <= 0 or data_start < 2:
+        return max(frames, 0), None
     frame_bytes = (4 * int(n_points) + int(analog_per_frame)) * bytes_per_value
     return frames, (data_start - 1) * 512 + frames * frame_bytes
 
