@@ -122,3 +122,19 @@ def test_a_whole_long_take_still_reads(tmp_path):
     path = tmp_path / "long.c3d"
     path.write_bytes(_long_take_header(BUNDLED_C3D.read_bytes()))
     assert read_take(path).n_frames == read_take(BUNDLED_C3D).n_frames == 300
+
+
+def test_the_command_survives_the_file_that_segfaulted_ezc3d(tmp_path, animate_case):
+    # seed 61 killed the process with SIGSEGV before the sandbox (ezc3d 1.5); now: exit 2, one line
+    import subprocess
+    import sys
+
+    path = tmp_path / "mutant_0061.c3d"
+    path.write_bytes(mutate(BUNDLED_C3D.read_bytes(), 61)[1])
+    out = tmp_path / "out.glb"
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+    result = subprocess.run([sys.executable, "-m", "facedrive.cli", "animate", str(animate_case["mesh_path"]),
+                             str(path), "--map", str(animate_case["map"]), "-o", str(out)],
+                            capture_output=True, text=True, timeout=120, env=env)
+    assert_refused(result.returncode, result.stderr, path)
+    assert not out.exists()
