@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError, positive_number
+from ..errors import FaceDriveError, one_of, positive_number
 from ..files import atomic_write
 
 __all__ = [
@@ -54,11 +54,15 @@ __all__ = [
     "write_trc",
     "write_csv",
     "TAKE_SUFFIXES",
+    "CSV_LAYOUTS",
     "UNITS",
 ]
 
 #: File suffixes :func:`read_take` understands (:func:`write_take` writes all but ``.npy``).
 TAKE_SUFFIXES = (".c3d", ".trc", ".csv", ".npy", ".npz")
+
+#: Row layouts :func:`write_csv` writes (and :func:`read_take` reads).
+CSV_LAYOUTS = ("wide", "long")
 
 #: Length units a take may be in, and their size in metres.
 UNITS: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
@@ -90,6 +94,17 @@ def _normalised_up_axis(axis, where: str) -> str:
 
 def _normalised_rate(rate, where: str) -> float:
     return positive_number(rate, f"{where}: frame rate")
+
+
+def _check_key_times(rate: float, n_frames: int, where: str) -> None:
+    """Refuse a rate whose frame times collapse or overflow as float32 (how glTF stores key times)."""
+    with np.errstate(over="ignore"):
+        times = (np.arange(n_frames) / rate).astype(np.float32)
+    if not (np.isfinite(times[-1]) and (np.diff(times) > 0).all()):
+        raise FaceDriveError(
+            f"{where}: frame rate {rate:g} gives {n_frames} frame times that do not increase in float32 "
+            "(the precision of animation key times); give the frame rate in frames per second"
+        )
 
 
 @dataclass
@@ -132,9 +147,12 @@ class Take:
     def __post_init__(self) -> None:
         where = self.source
         try:
-            positions = np.asarray(self.positions, dtype=np.float64)
+            positions = np.asarray(self.positions)
         except (TypeError, ValueError) as exc:
             raise FaceDriveError(f"{where}: marker positions are not numeric ({exc})") from None
+        if positions.dtype.kind not in "iuf":  # complex would lose its imaginary part, strings would be parsed
+            raise FaceDriveError(f"{where}: marker positions must be real numbers, got an array of {positions.dtype}")
+        positions = positions.astype(np.float64)
         if positions.ndim != 3 or positions.shape[2] != 3:
             raise FaceDriveError(f"{where}: marker positions must have shape (F, m, 3), got {positions.shape}")
         if positions.shape[0] == 0 or positions.shape[1] == 0:
@@ -165,6 +183,7 @@ class Take:
         self.positions = positions
         self.marker_names = names
         self.frame_rate = _normalised_rate(self.frame_rate, where)
+        _check_key_times(self.frame_rate, positions.shape[0], where)
         self.units = _normalised_units(self.units, where)
         self.up_axis = _normalised_up_axis(self.up_axis, where)
 
@@ -309,48 +328,55 @@ def read_take(path, *, units: str | None = None, up_axis: str | None = None,
 
 
 def _read_c3d(path: Path):
-    import ezc3d
+    from . import _c3d_sandbox
 
     where = str(path)
-    try:
-        c3d = ezc3d.c3d(str(path))
-    except (OSError, RuntimeError, ValueError, IndexError) as exc:
-        raise FaceDriveError(f"{where}: not a readable C3D file ({_first_line(exc)})") from None
+    # untrusted bytes: check the structure here, then let ezc3d parse in a sandboxed child
+    layout = _c3d_sandbox.check_structure(path)
     # ezc3d quietly reads what is there of a cut file and rewrites its header to match
     promised, needed = _c3d_promised_size(path)
+    where_stated = "header"
+    if needed is None and layout["point_frames"]:
+        # a long take (65535 frames or more) states its length only in POINT:FRAMES
+        promised, needed = _c3d_promised_size(path, int(layout["point_frames"]))
+        where_stated = "POINT:FRAMES"
     if needed is not None and path.stat().st_size < needed:
         raise FaceDriveError(
-            f"{where}: truncated C3D file ({path.stat().st_size} bytes; its header promises {promised} frames "
-            f"in {needed} bytes)"
+            f"{where}: truncated C3D file ({path.stat().st_size} bytes; its {where_stated} promises {promised} "
+            f"frames in {needed} bytes)"
         )
-    points = np.asarray(c3d["data"]["points"], dtype=np.float64)
-    if points.ndim != 3:
+    parsed = _c3d_sandbox.parse(path)
+    points = parsed["points"]
+    if points.ndim != 3 or points.shape[0] < 3:
         raise FaceDriveError(f"{where}: the C3D file holds no 3D point data")
-    params = c3d["parameters"]["POINT"]
+    params = parsed["point"]
     names = _c3d_strings(params, "LABELS")
     if points.shape[1] != len(names):
         raise FaceDriveError(f"{where}: {points.shape[1]} points but {len(names)} labels")
     if points.shape[1] == 0 or points.shape[2] == 0:
         raise FaceDriveError(f"{where}: empty take ({points.shape[2]} frames, {points.shape[1]} points)")
     positions = np.transpose(points[:3], (2, 1, 0)).copy()  # (4, m, F) -> (F, m, 3)
-    residuals = c3d["data"]["meta_points"]["residuals"]
-    if np.size(residuals):
+    residuals = parsed["residuals"]
+    if np.size(residuals) and np.shape(residuals)[1:] == points.shape[1:]:
         positions[np.asarray(residuals)[0].T < 0] = np.nan
     stated: dict = {}
-    rate = float(np.asarray(params["RATE"]["value"]).ravel()[0]) if "RATE" in params else 0.0
-    if rate > 0:
+    rate = _float_or_none(params["RATE"][0]) if params.get("RATE") else None
+    if rate is not None and rate > 0:
         stated["frame_rate"] = float(str(np.float32(rate)))  # C3D stores float32: 59.94 comes back as 59.9399986
-    units = _c3d_strings(params, "UNITS") if "UNITS" in params else []
+    units = _c3d_strings(params, "UNITS")
     if units and units[0].strip():
         stated["units"] = units[0]
-    y_screen = _c3d_strings(params, "Y_SCREEN") if "Y_SCREEN" in params else []
+    y_screen = _c3d_strings(params, "Y_SCREEN")
     if y_screen and y_screen[0].strip().lower().lstrip("+-") in ("y", "z"):
         stated["up_axis"] = y_screen[0].strip().lower().lstrip("+-")
     return positions, [n.strip() for n in names], stated
 
 
-def _c3d_promised_size(path: Path) -> tuple[int, int | None]:
-    """Frame count and file size the raw C3D header promises (None where it cannot say)."""
+def _c3d_promised_size(path: Path, frames: int | None = None) -> tuple[int, int | None]:
+    """Frame count and file size the raw C3D header promises (None where it cannot say).
+
+    ``frames`` overrides the header's frame count (for long takes, whose count is POINT:FRAMES).
+    """
     with open(path, "rb") as handle:
         header = handle.read(512)
         if len(header) < 512 or header[0] < 2:
@@ -364,18 +390,21 @@ def _c3d_promised_size(path: Path) -> tuple[int, int | None]:
     data_start = int(np.frombuffer(header[16:18], dtype=f"{order}u2")[0])
     sign_byte = {84: header[15], 85: header[13], 86: header[12]}[processor[0]]
     bytes_per_value = 4 if sign_byte & 0x80 else 2  # a negative scale factor means float storage
-    frames = int(last - first + 1)
-    if last >= 65535 or frames <= 0 or data_start < 2:
-        return max(frames, 0), None  # long takes keep their frame count elsewhere
+    if frames is None:
+        frames = int(last - first + 1)
+        if last >= 65535:
+            return max(frames, 0), None  # long takes keep their frame count elsewhere
+    if frames <= 0 or data_start < 2:
+        return max(frames, 0), None
     frame_bytes = (4 * int(n_points) + int(analog_per_frame)) * bytes_per_value
     return frames, (data_start - 1) * 512 + frames * frame_bytes
 
 
-def _c3d_strings(params, key: str) -> list[str]:
-    values = list(params[key]["value"]) if key in params else []
+def _c3d_strings(params: dict, key: str) -> list[str]:
+    values = list(params.get(key, []))
     i = 2
     while f"{key}{i}" in params:  # C3D splits long lists into LABELS, LABELS2, ...
-        values.extend(params[f"{key}{i}"]["value"])
+        values.extend(params[f"{key}{i}"])
         i += 1
     return [str(v) for v in values]
 
@@ -399,7 +428,7 @@ def _numbers(cells: np.ndarray, where: str, what: str) -> np.ndarray:
     try:
         return cells.astype(np.float64)
     except ValueError:
-        for index in zip(*np.nonzero(np.ones(cells.shape, dtype=bool))):
+        for index in zip(*np.nonzero(np.ones(cells.shape, dtype=bool)), strict=True):
             try:
                 float(cells[index])
             except ValueError:
@@ -436,7 +465,7 @@ def _read_trc(path: Path):
         raise FaceDriveError(f"{where}: not a TRC file (no 'PathFileType' header line)")
     keys = [k.strip() for k in lines[1].split("\t")]
     values = [v.strip() for v in lines[2].split("\t")]
-    meta = dict(zip(keys, values))
+    meta = dict(zip(keys, values, strict=False))  # a short value line leaves keys out
     name_cells = lines[3].split("\t")
     if len(name_cells) < 2 or name_cells[0].strip().lower() not in ("frame#", "frame"):
         raise FaceDriveError(f"{where}: the fourth line must start with 'Frame#' and 'Time'")
@@ -722,11 +751,11 @@ def write_c3d(path, take: Take) -> None:
     atomic_write(path, write_to)
 
 
-def _number_block(values: np.ndarray, separator: str, fmt: str = "%.6f") -> list[str]:
-    """Rows of formatted numbers, one format call for the whole array; NaN becomes ''."""
+def _number_block(values: np.ndarray, separator: str) -> list[str]:
+    """Rows of numbers in their shortest round-trip form (``repr``), one format call for the whole array; NaN -> ''."""
     values = np.asarray(values, dtype=np.float64)
-    row = separator.join([fmt] * values.shape[1])
-    text = ((row + "\n") * values.shape[0]) % tuple(values.ravel())
+    row = separator.join(["%r"] * values.shape[1])
+    text = ((row + "\n") * values.shape[0]) % tuple(values.ravel().tolist())
     return text.replace("nan", "").splitlines()
 
 
@@ -762,8 +791,8 @@ def write_trc(path, take: Take) -> None:
         "",
     ]
     data = _number_block(take.positions.reshape(take.n_frames, -1), "\t")
-    times = _number_block(take.times[:, None], "\t", "%.8f")
-    lines += [f"{f + 1}\t{t}\t{row}" for f, (t, row) in enumerate(zip(times, data))]
+    times = _number_block(take.times[:, None], "\t")
+    lines += [f"{f + 1}\t{t}\t{row}" for f, (t, row) in enumerate(zip(times, data, strict=True))]
     text = "\n".join(lines) + "\n"
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
@@ -792,24 +821,24 @@ def write_csv(path, take: Take, *, layout: str = "wide") -> None:
     25.0
     """
     take = _checked_take(take)
-    if layout not in ("wide", "long"):
-        raise FaceDriveError(f"layout: expected 'wide' or 'long', got '{layout}'")
+    one_of(layout, CSV_LAYOUTS, "layout")
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     if layout == "wide":
         writer.writerow(["frame", "time"] + [f"{n}_{a}" for n in take.marker_names for a in "xyz"])
-        prefix = [f"{f},{t}" for f, t in zip(range(take.n_frames), _number_block(take.times[:, None], ",", "%.8f"))]
+        prefix = [f"{f},{t}" for f, t in zip(range(take.n_frames), _number_block(take.times[:, None], ","),
+                                              strict=True)]
         rows = _number_block(take.positions.reshape(take.n_frames, -1), ",")
-        body = "".join(f"{p},{r}\n" for p, r in zip(prefix, rows))
+        body = "".join(f"{p},{r}\n" for p, r in zip(prefix, rows, strict=True))
     else:
         writer.writerow(["frame", "time", "marker", "x", "y", "z"])
         frame_of_row = np.repeat(np.arange(take.n_frames), take.n_markers)
-        times = _number_block(take.times[frame_of_row][:, None], ",", "%.8f")
+        times = _number_block(take.times[frame_of_row][:, None], ",")
         names_out = io.StringIO()
         csv.writer(names_out, lineterminator="\n").writerows([[n] for n in take.marker_names])
         quoted = names_out.getvalue().splitlines() * take.n_frames
         rows = _number_block(take.positions.reshape(-1, 3), ",")
-        body = "".join(f"{f},{t},{n},{r}\n" for f, t, n, r in zip(frame_of_row, times, quoted, rows))
+        body = "".join(f"{f},{t},{n},{r}\n" for f, t, n, r in zip(frame_of_row, times, quoted, rows, strict=True))
     text = buffer.getvalue() + body
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
