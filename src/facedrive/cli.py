@@ -340,6 +340,10 @@ def build_parser() -> argparse.ArgumentParser:
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
 
+    from .plan_cli import register as register_plan_markers
+
+    register_plan_markers(sub)
+
     from .bench.cli import register as register_bench
 
     register_bench(sub)

@@ -59,7 +59,7 @@ _RIDGE = 1e-10  # makes Q + beta S definite before any marker pins its null spac
 
 
 def plan_markers(mesh, count, *, training=None, driver: str = "sslpa-ltsa", exclude=None, keep=None,
-                 seed=0, driver_params: dict | None = None) -> np.ndarray:
+                 seed=0, driver_params: dict | None = None, progress=None) -> np.ndarray:
     """Choose ``count`` marker vertices that minimise the driven error over example deformations.
 
     Parameters
@@ -83,6 +83,8 @@ def plan_markers(mesh, count, *, training=None, driver: str = "sslpa-ltsa", excl
         Seeds the random fields of the geometry-only plan; the same seed gives the same plan.
     driver_params : dict, optional
         Constructor parameters of the driver (for SSLPA: beta, dim, patches, ...).
+    progress : callable, optional
+        Called as ``progress(chosen, count)`` after every pick (for progress bars).
 
     Returns
     -------
@@ -118,19 +120,17 @@ def plan_markers(mesh, count, *, training=None, driver: str = "sslpa-ltsa", excl
         raise FaceDriveError(f"count: only {int(allowed.sum())} vertices may be chosen besides keep, "
                              f"fewer than the {count - len(keep)} wanted")
     params = dict(driver_params or {})
-    if training is not None:
-        fields = training_fields(training, n)
-    else:
-        fields = smooth_random_fields(mesh, count, seed=seed)
+    fields = training_fields(training, n) if training is not None else smooth_random_fields(mesh, count, seed=seed)
     if count == len(keep):
         return keep.copy()
     if driver in FAST_PLAN_DRIVERS:
         Q, beta = _system(driver, mesh, params)
-        return _greedy(Q, beta, fields, keep, allowed, count)
+        return _greedy(Q, beta, fields, keep, allowed, count, progress)
     Q, beta = _system("sslpa-ltsa", mesh, {})
-    greedy = _greedy(Q, beta, fields, keep, allowed, count)
+    greedy = _greedy(Q, beta, fields, keep, allowed, count, progress)
     spread = _farthest_point_plan(mesh.vertices, keep, allowed, count)
-    errors = [planning_error(make_driver(driver, mesh, plan, **params), mesh, plan, fields) for plan in (greedy, spread)]
+    errors = [planning_error(make_driver(driver, mesh, plan, **params), mesh, plan, fields)
+              for plan in (greedy, spread)]
     return greedy if errors[0] <= errors[1] else spread
 
 
@@ -297,7 +297,7 @@ def _farthest_point_plan(vertices, keep, allowed, count) -> np.ndarray:
 
 
 def _greedy(Q: sp.csr_matrix, beta: float, fields: np.ndarray, keep: np.ndarray, allowed: np.ndarray,
-            count: int) -> np.ndarray:
+            count: int, progress=None) -> np.ndarray:
     """Greedy picks by exact rank-one gains (module docstring), refactoring once per block."""
     from .solve import _Factor
 
@@ -354,4 +354,6 @@ def _greedy(Q: sp.csr_matrix, beta: float, fields: np.ndarray, keep: np.ndarray,
             weights.append(cj)
             chosen.append(j)
             free[j] = False
+            if progress is not None:
+                progress(len(chosen), count)
     return np.asarray(chosen, dtype=np.int64)

@@ -244,7 +244,7 @@ class LearnedPrior:
                 squared[i] += base_sq + 2 * np.einsum("hr,rh->", a, cross) + np.einsum("hr,rs,hs->", a, gram, a)
         cv_rms = np.sqrt(squared / (d.size / 3))
         best = int(np.argmin(cv_rms))
-        cv = [{"lam": lam, "cv_rms": float(v)} for lam, v in zip(lambdas, cv_rms)]
+        cv = [{"lam": lam, "cv_rms": float(v)} for lam, v in zip(lambdas, cv_rms, strict=True)]
         basis, scales = _basis(d)
         lam = lambdas[best]
         if np.isinf(lam):
