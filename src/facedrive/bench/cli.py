@@ -46,10 +46,14 @@ def register(subparsers) -> None:
     p.add_argument("--quick", action="store_true", help="small sizes (2-3 pairs, fewer betas / extras / draws)")
     p.add_argument("--pairs", type=int, default=None, metavar="N",
                    help="face pairs for every experiment, instead of the size level's counts")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the pairs and random feature vertices (default: 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="base seed of the pairs and random feature vertices (default: 0)")
     p.add_argument("--docs", action="store_true",
                    help="with 'all': also write docs/results.md, images copied to docs/img/results/")
     p.add_argument("--docs-dir", default="docs", metavar="DIR", help=argparse.SUPPRESS)
+    p.add_argument("--data", default=None, metavar="DIR",
+                   help="folder with ict-facekit/ (80 identities) and makehuman/ for the planned-layout comparison "
+                        "in selection (default: the bundled ICT subset only)")
     p.add_argument("--no-pictures", action="store_true", help="skip the rendered mesh pictures")
     p.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # seconds-long sizes, for the tests
@@ -64,7 +68,8 @@ def cmd_bench(args) -> int:
     if args.docs and args.name != "all":
         raise FaceDriveError("--docs: only with 'all' (results.md covers every experiment)")
     config = BenchConfig(out=Path(args.output), seed=args.seed, quick=args.quick, tiny=args.tiny, pairs=args.pairs,
-                         progress=not args.no_progress, pictures=not args.no_pictures)
+                         progress=not args.no_progress, pictures=not args.no_pictures,
+                         data=args.data)
     names = list(EXPERIMENTS) if args.name == "all" else [args.name]
     results = run_experiments(names, config)
     for result in results:

@@ -91,6 +91,9 @@ class BenchConfig:
         Show progress bars on stderr.
     pictures : bool
         Render the comparison pictures (the slowest part of a quick run).
+    data : str or Path, optional
+        A folder with ``ict-facekit/`` (all 80 identities) and ``makehuman/`` (a second
+        head) for the planned-layout comparison; without it the bundled ICT subset only.
 
     Examples
     --------
@@ -105,9 +108,14 @@ class BenchConfig:
     pairs: int | None = None
     progress: bool = True
     pictures: bool = True
+    data: Path | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "out", Path(self.out))
+        if self.data is not None:
+            object.__setattr__(self, "data", Path(self.data))
+            if not self.data.is_dir():
+                raise FaceDriveError(f"--data {self.data}: not a folder")
         for name in ("seed", "pairs"):
             value = getattr(self, name)
             if value is None and name == "pairs":

@@ -100,10 +100,16 @@ def run(config: BenchConfig) -> ExperimentResult:
                                ("draw_std", "std over draws (cm)")],
                        {"mean": ".5f", "best": ".5f", "worst": ".5f", "draw_std": ".5f"}),
     ])
+    from .layouts import run_layouts
+
+    layouts = run_layouts(config)
+    body += "\n\n" + layouts["markdown"]
     return ExperimentResult(
-        name="selection", title="Manual against random feature vertices (fig. 9-11)", sizes=sizes,
-        tables={"selection.csv": rows, "selection_summary.csv": summary}, figures=[f.name for f in figures],
-        markdown=body, verdicts=verdicts,
+        name="selection", title="Manual against random feature vertices (fig. 9-11), and planned layouts",
+        sizes=sizes, tables={"selection.csv": rows, "selection_summary.csv": summary,
+                             "selection_layouts.csv": layouts["rows"],
+                             "selection_layouts_summary.csv": layouts["summary"]},
+        figures=[f.name for f in figures] + [layouts["figure"]], markdown=body, verdicts=verdicts,
     )
 
 
@@ -150,7 +156,7 @@ def _verdicts(summary: list[dict]) -> list:
         randoms = sorted((r["count"], r["mean"]) for r in summary
                          if (r["resolution"], r["method"], r["selection"]) == (res, method, "random"))
         if len(randoms) >= 2:
-            curves[f"{res} {method}, random"] = tuple(zip(*randoms))
+            curves[f"{res} {method}, random"] = tuple(zip(*randoms, strict=False))
     verdicts = [manual_beats_random(equal)]
     if larger:
         verdicts.append(manual_beats_random(
@@ -170,7 +176,7 @@ def _plot_bars(summary, path):
              ("mean", "random, mean of draws (± std)", "tab:olive"), ("fig11", "random, best draw, fig. 11's count",
                                                                       "tab:red")]
     width = 0.2
-    for ax, method in zip(axes, methods):
+    for ax, method in zip(axes, methods, strict=False):
         used = set()
         for x, res in enumerate(resolutions):
             manual = _find(summary, res, method, "manual")
@@ -187,7 +193,7 @@ def _plot_bars(summary, path):
             if extra:
                 bars.append(("fig11", extra["best"], 0.0, extra["count"]))
             offsets = (np.arange(len(bars)) - (len(bars) - 1) / 2) * width
-            for (kind, value, err, count), dx in zip(bars, offsets):
+            for (kind, value, err, count), dx in zip(bars, offsets, strict=False):
                 label, colour = next((lab, col) for k, lab, col in kinds if k == kind)
                 ax.bar(x + dx, value, width * 0.95, yerr=err if err else None, color=colour, capsize=2,
                        label=label if kind not in used else None)
@@ -201,7 +207,7 @@ def _plot_bars(summary, path):
     axes[0].set_ylabel("RMS error (cm)")
     handles = {}
     for ax in axes:  # one legend below the panels, so it hides no bar
-        for handle, label in zip(*ax.get_legend_handles_labels()):
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=False):
             handles.setdefault(label, handle)
     figure.legend(list(handles.values()), list(handles), loc="upper center", bbox_to_anchor=(0.5, 0.0),
                   ncol=len(handles), fontsize=8, frameon=False)
@@ -213,13 +219,13 @@ def _plot_counts(summary, path):
     methods = list(dict.fromkeys(s["method"] for s in summary))
     figure = new_figure(4.0 * len(resolutions), 3.4)
     axes = figure.subplots(1, len(resolutions), squeeze=False)[0]
-    for ax, res in zip(axes, resolutions):
+    for ax, res in zip(axes, resolutions, strict=False):
         for method in methods:
             colour = method_colour(method)
             randoms = sorted(((s["count"], s["mean"], s["best"], s["draw_std"]) for s in summary
                               if (s["resolution"], s["method"], s["selection"]) == (res, method, "random")))
             if randoms:
-                c, mean, best, std = (np.array(v) for v in zip(*randoms))
+                c, mean, best, std = (np.array(v) for v in zip(*randoms, strict=False))
                 ax.plot(c, mean, color=colour, marker="o", label=f"{method} random, mean of draws")
                 ax.fill_between(c, mean - std, mean + std, color=colour, alpha=0.15)
                 ax.plot(c, best, color=colour, ls="--", marker=".", label=f"{method} random, best draw")
