@@ -118,12 +118,12 @@ def _plot_vs_beta(rows, summary, path):
     methods = list(dict.fromkeys(r["method"] for r in rows))
     figure = new_figure(4.2 * len(methods), 3.4)
     axes = figure.subplots(1, len(methods), sharey=True, squeeze=False)[0]
-    for ax, method in zip(axes, methods):
+    for ax, method in zip(axes, methods, strict=False):
         for pair in sorted({r["pair"] for r in rows}):
             pts = sorted((r["beta"], r["rms"]) for r in rows if r["method"] == method and r["pair"] == pair)
-            ax.plot(*zip(*pts), color="0.75", lw=0.8, zorder=1)
+            ax.plot(*zip(*pts, strict=False), color="0.75", lw=0.8, zorder=1)
         s = sorted((r["beta"], r["mean"], r["std"]) for r in summary if r["method"] == method)
-        b, mean, std = (np.array(v) for v in zip(*s))
+        b, mean, std = (np.array(v) for v in zip(*s, strict=False))
         ax.errorbar(b, mean, yerr=std, color=method_colour(method), marker="o", lw=2, capsize=3,
                     label="mean ± std over pairs", zorder=2)
         ax.plot([], [], color="0.75", lw=0.8, label="one pair")
@@ -141,7 +141,7 @@ def _plot_per_pair(rows, betas, path):
     figure = new_figure(4.2 * len(methods), 3.4)
     axes = figure.subplots(1, len(methods), sharey=True, squeeze=False)[0]
     pairs = sorted({r["pair"] for r in rows})
-    for ax, method in zip(axes, methods):
+    for ax, method in zip(axes, methods, strict=False):
         for beta in betas:
             values = [next(r["rms"] for r in rows if r["method"] == method and r["pair"] == p and r["beta"] == beta)
                       for p in pairs]

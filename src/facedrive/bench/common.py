@@ -448,7 +448,8 @@ def summarise(rows: list[dict], keys: list[str], value: str = "rms") -> list[dic
     groups: dict[tuple, list] = {}
     for row in rows:
         groups.setdefault(tuple(row[k] for k in keys), []).append(row[value])
-    return [dict(zip(keys, key), mean=float(np.mean(v)), std=float(np.std(v)), n=len(v)) for key, v in groups.items()]
+    return [dict(zip(keys, key, strict=False), mean=float(np.mean(v)), std=float(np.std(v)), n=len(v))
+            for key, v in groups.items()]
 
 
 _COLOUR_ORDER = ("sslpa-ltsa", "sslpa-lle", "laplacian", "rbf", "rbf-tps", "biharmonic", "arap")

@@ -147,8 +147,8 @@ def run(config: BenchConfig) -> ExperimentResult:
         tables={"compare.csv": rows, "compare_summary.csv": summary, "timing.csv": timing},
         figures=[f.name for f in figures] + [p.name for p in renders], markdown=body, verdicts=verdicts,
         summary={"means": means_by_face, "best_text": best_text,
-                 "pairs": {k: counts[r] for k, r in zip(means_by_face, sizes["resolutions"])},
-                 "n_features": {k: n_features[r] for k, r in zip(means_by_face, sizes["resolutions"])}},
+                 "pairs": {k: counts[r] for k, r in zip(means_by_face, sizes["resolutions"], strict=False)},
+                 "n_features": {k: n_features[r] for k, r in zip(means_by_face, sizes["resolutions"], strict=False)}},
     )
 
 
@@ -258,7 +258,7 @@ def _plot_per_pair(rows, res, path):
     ax = figure.add_subplot(1, 1, 1)
     for method in methods:
         pts = sorted((r["pair"], r["rms"]) for r in rows if r["resolution"] == res and r["method"] == method)
-        x, y = zip(*pts)
+        x, y = zip(*pts, strict=False)
         paper = method in PAPER_TO_OURS.values()
         ax.plot(np.array(x) + 1, y, color=method_colour(method), marker="o" if paper else ".", ms=4 if paper else 3,
                 lw=1.5 if paper else 0.8, ls="-" if paper else "--", label=method)
@@ -329,7 +329,8 @@ def _plot_timing(timing, path):
     axes[0].set_yticklabels(methods, fontsize=8)
     axes[0].invert_yaxis()
     axes[1].legend(handles=[Patch(facecolor="0.3", alpha=1.0 if k == 0 else 0.5,
-                                  label=f"{_FACE_NAMES[r]} ({next(t['n_vertices'] for t in timing if t['resolution'] == r):,} "
+                                  label=f"{_FACE_NAMES[r]} "
+                                        f"({next(t['n_vertices'] for t in timing if t['resolution'] == r):,} "
                                         "vertices)") for k, r in enumerate(resolutions)], fontsize=8)
     figure.suptitle(f"Time per method, {timing[0]['n_features'] if timing else 0} feature vertices (first pair, "
                     "best of repeats)", fontsize=10)

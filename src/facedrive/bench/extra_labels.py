@@ -90,7 +90,7 @@ def run(config: BenchConfig) -> ExperimentResult:
             pts = sorted((s["n_extra"], s["mean"]) for s in summary
                          if s["resolution"] == res and s["method"] == spec.label)
             label = f"{res} {spec.label}"
-            curves[label] = tuple(zip(*pts))
+            curves[label] = tuple(zip(*pts, strict=False))
             knees[label] = PAPER_KNEES[res]
     verdicts = [error_falls_with_labels(curves), error_levels_off(curves, knees)]
 
@@ -130,17 +130,18 @@ def _plot_per_resolution(rows, summary, path):
     methods = list(dict.fromkeys(r["method"] for r in rows))
     figure = new_figure(6.4, 2.4 * len(resolutions))
     axes = figure.subplots(len(resolutions), 1, squeeze=False)[:, 0]
-    for ax, res in zip(axes, resolutions):
+    for ax, res in zip(axes, resolutions, strict=False):
         several = len({r["pair"] for r in rows if r["resolution"] == res}) > 1
         for method in methods:
             colour = method_colour(method)
             first = sorted((r["n_extra"], r["rms"]) for r in rows
                            if r["resolution"] == res and r["method"] == method and r["pair"] == 0)
-            ax.plot(*zip(*first), color=colour, marker=".", label=f"{method.split('-')[1]} patch, pair 1")
+            ax.plot(*zip(*first, strict=False), color=colour, marker=".", label=f"{method.split('-')[1]} patch, pair 1")
             if several:
                 mean = sorted((s["n_extra"], s["mean"]) for s in summary
                               if s["resolution"] == res and s["method"] == method)
-                ax.plot(*zip(*mean), color=colour, ls="--", label=f"{method.split('-')[1]} patch, mean over pairs")
+                ax.plot(*zip(*mean, strict=False), color=colour, ls="--",
+                        label=f"{method.split('-')[1]} patch, mean over pairs")
         if res in PAPER_KNEES:
             ax.axvline(PAPER_KNEES[res], color="0.5", ls=":", lw=1, label="the paper's choice")
         ax.set_title(f"{res.capitalize()}", fontsize=10)
@@ -158,7 +159,7 @@ def _plot_dense(summary, n_pairs, path):
     for method in dict.fromkeys(s["method"] for s in summary):
         pts = sorted((s["n_extra"], s["mean"], s["std"]) for s in summary
                      if s["resolution"] == "dense" and s["method"] == method)
-        c, mean, std = (np.array(v) for v in zip(*pts))
+        c, mean, std = (np.array(v) for v in zip(*pts, strict=False))
         colour = method_colour(method)
         ax.plot(c, mean, color=colour, marker="o", ms=4, label=f"{method.split('-')[1]} patch")
         ax.fill_between(c, mean - std, mean + std, color=colour, alpha=0.15)

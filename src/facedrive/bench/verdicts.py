@@ -157,7 +157,7 @@ def manual_beats_random(cases: list[dict], claim: str | None = None, experiment:
     else:
         status = "partly holds"
     parts = []
-    for c, best, mean in zip(cases, beats_best, beats_mean):
+    for c, best, mean in zip(cases, beats_best, beats_mean, strict=False):
         outcome = "below the best draw" if best else "below the mean draw only" if mean else "above the mean draw"
         parts.append(f"{c['resolution']} {c['method']}: manual {c['manual_count']} {_cm(c['manual'])} vs random "
                      f"{c['random_count']} best {_cm(c['random_best'])} / mean {_cm(c['random_mean'])} ({outcome})")
@@ -208,7 +208,8 @@ def error_falls_with_labels(curves: dict, experiment: str = "extra-labels", clai
         steps_down = int(np.sum(np.diff(values) < 0))
         rho = _spearman(counts, values)
         parts.append(f"{label}: {_cm(start)} at {counts[0]:g} -> {_cm(end)} at {counts[-1]:g} "
-                     f"({_pct(abs(start - end) / start)} {'lower' if end < start else 'higher' if end > start else 'same'}"
+                     f"({_pct(abs(start - end) / start)} "
+                     f"{'lower' if end < start else 'higher' if end > start else 'same'}"
                      f"; {steps_down} of {len(values) - 1} steps down"
                      + (f", Spearman rho {rho:+.2f}" if np.isfinite(rho) else "") + ")")
     evidence = "; ".join(parts) if parts else "no curve had two or more counts"
