@@ -18,7 +18,8 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 EXPECTED = {
     "beta": ["beta.csv", "beta_summary.csv", "beta.md", "beta.png", "beta_per_pair.png"],
-    "selection": ["selection.csv", "selection_summary.csv", "selection.md", "selection.png", "selection_counts.png"],
+    "selection": ["selection.csv", "selection_summary.csv", "selection.md", "selection.png", "selection_counts.png",
+                  "selection_layouts.csv", "selection_layouts_summary.csv", "selection_layouts.png"],
     "extra-labels": ["extra_labels.csv", "extra_labels_summary.csv", "extra_labels.md", "extra_labels.png"],
     "compare": ["compare.csv", "compare_summary.csv", "timing.csv", "compare.md", "compare_sparse.png",
                 "compare_summary.png", "timing.png", "render_sparse_pair1.png", "render_sparse_formulation.png"],
