@@ -1,0 +1,118 @@
+"""The learned prior: its cross-validation algebra, its affine form, and what it gains in and out of its subspace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import facedrive as fd
+from facedrive.prior import LearnedPrior, PriorDriver, _absorb_weights, _basis, load_training, validated_training
+
+
+def _driver(face_model, step=90):
+    markers = np.arange(0, face_model.n_vertices, step)
+    return fd.FaceDriver(face_model.mesh(), markers), markers
+
+
+def test_cross_validation_matches_a_direct_leave_one_out(face_model):
+    """The expanded quadratic form of the CV equals refitting on each fold and measuring every vertex."""
+    drv, markers = _driver(face_model, 120)
+    K, _ = drv.affine_operator()
+    training = face_model.expressions[:6].astype(np.float64)
+    lams = (0.01, 1.0, float("inf"))
+    prior = LearnedPrior.fit(K, markers, training, beta=drv.beta, lambdas=lams, folds=6)
+    W = _absorb_weights(K, markers, drv.beta)
+    for lam, row in zip(lams, prior.cv, strict=True):
+        total = 0.0
+        for t in range(6):
+            others = np.delete(training, t, axis=0)
+            y = training[t, markers]
+            driven = K @ y
+            if np.isfinite(lam):
+                basis, scales = _basis(others)
+                u_l = basis[:, markers].reshape(len(basis), -1)
+                w3 = np.kron(W, np.eye(3))
+                normal = u_l @ w3 @ u_l.T + lam * np.diag(1 / scales**2)
+                a = np.linalg.solve(normal, u_l @ w3 @ y.ravel())
+                subspace = np.tensordot(a, basis, axes=1)
+                driven = driven + subspace - K @ subspace[markers]
+            total += np.sum((driven - training[t]) ** 2)
+        assert np.isclose(row["cv_rms"], np.sqrt(total / (6 * face_model.n_vertices)), rtol=1e-8)
+
+
+def test_prior_is_one_fixed_affine_map(face_model):
+    drv, markers = _driver(face_model)
+    prior = PriorDriver(drv, face_model.expressions[:10], lambdas=(0.1,))
+    assert prior.prior.rank > 0
+    rng = np.random.default_rng(0)
+    y1 = face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
+    y2 = face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
+    mixed = prior.drive(0.25 * y1 + 0.75 * y2)
+    assert np.allclose(mixed, 0.25 * prior.drive(y1) + 0.75 * prior.drive(y2))
+    batch = prior.drive(np.stack([y1, y2]))
+    assert np.allclose(batch[0], prior.drive(y1)) and np.allclose(batch[1], prior.drive(y2))
+    assert np.allclose(prior.drive(face_model.neutral[markers]), face_model.neutral)  # rest stays at rest
+
+
+def test_infinite_lambda_is_the_plain_driver(face_model):
+    drv, markers = _driver(face_model)
+    prior = PriorDriver(drv, face_model.expressions[:4], lambdas=(float("inf"),))
+    y = face_model.neutral[markers] + face_model.expressions[5, markers]
+    assert prior.prior.rank == 0
+    assert np.array_equal(prior.drive(y), drv.drive(y))
+
+
+def test_prior_recovers_deformations_of_its_subspace(face_model):
+    """A mix of training shapes is (almost) reproduced; plain SSLPA is far off with the same markers."""
+    drv, markers = _driver(face_model, 150)
+    training = face_model.expressions[:16].astype(np.float64)
+    truth = face_model.neutral + np.tensordot(np.linspace(0.2, 0.9, 16), training, axes=1)
+    plain = fd.rms(drv.drive(truth[markers]), truth)
+    weak = PriorDriver(drv, training, lambdas=(1e-6,))  # trust the subspace
+    assert fd.rms(weak.drive(truth[markers]), truth) < 0.05 * plain
+    chosen = PriorDriver(drv, training)  # lambda from CV: held-out blendshapes are not mixes of the others
+    assert fd.rms(chosen.drive(truth[markers]), truth) < plain
+
+
+def test_cv_refuses_the_prior_when_training_is_unrelated_noise(face_model):
+    """Rough random training fields do not predict each other: CV keeps (close to) the plain driver."""
+    drv, markers = _driver(face_model)
+    noise = 0.05 * np.random.default_rng(0).standard_normal((8, face_model.n_vertices, 3))
+    prior = PriorDriver(drv, noise)
+    errors = {row["lam"]: row["cv_rms"] for row in prior.prior.cv}
+    assert errors[prior.prior.lam] <= errors[float("inf")]
+    y = face_model.neutral[markers] + face_model.expressions[3, markers]
+    assert fd.rms(prior.drive(y), drv.drive(y)) < 0.05 * fd.rms(drv.drive(y), face_model.neutral)
+
+
+def test_load_training_from_npz_and_from_a_folder(tmp_path, face_model):
+    from tests.helpers import quad_grid
+
+    mesh = quad_grid()
+    shapes = np.random.default_rng(0).normal(size=(3, mesh.n_vertices, 3))
+    np.savez(tmp_path / "one.npz", whatever=shapes)
+    assert np.allclose(load_training(tmp_path / "one.npz", mesh), shapes)
+    np.savez(tmp_path / "two.npz", displacements=shapes, other=np.zeros(2))
+    assert np.allclose(load_training(tmp_path / "two.npz", mesh), shapes)
+    np.savez(tmp_path / "ambiguous.npz", a=shapes, b=shapes)
+    with pytest.raises(fd.FaceDriveError, match="name the displacements"):
+        load_training(tmp_path / "ambiguous.npz", mesh)
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    for i, d in enumerate(shapes):
+        fd.save_mesh(folder / f"shape_{i}.obj", mesh, mesh.vertices + d)
+    assert np.allclose(load_training(folder, mesh), shapes, atol=1e-5)
+    with pytest.raises(fd.FaceDriveError, match="vertices, the mesh has"):
+        load_training(folder, fd.Mesh(mesh.vertices[:-8], mesh.faces[:-7]))
+    with pytest.raises(fd.FaceDriveError, match="no such file"):
+        load_training(tmp_path / "missing.npz", mesh)
+
+
+def test_bad_training_is_refused(face_model):
+    with pytest.raises(fd.FaceDriveError, match="NaN"):
+        validated_training(np.full((2, 5, 3), np.nan), 5)
+    drv, markers = _driver(face_model)
+    with pytest.raises(fd.FaceDriveError, match="at least 2 shapes"):
+        PriorDriver(drv, face_model.expressions[:1])
+    with pytest.raises(fd.FaceDriveError, match="folds"):
+        PriorDriver(drv, face_model.expressions[:3], folds=True)
