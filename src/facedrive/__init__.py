@@ -9,7 +9,8 @@ The pipeline, one module a stage::
     alignment.py       global alignment matrix (eq. 13-14)        alignment_matrix
     solve.py           factored semi-supervised solve (eq. 16-20) FaceDriver, rms
 
-Around them: ``baselines/`` and ``drivers.py`` (make_driver: every method behind one
+Around them: ``planning.py`` (plan_markers: where the markers go), ``prior.py`` (a learned
+prior from example deformations), ``baselines/`` and ``drivers.py`` (make_driver: every method behind one
 interface), ``datasets/`` (the ICT face model), ``motion/`` (mocap takes), ``animate.py``
 (a whole take), ``export/`` (GLB, frames, pictures), ``bench/`` (the paper's experiments)
 and ``cli.py``.
@@ -21,6 +22,7 @@ from .drivers import driver_names, make_driver
 from .errors import FaceDriveError
 from .mesh import Mesh, load_mesh, save_mesh
 from .patches import PATCH_KINDS, Patches, patches
+from .planning import plan_markers
 from .solve import FORMULATIONS, FaceDriver, rms
 
 __version__ = "0.1.0"
@@ -39,6 +41,7 @@ __all__ = [
     "make_driver",
     "load_mesh",
     "patches",
+    "plan_markers",
     "rms",
     "save_mesh",
 ]
