@@ -99,7 +99,7 @@ def _write_preview(path: Path, mesh, plan) -> None:
     import numpy as np
     from scipy.spatial import cKDTree
 
-    from .bench.common import new_figure, save_figure
+    from .bench.plots import new_figure, save_figure
     from .export import render_mesh
 
     size = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))

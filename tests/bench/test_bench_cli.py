@@ -10,7 +10,7 @@ import pytest
 
 import facedrive as fd
 from facedrive.bench import BenchConfig, run_experiments
-from facedrive.bench.common import child_seed
+from facedrive.bench.data import child_seed
 from facedrive.cli import main
 from facedrive.drivers import driver_names
 

@@ -25,25 +25,7 @@ Examples
 
 from __future__ import annotations
 
-from .common import EXPERIMENTS, BenchConfig, ExperimentResult
-
-
-def run_experiments(names, config: BenchConfig) -> list[ExperimentResult]:
-    """Run experiments by name, in order, each writing its files into ``config.out``.
-
-    Parameters
-    ----------
-    names : sequence of str
-        Names from :data:`EXPERIMENTS`.
-    config : BenchConfig
-
-    Returns
-    -------
-    list of ExperimentResult
-    """
-    from .common import run_named
-
-    return [run_named(name, config) for name in names]
-
+from .config import EXPERIMENTS, BenchConfig, ExperimentResult
+from .runner import run_experiments
 
 __all__ = ["EXPERIMENTS", "BenchConfig", "ExperimentResult", "run_experiments"]

@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (BenchConfig, ExperimentResult, MethodSpec, child_seed, drive_rms, face_pairs, markdown_table,
-                     method_colour, new_figure, progress_bar, save_figure, sslpa_configuration, sslpa_methods,
-                     summarise, write_csv)
+from .config import BenchConfig, ExperimentResult
+from .data import child_seed, face_pairs
+from .methods import MethodSpec, drive_rms, sslpa_configuration, sslpa_methods
+from .plots import method_colour, new_figure, save_figure
+from .progress import sweep
+from .tables import markdown_table, summarise, write_csv
 from .verdicts import beta_stability
 
 __all__ = ["run", "SIZES", "BETAS", "FEATURE_COUNTS"]
@@ -51,25 +54,24 @@ def run(config: BenchConfig) -> ExperimentResult:
 
     sizes = config.sizes(SIZES)
     resolution, betas = sizes["resolution"], tuple(float(b) for b in sizes["betas"])
-    model, pairs = face_pairs(resolution, sizes["pairs"], config.seed)
     n_extra = FEATURE_COUNTS[resolution] - MANUAL_COUNTS[resolution]
     methods = sslpa_methods()
-    rows = []
-    with progress_bar(config.progress) as (add_task, advance):
-        task = add_task(f"beta ({resolution})", len(pairs) * len(methods) * len(betas))
-        for i, pair in enumerate(pairs):
-            markers, _ = manual_plus_random(resolution, n_extra, seed=child_seed(config.seed, "beta", i), model=model)
-            mesh = model.mesh(pair.source)
-            for spec in methods:
-                for beta in betas:
-                    run_spec = MethodSpec(spec.label, spec.driver, (("beta", beta),))
-                    value, result = drive_rms(run_spec, mesh, markers, pair.target)
-                    rows.append({"resolution": resolution, "pair": i, "pair_seed": config.seed + i,
-                                 "method": spec.label, "beta": beta, "n_features": len(markers), "rms": value,
-                                 "rms_features": rms(result[markers], pair.target[markers]),
-                                 "rms_no_driving": rms(pair.source, pair.target)})
-                    advance(task)
+    jobs = [(spec, beta) for spec in methods for beta in betas]
 
+    def features(res, model, i, pair):
+        return manual_plus_random(res, n_extra, seed=child_seed(config.seed, "beta", i), model=model)[0]
+
+    rows = []
+    for case in sweep(config, f"beta ({resolution})", {resolution: sizes["pairs"]}, jobs, features):
+        spec, beta = case.job
+        markers, pair = case.prepared, case.pair
+        driven = drive_rms(MethodSpec(spec.label, spec.driver, (("beta", beta),)), case.mesh, markers, pair.target)
+        rows.append({"resolution": resolution, "pair": case.index, "pair_seed": config.seed + case.index,
+                     "method": spec.label, "beta": beta, "n_features": len(markers), "rms": driven.rms,
+                     "rms_features": rms(driven.result[markers], pair.target[markers]),
+                     "rms_no_driving": rms(pair.source, pair.target)})
+
+    model, pairs = face_pairs(resolution, sizes["pairs"], config.seed)
     summary = summarise(rows, ["method", "beta"])
     at_features = {(r["method"], r["beta"]): r["mean"] for r in summarise(rows, ["method", "beta"], "rms_features")}
     for r in summary:
@@ -92,7 +94,8 @@ def run(config: BenchConfig) -> ExperimentResult:
     columns = [("beta", "beta")] + [(m.label, f"{m.label} RMS (cm)") for m in methods] + [
         (m.label + " features", f"{m.label} RMS at the features (cm)") for m in methods]
     body = "\n".join([
-        f"{len(pairs)} {resolution} pairs ({model.n_vertices} vertices), {len(markers)} feature vertices per pair "
+        f"{len(pairs)} {resolution} pairs ({model.n_vertices} vertices), {FEATURE_COUNTS[resolution]} feature "
+        "vertices per pair "
         f"({MANUAL_COUNTS[resolution]} manual + {n_extra} random, drawn per pair); beta in "
         f"{{{', '.join(f'{b:g}' for b in betas)}}}; otherwise the library defaults "
         f"({sslpa_configuration('ltsa')}; LLE: {sslpa_configuration('lle').split(',')[0]}).",

@@ -22,8 +22,13 @@ import time
 import numpy as np
 
 from ..errors import FaceDriveError
-from .common import (PAPER_TO_OURS, BenchConfig, ExperimentResult, MethodSpec, child_seed, drive_rms, face_pairs,
-                     markdown_table, method_colour, new_figure, progress_bar, save_figure, sslpa_defaults, write_csv)
+from .config import BenchConfig, ExperimentResult
+from .data import child_seed
+from .methods import MethodSpec, drive_rms, sslpa_defaults
+from .paper import PAPER_TO_OURS
+from .plots import method_colour, new_figure, save_figure
+from .progress import progress_bar, sweep
+from .tables import markdown_table, write_csv
 from .verdicts import best_configuration, method_ranking
 
 __all__ = ["run", "SIZES", "compare_methods"]
@@ -83,37 +88,37 @@ def run(config: BenchConfig) -> ExperimentResult:
         r != "full" for r in sizes["resolutions"]) else sizes["resolutions"][0]
     counts = {r: sizes["full_pairs"] if r == "full" else sizes["pairs"] for r in sizes["resolutions"]}
     n_features = {}
+
+    def features(res, model, i, pair):
+        return manual_plus_random(res, sizes["n_extra"], seed=child_seed(config.seed, "compare", i),
+                                  count=sizes["n_manual"], model=model)[0]
+
+    first = {}  # resolution -> (model, first pair, its feature vertices), for the timings
+    for case in sweep(config, "compare", counts, methods, features):
+        res, i, pair, markers, spec = case.resolution, case.index, case.pair, case.prepared, case.job
+        n_features[res] = len(markers)
+        base = {"resolution": res, "n_vertices": case.model.n_vertices, "pair": i, "pair_seed": config.seed + i,
+                "n_features": len(markers)}
+        rendered = res == render_res and i < sizes["rendered_pairs_count"] and config.pictures
+        if case.job_index == 0:
+            first.setdefault(res, (case.model, pair, markers))
+            rows.append(dict(base, method=_NO_DRIVING, rms=rms(pair.source, pair.target), note=""))
+            if rendered:
+                keep[(res, i)] = {"source": pair.source, "truth": pair.target, "faces": case.model.faces,
+                                  "results": {}, "errors": {}, "rms": {}}
+        try:
+            driven = drive_rms(spec, case.mesh, markers, pair.target)
+            value, result, per_vertex, note = driven.rms, driven.result, driven.per_vertex, ""
+        except FaceDriveError as exc:  # a configuration this set-up cannot solve: record, go on
+            value, result, per_vertex, note = float("nan"), None, None, str(exc)
+        rows.append(dict(base, method=spec.label, rms=value, note=note))
+        if rendered and result is not None:
+            keep[(res, i)]["results"][spec.label] = result
+            keep[(res, i)]["errors"][spec.label] = per_vertex
+            keep[(res, i)]["rms"][spec.label] = value
     with progress_bar(config.progress) as (add_task, advance):
-        task = add_task("compare", sum(counts.values()) * len(methods))
-        for res in sizes["resolutions"]:
-            model, pairs = face_pairs(res, counts[res], config.seed)
-            for i, pair in enumerate(pairs):
-                markers, _ = manual_plus_random(res, sizes["n_extra"], seed=child_seed(config.seed, "compare", i),
-                                                count=sizes["n_manual"], model=model)
-                n_features[res] = len(markers)
-                if i == 0:
-                    first_markers = markers
-                mesh = model.mesh(pair.source)
-                base = {"resolution": res, "n_vertices": model.n_vertices, "pair": i, "pair_seed": config.seed + i,
-                        "n_features": len(markers)}
-                rows.append(dict(base, method=_NO_DRIVING, rms=rms(pair.source, pair.target), note=""))
-                rendered = res == render_res and i < sizes["rendered_pairs_count"] and config.pictures
-                if rendered:
-                    keep[(res, i)] = {"source": pair.source, "truth": pair.target, "faces": model.faces,
-                                      "results": {}, "errors": {}, "rms": {}}
-                for spec in methods:
-                    try:
-                        value, result, per_vertex = drive_rms(spec, mesh, markers, pair.target, errors=True)
-                        note = ""
-                    except FaceDriveError as exc:  # a configuration this set-up cannot solve: record, go on
-                        value, result, per_vertex, note = float("nan"), None, None, str(exc)
-                    rows.append(dict(base, method=spec.label, rms=value, note=note))
-                    if rendered and result is not None:
-                        keep[(res, i)]["results"][spec.label] = result
-                        keep[(res, i)]["errors"][spec.label] = per_vertex
-                        keep[(res, i)]["rms"][spec.label] = value
-                    advance(task)
-            timing += _timings(res, model, pairs[0], first_markers, methods, sizes, config, add_task, advance)
+        for res, (model, pair, markers) in first.items():
+            timing += _timings(res, model, pair, markers, methods, sizes, config, add_task, advance)
 
     summary = _summary(rows)
     write_csv(out / "compare.csv", rows)

@@ -17,8 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (BenchConfig, ExperimentResult, child_seed, drive_rms, face_pairs, markdown_table, method_colour,
-                     new_figure, progress_bar, save_figure, sslpa_methods, summarise, write_csv)
+from .config import BenchConfig, ExperimentResult
+from .data import child_seed
+from .methods import drive_rms, sslpa_methods
+from .plots import method_colour, new_figure, save_figure
+from .progress import sweep
+from .tables import markdown_table, summarise, write_csv
 from .verdicts import error_falls_with_labels, error_levels_off
 
 __all__ = ["run", "SIZES", "PAPER_KNEES"]
@@ -55,26 +59,22 @@ def run(config: BenchConfig) -> ExperimentResult:
     def n_pairs(res):
         return sizes["dense_pairs"] if res == "dense" else sizes["pairs"]
 
+    def features(res, model, i, pair):
+        every, names = manual_plus_random(res, max(sizes["extras"][res]), seed=child_seed(
+            config.seed, "extra-labels", res, i), model=model)
+        return every, sum(not n.startswith("random_") for n in names)
+
+    def jobs(res, model):
+        return [(extra, spec) for extra in sorted(sizes["extras"][res]) for spec in methods]
+
     rows = []
-    total = sum(n_pairs(r) * len(sizes["extras"][r]) for r in sizes["resolutions"]) * len(methods)
-    with progress_bar(config.progress) as (add_task, advance):
-        task = add_task("extra labels", total)
-        for res in sizes["resolutions"]:
-            model, pairs = face_pairs(res, n_pairs(res), config.seed)
-            counts = sorted(sizes["extras"][res])
-            for i, pair in enumerate(pairs):
-                seed = child_seed(config.seed, "extra-labels", res, i)
-                every, names = manual_plus_random(res, counts[-1], seed=seed, model=model)
-                n_manual = sum(not n.startswith("random_") for n in names)
-                mesh = model.mesh(pair.source)
-                for extra in counts:
-                    markers = every[: n_manual + extra]
-                    for spec in methods:
-                        value, _ = drive_rms(spec, mesh, markers, pair.target)
-                        rows.append({"resolution": res, "pair": i, "pair_seed": config.seed + i,
-                                     "method": spec.label, "n_manual": n_manual, "n_extra": extra,
-                                     "n_features": len(markers), "rms": value})
-                        advance(task)
+    pairs = {res: n_pairs(res) for res in sizes["resolutions"]}
+    for case in sweep(config, "extra labels", pairs, jobs, features):
+        (every, n_manual), (extra, spec) = case.prepared, case.job
+        markers = every[: n_manual + extra]
+        rows.append({"resolution": case.resolution, "pair": case.index, "pair_seed": config.seed + case.index,
+                     "method": spec.label, "n_manual": n_manual, "n_extra": extra, "n_features": len(markers),
+                     "rms": drive_rms(spec, case.mesh, markers, case.pair.target).rms})
 
     summary = summarise(rows, ["resolution", "method", "n_extra"])
     out = config.out

@@ -29,8 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (BenchConfig, child_seed, markdown_table, method_colour, new_figure, progress_bar, save_figure,
-                     write_csv)
+from .config import BenchConfig
+from .data import child_seed
+from .plots import method_colour, new_figure, save_figure
+from .progress import progress_bar
+from .tables import markdown_table, write_csv
 
 __all__ = ["run_layouts", "SIZES", "Head", "split_expressions", "TARGETS"]
 
@@ -142,8 +145,17 @@ def _makehuman_head(data: Path | None, pairs: int, seed: int) -> Head | None:
                 len(train), len(test))
 
 
-def run_layouts(config: BenchConfig) -> dict:
-    """Run the held-out comparison; returns tables, figures, markdown and the targets' status."""
+def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, name: str = "selection_layouts") -> dict:
+    """Run the held-out comparison; returns tables, figures, markdown and the targets' status.
+
+    Parameters
+    ----------
+    config : BenchConfig
+    heads : tuple of {"ict", "makehuman"}, optional
+        Instead of the size level's heads (to run one head on its own).
+    name : str
+        Stem of the files written.
+    """
     from ..datasets.features import random_features
     from ..datasets.sampling import farthest_point_sample
     from ..drivers import make_driver
@@ -153,8 +165,9 @@ def run_layouts(config: BenchConfig) -> dict:
     from ..solve import rms
 
     sizes = config.sizes(SIZES)
-    heads = [_ict_head(sizes["resolution"], config.data, sizes["pairs"], config.seed)]
-    if "makehuman" in sizes["heads"]:
+    chosen = sizes["heads"] if heads is None else heads
+    heads = [_ict_head(sizes["resolution"], config.data, sizes["pairs"], config.seed)] if "ict" in chosen else []
+    if "makehuman" in chosen:
         mh = _makehuman_head(config.data, sizes["pairs"], config.seed)
         if mh is not None:
             heads.append(mh)
@@ -186,20 +199,22 @@ def run_layouts(config: BenchConfig) -> dict:
                     for driver in drivers:
                         sets = layouts + [("planned", -1, planned[driver])]
                         for layout, draw, markers in sets:
-                            fast = {"operator": False} if driver.startswith("sslpa") else {}
+                            with_prior = driver == "sslpa-ltsa" and layout in ("random", "planned")
+                            # the prior needs the operator; plain SSLPA gives the same answer without it
+                            fast = {"operator": False} if driver.startswith("sslpa") and not with_prior else {}
                             drv = make_driver(driver, mesh, markers, **fast)
                             rows.append({"head": head.name, "driver": driver, "layout": layout, "count": count,
                                          "draw": draw, "pair": i, "rms": rms(drv.drive(target[markers]), target)})
-                            if driver == "sslpa-ltsa" and layout in ("random", "planned"):
-                                prior = PriorDriver(make_driver(driver, mesh, markers), head.training)
+                            if with_prior:
+                                prior = PriorDriver(drv, head.training)
                                 rows.append({"head": head.name, "driver": "sslpa-ltsa + prior", "layout": layout,
                                              "count": count, "draw": draw, "pair": i,
                                              "rms": rms(prior.drive(target[markers]), target)})
                 advance(task)
     summary = _summary(rows)
-    write_csv(config.out / "selection_layouts.csv", rows)
-    write_csv(config.out / "selection_layouts_summary.csv", summary)
-    figure = _plot(summary, config.out / "selection_layouts.png")
+    write_csv(config.out / f"{name}.csv", rows)
+    write_csv(config.out / f"{name}_summary.csv", summary)
+    figure = _plot(summary, config.out / f"{name}.png")
     targets = _targets(summary)
     return {"rows": rows, "summary": summary, "figure": figure.name, "targets": targets,
             "markdown": _markdown(heads, sizes, summary, targets, figure.name)}

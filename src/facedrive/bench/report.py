@@ -1,6 +1,6 @@
 """``results.md``: the experiments' figures and tables, the paper's numbers beside ours, verdicts.
 
-Everything in the report is generated from an :class:`~facedrive.bench.common.ExperimentResult`
+Everything in the report is generated from an :class:`~facedrive.bench.config.ExperimentResult`
 list: the sizes the run used, the SSLPA configuration read from the library's defaults, the
 tables, and each claim's status from :mod:`facedrive.bench.verdicts`.
 """
@@ -15,7 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from ..files import atomic_write
-from .common import PAPER_MEAN_RMS, PAPER_TO_OURS, BenchConfig, ExperimentResult, markdown_table, sslpa_configuration
+from .config import BenchConfig, ExperimentResult
+from .methods import sslpa_configuration
+from .paper import PAPER_MEAN_RMS, PAPER_TO_OURS
+from .tables import markdown_table
 
 __all__ = ["experiment_markdown", "results_markdown", "write_results", "verdict_lines"]
 

@@ -17,8 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (BenchConfig, ExperimentResult, child_seed, drive_rms, face_pairs, markdown_table, method_colour,
-                     new_figure, progress_bar, save_figure, sslpa_methods, write_csv)
+from .config import BenchConfig, ExperimentResult
+from .data import child_seed
+from .methods import drive_rms, sslpa_methods
+from .plots import method_colour, new_figure, save_figure
+from .progress import sweep
+from .tables import markdown_table, write_csv
 from .verdicts import error_falls_with_labels, manual_beats_random
 
 __all__ = ["run", "SIZES", "PAPER_RANDOM_COUNTS", "PAPER_FIG11_RANDOM_COUNT"]
@@ -52,27 +56,22 @@ def run(config: BenchConfig) -> ExperimentResult:
 
     sizes = config.sizes(SIZES)
     methods = sslpa_methods()
+
+    def jobs(resolution, model):
+        manual, _ = manual_features(resolution, model=model)
+        sets = [("manual", len(manual), -1, manual)]
+        for draw in range(sizes["draws"]):
+            seed = child_seed(config.seed, "selection", resolution, draw)
+            for count in sizes["random_counts"][resolution]:
+                sets.append(("random", count, draw, random_features(model.n_vertices, count, seed)))
+        return [(s, spec) for s in sets for spec in methods]
+
     rows = []
-    jobs = sum((1 + sizes["draws"] * len(sizes["random_counts"][r])) for r in sizes["resolutions"])
-    with progress_bar(config.progress) as (add_task, advance):
-        task = add_task("selection", jobs * sizes["pairs"] * len(methods))
-        for resolution in sizes["resolutions"]:
-            model, pairs = face_pairs(resolution, sizes["pairs"], config.seed)
-            manual, _ = manual_features(resolution, model=model)
-            sets = [("manual", len(manual), -1, manual)]
-            for draw in range(sizes["draws"]):
-                seed = child_seed(config.seed, "selection", resolution, draw)
-                for count in sizes["random_counts"][resolution]:
-                    sets.append(("random", count, draw, random_features(model.n_vertices, count, seed)))
-            for i, pair in enumerate(pairs):
-                mesh = model.mesh(pair.source)
-                for selection, count, draw, markers in sets:
-                    for spec in methods:
-                        value, _ = drive_rms(spec, mesh, markers, pair.target)
-                        rows.append({"resolution": resolution, "n_vertices": model.n_vertices, "pair": i,
-                                     "pair_seed": config.seed + i, "method": spec.label, "selection": selection,
-                                     "count": count, "draw": draw, "rms": value})
-                        advance(task)
+    for case in sweep(config, "selection", {r: sizes["pairs"] for r in sizes["resolutions"]}, jobs):
+        (selection, count, draw, markers), spec = case.job
+        rows.append({"resolution": case.resolution, "n_vertices": case.model.n_vertices, "pair": case.index,
+                     "pair_seed": config.seed + case.index, "method": spec.label, "selection": selection,
+                     "count": count, "draw": draw, "rms": drive_rms(spec, case.mesh, markers, case.pair.target).rms})
 
     summary = _summary(rows)
     out = config.out
