@@ -31,7 +31,7 @@ from .progress import progress_bar, sweep
 from .tables import markdown_table, write_csv
 from .verdicts import best_configuration, method_ranking
 
-__all__ = ["run", "SIZES", "compare_methods"]
+__all__ = ["run", "SIZES", "comparison_methods"]
 
 SIZES = {
     "full": {"resolutions": ("dense", "full"), "pairs": 50, "full_pairs": 50, "n_manual": 120, "n_extra": 200,
@@ -46,7 +46,7 @@ _NO_DRIVING = "source (no driving)"
 _FACE_NAMES = {"sparse": "sparse face", "mediate": "mediate face", "dense": "dense face", "full": "full surface"}
 
 
-def compare_methods() -> list[MethodSpec]:
+def comparison_methods() -> list[MethodSpec]:
     """Every registered driver with its defaults, and SSLPA also in its other formulation.
 
     Returns
@@ -81,7 +81,7 @@ def run(config: BenchConfig) -> ExperimentResult:
     from ..solve import rms
 
     sizes = config.sizes(SIZES)
-    methods = compare_methods()
+    methods = comparison_methods()
     out = config.out
     rows, timing, keep = [], [], {}
     render_res = next(r for r in sizes["resolutions"] if r != "full") if any(

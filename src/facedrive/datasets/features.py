@@ -46,7 +46,8 @@ from ..errors import FaceDriveError
 from ..mesh import edges as mesh_edges
 from ..mesh import triangulate
 from .ict import FaceModel, load_face_model
-from .resolutions import RESOLUTIONS, _vertex_normals, load_resolution
+from .decimation import _vertex_normals
+from .resolutions import RESOLUTIONS, load_resolution
 from .sampling import farthest_point_sample
 
 __all__ = [
@@ -549,7 +550,7 @@ def load_feature_file(path, n_vertices: int) -> tuple[np.ndarray, list[str] | No
             raise FaceDriveError(f"{path}: expected a JSON list of indices or an object name -> index")
         labels = names if names is not None else [f"entry {i}" for i in range(len(values))]
         indices = []
-        for label, value in zip(labels, values):
+        for label, value in zip(labels, values, strict=False):
             if isinstance(value, bool) or not isinstance(value, int):
                 raise FaceDriveError(f"{path}: {label}: index {value!r} is not an integer")
             indices.append(value)

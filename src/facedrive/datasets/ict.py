@@ -276,6 +276,7 @@ def static_vertices(model: FaceModel, count: int = 48, tolerance: float = 1e-3, 
         raise FaceDriveError(f"static_vertices: only {len(candidates)} vertices move less than {tolerance}, "
                              f"fewer than the {count} wanted")
     # start from the static vertex farthest from the face's landmarks
-    start = candidates[np.argmax(np.linalg.norm(model.neutral[candidates] - model.neutral[model.landmarks].mean(0), axis=1))]
+    centre = model.neutral[model.landmarks].mean(0)
+    start = candidates[np.argmax(np.linalg.norm(model.neutral[candidates] - centre, axis=1))]
     rest = farthest_point_sample(model.neutral, candidates, np.array([start]), count - 1)
     return np.concatenate([[start], rest]).astype(np.int64)
