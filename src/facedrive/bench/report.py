@@ -181,7 +181,9 @@ def results_markdown(results: list[ExperimentResult], config: BenchConfig, comma
     ]
     tested = [v for v in verdicts if v.status != "not tested"]
     if contradicted:
-        lines += [f"**Our numbers contradict the paper in {len(contradicted)} of the {len(tested)} checks.** "
+        failed = sum(v.status == "does not hold" for v in contradicted)
+        lines += [f"**Our numbers contradict the paper in {len(contradicted)} of the {len(tested)} checks** "
+                  f"({failed} do not hold, {len(contradicted) - failed} hold only in part). "
                   "In each case, the paper's claim and what we measured:", ""]
         lines += [f"- The paper: *{v.claim}*. Here it **{v.status}**: {v.evidence}" for v in contradicted]
         lines.append("")
