@@ -75,3 +75,28 @@ def test_output_may_not_overwrite_an_input(grid_files, capsys):
     folder, _ = grid_files
     assert main(["plan-markers", str(folder / "grid.obj"), "--count", "4", "-o", str(folder / "training.npz")]) == 2
     assert np.load(folder / "training.npz")["displacements"].shape[0] == 4
+
+
+def test_drive_with_a_prior_file(tmp_path, capsys, face_model):
+    """``drive --prior`` is FaceDriver(prior=): same result, and closer to a target in the prior's span."""
+    mesh = face_model.mesh()
+    fd.save_mesh(tmp_path / "head.obj", mesh)
+    training = face_model.expressions[:12].astype(np.float64)
+    np.savez(tmp_path / "prior.npz", displacements=training)
+    markers = np.arange(0, face_model.n_vertices, 150)
+    (tmp_path / "markers.txt").write_text(" ".join(map(str, markers)))
+    target = mesh.vertices + np.tensordot(np.linspace(0.3, 0.8, 12), training, axes=1)
+    fd.save_mesh(tmp_path / "target.obj", mesh, target)
+    for name, extra in (("plain.obj", []), ("prior.obj", ["--prior", str(tmp_path / "prior.npz")])):
+        code = main(["drive", str(tmp_path / "head.obj"), "--markers", str(tmp_path / "markers.txt"),
+                     "--target", str(tmp_path / "target.obj"), "-o", str(tmp_path / name)] + extra)
+        assert code == 0, capsys.readouterr().err
+    loaded = fd.load_mesh(tmp_path / "target.obj").vertices
+    plain = fd.rms(fd.load_mesh(tmp_path / "plain.obj").vertices, loaded)
+    with_prior = fd.load_mesh(tmp_path / "prior.obj").vertices
+    expected = fd.FaceDriver(fd.load_mesh(tmp_path / "head.obj"), markers, prior=training).drive(loaded[markers])
+    assert np.allclose(with_prior, expected, atol=1e-5)
+    assert fd.rms(with_prior, loaded) < plain
+    assert main(["drive", str(tmp_path / "head.obj"), "--markers", str(tmp_path / "markers.txt"), "--target",
+                 str(tmp_path / "target.obj"), "-o", str(tmp_path / "x.obj"), "--prior", str(tmp_path / "no.npz")]) == 2
+    assert "no such file" in capsys.readouterr().err

@@ -6,12 +6,18 @@ import numpy as np
 import pytest
 
 import facedrive as fd
-from facedrive.prior import LearnedPrior, PriorDriver, _absorb_weights, _basis, load_training, validated_training
+from facedrive.prior import LearnedPrior, _absorb_weights, _basis, load_training, validated_training
 
 
 def _driver(face_model, step=90):
     markers = np.arange(0, face_model.n_vertices, step)
     return fd.FaceDriver(face_model.mesh(), markers), markers
+
+
+def _with_prior(driver, training, **options):
+    """The driver with a prior fitted under chosen options (FaceDriver(prior=) uses the defaults)."""
+    driver.prior = LearnedPrior.for_driver(driver, training, **options)
+    return driver
 
 
 def test_cross_validation_matches_a_direct_leave_one_out(face_model):
@@ -41,8 +47,10 @@ def test_cross_validation_matches_a_direct_leave_one_out(face_model):
 
 
 def test_prior_is_one_fixed_affine_map(face_model):
-    drv, markers = _driver(face_model)
-    prior = PriorDriver(drv, face_model.expressions[:10], lambdas=(0.1,))
+    markers = np.arange(0, face_model.n_vertices, 90)
+    prior = fd.FaceDriver(face_model.mesh(), markers, prior=face_model.expressions[:10])
+    plain = fd.FaceDriver(face_model.mesh(), markers)
+    _with_prior(prior, face_model.expressions[:10], lambdas=(0.1,))
     assert prior.prior.rank > 0
     rng = np.random.default_rng(0)
     y1 = face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
@@ -52,14 +60,32 @@ def test_prior_is_one_fixed_affine_map(face_model):
     batch = prior.drive(np.stack([y1, y2]))
     assert np.allclose(batch[0], prior.drive(y1)) and np.allclose(batch[1], prior.drive(y2))
     assert np.allclose(prior.drive(face_model.neutral[markers]), face_model.neutral)  # rest stays at rest
+    disp = y1 - face_model.neutral[markers]
+    assert np.allclose(prior.drive(y1) - plain.drive(y1), prior.prior.correction(disp[None])[0])
+
+
+def test_prior_works_with_missing_markers_and_float32(face_model):
+    """A missing marker is imputed first, and the prior acts on the imputed displacements."""
+    markers = np.arange(0, face_model.n_vertices, 90)
+    training = face_model.expressions[:10]
+    full = fd.FaceDriver(face_model.mesh(), markers[1:], prior=training)
+    drv = fd.FaceDriver(face_model.mesh(), markers, prior=training, dtype="float32")
+    y = face_model.neutral[markers] + face_model.expressions[12, markers]
+    y[0] = np.nan
+    got = drv.drive(y, missing="solve")
+    assert np.isfinite(got).all()
+    # the reduced driver differs in its prior (fitted on fewer markers), so only the SSLPA parts agree exactly
+    assert fd.rms(got, face_model.neutral + face_model.expressions[12]) < 2 * fd.rms(
+        full.drive(y[1:]), face_model.neutral + face_model.expressions[12])
 
 
 def test_infinite_lambda_is_the_plain_driver(face_model):
     drv, markers = _driver(face_model)
-    prior = PriorDriver(drv, face_model.expressions[:4], lambdas=(float("inf"),))
     y = face_model.neutral[markers] + face_model.expressions[5, markers]
-    assert prior.prior.rank == 0
-    assert np.array_equal(prior.drive(y), drv.drive(y))
+    plain = drv.drive(y)
+    _with_prior(drv, face_model.expressions[:4], lambdas=(float("inf"),))
+    assert drv.prior.rank == 0
+    assert np.array_equal(drv.drive(y), plain)
 
 
 def test_prior_recovers_deformations_of_its_subspace(face_model):
@@ -68,9 +94,9 @@ def test_prior_recovers_deformations_of_its_subspace(face_model):
     training = face_model.expressions[:16].astype(np.float64)
     truth = face_model.neutral + np.tensordot(np.linspace(0.2, 0.9, 16), training, axes=1)
     plain = fd.rms(drv.drive(truth[markers]), truth)
-    weak = PriorDriver(drv, training, lambdas=(1e-6,))  # trust the subspace
+    weak = _with_prior(fd.FaceDriver(face_model.mesh(), markers), training, lambdas=(1e-6,))  # trust the subspace
     assert fd.rms(weak.drive(truth[markers]), truth) < 0.05 * plain
-    chosen = PriorDriver(drv, training)  # lambda from CV: held-out blendshapes are not mixes of the others
+    chosen = fd.FaceDriver(face_model.mesh(), markers, prior=training)  # lambda from CV
     assert fd.rms(chosen.drive(truth[markers]), truth) < plain
 
 
@@ -78,7 +104,7 @@ def test_cv_refuses_the_prior_when_training_is_unrelated_noise(face_model):
     """Rough random training fields do not predict each other: CV keeps (close to) the plain driver."""
     drv, markers = _driver(face_model)
     noise = 0.05 * np.random.default_rng(0).standard_normal((8, face_model.n_vertices, 3))
-    prior = PriorDriver(drv, noise)
+    prior = fd.FaceDriver(face_model.mesh(), markers, prior=noise)
     errors = {row["lam"]: row["cv_rms"] for row in prior.prior.cv}
     assert errors[prior.prior.lam] <= errors[float("inf")]
     y = face_model.neutral[markers] + face_model.expressions[3, markers]
@@ -112,7 +138,9 @@ def test_bad_training_is_refused(face_model):
     with pytest.raises(fd.FaceDriveError, match="NaN"):
         validated_training(np.full((2, 5, 3), np.nan), 5)
     drv, markers = _driver(face_model)
-    with pytest.raises(fd.FaceDriveError, match="at least 2 shapes"):
-        PriorDriver(drv, face_model.expressions[:1])
+    with pytest.raises(fd.FaceDriveError, match="at least 2 training shapes"):
+        fd.FaceDriver(face_model.mesh(), markers, prior=face_model.expressions[:1])
+    with pytest.raises(fd.FaceDriveError, match="prior: expected displacements of shape"):
+        fd.FaceDriver(face_model.mesh(), markers, prior=face_model.expressions[:3, :100])
     with pytest.raises(fd.FaceDriveError, match="folds"):
-        PriorDriver(drv, face_model.expressions[:3], folds=True)
+        LearnedPrior.for_driver(drv, face_model.expressions[:3], folds=True)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import solve
 from .errors import FaceDriveError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
@@ -97,32 +98,42 @@ def _is_number(tok: str) -> bool:
 
 def _driver_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
-    g.add_argument("--method", choices=["ltsa", "lle"], default="ltsa", help="local patch model (default: ltsa)")
-    g.add_argument("--dim", type=int, choices=[1, 2, 3], default=None, help="LTSA intrinsic dimension (default: library default)")
-    g.add_argument("--beta", type=float, default=10.0, help="weight of the motion data, 'inf' pins the markers (default: 10)")
-    g.add_argument("--patches", choices=["face-ring", "one-ring", "k-ring"], default="face-ring",
-                   help="patch neighbourhood from the mesh connectivity (default: face-ring)")
-    g.add_argument("--k", type=int, default=2, help="ring radius for --patches k-ring (default: 2)")
-    g.add_argument("--formulation", choices=["displacement", "absolute"], default=None,
-                   help="solve for X - X_s or for X (eq. 16 exactly) (default: library default)")
+    g.add_argument("--method", choices=solve.METHODS, default=solve.DEFAULT_METHOD,
+                   help=f"local patch model (default: {solve.DEFAULT_METHOD})")
+    g.add_argument("--dim", type=int, choices=solve.DIMS, default=solve.DEFAULT_DIM,
+                   help=f"LTSA intrinsic dimension (default: {solve.DEFAULT_DIM})")
+    g.add_argument("--beta", type=float, default=solve.DEFAULT_BETA,
+                   help=f"weight of the motion data, 'inf' pins the markers (default: {solve.DEFAULT_BETA:g})")
+    g.add_argument("--patches", choices=solve.PATCH_KINDS, default=solve.DEFAULT_PATCHES,
+                   help=f"patch neighbourhood from the mesh connectivity (default: {solve.DEFAULT_PATCHES})")
+    g.add_argument("--k", type=int, default=solve.DEFAULT_K,
+                   help=f"ring radius for --patches k-ring (default: {solve.DEFAULT_K})")
+    g.add_argument("--formulation", choices=solve.FORMULATIONS, default=solve.DEFAULT_FORMULATION,
+                   help=f"solve for X - X_s or for X (eq. 16 exactly) (default: {solve.DEFAULT_FORMULATION})")
+    g.add_argument("--solver", choices=solve.SOLVERS, default="auto",
+                   help="sparse Cholesky backend (default: auto, the fastest installed)")
     g.add_argument("--keep-unlabelled", action="store_true",
                    help="leave connected components without any marker unchanged instead of refusing")
     g.add_argument("--anchors", metavar="FILE",
                    help="vertices held at their source positions (same formats as --markers): regions no marker "
                         "reaches that must not move, such as the back of the head")
+    g.add_argument("--prior", metavar="FILE.npz|DIR",
+                   help="a learned prior from example displacements of the mesh (same formats as plan-markers "
+                        "--training): fitted once, one extra fixed product per frame")
 
 
-def _driver_kwargs(args, n_vertices: int) -> dict:
-    kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k,
-              unlabelled="keep" if args.keep_unlabelled else "error")
+def _driver_kwargs(args, mesh) -> dict:
+    kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k, dim=args.dim,
+              formulation=args.formulation, solver=args.solver,
+              unlabelled="keep" if args.keep_unlabelled else solve.DEFAULT_UNLABELLED)
     if args.anchors:
         from .datasets.features import load_feature_file
 
-        kw["anchors"] = load_feature_file(args.anchors, n_vertices)[0]
-    if args.dim is not None:
-        kw["dim"] = args.dim
-    if args.formulation is not None:
-        kw["formulation"] = args.formulation
+        kw["anchors"] = load_feature_file(args.anchors, mesh.n_vertices)[0]
+    if args.prior:
+        from .prior import load_training
+
+        kw["prior"] = load_training(args.prior, mesh)
     return kw
 
 
@@ -137,7 +148,8 @@ def cmd_drive(args) -> int:
     source_path = Path(args.source)
     out = Path(args.output)
     inputs = [source_path, Path(args.markers), Path(args.positions) if args.positions else None,
-              Path(args.target) if args.target else None, Path(args.anchors) if args.anchors else None]
+              Path(args.target) if args.target else None, Path(args.anchors) if args.anchors else None,
+              Path(args.prior) if args.prior else None]
     _check_output(out, inputs, MESH_SUFFIXES)
     source = load_mesh(source_path)
     markers, _names = load_feature_file(args.markers, source.n_vertices)
@@ -153,7 +165,7 @@ def cmd_drive(args) -> int:
     else:
         positions = load_positions(Path(args.positions), len(markers))
     t0 = time.perf_counter()
-    driver = FaceDriver(source, markers, **_driver_kwargs(args, source.n_vertices))
+    driver = FaceDriver(source, markers, **_driver_kwargs(args, source))
     t1 = time.perf_counter()
     result = driver.drive(positions)
     t2 = time.perf_counter()
@@ -183,7 +195,8 @@ def cmd_animate(args) -> int:
 
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
     kind = _output_kind(out)
-    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None])
+    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None,
+                        Path(args.prior) if args.prior else None])
     if kind == "folder" and out.exists() and any(out.iterdir()):
         if not all(p.name.startswith("frame_") for p in out.iterdir()):
             raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
@@ -203,7 +216,7 @@ def cmd_animate(args) -> int:
             retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
             repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
-            **_driver_kwargs(args, mesh.n_vertices))
+            **_driver_kwargs(args, mesh))
     if not result.gaps.ok:
         _info(f"gaps in {motion_path}: {result.gaps}")
     if len(result.held_frames):

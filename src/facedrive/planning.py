@@ -203,7 +203,7 @@ def smooth_random_fields(mesh: Mesh, count: int, *, seed=0, n_fields: int = _SMO
     (11248, 4)
     """
     from .mesh import edges
-    from .solve import _Factor
+    from .factor import Factor
 
     count = positive_int(count, "count")
     n_fields = positive_int(n_fields, "n_fields")
@@ -212,7 +212,7 @@ def smooth_random_fields(mesh: Mesh, count: int, *, seed=0, n_fields: int = _SMO
     adjacency = sp.csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     adjacency = ((adjacency + adjacency.T) > 0).astype(np.float64)
     graph_laplacian = sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency
-    heat = _Factor(sp.identity(n, format="csr") + (n / count) * graph_laplacian)
+    heat = Factor(sp.identity(n, format="csr") + (n / count) * graph_laplacian)
     noise = np.random.default_rng(non_negative_int(seed, "seed")).standard_normal((n, n_fields))
     fields = heat.solve(heat.solve(noise))
     fields -= fields.mean(axis=0)  # a rigid shift is no information about where markers go
@@ -299,7 +299,7 @@ def _farthest_point_plan(vertices, keep, allowed, count) -> np.ndarray:
 def _greedy(Q: sp.csr_matrix, beta: float, fields: np.ndarray, keep: np.ndarray, allowed: np.ndarray,
             count: int, progress=None) -> np.ndarray:
     """Greedy picks by exact rank-one gains (module docstring), refactoring once per block."""
-    from .solve import _Factor
+    from .factor import Factor
 
     n = Q.shape[0]
     ridge = _RIDGE * float(np.mean(np.abs(Q.diagonal())))
@@ -314,7 +314,7 @@ def _greedy(Q: sp.csr_matrix, beta: float, fields: np.ndarray, keep: np.ndarray,
     shortlist = min(_SHORTLIST, int(free.sum()))
     while len(chosen) < count:
         selector = sp.csr_matrix((np.full(len(chosen), beta), (chosen, chosen)), shape=(n, n))
-        factor = _Factor(system + selector)
+        factor = Factor(system + selector)
         residual = factor.solve(source)  # (N, C)
         smoothed = factor.solve(residual)  # A^-1 r: its rows give every vertex's linear gain
         updates, weights = [], []  # A^-1 = A_0^-1 - sum_t c_t z_t z_t^T since the factorisation

@@ -14,7 +14,8 @@ interpolation of ``e``. For SSLPA with soft labels (eq. 16) it is ``beta (I - K_
 hard labels ``K^T L K``. The remainder ``e(a*)`` is interpolated by the driver itself
 (``K e``), so what the subspace cannot explain falls back to SSLPA.
 
-``a*`` is linear in ``y``, so the prior is one fixed affine map: ``a* = H y`` with a small
+Use it as ``FaceDriver(mesh, markers, prior=training)``. ``a*`` is linear in ``y``, so the
+prior is one fixed affine map: ``a* = H y`` with a small
 (r x 3m) gain and a (r x 3N) correction basis ``V = U - K U_l``, computed once. A frame
 costs the driver's own product plus one rank-r product.
 
@@ -33,7 +34,7 @@ import numpy as np
 
 from .errors import FaceDriveError, non_negative_int, positive_int
 
-__all__ = ["LearnedPrior", "PriorDriver", "validated_training", "load_training", "LAMBDA_GRID"]
+__all__ = ["LearnedPrior", "validated_training", "check_prior_inputs", "load_training", "LAMBDA_GRID"]
 
 #: Candidate regularisation weights lambda (relative; ``inf`` is plain SSLPA).
 LAMBDA_GRID = tuple(float(x) for x in np.logspace(-4, 4, 17)) + (float("inf"),)
@@ -71,6 +72,27 @@ def validated_training(training, n_vertices: int, *, name: str = "training") -> 
         raise FaceDriveError(f"{name}: expected displacements of shape (T, {n_vertices}, 3), got {d.shape}")
     if not np.all(np.isfinite(d)):
         raise FaceDriveError(f"{name}: displacements contain NaN or infinite values")
+    return d
+
+
+def check_prior_inputs(training, n_vertices: int, marker_vertices) -> np.ndarray:
+    """Validate ``FaceDriver(..., prior=...)`` before any work: the displacements and vertex markers.
+
+    Parameters
+    ----------
+    training : (T, N, 3) array
+    n_vertices : int
+    marker_vertices : (m,) int array, or None for surface-point markers
+
+    Returns
+    -------
+    (T, N, 3) float64 array
+    """
+    d = validated_training(training, n_vertices, name="prior")
+    if len(d) < 2:
+        raise FaceDriveError(f"prior: needs at least 2 training shapes for cross-validation, got {len(d)}")
+    if marker_vertices is None:
+        raise FaceDriveError("prior: works with vertex markers; surface-point markers are not supported")
     return d
 
 
@@ -165,6 +187,7 @@ class LearnedPrior:
     gain: np.ndarray
     correction_basis: np.ndarray
     cv: list = field(default_factory=list)
+    _rows: np.ndarray | None = field(default=None, init=False, repr=False)  # the basis in batch layout, cast once
 
     @property
     def rank(self) -> int:
@@ -253,19 +276,47 @@ class LearnedPrior:
         correction_basis = _correction_basis(K, basis, markers)
         return cls(lam, gain, correction_basis, cv)
 
-    def correction(self, displacements) -> np.ndarray:
+    @classmethod
+    def for_driver(cls, driver, training, **options) -> LearnedPrior:
+        """Fit the prior to a set-up driver (its operator, markers, beta and L); see :meth:`fit`.
+
+        Parameters
+        ----------
+        driver : FaceDriver
+            Its markers must be vertices.
+        training : (T, N, 3) array
+        **options
+            ``lambdas``, ``folds``, ``seed`` of :meth:`fit`.
+        """
+        K, _ = driver.affine_operator()
+        return cls.fit(K, driver.markers, training, beta=driver.beta, L=getattr(driver, "L", None), **options)
+
+    def correction(self, displacements, dtype=np.float64) -> np.ndarray:
         """The prior's addition to the driven displacements, for marker displacements (F, m, 3).
+
+        Parameters
+        ----------
+        displacements : (F, m, 3) array
+        dtype : float64 or float32
+            Precision of the product (the driver's operator dtype).
 
         Returns
         -------
-        (F, N, 3) array: ``V (H y)``, one rank-r product.
+        (F, N, 3) array
+            ``V (H y)``, one rank-r product, laid out as the driver's batches: a transposed
+            view of a C-contiguous (F, 3, N) block, so adding it to a driven batch is one pass.
         """
         y = np.asarray(displacements, dtype=np.float64)
         n = self.correction_basis.shape[1]
         if self.rank == 0:
-            return np.zeros((len(y), n, 3))
-        a = y.reshape(len(y), -1) @ self.gain.reshape(self.rank, -1).T  # (F, r)
-        return (a @ self.correction_basis.reshape(self.rank, -1)).reshape(len(y), n, 3)
+            return np.zeros((len(y), n, 3), dtype=dtype)
+        dtype = np.dtype(dtype)
+        if self._rows is None or self._rows.dtype != dtype:
+            # rows (component, coordinate, vertex): the batch layout of FaceDriver's product
+            self._rows = np.ascontiguousarray(self.correction_basis.transpose(0, 2, 1).reshape(self.rank, 3 * n),
+                                              dtype=dtype)
+        a = (y.reshape(len(y), -1) @ self.gain.reshape(self.rank, -1).T).astype(dtype)  # (F, r)
+        return (a @ self._rows).reshape(len(y), 3, n).transpose(0, 2, 1)
 
 
 def _apply_operator(K: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -285,54 +336,3 @@ def _gain(basis, scales, markers, W, lam) -> np.ndarray:
     weighted = np.einsum("ij,rjc->ric", W, u_l)  # W U_l, per coordinate
     normal = np.einsum("ric,sic->rs", u_l, weighted) + lam * np.diag(1.0 / scales**2)
     return np.linalg.solve(normal, weighted.reshape(len(basis), -1)).reshape(u_l.shape)
-
-
-class PriorDriver:
-    """A driver with the learned prior composed over its affine operator.
-
-    Parameters
-    ----------
-    driver : FaceDriver
-        Set up on the neutral mesh and the markers.
-    training : (T, N, 3) array
-        Training displacements of that mesh.
-    lambdas, folds, seed
-        See :meth:`LearnedPrior.fit`.
-
-    Examples
-    --------
-    >>> import numpy as np, facedrive as fd
-    >>> from facedrive.datasets import load_face_model
-    >>> model = load_face_model()
-    >>> markers = np.arange(0, 11248, 90)
-    >>> drv = PriorDriver(fd.FaceDriver(model.mesh(), markers), model.expressions[:12])
-    >>> drv.drive(model.neutral[markers]).shape
-    (11248, 3)
-    """
-
-    def __init__(self, driver, training, *, lambdas=LAMBDA_GRID, folds: int | None = None, seed=0):
-        self.driver = driver
-        self.markers = driver.markers
-        self.mesh = driver.mesh
-        K, _ = driver.affine_operator()
-        self.prior = LearnedPrior.fit(K, self.markers, training, beta=driver.beta, L=getattr(driver, "L", None),
-                                      lambdas=lambdas, folds=folds, seed=seed)
-        self._source_markers = self.mesh.vertices[self.markers]
-
-    @property
-    def n_markers(self) -> int:
-        return len(self.markers)
-
-    def drive(self, positions, **kwargs) -> np.ndarray:
-        """The driver's result plus the prior's fixed correction; same shapes as the driver's ``drive``."""
-        y = np.asarray(positions, dtype=np.float64)
-        driven = self.driver.drive(y, **kwargs)
-        if self.prior.rank == 0:
-            return driven
-        single = y.ndim == 2
-        y = y[None] if single else y
-        if not np.all(np.isfinite(y)):
-            raise FaceDriveError("positions: the prior needs every marker (no NaN)")
-        out = driven[None] if single else driven
-        out = out + self.prior.correction(y - self._source_markers)
-        return out[0] if single else out

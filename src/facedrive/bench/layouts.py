@@ -161,7 +161,6 @@ def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, name:
     from ..drivers import make_driver
     from ..mesh import Mesh
     from ..planning import plan_markers
-    from ..prior import PriorDriver
     from ..solve import rms
 
     sizes = config.sizes(SIZES)
@@ -200,16 +199,18 @@ def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, name:
                         sets = layouts + [("planned", -1, planned[driver])]
                         for layout, draw, markers in sets:
                             with_prior = driver == "sslpa-ltsa" and layout in ("random", "planned")
-                            # the prior needs the operator; plain SSLPA gives the same answer without it
-                            fast = {"operator": False} if driver.startswith("sslpa") and not with_prior else {}
-                            drv = make_driver(driver, mesh, markers, **fast)
+                            # without the prior, SSLPA gives the same answer without its operator
+                            params = {"prior": head.training} if with_prior else (
+                                {"operator": False} if driver.startswith("sslpa") else {})
+                            drv = make_driver(driver, mesh, markers, **params)
+                            driven = drv.drive(target[markers])
+                            plain = driven - drv.prior.correction((target - source)[markers][None])[0] \
+                                if with_prior else driven
                             rows.append({"head": head.name, "driver": driver, "layout": layout, "count": count,
-                                         "draw": draw, "pair": i, "rms": rms(drv.drive(target[markers]), target)})
+                                         "draw": draw, "pair": i, "rms": rms(plain, target)})
                             if with_prior:
-                                prior = PriorDriver(drv, head.training)
                                 rows.append({"head": head.name, "driver": "sslpa-ltsa + prior", "layout": layout,
-                                             "count": count, "draw": draw, "pair": i,
-                                             "rms": rms(prior.drive(target[markers]), target)})
+                                             "count": count, "draw": draw, "pair": i, "rms": rms(driven, target)})
                 advance(task)
     summary = _summary(rows)
     write_csv(config.out / f"{name}.csv", rows)
