@@ -145,7 +145,8 @@ def _makehuman_head(data: Path | None, pairs: int, seed: int) -> Head | None:
                 len(train), len(test))
 
 
-def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, name: str = "selection_layouts") -> dict:
+def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, counts: tuple[int, ...] | None = None,
+                name: str = "selection_layouts") -> dict:
     """Run the held-out comparison; returns tables, figures, markdown and the targets' status.
 
     Parameters
@@ -153,6 +154,8 @@ def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, name:
     config : BenchConfig
     heads : tuple of {"ict", "makehuman"}, optional
         Instead of the size level's heads (to run one head on its own).
+    counts : tuple of int, optional
+        Instead of the size level's marker counts (to split a long run).
     name : str
         Stem of the files written.
     """
@@ -164,6 +167,8 @@ def run_layouts(config: BenchConfig, heads: tuple[str, ...] | None = None, name:
     from ..solve import rms
 
     sizes = config.sizes(SIZES)
+    if counts is not None:
+        sizes["counts"] = tuple(counts)
     chosen = sizes["heads"] if heads is None else heads
     heads = [_ict_head(sizes["resolution"], config.data, sizes["pairs"], config.seed)] if "ict" in chosen else []
     if "makehuman" in chosen:
