@@ -180,9 +180,9 @@ def smooth_random_fields(mesh: Mesh, count: int, *, seed=0, n_fields: int = _SMO
     edge hops between ``count`` evenly spread markers. Smoothness is measured in vertices,
     not in area, so regions the mesh models densely (where faces move: lips, eyelids) get
     markers in proportion, as the per-vertex RMS weighs them. On ICT (11,248 vertices,
-    m = 60 and 268) the area-based cotangent version was 6-35 % worse than random
-    layouts and this one 37 % better; t from N/(4 count) to 4 N/count changed the error by
-    under 5 %.
+    m = 60 and 268) the area-based cotangent version planned layouts 6 % and 36 % worse
+    than the mean random layout, this one 35 % and 33 % better; t from N/(4 count) to
+    4 N/count changed the error by under 5 % (docs/planning.md).
 
     Parameters
     ----------
