@@ -282,6 +282,13 @@ def _targets(summary) -> list[dict]:
                             "target": f"prior on {layout} layouts >= {needed:.0%} below default SSLPA",
                             "measured": f"{gain:.1%} lower ({prior['mean']:.4g} vs {base['mean']:.4g} cm)",
                             "met": gain >= needed})
+                biharmonic = _find(summary, head, "biharmonic", layout, count)
+                if biharmonic is not None:
+                    out.append({"head": head, "driver": "sslpa-ltsa + prior", "count": count,
+                                "target": f"prior on {layout} layouts below biharmonic on them",
+                                "measured": f"{1 - prior['mean'] / biharmonic['mean']:.1%} lower "
+                                            f"({prior['mean']:.4g} vs {biharmonic['mean']:.4g} cm)",
+                                "met": prior["mean"] < biharmonic["mean"]})
         if 60 in counts:
             both = _find(summary, head, "sslpa-ltsa + prior", "planned", 60)
             baselines = [s for s in summary if (s["head"], s["driver"], s["count"]) == (head, "sslpa-ltsa", 60)
