@@ -133,3 +133,28 @@ def test_bad_arguments_are_one_line_errors(kwargs, message):
     count = kwargs.pop("count")
     with pytest.raises(fd.FaceDriveError, match=message):
         plan_markers(mesh, count, **kwargs)
+
+
+def test_exchange_passes_reach_a_swap_optimum_of_the_real_driver(monkeypatch):
+    """After the exchange passes no single swap lowers the real driver's error, and the error never rose."""
+    monkeypatch.setattr(planning, "_SHORTLIST", 10_000)
+    mesh = quad_grid(7, 6)
+    training = _smooth_training(mesh, seed=2)
+    fields = training_fields(training, mesh.n_vertices)
+    Q, beta = planning._system("sslpa-ltsa", mesh, {})
+    allowed = np.ones(mesh.n_vertices, bool)
+    allowed[[0, 41]] = False
+    keep = np.array([0, 41])
+    greedy = planning._greedy(Q, beta, fields, keep, allowed, 6)
+    swapped = planning._greedy(Q, beta, fields, keep, allowed, 6, swap_passes=10)
+    assert swapped[:2].tolist() == [0, 41] and len(np.unique(swapped)) == 6
+
+    def error(markers):
+        markers = np.asarray(markers)
+        return planning_error(fd.FaceDriver(mesh, markers, unlabelled="keep"), mesh, markers, fields)
+
+    best = error(swapped)
+    assert best <= error(greedy) + 1e-12
+    for j in swapped[2:]:
+        for i in np.setdiff1d(np.arange(mesh.n_vertices), swapped):
+            assert error(np.where(swapped == j, i, swapped)) >= best - 1e-9

@@ -296,64 +296,124 @@ def _farthest_point_plan(vertices, keep, allowed, count) -> np.ndarray:
 # ----------------------------------------------------------------------------- greedy
 
 
-def _greedy(Q: sp.csr_matrix, beta: float, fields: np.ndarray, keep: np.ndarray, allowed: np.ndarray,
-            count: int, progress=None) -> np.ndarray:
-    """Greedy picks by exact rank-one gains (module docstring), refactoring once per block."""
-    from .factor import Factor
+class _Residuals:
+    """The driven residual of the fields under the current marker set, kept exact by rank-one updates.
 
-    n = Q.shape[0]
-    ridge = _RIDGE * float(np.mean(np.abs(Q.diagonal())))
-    system = sp.csr_matrix(Q + ridge * sp.identity(n))
-    source = system @ fields  # (Q + ridge) d: the residual is A^-1 of it
+    ``A = Q + beta S`` for the chosen set; ``A^-1 = A_0^-1 - sum_t c_t z_t z_t^T`` since the
+    last factorisation (Sherman-Morrison terms: c > 0 adds a marker, c < 0 removes one).
+    The residual ``r = A^-1 (Q d)`` and ``A^-1 r`` follow each term; the factor is rebuilt
+    after ``_REFACTOR_EVERY`` terms.
+    """
+
+    def __init__(self, Q, beta, fields, chosen):
+        n = Q.shape[0]
+        ridge = _RIDGE * float(np.mean(np.abs(Q.diagonal())))
+        self.system = sp.csr_matrix(Q + ridge * sp.identity(n))
+        self.source = self.system @ fields  # (Q + ridge) d: the residual is A^-1 of it
+        self.beta, self.n = beta, n
+        self.chosen = list(chosen)
+        self._refactor()
+
+    def _refactor(self):
+        from .factor import Factor
+
+        selector = sp.csr_matrix((np.full(len(self.chosen), self.beta), (self.chosen, self.chosen)),
+                                 shape=(self.n, self.n))
+        self.factor = Factor(self.system + selector)
+        self.residual = self.factor.solve(self.source)  # (N, C)
+        self.smoothed = self.factor.solve(self.residual)  # A^-1 r: its rows give every vertex's linear gain
+        self.updates, self.weights = [], []
+
+    def _inverse(self, B):
+        """A^-1 B for the current set, from the factor and the rank-one terms."""
+        out = self.factor.solve(B)
+        if self.updates:
+            z = np.stack(self.updates, axis=1)
+            out -= z @ (np.asarray(self.weights)[:, None] * (z.T @ B))
+        return out
+
+    def columns(self, rows):
+        unit = np.zeros((self.n, len(rows)))
+        unit[rows, np.arange(len(rows))] = 1.0
+        return self._inverse(unit)
+
+    def error(self) -> float:
+        return float(np.sum(self.residual**2))
+
+    def best_addition(self, free, shortlist, must=None):
+        """(vertex, its column, its c, exact gain) of the best free vertex on the shortlist."""
+        linear = np.where(free, np.einsum("nc,nc->n", self.smoothed, self.residual), -np.inf)
+        size = np.where(free, np.einsum("nc,nc->n", self.residual, self.residual), -np.inf)
+        half = max(1, shortlist // 2)
+        parts = [np.argpartition(-linear, shortlist - 1)[:shortlist], np.argpartition(-size, half - 1)[:half]]
+        if must is not None:
+            parts.append(np.array([must]))
+        rows = np.unique(np.concatenate(parts))
+        rows = rows[free[rows]]
+        cols = self.columns(rows)
+        g_jj = cols[rows, np.arange(len(rows))]
+        c = self.beta / (1.0 + self.beta * g_jj)
+        h = cols.T @ self.residual  # (s, C): g_j^T r
+        r_rows = self.residual[rows]
+        gain = 2 * c * np.einsum("sc,sc->s", h, r_rows) - c**2 * np.sum(cols**2, axis=0) * np.sum(r_rows**2, 1)
+        best = int(np.argmax(gain))
+        return int(rows[best]), cols[:, best].copy(), float(c[best]), float(gain[best])
+
+    def add(self, j, z, c):
+        self._rank_one(j, z, c)
+        self.chosen.append(j)
+        self._maybe_refactor()
+
+    def remove(self, j):
+        z = self.columns(np.array([j]))[:, 0]
+        self._rank_one(j, z, -self.beta / (1.0 - self.beta * z[j]))
+        self.chosen.remove(j)
+        self._maybe_refactor()
+
+    def _rank_one(self, j, z, c):
+        # A'^-1 = A^-1 - c z z^T, r' = r - c z r_j^T, and A'^-1 r' expanded
+        rj, hj = self.residual[j].copy(), z @ self.residual
+        w = self._inverse(z[:, None])[:, 0]
+        self.smoothed += -c * np.outer(w, rj) - c * np.outer(z, hj) + c**2 * float(z @ z) * np.outer(z, rj)
+        self.residual -= c * np.outer(z, rj)
+        self.updates.append(z)
+        self.weights.append(c)
+
+    def _maybe_refactor(self):
+        if len(self.updates) >= _REFACTOR_EVERY:
+            self._refactor()
+
+
+def _greedy(Q: sp.csr_matrix, beta: float, fields: np.ndarray, keep: np.ndarray, allowed: np.ndarray,
+            count: int, progress=None, swap_passes: int = 0) -> np.ndarray:
+    """Greedy picks by exact rank-one gains (module docstring), then optional exchange passes.
+
+    An exchange pass takes each planned marker out in turn and puts back the best vertex,
+    which may be the same one, so the error never rises.
+    """
     chosen = list(keep)
     free = allowed.copy()
     if not chosen:  # start where the fields move most
         first = int(np.argmax(np.where(free, np.sum(fields**2, axis=1), -np.inf)))
         chosen.append(first)
         free[first] = False
+    state = _Residuals(Q, beta, fields, chosen)
     shortlist = min(_SHORTLIST, int(free.sum()))
-    while len(chosen) < count:
-        selector = sp.csr_matrix((np.full(len(chosen), beta), (chosen, chosen)), shape=(n, n))
-        factor = Factor(system + selector)
-        residual = factor.solve(source)  # (N, C)
-        smoothed = factor.solve(residual)  # A^-1 r: its rows give every vertex's linear gain
-        updates, weights = [], []  # A^-1 = A_0^-1 - sum_t c_t z_t z_t^T since the factorisation
-
-        def inverse_columns(rows, factor=factor, updates=updates, weights=weights):
-            unit = np.zeros((n, len(rows)))
-            unit[rows, np.arange(len(rows))] = 1.0
-            cols = factor.solve(unit)
-            if updates:
-                z = np.stack(updates, axis=1)
-                cols -= z @ (np.asarray(weights)[:, None] * z[rows].T)
-            return cols
-
-        for _ in range(min(_REFACTOR_EVERY, count - len(chosen))):
-            linear = np.where(free, np.einsum("nc,nc->n", smoothed, residual), -np.inf)
-            size = np.where(free, np.einsum("nc,nc->n", residual, residual), -np.inf)
-            half = max(1, shortlist // 2)
-            rows = np.unique(np.concatenate([np.argpartition(-linear, shortlist - 1)[:shortlist],
-                                             np.argpartition(-size, half - 1)[:half]]))
-            rows = rows[free[rows]]
-            cols = inverse_columns(rows)
-            g_jj = cols[rows, np.arange(len(rows))]
-            c = beta / (1.0 + beta * g_jj)
-            h = cols.T @ residual  # (s, C): g_j^T r
-            r_rows = residual[rows]
-            gain = 2 * c * np.einsum("sc,sc->s", h, r_rows) - c**2 * np.sum(cols**2, axis=0) * np.sum(r_rows**2, 1)
-            best = int(np.argmax(gain))
-            j, z, cj, hj, rj = int(rows[best]), cols[:, best].copy(), c[best], h[best], r_rows[best].copy()
-            w = factor.solve(z)
-            if updates:
-                zs = np.stack(updates, axis=1)
-                w -= zs @ (np.asarray(weights) * (zs.T @ z))
-            # A'^-1 r' with A'^-1 = A^-1 - c z z^T and r' = r - c z r_j^T
-            smoothed += -cj * np.outer(w, rj) - cj * np.outer(z, hj) + cj**2 * float(z @ z) * np.outer(z, rj)
-            residual -= cj * np.outer(z, rj)
-            updates.append(z)
-            weights.append(cj)
-            chosen.append(j)
-            free[j] = False
-            if progress is not None:
-                progress(len(chosen), count)
-    return np.asarray(chosen, dtype=np.int64)
+    while len(state.chosen) < count:
+        j, z, c, _ = state.best_addition(free, shortlist)
+        state.add(j, z, c)
+        free[j] = False
+        if progress is not None:
+            progress(len(state.chosen), count)
+    for _ in range(swap_passes):
+        moved = 0
+        for j in list(state.chosen[len(keep):]):
+            state.remove(j)
+            free[j] = True
+            i, z, c, _ = state.best_addition(free, shortlist, must=j)
+            state.add(i, z, c)
+            free[i] = False
+            moved += i != j
+        if not moved:
+            break
+    return np.asarray(state.chosen, dtype=np.int64)  # keep is never taken out, so it stays first
