@@ -44,6 +44,7 @@ def test_greedy_picks_what_brute_force_with_the_real_driver_picks(monkeypatch, r
     """The rank-one gains (and the Woodbury term between factorisations) are the driver's exact error changes."""
     monkeypatch.setattr(planning, "_SHORTLIST", 10_000)  # evaluate every candidate exactly
     monkeypatch.setattr(planning, "_REFACTOR_EVERY", refactor_every)
+    monkeypatch.setattr(planning, "_SWAP_PASSES", 0)  # the greedy pass alone
     mesh = quad_grid(7, 6)
     training = _smooth_training(mesh)
     keep = np.array([0, 41])
@@ -55,6 +56,7 @@ def test_greedy_picks_what_brute_force_with_the_real_driver_picks(monkeypatch, r
 
 def test_biharmonic_fast_path_matches_brute_force(monkeypatch):
     monkeypatch.setattr(planning, "_SHORTLIST", 10_000)
+    monkeypatch.setattr(planning, "_SWAP_PASSES", 0)
     mesh = tri_grid(7, 6)
     training = _smooth_training(mesh, seed=1)
     fields = training_fields(training, mesh.n_vertices)
