@@ -31,7 +31,7 @@ import numpy as np
 
 from .config import BenchConfig
 from .data import child_seed
-from .plots import method_colour, new_figure, save_figure
+from .plots import new_figure, save_figure
 from .progress import progress_bar
 from .tables import markdown_table, write_csv
 
@@ -305,31 +305,38 @@ def _targets(summary) -> list[dict]:
     return out
 
 
-_STYLE = {"random": ("o", "-"), "farthest-point": ("s", ":"), "manual + random": ("*", "-."),
-          "geometry-only plan": ("^", "--"), "planned": ("D", "-")}
+_STYLE = {"random": ("o", "-", "tab:orange"), "farthest-point": ("s", ":", "tab:purple"),
+          "manual + random": ("*", "-.", "tab:olive"), "geometry-only plan": ("^", "--", "0.45"),
+          "planned": ("D", "-", "tab:blue")}
 
 
 def _plot(summary, path):
     heads = list(dict.fromkeys(s["head"] for s in summary))
     drivers = list(dict.fromkeys(s["driver"] for s in summary))
-    figure = new_figure(4.2 * len(drivers), 3.4 * len(heads))
+    from matplotlib.ticker import NullLocator
+
+    figure = new_figure(4.2 * len(drivers), 3.8 * len(heads))
     axes = figure.subplots(len(heads), len(drivers), squeeze=False)
+    figure.subplots_adjust(hspace=0.45, wspace=0.25)
     for row, head in enumerate(heads):
         for col, driver in enumerate(drivers):
             ax = axes[row][col]
-            for layout, (marker, line) in _STYLE.items():
+            for layout, (marker, line, colour) in _STYLE.items():
                 points = sorted((s["count"], s["mean"], s["best"]) for s in summary
                                 if (s["head"], s["driver"], s["layout"]) == (head, driver, layout))
                 if not points:
                     continue
                 counts, mean, best = (np.array(v) for v in zip(*points, strict=True))
-                colour = method_colour(layout if layout != "planned" else "sslpa-ltsa")
                 ax.plot(counts, mean, marker=marker, ls=line, label=layout + (" (mean of draws)" if layout == "random"
                                                                               else ""), color=colour)
                 if layout == "random":
                     ax.plot(counts, best, marker=".", ls="--", color=colour, alpha=0.6, label="random (best draw)")
+            counts_here = sorted({s["count"] for s in summary if s["head"] == head})
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.set_xticks(counts_here)
+            ax.set_xticklabels([str(c) for c in counts_here])
+            ax.xaxis.set_minor_locator(NullLocator())
             ax.set_title(f"{head}\n{driver}", fontsize=9)
             ax.set_xlabel("markers")
             ax.grid(True, which="both", alpha=0.3)
