@@ -11,8 +11,9 @@ The pipeline, one module a stage::
     factor.py          the one sparse SPD Cholesky (CHOLMOD ...)  Factor
     surface_points.py  markers on polygons with corner weights     SurfacePoints
 
-Around them: ``baselines/`` and ``drivers.py`` (make_driver: every method behind one
-interface), ``datasets/`` (the ICT face model), ``motion/`` (mocap takes), ``animate.py``
+Around them: ``planning.py`` (plan_markers: where the markers go), ``prior.py`` (a learned
+prior from example deformations), ``baselines/`` and ``drivers.py`` (make_driver: every
+method behind one interface), ``datasets/`` (the ICT face model), ``motion/`` (mocap takes), ``animate.py``
 (a whole take), ``export/`` (GLB, frames, pictures), ``bench/`` (the paper's experiments)
 and ``cli.py``.
 """
@@ -24,6 +25,7 @@ from .errors import FaceDriveError
 from .mesh import Mesh, load_mesh, save_mesh
 from . import patches  # the module; calling it is the deprecated alias of make_patches
 from .patches import PATCH_KINDS, Patches, make_patches
+from .planning import plan_markers
 from .solve import FORMULATIONS, FaceDriver, rms
 from .surface_points import SurfacePoints
 
@@ -44,6 +46,7 @@ __all__ = [
     "load_mesh",
     "make_patches",
     "patches",
+    "plan_markers",
     "rms",
     "save_mesh",
     "SurfacePoints",

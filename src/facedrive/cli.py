@@ -133,16 +133,23 @@ def _driver_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--anchors", metavar="FILE",
                    help="vertices held at their source positions (same formats as --markers): regions no marker "
                         "reaches that must not move, such as the back of the head")
+    g.add_argument("--prior", metavar="FILE.npz|DIR",
+                   help="a learned prior from example displacements of the mesh (same formats as plan-markers "
+                        "--training): fitted once, one extra fixed product per frame")
 
 
-def _driver_kwargs(args, n_vertices: int) -> dict:
+def _driver_kwargs(args, mesh) -> dict:
     kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k, dim=args.dim,
               formulation=args.formulation, solver=args.solver,
               unlabelled="keep" if args.keep_unlabelled else solve.DEFAULT_UNLABELLED)
     if args.anchors:
         from .datasets.features import load_feature_file
 
-        kw["anchors"] = load_feature_file(args.anchors, n_vertices)[0]
+        kw["anchors"] = load_feature_file(args.anchors, mesh.n_vertices)[0]
+    if args.prior:
+        from .prior import load_training
+
+        kw["prior"] = load_training(args.prior, mesh)
     return kw
 
 
@@ -157,7 +164,8 @@ def cmd_drive(args) -> int:
     source_path = Path(args.source)
     out = Path(args.output)
     inputs = [source_path, Path(args.markers), Path(args.positions) if args.positions else None,
-              Path(args.target) if args.target else None, Path(args.anchors) if args.anchors else None]
+              Path(args.target) if args.target else None, Path(args.anchors) if args.anchors else None,
+              Path(args.prior) if args.prior else None]
     _check_output(out, inputs, MESH_SUFFIXES)
     source = load_mesh(source_path)
     markers, _names = load_feature_file(args.markers, source.n_vertices)
@@ -173,7 +181,7 @@ def cmd_drive(args) -> int:
     else:
         positions = load_positions(Path(args.positions), len(markers))
     t0 = time.perf_counter()
-    driver = FaceDriver(source, markers, **_driver_kwargs(args, source.n_vertices))
+    driver = FaceDriver(source, markers, **_driver_kwargs(args, source))
     t1 = time.perf_counter()
     result = driver.drive(positions)
     t2 = time.perf_counter()
@@ -203,7 +211,8 @@ def cmd_animate(args) -> int:
 
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
     kind = _output_kind(out)
-    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None],
+    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None,
+                        Path(args.prior) if args.prior else None],
                   folder=kind == "folder")
     if kind == "folder" and out.is_dir() and not all(p.name.startswith("frame_") for p in out.iterdir()):
         raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
@@ -228,7 +237,7 @@ def cmd_animate(args) -> int:
             retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
             repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
-            **_driver_kwargs(args, mesh.n_vertices))
+            **_driver_kwargs(args, mesh))
     if not result.gaps.ok:
         _info(f"gaps in {motion_path}: {result.gaps}")
     if len(result.held_frames):
@@ -394,6 +403,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most morph targets in the GLB (default 256; 3 x markers + 1 is always exact)")
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
+
+    from .plan_cli import register as register_plan_markers
+
+    register_plan_markers(sub)
 
     from .bench.cli import register as register_bench
 

@@ -292,6 +292,11 @@ class FaceDriver:
         Vertices held at their source positions: labels that are not in the motion data.
         Useful where no marker reaches but nothing should move (the back of the head, the
         neck of a stabilised take), which SSLPA would otherwise extrapolate into.
+    prior : (T, N, 3) array, optional
+        Example displacements of this mesh (blendshapes, earlier takes): a learned prior
+        (:mod:`facedrive.prior`) fitted once to this driver's operator, which adds one fixed
+        rank-r product per frame. :meth:`affine_operator` stays the SSLPA part; ``prior``
+        then holds the fitted :class:`~facedrive.prior.LearnedPrior`.
 
     Examples
     --------
@@ -312,7 +317,8 @@ class FaceDriver:
     def __init__(self, mesh, markers, *, faces=None, method: str = DEFAULT_METHOD, dim: int = DEFAULT_DIM,
                  beta: float = DEFAULT_BETA, patches=DEFAULT_PATCHES, k: int = DEFAULT_K, reg: float = DEFAULT_REG,
                  formulation: str = DEFAULT_FORMULATION, unlabelled: str = DEFAULT_UNLABELLED, operator="auto",
-                 memory_budget: float = DEFAULT_MEMORY_BUDGET, dtype="float64", solver: str = "auto", anchors=None):
+                 memory_budget: float = DEFAULT_MEMORY_BUDGET, dtype="float64", solver: str = "auto", anchors=None,
+                 prior=None):
         # ---- validation: everything before any work
         self.mesh: Mesh = as_mesh(mesh, faces, name="mesh")
         n = self.mesh.n_vertices
@@ -330,6 +336,10 @@ class FaceDriver:
             k = positive_int(k, "k", minimum=2) if patches == "k-ring" else k
         self.hard = math.isinf(self.beta)
         marker_matrix, marker_vertices = constraint_matrix(markers, self.mesh)
+        if prior is not None:
+            from .prior import check_prior_inputs
+
+            prior = check_prior_inputs(prior, n, marker_vertices)
         self.markers = markers if marker_vertices is None else marker_vertices
         self.anchors = (np.zeros(0, dtype=np.int64) if anchors is None
                         else validate_markers(anchors, n, name="anchors"))
@@ -378,6 +388,11 @@ class FaceDriver:
         # rows: the operator K's columns (one per label), then the base X_0; so [z | 1] @ it = K z + X_0
         self._operator_rows = self._build_operator() if operator else None
         self._imputation = None
+        self.prior = None
+        if prior is not None:
+            from .prior import LearnedPrior
+
+            self.prior = LearnedPrior.for_driver(self, prior)
 
     # ------------------------------------------------------------------ set-up
 
@@ -556,6 +571,9 @@ class FaceDriver:
                 raise FaceDriveError("positions: too large to normalise by the face's size in float64")
             z = self._impute_missing(z, gone.any(axis=2))
         result = self._apply(z, out)
+        if self.prior is not None:  # marker displacements, missing ones imputed, through the prior's product
+            result += self.prior.correction((z[:, :m] + self._offset[None, :m]) * self._scale + self._centre
+                                            - self.mesh.vertices[self.markers], dtype=result.dtype)
         if not np.isfinite(result).all():
             raise FaceDriveError("positions: the driven face is not finite in float64 (positions too far from the "
                                  f"face, whose size is {self._scale:.3g})")

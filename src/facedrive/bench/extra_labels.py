@@ -17,8 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (BenchConfig, ExperimentResult, child_seed, drive_rms, face_pairs, markdown_table, method_colour,
-                     new_figure, progress_bar, save_figure, sslpa_methods, summarise, write_csv)
+from .config import BenchConfig, ExperimentResult
+from .data import child_seed
+from .methods import drive_rms, sslpa_methods
+from .plots import method_colour, new_figure, save_figure
+from .progress import sweep
+from .tables import markdown_table, summarise, write_csv
 from .verdicts import error_falls_with_labels, error_levels_off
 
 __all__ = ["run", "SIZES", "PAPER_KNEES"]
@@ -55,26 +59,22 @@ def run(config: BenchConfig) -> ExperimentResult:
     def n_pairs(res):
         return sizes["dense_pairs"] if res == "dense" else sizes["pairs"]
 
+    def features(res, model, i, pair):
+        every, names = manual_plus_random(res, max(sizes["extras"][res]), seed=child_seed(
+            config.seed, "extra-labels", res, i), model=model)
+        return every, sum(not n.startswith("random_") for n in names)
+
+    def jobs(res, model):
+        return [(extra, spec) for extra in sorted(sizes["extras"][res]) for spec in methods]
+
     rows = []
-    total = sum(n_pairs(r) * len(sizes["extras"][r]) for r in sizes["resolutions"]) * len(methods)
-    with progress_bar(config.progress) as (add_task, advance):
-        task = add_task("extra labels", total)
-        for res in sizes["resolutions"]:
-            model, pairs = face_pairs(res, n_pairs(res), config.seed)
-            counts = sorted(sizes["extras"][res])
-            for i, pair in enumerate(pairs):
-                seed = child_seed(config.seed, "extra-labels", res, i)
-                every, names = manual_plus_random(res, counts[-1], seed=seed, model=model)
-                n_manual = sum(not n.startswith("random_") for n in names)
-                mesh = model.mesh(pair.source)
-                for extra in counts:
-                    markers = every[: n_manual + extra]
-                    for spec in methods:
-                        value, _ = drive_rms(spec, mesh, markers, pair.target)
-                        rows.append({"resolution": res, "pair": i, "pair_seed": config.seed + i,
-                                     "method": spec.label, "n_manual": n_manual, "n_extra": extra,
-                                     "n_features": len(markers), "rms": value})
-                        advance(task)
+    pairs = {res: n_pairs(res) for res in sizes["resolutions"]}
+    for case in sweep(config, "extra labels", pairs, jobs, features):
+        (every, n_manual), (extra, spec) = case.prepared, case.job
+        markers = every[: n_manual + extra]
+        rows.append({"resolution": case.resolution, "pair": case.index, "pair_seed": config.seed + case.index,
+                     "method": spec.label, "n_manual": n_manual, "n_extra": extra, "n_features": len(markers),
+                     "rms": drive_rms(spec, case.mesh, markers, case.pair.target).rms})
 
     summary = summarise(rows, ["resolution", "method", "n_extra"])
     out = config.out
@@ -90,7 +90,7 @@ def run(config: BenchConfig) -> ExperimentResult:
             pts = sorted((s["n_extra"], s["mean"]) for s in summary
                          if s["resolution"] == res and s["method"] == spec.label)
             label = f"{res} {spec.label}"
-            curves[label] = tuple(zip(*pts))
+            curves[label] = tuple(zip(*pts, strict=False))
             knees[label] = PAPER_KNEES[res]
     verdicts = [error_falls_with_labels(curves), error_levels_off(curves, knees)]
 
@@ -130,17 +130,18 @@ def _plot_per_resolution(rows, summary, path):
     methods = list(dict.fromkeys(r["method"] for r in rows))
     figure = new_figure(6.4, 2.4 * len(resolutions))
     axes = figure.subplots(len(resolutions), 1, squeeze=False)[:, 0]
-    for ax, res in zip(axes, resolutions):
+    for ax, res in zip(axes, resolutions, strict=False):
         several = len({r["pair"] for r in rows if r["resolution"] == res}) > 1
         for method in methods:
             colour = method_colour(method)
             first = sorted((r["n_extra"], r["rms"]) for r in rows
                            if r["resolution"] == res and r["method"] == method and r["pair"] == 0)
-            ax.plot(*zip(*first), color=colour, marker=".", label=f"{method.split('-')[1]} patch, pair 1")
+            ax.plot(*zip(*first, strict=False), color=colour, marker=".", label=f"{method.split('-')[1]} patch, pair 1")
             if several:
                 mean = sorted((s["n_extra"], s["mean"]) for s in summary
                               if s["resolution"] == res and s["method"] == method)
-                ax.plot(*zip(*mean), color=colour, ls="--", label=f"{method.split('-')[1]} patch, mean over pairs")
+                ax.plot(*zip(*mean, strict=False), color=colour, ls="--",
+                        label=f"{method.split('-')[1]} patch, mean over pairs")
         if res in PAPER_KNEES:
             ax.axvline(PAPER_KNEES[res], color="0.5", ls=":", lw=1, label="the paper's choice")
         ax.set_title(f"{res.capitalize()}", fontsize=10)
@@ -158,7 +159,7 @@ def _plot_dense(summary, n_pairs, path):
     for method in dict.fromkeys(s["method"] for s in summary):
         pts = sorted((s["n_extra"], s["mean"], s["std"]) for s in summary
                      if s["resolution"] == "dense" and s["method"] == method)
-        c, mean, std = (np.array(v) for v in zip(*pts))
+        c, mean, std = (np.array(v) for v in zip(*pts, strict=False))
         colour = method_colour(method)
         ax.plot(c, mean, color=colour, marker="o", ms=4, label=f"{method.split('-')[1]} patch")
         ax.fill_between(c, mean - std, mean + std, color=colour, alpha=0.15)
