@@ -1,8 +1,8 @@
 """Stage 4: the global alignment matrix ``L = sum_i S_i L_i S_i^T`` (method.md, eq. 12-14).
 
 Each local matrix is added into the rows and columns of its patch's vertices. The sum is
-assembled in one COO -> CSR conversion (duplicates summed), so the whole stage costs one
-batched local computation per patch size and one sparse conversion.
+assembled in one COO -> CSR conversion (duplicates summed, linear in the entries), so the
+whole stage costs one batched local computation per patch size and one sparse conversion.
 """
 
 from __future__ import annotations
@@ -77,37 +77,33 @@ def alignment_matrix(vertices, patches, method: str = "ltsa", *, dim: int = 2, r
         patches = make_patches(mesh if mesh is not None else x, patches, k=k, faces=faces)
     p: Patches = as_patches(patches, x.shape[0])
     n = x.shape[0]
-    plan = _assembly_plan(p, n)
-    vals = []
-    for size, idx in plan.groups:
-        coords = x[idx]
-        local = lle_patch_matrices(coords, reg=reg) if method == "lle" else ltsa_patch_matrices(coords, dim=dim)
-        vals.append(local.ravel())
-    data = np.bincount(plan.slot, weights=np.concatenate(vals), minlength=len(plan.indices)) if vals else \
-        np.zeros(len(plan.indices))
-    return sp.csr_matrix((data, plan.indices, plan.indptr), shape=(n, n))
+    groups = _assembly_groups(p)
+    total = sum(idx.size * size for size, idx in groups)
+    index_type = np.int32 if n < 2**31 else np.int64
+    rows = np.empty(total, dtype=index_type)
+    cols = np.empty(total, dtype=index_type)
+    vals = np.empty(total)
+    start = 0
+    for size, idx in groups:
+        local = lle_patch_matrices(x[idx], reg=reg) if method == "lle" else ltsa_patch_matrices(x[idx], dim=dim)
+        stop = start + idx.size * size
+        # entry (a, b) of patch p lands in row idx[p, a], column idx[p, b] (eq. 14)
+        rows[start:stop].reshape(len(idx), size, size)[...] = idx[:, :, None]
+        cols[start:stop].reshape(len(idx), size, size)[...] = idx[:, None, :]
+        vals[start:stop] = local.ravel()
+        start = stop
+    # one COO -> CSR conversion sums the overlaps: a counting sort by row and short per-row sorts,
+    # linear in the entries (a global np.unique over the ~35M keys of a 714k head cost 5x more)
+    return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
 
 
-class _AssemblyPlan:
-    """Where each entry of each local matrix lands in the CSR data of L (eq. 14).
+def _assembly_groups(p: Patches) -> list[tuple[int, np.ndarray]]:
+    """The patches of each size as (size, (B, size) index array), lone vertices left out.
 
-    It depends on the patches only, never on coordinates, so it is computed once per
+    They depend on the patches only, never on coordinates, so they are computed once per
     :class:`Patches` object and reused for every source face with that connectivity.
     """
-
-    def __init__(self, p: Patches, n: int):
-        self.groups = [(size, idx) for size, idx in p.groups() if size >= 2]  # a lone vertex aligns with nothing
-        keys = [(np.repeat(idx, size, axis=1) * n + np.tile(idx, (1, size))).ravel() for size, idx in self.groups]
-        if keys:
-            uniq, self.slot = np.unique(np.concatenate(keys), return_inverse=True)
-        else:
-            uniq, self.slot = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        self.indices = (uniq % n).astype(np.int32 if n < 2**31 else np.int64)
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(uniq // n, minlength=n))])
-
-
-def _assembly_plan(p: Patches, n: int) -> _AssemblyPlan:
-    cache = p.__dict__.setdefault("_assembly_plans", {})
-    if n not in cache:
-        cache[n] = _AssemblyPlan(p, n)
-    return cache[n]
+    cache = p.__dict__.setdefault("_assembly_groups", [])
+    if not cache:
+        cache.extend((size, idx) for size, idx in p.groups() if size >= 2)  # a lone vertex aligns with nothing
+    return cache
