@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import FaceDriveError
+from .errors import FaceDriveError, positive_int
 from .mesh import Mesh, as_mesh
 from .motion import (GapReport, Retargeter, Take, gap_report, neutral_pose, repose, resolve_marker_map,
                      stabilise as stabilise_take)
@@ -33,6 +33,10 @@ from .motion.io import UNITS
 from .solve import FaceDriver
 
 __all__ = ["AnimationResult", "animate_take", "parse_frame_range", "OUTPUT_KINDS"]
+
+_STREAM_CHUNK_BYTES = 256 * 2**20  # driven frames held at once: ~30 frames of a 714k-vertex head in float32
+#: Largest take (bytes of float32 frames) held in memory; a longer one must be streamed to a writer.
+IN_MEMORY_LIMIT = 4 * 2**30
 
 #: What ``facedrive animate -o OUT`` can write, by OUT's form.
 OUTPUT_KINDS = {".glb": "glTF 2.0 binary with morph-target animation", ".npz": "NPZ point cache",
@@ -45,9 +49,10 @@ class AnimationResult:
 
     Attributes
     ----------
-    frames : (F, N, 3) float32
+    frames : (F, N, 3) float32, or None
         Driven vertex positions, in the mesh's units and frame (a transposed view of a
         contiguous (F, 3, N) block: index it as (F, N, 3); ``np.ascontiguousarray`` for a copy).
+        None when the take was streamed to a writer.
     frame_rate : float
     driver : FaceDriver
     markers : (m,) int64
@@ -62,7 +67,7 @@ class AnimationResult:
     retargeted : bool
     """
 
-    frames: np.ndarray
+    frames: np.ndarray | None
     frame_rate: float
     driver: FaceDriver
     markers: np.ndarray
@@ -98,7 +103,8 @@ def parse_frame_range(text, n_frames: int, *, name: str = "--neutral-frames") ->
 def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: str = "cm", mesh_up_axis: str = "y",
                  stabilise: bool = True, stable_markers=None, neutral_frames="0:1", retarget: str | None = "global",
                  regions=None, align: bool = True, repose_head: bool = False, max_gap_frames: int = 15,
-                 empty_frames: str = "hold", batch_size: int = 500, progress=None, **driver_params) -> AnimationResult:
+                 empty_frames: str = "hold", batch_size: int = 500, progress=None, writer=None,
+                 **driver_params) -> AnimationResult:
     """Drive a mesh with a whole take: stabilise, retarget, factor once, drive in batches.
 
     Parameters
@@ -136,9 +142,14 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         A frame that cannot be solved: repeat the nearest solved frame (and report it), or
         refuse the take.
     batch_size : int
-        Frames per :meth:`FaceDriver.drive` call (bounds memory).
+        Most frames per :meth:`FaceDriver.drive` call; fewer on a large mesh, so that one
+        chunk of driven frames stays within 256 MB.
     progress : callable, optional
-        ``progress(done, total)`` after each batch.
+        ``progress(done, total)`` after each chunk.
+    writer : FrameWriter, optional
+        Stream the take: each chunk of frames goes to ``writer.write`` as soon as it is
+        driven (see :mod:`facedrive.export.stream`) and ``result.frames`` is None, so memory
+        does not grow with the take's length. The caller closes the writer.
     **driver_params
         Passed to :class:`FaceDriver` (method, dim, beta, patches, formulation, ...).
 
@@ -167,8 +178,16 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         raise FaceDriveError(f"retarget: expected global, region, none or None, got {retarget!r}")
     if empty_frames not in ("hold", "error"):
         raise FaceDriveError(f"empty_frames: expected 'hold' or 'error', got {empty_frames!r}")
-    if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
-        raise FaceDriveError(f"batch_size: expected a positive integer, got {batch_size!r}")
+    batch_size = positive_int(batch_size, "batch_size")
+    if repose_head and not stabilise:
+        raise FaceDriveError("repose_head: needs stabilise=True (the head motion comes from the stabilisation)")
+    held_bytes = take.n_frames * mesh.n_vertices * 3 * 4
+    if writer is None and held_bytes > IN_MEMORY_LIMIT:
+        raise FaceDriveError(
+            f"{take.source}: {take.n_frames} frames of {mesh.n_vertices} vertices are {held_bytes / 2**30:.1f} GiB, "
+            f"more than the {IN_MEMORY_LIMIT / 2**30:.0f} GiB a take may hold in memory (a GLB's morph basis or "
+            f"a preview needs every frame); stream it to OUT.npz or a folder of frames, or drive a shorter range"
+        )
     timings: dict = {}
     t0 = time.perf_counter()
     columns, vertices = resolve_marker_map(take, marker_map, mesh.n_vertices)
@@ -216,35 +235,45 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
     timings["setup"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()
-    # frames live as a (F, 3, N) block seen as (F, N, 3): the driver's one product per batch
-    # then writes straight into it, with no transposing copy
-    block = np.empty((take.n_frames, 3, mesh.n_vertices), dtype=driver.dtype)
-    frames = block.transpose(0, 2, 1)
+    n_frames, n = take.n_frames, mesh.n_vertices
     todo = np.flatnonzero(solvable)
-    for start in range(0, len(todo), batch_size):
-        chunk = todo[start : start + batch_size]
-        if chunk[-1] - chunk[0] == len(chunk) - 1:  # a run of consecutive frames
-            driver.drive(positions[chunk], missing="solve", out=frames[chunk[0] : chunk[-1] + 1])
-        else:
-            frames[chunk] = driver.drive(positions[chunk], missing="solve")
-        if progress is not None:
-            progress(min(start + batch_size, len(todo)), len(todo))
+    # each output frame shows itself or, when it cannot be solved, the nearest solved frame (by index);
+    # resolving that per frame lets a chunk be driven without any frame outside it
+    shown = np.arange(n_frames)
     if len(held):
-        # nearest solved frame, by frame index
-        nearest = todo[np.clip(np.searchsorted(todo, held), 0, len(todo) - 1)]
+        after = todo[np.clip(np.searchsorted(todo, held), 0, len(todo) - 1)]
         before = todo[np.clip(np.searchsorted(todo, held) - 1, 0, len(todo) - 1)]
-        nearest = np.where(np.abs(before - held) <= np.abs(nearest - held), before, nearest)
-        frames[held] = frames[nearest]
-    timings["drive"] = time.perf_counter() - t2
-    timings["frames_per_second"] = len(todo) / timings["drive"] if timings["drive"] > 0 else float("inf")
-
+        shown[held] = np.where(np.abs(before - held) <= np.abs(after - held), before, after)
+    pose = None
     if repose_head:
-        if stabilisation is None:
-            raise FaceDriveError("repose_head: needs stabilise=True (the head motion comes from the stabilisation)")
         rot, trans = stabilisation.rotations, stabilisation.translations
         if retargeter is not None:
             rot, trans = retargeter.pose_to_mesh(rot, trans)
-        ok = np.isfinite(rot).all(axis=(1, 2)) & np.isfinite(trans).all(axis=1)
-        frames[ok] = repose(frames[ok], rot[ok], trans[ok])
+        pose = (rot, trans, np.isfinite(rot).all(axis=(1, 2)) & np.isfinite(trans).all(axis=1))
+    # frames live as (F, 3, N) blocks seen as (F, N, 3): the driver's one product per chunk writes
+    # straight into them. Streamed, one chunk-sized block is reused, so memory does not grow with the take.
+    chunk = max(1, min(batch_size, _STREAM_CHUNK_BYTES // (3 * n * driver.dtype.itemsize)))
+    if writer is None:
+        frames = np.empty((n_frames, 3, n), dtype=driver.dtype).transpose(0, 2, 1)
+    else:
+        frames = None
+        buffer = np.empty((min(chunk, n_frames), 3, n), dtype=driver.dtype)
+    for start in range(0, n_frames, chunk):
+        stop = min(start + chunk, n_frames)
+        out = frames[start:stop] if writer is None else buffer[: stop - start].transpose(0, 2, 1)
+        driver.drive(positions[shown[start:stop]], missing="solve", out=out)
+        # a held frame whose nearest solved frame is in this chunk is a bitwise copy of it
+        local = shown[start:stop] - start
+        copied = np.flatnonzero((local != np.arange(stop - start)) & (local >= 0) & (local < stop - start))
+        out[copied] = out[local[copied]]
+        if pose is not None:
+            ok = np.flatnonzero(pose[2][start:stop])
+            out[ok] = repose(out[ok], pose[0][start + ok], pose[1][start + ok])
+        if writer is not None:
+            writer.write(out)
+        if progress is not None:
+            progress(stop, n_frames)
+    timings["drive"] = time.perf_counter() - t2
+    timings["frames_per_second"] = n_frames / timings["drive"] if timings["drive"] > 0 else float("inf")
     return AnimationResult(frames, take.frame_rate, driver, vertices, held, gaps, timings,
                            stabilised=stabilise, retargeted=retargeter is not None)

@@ -177,6 +177,7 @@ def _output_kind(out: Path) -> str:
 
 def cmd_animate(args) -> int:
     from .animate import animate_take
+    from .export.stream import STREAM_KINDS
     from .mesh import load_mesh
     from .motion import read_marker_map, read_take
     from .progress import stderr_progress
@@ -195,21 +196,35 @@ def cmd_animate(args) -> int:
     mapping = read_marker_map(map_path)
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
     progress = stderr_progress(f"driving {take.n_frames} frames")
-    with progress as bar:
-        task = bar.add_task("drive", total=take.n_frames)
-        result = animate_take(
-            mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
-            stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
-            retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
-            repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-            **_driver_kwargs(args, mesh.n_vertices))
+    # NPZ and frame folders are written as the frames come; a GLB (morph basis) or a preview needs them all
+    writer = None
+    if kind in STREAM_KINDS and not args.preview:
+        from .export.stream import open_frame_writer
+
+        writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj")
+    try:
+        with progress as bar:
+            task = bar.add_task("drive", total=take.n_frames)
+            result = animate_take(
+                mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
+                stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
+                retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
+                repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
+                progress=lambda done, total: bar.update(task, completed=done, total=total), writer=writer,
+                **_driver_kwargs(args, mesh.n_vertices))
+        if writer is not None:
+            writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     if not result.gaps.ok:
         _info(f"gaps in {motion_path}: {result.gaps}")
     if len(result.held_frames):
         _info(f"{len(result.held_frames)} frames could not be solved and hold the nearest solved frame: "
               f"{_frame_list(result.held_frames)}")
-    _write_animation(out, kind, mesh, result, args)
+    if writer is None:
+        _write_animation(out, kind, mesh, result, args)
     if args.preview:
         _write_preview(Path(args.preview), mesh, result)
         print(f"wrote {args.preview}")

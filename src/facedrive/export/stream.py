@@ -1,0 +1,263 @@
+"""Writing a take as its frames come: the streaming side of ``facedrive animate``.
+
+A take of a film-resolution head does not fit in memory (3,000 frames of a 714k-vertex
+head are 26 GB of float32), so ``animate`` drives it in chunks and hands each chunk to a
+*frame writer*, which writes it and forgets it. Every writer has the same small interface::
+
+    writer = open_frame_writer(path, mesh, n_frames, frame_rate)   # or a writer class
+    writer.write(chunk)        # (f, N, 3) frames, in order, as many calls as needed
+    writer.close()             # complete: the file or folder appears under its name
+    writer.abort()             # on failure: the partial output is removed
+
+Writers are context managers (``close`` on success, ``abort`` on an exception). Output
+is written to a temporary sibling and renamed into place by ``close``, so an interrupted
+take leaves no half-written file and never clobbers an old one.
+
+``.npz``
+    The same archive as :func:`~facedrive.export.write_point_cache` (``vertices`` (F, N, 3)
+    float32, ``faces``, ``frame_rate``), written as an uncompressed zip whose ``vertices``
+    member is streamed: the .npy header is written first (F is known), then the chunks.
+    ``numpy.load`` reads it as usual.
+folder
+    One OBJ or PLY file per frame, as :func:`~facedrive.export.write_obj_sequence`.
+
+Another format (USD time samples, for example) joins by subclassing :class:`FrameWriter`.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FaceDriveError, positive_int, positive_number
+from ..mesh import Mesh, _vertex_block, as_mesh, obj_face_block, save_mesh
+from .gltf import _FRAME_NAME, SEQUENCE_SUFFIXES, _replace_folder
+
+__all__ = ["FrameWriter", "NpzFrameWriter", "FrameFolderWriter", "open_frame_writer", "STREAM_KINDS"]
+
+#: What :func:`open_frame_writer` writes, by the output's form.
+STREAM_KINDS = (".npz", "folder")
+
+
+class FrameWriter:
+    """Base of the frame writers: ``write(chunk)`` in frame order, then ``close()``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The output; its folder must exist.
+    mesh : Mesh
+        Supplies the polygons (and the vertex count every chunk must have).
+    n_frames : int
+        Frames the take will have; ``close`` refuses an output that received fewer or more.
+    frame_rate : float
+        Frames per second.
+    """
+
+    def __init__(self, path, mesh: Mesh, n_frames: int, frame_rate: float):
+        self.path = Path(path)
+        self.mesh = as_mesh(mesh, name="mesh")
+        self.n_frames = positive_int(n_frames, "n_frames")
+        self.frame_rate = positive_number(frame_rate, "frame_rate")
+        self.written = 0
+        parent = self.path.parent if str(self.path.parent) else Path(".")
+        if not parent.is_dir():
+            raise FaceDriveError(f"{self.path}: output folder {parent} does not exist")
+        self._parent = parent
+
+    def write(self, frames) -> None:
+        """Append frames of shape (f, N, 3) (or one frame (N, 3))."""
+        x = np.asarray(frames)
+        if x.ndim == 2:
+            x = x[None]
+        n = self.mesh.n_vertices
+        if x.ndim != 3 or x.shape[1:] != (n, 3):
+            raise FaceDriveError(f"{self.path}: expected frames of shape (f, {n}, 3), got {x.shape}")
+        if self.written + len(x) > self.n_frames:
+            raise FaceDriveError(f"{self.path}: more frames than the {self.n_frames} announced")
+        self._write(x)
+        self.written += len(x)
+
+    def close(self) -> None:
+        """Finish the output and rename it into place."""
+        if self.written != self.n_frames:
+            self.abort()
+            raise FaceDriveError(f"{self.path}: {self.written} of {self.n_frames} frames written; output discarded")
+        self._close()
+
+    def abort(self) -> None:
+        """Remove the partial output; the old file or folder, if any, is left as it was."""
+
+    def _write(self, frames: np.ndarray) -> None:  # pragma: no cover - every writer overrides it
+        raise NotImplementedError
+
+    def _close(self) -> None:  # pragma: no cover - every writer overrides it
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class NpzFrameWriter(FrameWriter):
+    """Stream frames into an NPZ point cache (the layout of :func:`write_point_cache`).
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from facedrive import Mesh
+    >>> tri = Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "take.npz"
+    >>> with NpzFrameWriter(path, tri, n_frames=4, frame_rate=30.0) as out:
+    ...     out.write(np.zeros((3, 3, 3)))
+    ...     out.write(np.ones((1, 3, 3)))
+    >>> np.load(path)["vertices"][:, 0, 0].tolist()
+    [0.0, 0.0, 0.0, 1.0]
+    """
+
+    def __init__(self, path, mesh: Mesh, n_frames: int, frame_rate: float):
+        super().__init__(path, mesh, n_frames, frame_rate)
+        if self.path.suffix.lower() != ".npz":
+            raise FaceDriveError(f"{self.path}: a point cache must end in .npz")
+        handle, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".npz", dir=self._parent)
+        self._tmp = Path(tmp)
+        try:
+            # stored, not deflated: float noise hardly compresses and deflate would cost more than driving
+            self._zip = zipfile.ZipFile(open(handle, "wb"), "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+            self._member = self._zip.open("vertices.npy", "w", force_zip64=True)
+            header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float32)), "fortran_order": False,
+                      "shape": (self.n_frames, self.mesh.n_vertices, 3)}
+            np.lib.format.write_array_header_1_0(self._member, header)
+        except BaseException:
+            self._tmp.unlink(missing_ok=True)
+            raise
+
+    def _write(self, frames: np.ndarray) -> None:
+        self._member.write(np.ascontiguousarray(frames, dtype=np.float32).tobytes())
+
+    def _close(self) -> None:
+        from ..files import _umask
+
+        try:
+            self._member.close()
+            for name, array in (("faces", self.mesh.faces), ("frame_rate", np.float64(self.frame_rate))):
+                with self._zip.open(f"{name}.npy", "w") as member:
+                    np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
+            self._zip.fp.flush()
+            handle = self._zip.fp
+            self._zip.close()
+            handle.close()
+            self._tmp.chmod(0o666 & ~_umask())
+            self._tmp.replace(self.path)
+        except BaseException:
+            self.abort()
+            raise
+
+    def abort(self) -> None:
+        try:
+            handle = self._zip.fp
+            self._zip.close()
+            if handle is not None:
+                handle.close()
+        except (OSError, ValueError):
+            pass  # already closed or broken: the temporary file goes anyway
+        self._tmp.unlink(missing_ok=True)
+
+
+class FrameFolderWriter(FrameWriter):
+    """Stream frames into a folder of per-frame files (the layout of :func:`write_obj_sequence`).
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from facedrive import Mesh
+    >>> tri = Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> folder = pathlib.Path(tempfile.mkdtemp()) / "frames"
+    >>> with FrameFolderWriter(folder, tri, n_frames=2, frame_rate=24.0) as out:
+    ...     out.write(np.zeros((2, 3, 3)))
+    >>> sorted(p.name for p in folder.iterdir())
+    ['frame_00000.obj', 'frame_00001.obj']
+    """
+
+    def __init__(self, path, mesh: Mesh, n_frames: int, frame_rate: float, suffix: str = ".obj"):
+        super().__init__(path, mesh, n_frames, frame_rate)
+        self.suffix = suffix.lower() if isinstance(suffix, str) else suffix
+        if self.suffix not in SEQUENCE_SUFFIXES:
+            raise FaceDriveError(f"suffix: expected one of {', '.join(SEQUENCE_SUFFIXES)}, got {suffix!r}")
+        if self.path.exists():
+            if not self.path.is_dir():
+                raise FaceDriveError(f"{self.path}: exists and is not a folder")
+            strangers = [p.name for p in self.path.iterdir() if not (p.is_file() and _FRAME_NAME.fullmatch(p.name))]
+            if strangers:
+                raise FaceDriveError(f"{self.path}: exists and holds files other than frame files (e.g. "
+                                     f"{strangers[0]}); choose an empty or new folder")
+        self._width = max(5, len(str(self.n_frames - 1)))
+        self._staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self._parent))
+        self._shared = ""
+        if self.suffix == ".obj":  # polygons and UVs are the same in every frame: format them once
+            m = self.mesh
+            if m.uv is not None and m.face_uv is not None:
+                self._shared = ("vt %.6f %.6f\n" * len(m.uv)) % tuple(m.uv.ravel())
+            self._shared += obj_face_block(m.faces, m.face_uv if m.uv is not None else None)
+
+    def _write(self, frames: np.ndarray) -> None:
+        for i, vertices in enumerate(frames, start=self.written):  # one file per frame, by definition
+            name = f"frame_{i:0{self._width}d}{self.suffix}"
+            if self.suffix == ".obj":
+                (self._staging / name).write_text(f"# written by facedrive: {name}\n" + _vertex_block(vertices)
+                                                  + self._shared)
+            else:
+                save_mesh(self._staging / name, self.mesh, np.asarray(vertices, dtype=np.float64))
+
+    def _close(self) -> None:
+        try:
+            _replace_folder(self._staging, self.path)
+        except BaseException:
+            self.abort()
+            raise
+
+    def abort(self) -> None:
+        shutil.rmtree(self._staging, ignore_errors=True)
+
+
+def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, frame_format: str = "obj") -> FrameWriter:
+    """The frame writer for an output path: ``.npz`` streams a point cache, anything else is a folder.
+
+    Parameters
+    ----------
+    path : str or Path
+    mesh : Mesh
+    n_frames : int
+    frame_rate : float
+    frame_format : {"obj", "ply"}
+        Per-frame file format in a folder.
+
+    Returns
+    -------
+    FrameWriter
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from facedrive import Mesh
+    >>> tri = Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> writer = open_frame_writer(pathlib.Path(tempfile.mkdtemp()) / "a.npz", tri, 1, 30.0)
+    >>> type(writer).__name__
+    'NpzFrameWriter'
+    >>> writer.abort()   # nothing written: no file left behind
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        return NpzFrameWriter(path, mesh, n_frames, frame_rate)
+    if path.suffix and not path.is_dir():
+        raise FaceDriveError(f"{path}: cannot stream frames to '{path.suffix}'; use OUT.npz or a folder")
+    return FrameFolderWriter(path, mesh, n_frames, frame_rate, suffix="." + frame_format)
