@@ -104,7 +104,7 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
                  stabilise: bool = True, stable_markers=None, neutral_frames="0:1", retarget: str | None = "global",
                  regions=None, align: bool = True, repose_head: bool = False, max_gap_frames: int = 15,
                  empty_frames: str = "hold", batch_size: int = 500, progress=None, writer=None,
-                 **driver_params) -> AnimationResult:
+                 driver=None, **driver_params) -> AnimationResult:
     """Drive a mesh with a whole take: stabilise, retarget, factor once, drive in batches.
 
     Parameters
@@ -150,6 +150,9 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         Stream the take: each chunk of frames goes to ``writer.write`` as soon as it is
         driven (see :mod:`facedrive.export.stream`) and ``result.frames`` is None, so memory
         does not grow with the take's length. The caller closes the writer.
+    driver : FaceDriver, optional
+        One already built for ``mesh`` and the take's mapped markers (``facedrive batch``
+        shares one among the takes of a mesh, map and options); then no set-up is done.
     **driver_params
         Passed to :class:`FaceDriver` (method, dim, beta, patches, formulation, ...).
 
@@ -210,7 +213,7 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         actor_neutral = neutral_pose(positions, neutral_slice)
         names = [take.marker_names[c] for c in columns]
         if not np.isfinite(actor_neutral).all():
-            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1)) if not ok]
+            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
             raise FaceDriveError(
                 f"{take.source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
                 f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
@@ -230,8 +233,13 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         )
 
     t1 = time.perf_counter()
-    driver_params.setdefault("dtype", "float32")
-    driver = FaceDriver(mesh, vertices, **driver_params)
+    if driver is None:
+        driver_params.setdefault("dtype", "float32")
+        driver = FaceDriver(mesh, vertices, **driver_params)
+    elif (driver_params or not isinstance(driver, FaceDriver) or driver.mesh.n_vertices != mesh.n_vertices
+          or not np.array_equal(driver.markers, vertices)):
+        raise FaceDriveError("driver: a prebuilt FaceDriver must be built for this mesh and the take's mapped markers "
+                             "(in map order), and takes no driver options")
     timings["setup"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()

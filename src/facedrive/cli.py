@@ -176,6 +176,20 @@ def _output_kind(out: Path) -> str:
 
 
 def cmd_animate(args) -> int:
+    result = animate_file(args)
+    t = result.timings
+    print(f"wrote {args.output} ({t['n_frames']} frames at {result.frame_rate:g} fps, "
+          f"{len(result.markers)} markers)")
+    print(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    return EXIT_OK
+
+
+def animate_file(args, *, driver=None, show_progress: bool = True):
+    """``facedrive animate`` on parsed arguments: read, drive, write; returns the AnimationResult.
+
+    ``driver`` is a FaceDriver already built for this mesh, map and options (``facedrive
+    batch`` shares one among takes); diagnostics go to stderr.
+    """
     from .animate import animate_take
     from .export.stream import STREAM_KINDS
     from .mesh import load_mesh
@@ -185,33 +199,33 @@ def cmd_animate(args) -> int:
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
     kind = _output_kind(out)
     _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None])
-    if kind == "folder" and out.exists() and any(out.iterdir()):
-        if not all(p.name.startswith("frame_") for p in out.iterdir()):
-            raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
+    if kind == "folder" and out.exists() and any(out.iterdir()) and \
+            not all(p.name.startswith("frame_") for p in out.iterdir()):
+        raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
     if args.preview:
         preview = Path(args.preview)
         _check_output(preview, [mesh_path, motion_path, map_path, out], (".gif", ".png"))
-    mesh = load_mesh(mesh_path)
+    mesh = driver.mesh if driver is not None else load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
-    progress = stderr_progress(f"driving {take.n_frames} frames")
     # NPZ and frame folders are written as the frames come; a GLB (morph basis) or a preview needs them all
     writer = None
     if kind in STREAM_KINDS and not args.preview:
         from .export.stream import open_frame_writer
 
         writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj")
+    options = {} if driver is not None else _driver_kwargs(args, mesh.n_vertices)
     try:
-        with progress as bar:
-            task = bar.add_task("drive", total=take.n_frames)
+        with stderr_progress(f"driving {take.n_frames} frames") if show_progress else _no_progress() as bar:
+            task = bar.add_task("drive", total=take.n_frames) if bar is not None else None
             result = animate_take(
                 mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
                 stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
                 retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
                 repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
-                progress=lambda done, total: bar.update(task, completed=done, total=total), writer=writer,
-                **_driver_kwargs(args, mesh.n_vertices))
+                progress=None if bar is None else (lambda done, total: bar.update(task, completed=done, total=total)),
+                writer=writer, driver=driver, **options)
         if writer is not None:
             writer.close()
     except BaseException:
@@ -228,10 +242,16 @@ def cmd_animate(args) -> int:
     if args.preview:
         _write_preview(Path(args.preview), mesh, result)
         print(f"wrote {args.preview}")
-    t = result.timings
-    print(f"wrote {out} ({take.n_frames} frames at {result.frame_rate:g} fps, {len(result.markers)} markers)")
-    print(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
-    return EXIT_OK
+    result.timings["n_frames"] = take.n_frames
+    return result
+
+
+class _no_progress:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc) -> None:
+        return None
 
 
 def _frame_list(frames, limit: int = 10) -> str:
@@ -284,6 +304,15 @@ def cmd_demo(args) -> int:
 
 
 # ----------------------------------------------------------------------------- entry point
+
+
+def command_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of one command (``facedrive batch`` reads a manifest's options with ``animate``'s)."""
+    parser = build_parser()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[name]
+    raise KeyError(name)
 
 
 def build_parser() -> argparse.ArgumentParser:
