@@ -297,6 +297,38 @@ def _write_preview(path: Path, mesh, result) -> None:
         contact_sheet(path, result.frames, faces, frame_rate=result.frame_rate)
 
 
+def cmd_batch(args) -> int:
+    from .batch import read_manifest, run_batch
+    from .progress import stderr_progress
+
+    takes = read_manifest(args.manifest, args.output)
+    with stderr_progress("{task.description}") as bar:
+        task = bar.add_task(f"{len(takes)} takes", total=len(takes))
+
+        def done(outcome) -> None:
+            state = "skipped (output exists)" if outcome.skipped else "ok" if outcome.ok else "FAILED"
+            bar.console.print(f"take {outcome.take.index} {outcome.take.name}: {state}", style=None, highlight=False)
+            bar.advance(task)
+
+        outcomes = run_batch(takes, args.output, scheduler=args.scheduler, workers=args.workers, progress=done)
+    rows = [("take", "frames", "frames/s", "output", "error")]
+    for o in outcomes:
+        done = o.ok and not o.skipped
+        rows.append((str(o.take.take), str(o.frames) if done else "", f"{o.frames_per_second:.0f}" if done else "",
+                     str(o.take.output) + (" (exists, skipped)" if o.skipped else ""), o.error or ""))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for take, frames, rate, output, error in rows:  # a plain table on stdout: one line a take, easy to grep
+        line = f"{take:<{widths[0]}}  {frames:>{widths[1]}}  {rate:>{widths[2]}}  {output:<{widths[3]}}  {error}"
+        print(line.rstrip())
+    failed = [o for o in outcomes if not o.ok]
+    for o in failed:
+        _err(f"take {o.take.index} ({o.take.take}) failed: {o.error}")
+    if failed:
+        _err(f"{len(failed)} of {len(outcomes)} takes failed: {', '.join(str(o.take.take) for o in failed)}")
+        return EXIT_BAD_INPUT if all(o.bad_input for o in failed) else EXIT_INTERNAL
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -383,6 +415,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most morph targets in the GLB (default 256; 3 x markers + 1 is always exact)")
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
+
+    p = sub.add_parser("batch", help="drive many takes on Dask distributed (a manifest of takes)",
+                       description="Drive every take of MANIFEST (JSON {\"takes\": [...]} or CSV: take, mesh, map, "
+                                   "output and any animate option by its long name) into OUTDIR. Takes sharing a "
+                                   "mesh, map and options share one driver, built once and sent to each worker once; "
+                                   "one task per take; a failed take is reported and the others go on; a rerun skips "
+                                   "takes whose output exists. Exit code 2 (or 1 on an internal error) if any failed.")
+    p.add_argument("manifest", metavar="MANIFEST", help="the takes: .json or .csv")
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder of the outputs (created if absent)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="a running Dask scheduler, e.g. tcp://host:8786 (default: a local cluster on this machine)")
+    from .batch import DEFAULT_WORKERS
+
+    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                   help=f"workers of the local cluster, one thread each (default {DEFAULT_WORKERS})")
+    p.set_defaults(func=cmd_batch)
 
     from .bench.cli import register as register_bench
 
