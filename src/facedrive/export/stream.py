@@ -26,6 +26,7 @@ Another format (USD time samples, for example) joins by subclassing :class:`Fram
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 import zipfile
@@ -129,10 +130,12 @@ class NpzFrameWriter(FrameWriter):
         if self.path.suffix.lower() != ".npz":
             raise FaceDriveError(f"{self.path}: a point cache must end in .npz")
         handle, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".npz", dir=self._parent)
+        os.close(handle)
         self._tmp = Path(tmp)
+        self._zip = None
         try:
             # stored, not deflated: float noise hardly compresses and deflate would cost more than driving
-            self._zip = zipfile.ZipFile(open(handle, "wb"), "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+            self._zip = zipfile.ZipFile(self._tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
             self._member = self._zip.open("vertices.npy", "w", force_zip64=True)
             header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float32)), "fortran_order": False,
                       "shape": (self.n_frames, self.mesh.n_vertices, 3)}
@@ -152,10 +155,7 @@ class NpzFrameWriter(FrameWriter):
             for name, array in (("faces", self.mesh.faces), ("frame_rate", np.float64(self.frame_rate))):
                 with self._zip.open(f"{name}.npy", "w") as member:
                     np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
-            self._zip.fp.flush()
-            handle = self._zip.fp
             self._zip.close()
-            handle.close()
             self._tmp.chmod(0o666 & ~_umask())
             self._tmp.replace(self.path)
         except BaseException:
@@ -164,10 +164,11 @@ class NpzFrameWriter(FrameWriter):
 
     def abort(self) -> None:
         try:
-            handle = self._zip.fp
-            self._zip.close()
-            if handle is not None:
-                handle.close()
+            member = getattr(self, "_member", None)
+            if member is not None and not member.closed:
+                member.close()
+            if self._zip is not None:
+                self._zip.close()
         except (OSError, ValueError):
             pass  # already closed or broken: the temporary file goes anyway
         self._tmp.unlink(missing_ok=True)
