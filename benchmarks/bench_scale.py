@@ -1,0 +1,430 @@
+"""Scale benchmark (issue 10): film-resolution heads, streamed takes, batches of takes.
+
+Heads: the ICT skin triangulated and subdivided 0..3 times by ``igl.upsample``
+(11k, 45k, 179k, 714k vertices; :mod:`facedrive.datasets.subdivided`), driven with the 68
+Multi-PIE landmarks plus 200 seeded random vertices (268 markers, all original vertices, so
+the same markers at every size). Ground truth is the model's own expression carried
+through the same subdivision, so the RMS is exact.
+
+Every measurement runs in a fresh child process, so its peak resident memory
+(``ru_maxrss``, the whole process: Python, numpy, the head, the solver) is its own. Wall and
+CPU seconds are both reported: this machine is shared, and CPU seconds are what a quiet
+machine would show. A baseline's child is killed at ``--cap`` seconds and reported as
+capped.
+
+1. per size: facedrive set-up split into stages (patches, alignment matrix, factorisation,
+   operator) with the backend that ran, one frame, RMS, peak memory; one ``igl.harmonic``
+   call (k = 2, the same markers, one frame) in the same run; every baseline's set-up,
+   frame and RMS; the growth exponent of each set-up time, fitted over the sizes;
+2. the float32 operator against float64 (largest difference, relative to the head's size);
+3. a streamed take (default 3,000 frames) on the largest head: peak memory and frames/s;
+4. ``facedrive batch``: throughput with 1 and 2 workers and the time spent shipping the
+   driver against driving.
+
+    python benchmarks/bench_scale.py --levels 0 1 2 3 --markdown docs/benchmarks/scale.md --json docs/benchmarks/scale.json
+    python benchmarks/bench_scale.py --levels 0 1 --stream-frames 300 --batch-takes 4      # a few minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SEED = 0
+N_RANDOM = 200
+
+
+# ----------------------------------------------------------------------------- child side
+
+
+def _case(level: int):
+    from facedrive.datasets import random_features, sample_pair
+    from facedrive.datasets.subdivided import subdivided_head
+
+    head = subdivided_head(level)
+    pair = sample_pair(head.model, seed=SEED)
+    landmarks = head.model.landmarks
+    markers = np.unique(np.concatenate([landmarks, random_features(head.model.n_vertices, N_RANDOM, SEED,
+                                                                   exclude=landmarks)]))
+    source, target = head.mesh(pair.source), head.lift(pair.target)
+    return head, source, target, markers
+
+
+def _clock():
+    return time.perf_counter(), time.process_time()
+
+
+def _peak_gb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9  # Linux: kilobytes
+
+
+def _stage_timer():
+    """Wrap the set-up stages in place (this child only) to split the set-up time by stage."""
+    import facedrive.alignment as alignment
+    import facedrive.solve as solve
+
+    stages: dict[str, float] = {}
+
+    def wrap(owner, name, stage):
+        original = getattr(owner, name, None)
+        if original is None:
+            return
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                stages[stage] = stages.get(stage, 0.0) + time.perf_counter() - t
+
+        setattr(owner, name, timed)
+
+    wrap(solve, "make_patches", "patches")
+    wrap(solve, "alignment_matrix", "alignment")
+    wrap(alignment, "ltsa_patch_matrices", "local matrices (in alignment)")
+    wrap(solve.FaceDriver, "_choose_active_vertices", "components")
+    wrap(solve.FaceDriver, "_factor_system", "factorisation")
+    wrap(solve.FaceDriver, "_build_operator", "operator")
+    return stages
+
+
+def _child_facedrive(level: int, dtype: str) -> dict:
+    import facedrive as fd
+
+    head, source, target, markers = _case(level)
+    stages = _stage_timer()
+    rss_before = _peak_gb()
+    t0, c0 = _clock()
+    driver = fd.FaceDriver(source, markers, dtype=dtype, memory_budget=_operator_budget())
+    t1, c1 = _clock()
+    y = target[markers]
+    driver.drive(y)
+    frame = min(_timed(lambda: driver.drive(y)) for _ in range(5))
+    batch = driver.drive(np.broadcast_to(y, (30,) + y.shape).copy())
+    batch_frame = _timed(lambda: driver.drive(np.broadcast_to(y, (30,) + y.shape).copy())) / 30
+    X = batch[0]
+    return {"n": int(source.n_vertices), "m": int(len(markers)), "setup_s": t1 - t0, "setup_cpu_s": c1 - c0,
+            "stages": stages, "frame_s": frame, "batch_frame_s": batch_frame,
+            "rms": fd.rms(X, target), "undriven_rms": fd.rms(source.vertices, target),
+            "backend": driver.solver, "operator": driver.has_operator, "dtype": str(driver.dtype),
+            "repr": repr(driver), "peak_gb": _peak_gb(), "rss_before_setup_gb": rss_before}
+
+
+def _operator_budget() -> float:
+    return float(os.environ.get("FACEDRIVE_BENCH_BUDGET", 512e6))
+
+
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def _child_harmonic(level: int) -> dict:
+    import igl
+
+    head, source, target, markers = _case(level)
+    v, f = source.vertices, source.triangles()
+    t0, c0 = _clock()
+    # one frame from scratch, as libigl does it: the markers' displacements, k = 2 (what BiharmonicDriver
+    # precomputes for every marker at once)
+    x = v + igl.harmonic(v, f, markers.astype(np.int64), target[markers] - v[markers], 2)
+    t1, c1 = _clock()
+    import facedrive as fd
+
+    return {"n": int(source.n_vertices), "call_s": t1 - t0, "call_cpu_s": c1 - c0, "rms": fd.rms(x, target),
+            "peak_gb": _peak_gb()}
+
+
+def _child_baseline(level: int, name: str) -> dict:
+    import facedrive as fd
+    from facedrive.baselines import BASELINES
+
+    head, source, target, markers = _case(level)
+    t0, c0 = _clock()
+    driver = BASELINES[name](source, markers)
+    t1, c1 = _clock()
+    y = target[markers]
+    driver.drive(y)
+    frame = min(_timed(lambda: driver.drive(y)) for _ in range(3))
+    return {"n": int(source.n_vertices), "setup_s": t1 - t0, "setup_cpu_s": c1 - c0, "frame_s": frame,
+            "rms": fd.rms(driver.drive(y), target), "peak_gb": _peak_gb()}
+
+
+def _child_precision(level: int) -> dict:
+    import facedrive as fd
+
+    head, source, target, markers = _case(level)
+    y = target[markers]
+    single = fd.FaceDriver(source, markers, dtype="float32", memory_budget=np.inf).drive(y)
+    double = fd.FaceDriver(source, markers, dtype="float64", memory_budget=np.inf).drive(y)
+    size = float(np.linalg.norm(np.ptp(source.vertices, axis=0)))
+    diff = float(np.abs(single.astype(np.float64) - double).max())
+    return {"n": int(source.n_vertices), "max_diff": diff, "relative_to_head": diff / size,
+            "rms_float32": fd.rms(single, target), "rms_float64": fd.rms(double, target)}
+
+
+def _child_stream(level: int, n_frames: int, folder: str) -> dict:
+    from dataclasses import replace
+
+    from facedrive.animate import animate_take
+    from facedrive.export.stream import NpzFrameWriter
+    from facedrive.motion import load_bundled_take
+
+    head, source, target, markers = _case(level)
+    synthetic = load_bundled_take()
+    take = synthetic.take
+    reps = -(-n_frames // take.n_frames)
+    positions = np.concatenate([take.positions] * reps)[:n_frames]  # the bundled 10 s take, looped
+    take = replace(take, positions=positions)
+    mesh = head.mesh(synthetic.target_neutral(head.model))  # its markers sit on original vertices of every head
+    path = Path(folder) / "streamed.npz"
+    t0, c0 = _clock()
+    with NpzFrameWriter(path, mesh, n_frames, take.frame_rate) as out:
+        result = animate_take(mesh, take, synthetic.marker_map, neutral_frames="0:30", writer=out,
+                              memory_budget=_operator_budget())
+    t1, c1 = _clock()
+    size = path.stat().st_size
+    path.unlink()
+    return {"n": int(mesh.n_vertices), "frames": n_frames, "total_s": t1 - t0, "cpu_s": c1 - c0,
+            "setup_s": result.timings["setup"], "drive_s": result.timings["drive"],
+            "frames_per_second": result.timings["frames_per_second"], "file_gb": size / 1e9,
+            "frames_in_memory_gb": n_frames * mesh.n_vertices * 12 / 1e9, "peak_gb": _peak_gb(),
+            "operator": result.driver.has_operator, "backend": result.driver.solver}
+
+
+def _child(argv) -> None:
+    kind, level = argv[0], int(argv[1])
+    if kind == "facedrive":
+        out = _child_facedrive(level, argv[2])
+    elif kind == "harmonic":
+        out = _child_harmonic(level)
+    elif kind == "baseline":
+        out = _child_baseline(level, argv[2])
+    elif kind == "precision":
+        out = _child_precision(level)
+    elif kind == "stream":
+        out = _child_stream(level, int(argv[2]), argv[3])
+    else:
+        raise SystemExit(f"unknown child {kind}")
+    print("RESULT " + json.dumps(out))
+
+
+# ----------------------------------------------------------------------------- parent side
+
+
+def _run_child(args, cap: float | None) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+    t = time.perf_counter()
+    try:
+        done = subprocess.run([sys.executable, __file__, "--child", *map(str, args)], capture_output=True, text=True,
+                              timeout=cap, env=env)
+    except subprocess.TimeoutExpired:
+        return {"capped_s": cap}
+    for line in done.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[len("RESULT "):])
+    tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+    return {"error": tail, "after_s": time.perf_counter() - t}
+
+
+def _growth(ns, times) -> float | None:
+    pairs = [(n, t) for n, t in zip(ns, times, strict=True) if t]
+    if len(pairs) < 2:
+        return None
+    x, y = np.log([p[0] for p in pairs]), np.log([p[1] for p in pairs])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def _batch(level: int, n_takes: int, frames: int, folder: Path) -> dict:
+    import facedrive as fd
+    from facedrive.batch import read_manifest, run_batch
+    from facedrive.datasets.subdivided import subdivided_head
+    from facedrive.motion import load_bundled_take, write_c3d
+
+    head = subdivided_head(level)
+    synthetic = load_bundled_take()
+    fd.save_mesh(folder / "head.obj", head.mesh(synthetic.target_neutral(head.model)))
+    (folder / "map.json").write_text(json.dumps(synthetic.marker_map))
+    rows = []
+    for i in range(n_takes):
+        write_c3d(folder / f"take{i}.c3d", synthetic.take.select(frames=slice(0, frames)))
+        rows.append({"take": f"take{i}.c3d", "mesh": "head.obj", "map": "map.json", "output": f"take{i}.npz",
+                     "neutral-frames": "0:30"})
+    (folder / "manifest.json").write_text(json.dumps({"takes": rows}))
+    result = {"n": int(head.n_vertices), "takes": n_takes, "frames_per_take": frames}
+    for workers in (1, 2):
+        out = folder / f"out{workers}"
+        t = time.perf_counter()
+        outcomes = run_batch(read_manifest(folder / "manifest.json", out), out, workers=workers, processes=True)
+        wall = time.perf_counter() - t
+        failed = [o.error for o in outcomes if not o.ok]
+        if failed:
+            raise SystemExit(f"batch failed: {failed[0]}")
+        result[f"workers_{workers}"] = {
+            "wall_s": wall, "frames_per_second": n_takes * frames / wall,
+            "setup_s": sum(o.setup_seconds for o in outcomes),
+            "scatter_s": sum(o.timings.get("scatter", 0.0) for o in outcomes),
+            "task_s": [o.seconds for o in outcomes], "drive_s": [o.timings["drive"] for o in outcomes]}
+    return result
+
+
+def _fmt(x, unit="s", digits=2):
+    if x is None:
+        return "—"
+    return f"{x:,.{digits}f} {unit}".strip()
+
+
+def _time_cell(r: dict, key: str, cpu_key: str) -> str:
+    if "capped_s" in r:
+        return f"capped at {r['capped_s']:.0f} s"
+    if "error" in r:
+        return f"failed: {r['error'][:60]}"
+    return f"{r[key]:,.2f} s ({r[cpu_key]:,.1f} CPU-s)"
+
+
+def report(results: dict) -> str:
+    sizes = results["sizes"]
+    lines = ["# Scale benchmark (issue 10)", "",
+             "Generated by `benchmarks/bench_scale.py` "
+             f"({' '.join(results['argv'])}), one run per size, each measurement in its own child process. "
+             f"Machine: {results['machine']}. Wall seconds with CPU seconds in brackets: the machine is shared, so "
+             "wall times are upper bounds; peak memory is the child's whole resident set (`ru_maxrss`).", "",
+             "## Set-up, frame and accuracy by size", "",
+             "| vertices | facedrive set-up | peak | frame | RMS | one `igl.harmonic` (k=2) | set-up / harmonic |"
+             " backend |", "|---|---|---|---|---|---|---|---|"]
+    for s in sizes:
+        f, h = s["facedrive"], s["harmonic"]
+        ratio = f["setup_s"] / h["call_s"] if "call_s" in h and "setup_s" in f else None
+        cpu_ratio = f["setup_cpu_s"] / h["call_cpu_s"] if ratio is not None else None
+        lines.append(
+            f"| {f.get('n', s['level']):,} | {_time_cell(f, 'setup_s', 'setup_cpu_s')} | {_fmt(f.get('peak_gb'), 'GB')} "
+            f"| {_fmt(f.get('frame_s') and 1e3 * f['frame_s'], 'ms', 1)} | {_fmt(f.get('rms'), 'cm', 4)} "
+            f"| {_time_cell(h, 'call_s', 'call_cpu_s')} (RMS {_fmt(h.get('rms'), 'cm', 4)}) "
+            f"| {_fmt(ratio, 'x')} ({_fmt(cpu_ratio, 'x')} in CPU-s) "
+            f"| {f.get('backend', '')}, operator {'yes' if f.get('operator') else 'no'} ({f.get('dtype', '')}) |")
+    lines += ["", "## Stage split of the facedrive set-up (wall seconds)", ""]
+    stage_names = sorted({k for s in sizes for k in s["facedrive"].get("stages", {})})
+    lines += ["| vertices | " + " | ".join(stage_names) + " |", "|---" * (len(stage_names) + 1) + "|"]
+    for s in sizes:
+        st = s["facedrive"].get("stages", {})
+        lines.append(f"| {s['facedrive'].get('n', '')} | " + " | ".join(_fmt(st.get(k)) for k in stage_names) + " |")
+    names = results["baselines"]
+    lines += ["", "## Baselines in the same run (set-up, frame, RMS, peak)", "",
+              "| vertices | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for s in sizes:
+        cells = []
+        for name in names:
+            r = s["baselines"].get(name, {})
+            if "setup_s" in r:
+                cells.append(f"{_time_cell(r, 'setup_s', 'setup_cpu_s')}, frame {1e3 * r['frame_s']:.0f} ms, "
+                             f"RMS {r['rms']:.4f}, {r['peak_gb']:.1f} GB")
+            else:
+                cells.append(_time_cell(r, "", "") if r else "not run")
+        lines.append(f"| {s['facedrive'].get('n', '')} | " + " | ".join(cells) + " |")
+    g = results["growth"]
+    lines += ["", "## Growth exponents (set-up time ~ N^k, least squares over the sizes run)", "",
+              "| method | k (wall) | k (CPU) |", "|---|---|---|"]
+    for name, (kw, kc) in g.items():
+        lines.append(f"| {name} | {_fmt(kw, '', 2)} | {_fmt(kc, '', 2)} |")
+    if results.get("precision"):
+        lines += ["", "## float32 operator against float64", "",
+                  "| vertices | largest difference | relative to the head's size | RMS float32 | RMS float64 |",
+                  "|---|---|---|---|---|"]
+        for p in results["precision"]:
+            lines.append(f"| {p['n']:,} | {p['max_diff']:.2e} cm | {p['relative_to_head']:.1e} | {p['rms_float32']:.6f} "
+                         f"| {p['rms_float64']:.6f} |")
+    st = results.get("stream")
+    if st:
+        lines += ["", "## A streamed take", ""]
+        if "frames" in st:
+            lines += [f"{st['frames']:,} frames on the {st['n']:,}-vertex head, streamed to an NPZ point cache "
+                      f"({st['file_gb']:.1f} GB written; holding the frames would take {st['frames_in_memory_gb']:.1f} "
+                      f"GB): peak memory **{st['peak_gb']:.2f} GB**, set-up {st['setup_s']:.1f} s, driving "
+                      f"{st['drive_s']:.1f} s ({st['frames_per_second']:.1f} frames/s, writing included), "
+                      f"{st['total_s']:.0f} s in all ({st['cpu_s']:.0f} CPU-s); backend {st['backend']}, operator "
+                      f"{'yes' if st['operator'] else 'no'}."]
+        else:
+            lines += [f"not measured: {st}"]
+    b = results.get("batch")
+    if b:
+        w1, w2 = b["workers_1"], b["workers_2"]
+        lines += ["", "## facedrive batch", "",
+                  f"{b['takes']} takes of {b['frames_per_take']} frames on the {b['n']:,}-vertex head, one shared "
+                  "driver, LocalCluster with worker processes:", "",
+                  "| workers | wall | frames/s | driver set-up | shipping the driver (scatter) | driving per take |",
+                  "|---|---|---|---|---|---|"]
+        for k, w in (("1", w1), ("2", w2)):
+            lines.append(f"| {k} | {w['wall_s']:.1f} s | {w['frames_per_second']:.0f} | {w['setup_s']:.2f} s "
+                         f"| {w['scatter_s']:.2f} s | {np.mean(w['drive_s']):.2f} s (task {np.mean(w['task_s']):.2f} s) |")
+        lines += ["", f"2 workers against 1: {w1['wall_s'] / w2['wall_s']:.2f}x the throughput."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3], help="subdivision levels (default 0-3)")
+    ap.add_argument("--baselines", nargs="*", default=None, help="baselines to run (default: all)")
+    ap.add_argument("--cap", type=float, default=600.0, help="seconds after which a baseline is killed (default 600)")
+    ap.add_argument("--precision-levels", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--stream-frames", type=int, default=3000, help="frames of the streamed take (0: skip)")
+    ap.add_argument("--batch-takes", type=int, default=6, help="takes in the batch benchmark (0: skip)")
+    ap.add_argument("--batch-level", type=int, default=1)
+    ap.add_argument("--batch-frames", type=int, default=300)
+    ap.add_argument("--markdown", type=Path)
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    from facedrive.baselines import BASELINES
+
+    names = list(BASELINES) if args.baselines is None else args.baselines
+    results = {"argv": sys.argv[1:], "machine": f"{os.cpu_count()} cores, {os.uname().machine}", "sizes": [],
+               "baselines": names}
+    for level in args.levels:
+        entry = {"level": level, "facedrive": _run_child(["facedrive", level, "float32"], None),
+                 "harmonic": _run_child(["harmonic", level], args.cap), "baselines": {}}
+        print(f"level {level}: facedrive {entry['facedrive']}", file=sys.stderr, flush=True)
+        print(f"level {level}: igl.harmonic {entry['harmonic']}", file=sys.stderr, flush=True)
+        for name in names:
+            entry["baselines"][name] = _run_child(["baseline", level, name], args.cap)
+            print(f"level {level}: {name} {entry['baselines'][name]}", file=sys.stderr, flush=True)
+        results["sizes"].append(entry)
+    ns = [s["facedrive"].get("n") for s in results["sizes"]]
+    growth = {"facedrive": (_growth(ns, [s["facedrive"].get("setup_s") for s in results["sizes"]]),
+                            _growth(ns, [s["facedrive"].get("setup_cpu_s") for s in results["sizes"]])),
+              "igl.harmonic (one call)": (_growth(ns, [s["harmonic"].get("call_s") for s in results["sizes"]]),
+                                          _growth(ns, [s["harmonic"].get("call_cpu_s") for s in results["sizes"]]))}
+    for name in names:
+        growth[name] = (_growth(ns, [s["baselines"][name].get("setup_s") for s in results["sizes"]]),
+                        _growth(ns, [s["baselines"][name].get("setup_cpu_s") for s in results["sizes"]]))
+    results["growth"] = growth
+    results["precision"] = [_run_child(["precision", lv], None) for lv in args.precision_levels]
+    if args.stream_frames:
+        with tempfile.TemporaryDirectory() as folder:
+            results["stream"] = _run_child(["stream", max(args.levels), args.stream_frames, folder], None)
+        print(f"stream {results['stream']}", file=sys.stderr, flush=True)
+    if args.batch_takes:
+        with tempfile.TemporaryDirectory() as folder:
+            results["batch"] = _batch(args.batch_level, args.batch_takes, args.batch_frames, Path(folder))
+        print(f"batch {results['batch']}", file=sys.stderr, flush=True)
+    text = report(results)
+    print(text)
+    if args.markdown:
+        args.markdown.write_text(text)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        _child(sys.argv[2:])
+    else:
+        main()
