@@ -1,4 +1,4 @@
-"""Datasets: the ICT-FaceKit face model (bundled subset or the full model)."""
+"""Datasets: the ICT-FaceKit face model (bundled subset or the full model), decimated and subdivided."""
 
 from .features import (
     MANUAL_COUNTS,
@@ -11,6 +11,7 @@ from .features import (
 )
 from .ict import PRESETS, FaceModel, FacePair, load_face_model, sample_pair, sample_pairs, static_vertices
 from .sampling import farthest_point_sample
+from .subdivided import SubdividedHead, subdivided_head
 from .resolutions import (
     RESOLUTIONS,
     Decimation,
@@ -26,4 +27,5 @@ __all__ = [
     "load_resolution",
     "MANUAL_COUNTS", "load_feature_file", "manual_features", "manual_plus_random", "manual_points",
     "map_points_to_mesh", "random_features", "static_vertices", "farthest_point_sample",
+    "SubdividedHead", "subdivided_head",
 ]

@@ -32,11 +32,11 @@ import scipy.sparse as sp
 
 from ..errors import FaceDriveError, non_negative_int
 from ..files import atomic_write
-from ..mesh import Mesh
+from ..mesh import Mesh, triangulate
 from .ict import FaceModel, load_face_model
 from .resolutions import default_cache_dir
 
-__all__ = ["SubdividedHead", "subdivided_head", "triangulate_quads"]
+__all__ = ["SubdividedHead", "subdivided_head"]
 
 _CACHE_VERSION = 1
 _MAX_LEVELS = 4  # 2.9M vertices: beyond that the head no longer fits a workstation's memory
@@ -80,31 +80,6 @@ class SubdividedHead:
         return Mesh(self.lift(x), self.faces, source=f"ICT-FaceKit skin, {self.levels}x igl.upsample")
 
 
-def triangulate_quads(faces: np.ndarray) -> np.ndarray:
-    """Split each quad ``(a, b, c, d)`` into triangles ``(a, b, c)`` and ``(a, c, d)``.
-
-    Parameters
-    ----------
-    faces : (F, 4) or (F, 3) int array
-
-    Returns
-    -------
-    (2F, 3) int64 array (or the triangles unchanged)
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> triangulate_quads(np.array([[0, 1, 2, 3]])).tolist()
-    [[0, 1, 2], [0, 2, 3]]
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    if f.ndim != 2 or f.shape[1] not in (3, 4):
-        raise FaceDriveError(f"faces: expected (F, 3) triangles or (F, 4) quads, got shape {f.shape}")
-    if f.shape[1] == 3:
-        return f
-    return np.stack([f[:, [0, 1, 2]], f[:, [0, 2, 3]]], axis=1).reshape(-1, 3)
-
-
 def subdivided_head(levels: int, *, model: FaceModel | None = None, cache_dir=None) -> SubdividedHead:
     """The ICT skin triangulated and subdivided ``levels`` times by ``igl.upsample``.
 
@@ -137,7 +112,7 @@ def subdivided_head(levels: int, *, model: FaceModel | None = None, cache_dir=No
     if levels > _MAX_LEVELS:
         raise FaceDriveError(f"levels: at most {_MAX_LEVELS} subdivision steps, got {levels}")
     model = load_face_model() if model is None else model
-    triangles = triangulate_quads(model.faces)
+    triangles = triangulate(model.faces)
     key = _cache_key(model, triangles, levels)
     path = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     path = path / "subdivided" / f"ict-skin-{levels}x-{key}.npz"
