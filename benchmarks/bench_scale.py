@@ -21,7 +21,7 @@ capped.
 4. ``facedrive batch``: throughput with 1 and 2 workers and the time spent shipping the
    driver against driving.
 
-    python benchmarks/bench_scale.py --levels 0 1 2 3 --markdown docs/benchmarks/scale.md --json docs/benchmarks/scale.json
+    python benchmarks/bench_scale.py --markdown docs/benchmarks/scale.md --json docs/benchmarks/scale.json
     python benchmarks/bench_scale.py --levels 0 1 --stream-frames 300 --batch-takes 4      # a few minutes
 """
 
@@ -307,7 +307,8 @@ def report(results: dict) -> str:
         ratio = f["setup_s"] / h["call_s"] if "call_s" in h and "setup_s" in f else None
         cpu_ratio = f["setup_cpu_s"] / h["call_cpu_s"] if ratio is not None else None
         lines.append(
-            f"| {f.get('n', s['level']):,} | {_time_cell(f, 'setup_s', 'setup_cpu_s')} | {_fmt(f.get('peak_gb'), 'GB')} "
+            f"| {f.get('n', s['level']):,} | {_time_cell(f, 'setup_s', 'setup_cpu_s')} "
+            f"| {_fmt(f.get('peak_gb'), 'GB')} "
             f"| {_fmt(f.get('frame_s') and 1e3 * f['frame_s'], 'ms', 1)} | {_fmt(f.get('rms'), 'cm', 4)} "
             f"| {_time_cell(h, 'call_s', 'call_cpu_s')} (RMS {_fmt(h.get('rms'), 'cm', 4)}) "
             f"| {_fmt(ratio, 'x')} ({_fmt(cpu_ratio, 'x')} in CPU-s) "
@@ -341,8 +342,8 @@ def report(results: dict) -> str:
                   "| vertices | largest difference | relative to the head's size | RMS float32 | RMS float64 |",
                   "|---|---|---|---|---|"]
         for p in results["precision"]:
-            lines.append(f"| {p['n']:,} | {p['max_diff']:.2e} cm | {p['relative_to_head']:.1e} | {p['rms_float32']:.6f} "
-                         f"| {p['rms_float64']:.6f} |")
+            lines.append(f"| {p['n']:,} | {p['max_diff']:.2e} cm | {p['relative_to_head']:.1e} "
+                         f"| {p['rms_float32']:.6f} | {p['rms_float64']:.6f} |")
     st = results.get("stream")
     if st:
         lines += ["", "## A streamed take", ""]
@@ -365,7 +366,8 @@ def report(results: dict) -> str:
                   "|---|---|---|---|---|---|"]
         for k, w in (("1", w1), ("2", w2)):
             lines.append(f"| {k} | {w['wall_s']:.1f} s | {w['frames_per_second']:.0f} | {w['setup_s']:.2f} s "
-                         f"| {w['scatter_s']:.2f} s | {np.mean(w['drive_s']):.2f} s (task {np.mean(w['task_s']):.2f} s) |")
+                         f"| {w['scatter_s']:.2f} s | {np.mean(w['drive_s']):.2f} s "
+                         f"(task {np.mean(w['task_s']):.2f} s) |")
         lines += ["", f"2 workers against 1: {w1['wall_s'] / w2['wall_s']:.2f}x the throughput."]
     return "\n".join(lines) + "\n"
 
