@@ -19,7 +19,10 @@ capped.
 2. the float32 operator against float64 (largest difference, relative to the head's size);
 3. a streamed take (default 3,000 frames) on the largest head: peak memory and frames/s;
 4. ``facedrive batch``: throughput with 1 and 2 workers and the time spent shipping the
-   driver against driving.
+   driver against driving;
+5. a 3,000-frame batch against the same-shape float32 product at 100 and 268 markers,
+   alternated in one process: core.md (77 %) and animation.md (98 %) measured this
+   fraction in different runs, at different markers.
 
     python benchmarks/bench_scale.py --markdown docs/benchmarks/scale.md --json docs/benchmarks/scale.json
     python benchmarks/bench_scale.py --levels 0 1 --stream-frames 300 --batch-takes 4      # a few minutes
@@ -39,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/timing.py, also in the child processes
 SEED = 0
 N_RANDOM = 200
 
@@ -202,6 +206,31 @@ def _child_stream(level: int, n_frames: int, folder: str) -> dict:
             "operator": result.driver.has_operator, "backend": result.driver.solver}
 
 
+def _child_product_rate(n_frames: int) -> dict:
+    """Drive / product rate at 100 and 268 markers, alternated so that both see the same machine."""
+    import facedrive as fd
+    from facedrive.datasets import load_face_model, sample_pair
+    from timing import best_time
+
+    model = load_face_model()
+    pair = sample_pair(model, seed=SEED)
+    rng = np.random.default_rng(SEED)
+    rest = np.setdiff1d(np.arange(model.n_vertices), model.landmarks)
+    rows = []
+    for _ in range(3):
+        for m in (100, 268):
+            markers = np.unique(np.concatenate([model.landmarks, rng.choice(rest, m - len(model.landmarks),
+                                                                            replace=False)]))
+            driver = fd.FaceDriver(model.mesh(pair.source), markers, dtype="float32")
+            frames = pair.target[markers][None] + 0.01 * rng.standard_normal((n_frames, m, 3))
+            lhs = rng.standard_normal((3 * n_frames, m + 3)).astype(np.float32)
+            operator = driver._K  # (m + 3, N) float32: what drive multiplies by, as bench_core times it
+            product = best_time(lambda: lhs @ operator, 3)  # noqa: B023 - timed at once
+            drive = best_time(lambda: driver.drive(frames), 3)  # noqa: B023
+            rows.append({"markers": m, "product_s": product, "drive_s": drive, "fraction": product / drive})
+    return {"n_frames": n_frames, "rows": rows}
+
+
 def _child(argv) -> None:
     kind, level = argv[0], int(argv[1])
     if kind == "facedrive":
@@ -212,6 +241,8 @@ def _child(argv) -> None:
         out = _child_baseline(level, argv[2])
     elif kind == "precision":
         out = _child_precision(level)
+    elif kind == "product-rate":
+        out = _child_product_rate(level)
     elif kind == "stream":
         out = _child_stream(level, int(argv[2]), argv[3])
     else:
@@ -369,6 +400,25 @@ def report(results: dict) -> str:
                          f"| {w['scatter_s']:.2f} s | {np.mean(w['drive_s']):.2f} s "
                          f"(task {np.mean(w['task_s']):.2f} s) |")
         lines += ["", f"2 workers against 1: {w1['wall_s'] / w2['wall_s']:.2f}x the throughput."]
+    pr = results.get("product_rate")
+    if pr and "rows" in pr:
+        lines += ["", "## Drive rate against the same-shape float32 product (11,248 vertices)", "",
+                  f"A {pr['n_frames']:,}-frame batch, 100 and 268 markers alternated three times in one process "
+                  "(best of 3 each):", "", "| markers | product | drive | drive / product rate |", "|---|---|---|---|"]
+        for r in pr["rows"]:
+            lines.append(f"| {r['markers']} | {r['product_s']:.3f} s | {r['drive_s']:.3f} s "
+                         f"| {100 * r['fraction']:.0f} % |")
+        by_m = {m: [100 * r["fraction"] for r in pr["rows"] if r["markers"] == m] for m in (100, 268)}
+        spread = max(max(v) - min(v) for v in by_m.values())
+        gap = abs(np.mean(by_m[100]) - np.mean(by_m[268]))
+        lines += ["", f"Mean {np.mean(by_m[100]):.0f} % at 100 markers and {np.mean(by_m[268]):.0f} % at 268; "
+                  f"repeats of one configuration spread over {spread:.0f} points. core.md's 77 % (268 markers) and "
+                  "animation.md's 98 % (100 and 300 markers) were measured in different runs of different scripts: "
+                  + ("the gap between marker counts measured side by side is smaller than this spread, so their "
+                     "difference is the run-to-run variation of this shared machine, not a property of the driver."
+                     if gap < spread else
+                     "measured side by side the marker counts still differ by more than the spread, so part of the "
+                     "difference is real.")]
     return "\n".join(lines) + "\n"
 
 
@@ -413,6 +463,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as folder:
             results["stream"] = _run_child(["stream", max(args.levels), args.stream_frames, folder], None)
         print(f"stream {results['stream']}", file=sys.stderr, flush=True)
+    results["product_rate"] = _run_child(["product-rate", 3000], None)
     if args.batch_takes:
         with tempfile.TemporaryDirectory() as folder:
             results["batch"] = _batch(args.batch_level, args.batch_takes, args.batch_frames, Path(folder))
