@@ -95,8 +95,9 @@ def _stage_timer():
     wrap(solve, "make_patches", "patches")
     wrap(solve, "alignment_matrix", "alignment")
     wrap(alignment, "ltsa_patch_matrices", "local matrices (in alignment)")
-    wrap(solve.FaceDriver, "_choose_active_vertices", "components")
-    wrap(solve.FaceDriver, "_factor_system", "factorisation")
+    wrap(solve.FaceDriver, "_active_vertices", "components")
+    wrap(solve.Factor, "__init__", "factorisation")
+    wrap(solve.FaceDriver, "_check_translation", "singularity check")
     wrap(solve.FaceDriver, "_build_operator", "operator")
     return stages
 

@@ -423,3 +423,32 @@ def test_public_choice_tuples_and_defaults_drive_the_cli():
     assert tuple(actions["solver"].choices) == solve.SOLVERS
     assert actions["beta"].default == solve.DEFAULT_BETA and actions["k"].default == solve.DEFAULT_K
     assert actions["dim"].default == solve.DEFAULT_DIM
+
+
+# ---------------------------------------------------------------------------- issue 10: travel and budget
+
+
+def test_a_driver_with_its_operator_pickles_and_drives_the_same(face_model):
+    import pickle
+
+    markers = np.concatenate([face_model.landmarks, np.arange(5, 11248, 97)])
+    driver = fd.FaceDriver(face_model.mesh(), np.unique(markers), dtype="float32")
+    y = face_model.neutral[driver.markers] + 0.2
+    y[3] = np.nan  # the missing-marker path needs no factor either
+    copy = pickle.loads(pickle.dumps(driver))
+    assert copy._system.factor is None and driver._system.factor is not None
+    np.testing.assert_array_equal(copy.drive(y[None], missing="solve"), driver.drive(y[None], missing="solve"))
+    without = fd.FaceDriver(face_model.mesh(), np.unique(markers), operator=False)
+    with pytest.raises(TypeError, match="cannot be pickled"):
+        pickle.dumps(without)
+
+
+def test_an_operator_over_the_budget_is_skipped_with_a_message(face_model):
+    markers = face_model.landmarks
+    n = face_model.n_vertices
+    operator_only = n * (len(markers) + 3) * 4
+    with pytest.warns(RuntimeWarning, match="exceeds memory_budget"):
+        # the budget covers the operator alone, not the float64 columns its build holds: honest counting refuses it
+        driver = fd.FaceDriver(face_model.mesh(), markers, dtype="float32", memory_budget=operator_only * 1.01)
+    assert not driver.has_operator and "triangular solves" in driver.operator_note
+    assert fd.FaceDriver(face_model.mesh(), markers, dtype="float32").has_operator  # the default admits it

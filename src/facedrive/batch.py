@@ -343,9 +343,10 @@ def _build_driver(mesh, vertices, options):
 class _SharedDriver:
     """A FaceDriver as it travels to a worker.
 
-    The sparse factor (a C++ object) cannot be pickled and is not needed once the N x m
-    operator exists, so a driver with an operator travels as its arrays (the operator is
-    most of the bytes); one without is rebuilt on each worker from its recipe, once.
+    A driver with its N x m operator travels as its arrays (FaceDriver pickles without the
+    sparse factor, which no path needs once the operator exists; the operator is most of the
+    bytes). One without an operator travels as its recipe and is rebuilt on each worker,
+    once, when the worker unpickles it.
     """
 
     def __init__(self, driver, recipe):
@@ -353,18 +354,8 @@ class _SharedDriver:
 
     def __reduce__(self):
         if self.driver.has_operator:
-            state = {k: v for k, v in vars(self.driver).items() if k != "_factor"}
-            return _restore_driver, (state, self.recipe)
+            return _SharedDriver, (self.driver, None)
         return _rebuild_driver, (self.recipe,)
-
-
-def _restore_driver(state, recipe) -> _SharedDriver:
-    from .solve import FaceDriver
-
-    driver = FaceDriver.__new__(FaceDriver)
-    driver.__dict__.update(state)
-    driver._factor = None  # every path of a driver with an operator goes through the operator
-    return _SharedDriver(driver, recipe)
 
 
 def _rebuild_driver(recipe) -> _SharedDriver:

@@ -42,7 +42,9 @@ Missing markers
 
 from __future__ import annotations
 
+import copy
 import math
+import warnings
 
 import numpy as np
 import scipy.linalg as sla
@@ -82,11 +84,18 @@ DEFAULT_K = 2
 DEFAULT_REG = 1e-3
 DEFAULT_FORMULATION = "displacement"
 DEFAULT_UNLABELLED = "error"
-DEFAULT_MEMORY_BUDGET = 512e6  # bytes the operator may take
+# Bytes the operator may take, its build's temporaries counted: 268 markers need 0.2 GB at 179k vertices and
+# 1.8 GB at 714k in float32 (benchmarks/bench_scale.py), where frames by triangular solves cost several times
+# the 0.2 s of a frame through the operator; 2 GiB admits float32 up to about 800k vertices at 268 markers.
+DEFAULT_MEMORY_BUDGET = 2 * 2**30
 
 _IMPUTATION_CHUNK = 2_000_000  # entries of the per-frame gain matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the reduced system is singular
 _OPERATOR_BLOCK_COLUMNS = 256  # operator columns solved at once: bounds temporary memory
+_OPERATOR_BLOCK_BYTES = 256 * 2**20  # ... and at most this many bytes of float64 columns (44 columns at 714k)
+# float64 (N, block) arrays alive at once while a block is solved: the right-hand side S^T z, the factor's
+# solution, the system's (N, block) result and the transposed copy into the operator
+_OPERATOR_BLOCK_COPIES = 4
 # A pure translation of every label must come back to 1e-10 per 100 vertices (at least 1e-8): round-off grows
 # with the mesh (1e-11 measured at 11k vertices), while a rank-deficient system is off by O(1).
 _TRANSLATION_TOLERANCE_PER_VERTEX = 1e-10
@@ -282,7 +291,10 @@ class FaceDriver:
         Precompute the N x m operator (one matrix product per batch). ``"auto"`` does so
         when it fits ``memory_budget``.
     memory_budget : float
-        Bytes the operator may take (default 512 MB).
+        Bytes the operator may take while it is built: the operator and one block of float64
+        columns in the copies a solve makes (default 2 GiB, :data:`DEFAULT_MEMORY_BUDGET`).
+        Over it, ``"auto"`` skips the operator with a ``RuntimeWarning`` (and
+        ``operator_note`` says why).
     dtype : {"float64", "float32"}
         Precision of the operator product; float32 halves its memory and time, with
         errors of about 1e-7 relative to the face's size.
@@ -372,9 +384,18 @@ class FaceDriver:
         base[~self._active] = x_n[~self._active]  # components left unchanged
         self._base = base
         self._x_n = x_n
-        bytes_needed = n * (self._n_labels + 3) * self.dtype.itemsize
+        # the budget counts what is resident while the operator is built: the operator itself and one block of
+        # float64 columns in its few copies, not only the final (m + 3) x N array
+        bytes_needed = (n * (self._n_labels + 3) * self.dtype.itemsize
+                        + _OPERATOR_BLOCK_COPIES * n * self._operator_block() * 8)
+        self.operator_note = ""
         if operator == "auto":
             operator = bytes_needed <= memory_budget
+            if not operator:
+                self.operator_note = (f"the N x m operator ({n} x {self._n_labels} {self.dtype.name}, "
+                                      f"{bytes_needed / 1e9:.2f} GB while built) exceeds memory_budget "
+                                      f"({memory_budget / 1e9:.2f} GB): frames go through triangular solves")
+                warnings.warn(f"FaceDriver: {self.operator_note}", RuntimeWarning, stacklevel=2)
         # rows: the operator K's columns (one per label), then the base X_0; so [z | 1] @ it = K z + X_0
         self._operator_rows = self._build_operator() if operator else None
         self._imputation = None
@@ -427,11 +448,16 @@ class FaceDriver:
         unit[cols, np.arange(len(cols))] = 1.0
         return self._system.solve(unit)
 
+    def _operator_block(self) -> int:
+        """Operator columns solved at once: a few hundred, fewer on a large mesh so a block stays small."""
+        return max(8, min(_OPERATOR_BLOCK_COLUMNS, _OPERATOR_BLOCK_BYTES // (8 * self.mesh.n_vertices)))
+
     def _build_operator(self) -> np.ndarray:
         n, m = self.mesh.n_vertices, self._n_labels
         rows = np.empty((m + 3, n), dtype=self.dtype)
-        for start in range(0, m, _OPERATOR_BLOCK_COLUMNS):  # bounded temporary memory: N x block floats
-            cols = np.arange(start, min(m, start + _OPERATOR_BLOCK_COLUMNS))
+        block = self._operator_block()
+        for start in range(0, m, block):  # solved in float64, kept in the operator's dtype
+            cols = np.arange(start, min(m, start + block))
             rows[cols] = self._columns(cols).T
         rows[m:] = self._base.T
         return rows
@@ -640,6 +666,22 @@ class FaceDriver:
                 f"vertex; the frame cannot be solved"
             )
         return gain
+
+    def __getstate__(self) -> dict:
+        """Pickle support (``facedrive batch`` ships drivers to workers): the arrays, not the factor.
+
+        The sparse factor is a C object that cannot be pickled, and once the operator exists no
+        path needs it (frames and missing-marker imputation both go through the operator), so
+        a driver with an operator travels without it; one without an operator cannot travel.
+        """
+        if self._operator_rows is None:
+            raise TypeError("a FaceDriver without its N x m operator holds only its sparse factor, which cannot be "
+                            "pickled; build it on the other side (or give it the memory_budget for the operator)")
+        state = dict(self.__dict__)
+        system = copy.copy(self._system)
+        system.factor = None
+        state["_system"] = system
+        return state
 
     def __repr__(self) -> str:
         return (f"FaceDriver(N={self.mesh.n_vertices}, m={self.n_markers}, anchors={len(self.anchors)}, "
