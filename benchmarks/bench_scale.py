@@ -225,7 +225,7 @@ def _child_product_rate(n_frames: int) -> dict:
             driver = fd.FaceDriver(model.mesh(pair.source), markers, dtype="float32")
             frames = pair.target[markers][None] + 0.01 * rng.standard_normal((n_frames, m, 3))
             lhs = rng.standard_normal((3 * n_frames, m + 3)).astype(np.float32)
-            operator = driver._K  # (m + 3, N) float32: what drive multiplies by, as bench_core times it
+            operator = driver._operator_rows  # (m + 3, N) float32: what drive multiplies by
             product = best_time(lambda: lhs @ operator, 3)  # noqa: B023 - timed at once
             drive = best_time(lambda: driver.drive(frames), 3)  # noqa: B023
             rows.append({"markers": m, "product_s": product, "drive_s": drive, "fraction": product / drive})
@@ -297,13 +297,16 @@ def _batch(level: int, n_takes: int, frames: int, folder: Path) -> dict:
     for workers in (1, 2):
         out = folder / f"out{workers}"
         t = time.perf_counter()
-        outcomes = run_batch(read_manifest(folder / "manifest.json", out), out, workers=workers, processes=True)
+        stats: dict = {}
+        outcomes = run_batch(read_manifest(folder / "manifest.json", out), out, workers=workers, processes=True,
+                             stats=stats)
         wall = time.perf_counter() - t
         failed = [o.error for o in outcomes if not o.ok]
         if failed:
             raise SystemExit(f"batch failed: {failed[0]}")
         result[f"workers_{workers}"] = {
-            "wall_s": wall, "frames_per_second": n_takes * frames / wall,
+            "wall_s": wall, "cluster_start_s": stats["cluster_start_s"], "tasks_s": stats["tasks_s"],
+            "frames_per_second": n_takes * frames / stats["tasks_s"],
             "setup_s": sum(o.setup_seconds for o in outcomes),
             "scatter_s": sum(o.timings.get("scatter", 0.0) for o in outcomes),
             "task_s": [o.seconds for o in outcomes], "drive_s": [o.timings["drive"] for o in outcomes]}
@@ -394,13 +397,16 @@ def report(results: dict) -> str:
         lines += ["", "## facedrive batch", "",
                   f"{b['takes']} takes of {b['frames_per_take']} frames on the {b['n']:,}-vertex head, one shared "
                   "driver, LocalCluster with worker processes:", "",
-                  "| workers | wall | frames/s | driver set-up | shipping the driver (scatter) | driving per take |",
-                  "|---|---|---|---|---|---|"]
+                  "| workers | wall (cluster start) | set-up + tasks | frames/s | driver set-up | shipping the driver "
+                  "(scatter) | driving per take |", "|---|---|---|---|---|---|---|"]
         for k, w in (("1", w1), ("2", w2)):
-            lines.append(f"| {k} | {w['wall_s']:.1f} s | {w['frames_per_second']:.0f} | {w['setup_s']:.2f} s "
+            lines.append(f"| {k} | {w['wall_s']:.1f} s ({w['cluster_start_s']:.1f} s) | {w['tasks_s']:.1f} s "
+                         f"| {w['frames_per_second']:.0f} | {w['setup_s']:.2f} s "
                          f"| {w['scatter_s']:.2f} s | {np.mean(w['drive_s']):.2f} s "
                          f"(task {np.mean(w['task_s']):.2f} s) |")
-        lines += ["", f"2 workers against 1: {w1['wall_s'] / w2['wall_s']:.2f}x the throughput."]
+        lines += ["", f"2 workers against 1: {w1['tasks_s'] / w2['tasks_s']:.2f}x the throughput once the cluster "
+                  f"is up ({w1['wall_s'] / w2['wall_s']:.2f}x counting its start). frames/s counts the driver's "
+                  "set-up, shipping and driving (set-up + tasks), not the cluster's start."]
     pr = results.get("product_rate")
     if pr and "rows" in pr:
         lines += ["", "## Drive rate against the same-shape float32 product (11,248 vertices)", "",

@@ -178,7 +178,7 @@ def read_manifest(path, outdir) -> list[BatchTake]:
 
 
 def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEFAULT_WORKERS, processes: bool = True,
-              progress=None) -> list[TakeOutcome]:
+              progress=None, stats: dict | None = None) -> list[TakeOutcome]:
     """Drive every take of a manifest on Dask distributed; one task per take.
 
     Parameters
@@ -196,6 +196,9 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
         to start; the drive releases the GIL in BLAS, so threads also run in parallel).
     progress : callable, optional
         ``progress(outcome)`` as each take finishes.
+    stats : dict, optional
+        Filled with ``cluster_start_s`` (starting the LocalCluster or connecting) and
+        ``tasks_s`` (from the first task submitted to the last result).
 
     Returns
     -------
@@ -219,10 +222,14 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
             todo.append(t)
     if not todo:
         return [outcomes[t.index] for t in takes]
+    t_start = time.perf_counter()
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None)
     client = Client(cluster if cluster is not None else scheduler)
+    stats = {} if stats is None else stats
+    stats["cluster_start_s"] = time.perf_counter() - t_start
+    t_tasks = time.perf_counter()
     try:
         futures = {}
         for key, (members, recipe) in _driver_groups(todo, outcomes, progress).items():
@@ -253,6 +260,7 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
             outcomes[t.index] = outcome
             if progress is not None:
                 progress(outcome)
+        stats["tasks_s"] = time.perf_counter() - t_tasks
     finally:
         client.close()
         if cluster is not None:
