@@ -442,11 +442,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    _info(f"facedrive: warning: {message}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():  # restored on return, so a caller's own warning handling is untouched
+            warnings.showwarning = _one_line_warning  # diagnostics on stderr, one line, no source location
+            return args.func(args)
     except FaceDriveError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
