@@ -407,6 +407,19 @@ def report(results: dict) -> str:
         lines += ["", f"2 workers against 1: {w1['tasks_s'] / w2['tasks_s']:.2f}x the throughput once the cluster "
                   f"is up ({w1['wall_s'] / w2['wall_s']:.2f}x counting its start). frames/s counts the driver's "
                   "set-up, shipping and driving (set-up + tasks), not the cluster's start."]
+    lines += ["", "## Pointing facedrive batch at a real cluster", "",
+              "Start a scheduler and workers on the cluster's machines (`dask scheduler` on one, "
+              "`dask worker tcp://SCHEDULER:8786 --nthreads 1 --nworkers N` on each; or dask-jobqueue / "
+              "dask-kubernetes), "
+              "with facedrive installed in the same version everywhere and the manifest's meshes, maps, takes and "
+              "OUTDIR on a file system every worker sees (paths in the manifest are resolved on the client, so use "
+              "absolute paths or a shared mount point). Then:", "",
+              "    facedrive batch takes.json -o /shared/out --scheduler tcp://SCHEDULER:8786", "",
+              "Each distinct driver (mesh, map, options, markers) is built once on the client and sent once to every "
+              "worker, so the time to expect is about: set-up per distinct driver + shipping it (the operator's "
+              "N x (m + 3) float32 bytes at the network's speed, the `scatter` column above on this machine) + "
+              "(frames of all takes / workers) / (frames/s of one worker). One thread per worker is right: each "
+              "take's drive is one large matrix product that already saturates a core's memory bandwidth.", ""]
     pr = results.get("product_rate")
     if pr and "rows" in pr:
         lines += ["", "## Drive rate against the same-shape float32 product (11,248 vertices)", "",
