@@ -390,7 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
     p.add_argument("--map", required=True, metavar="MAP", help="marker name -> mesh vertex index (JSON or CSV)")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="OUT.glb (animated glTF), OUT.npz (point cache) or a folder (one file per frame)")
+                   help="OUT.glb (animated glTF), OUT.npz (point cache) or a folder (one file per frame); NPZ and "
+                        "folders are written as the frames are driven, so a take of any length fits in memory")
     p.add_argument("--frame-format", choices=["obj", "ply"], default=None, help="per-frame files in a folder (default obj)")
     p.add_argument("--preview", metavar="FILE", help="also render a preview: .gif (animated) or .png (contact sheet)")
     g = p.add_argument_group("motion file")
