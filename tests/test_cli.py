@@ -147,7 +147,7 @@ def test_argparse_errors_exit_2(capsys):
     assert info.value.code == 2
 
 
-@pytest.mark.parametrize("command", [[], ["drive"], ["demo"], ["animate"], ["bench"]])
+@pytest.mark.parametrize("command", [[], ["drive"], ["demo"], ["animate"], ["batch"], ["bench"]])
 def test_help_on_every_command(command):
     res = subprocess.run([sys.executable, "-m", "facedrive.cli", *command, "--help"], capture_output=True, text=True)
     assert res.returncode == 0 and "usage: facedrive" in res.stdout
