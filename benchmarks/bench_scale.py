@@ -9,8 +9,9 @@ through the same subdivision, so the RMS is exact.
 Every measurement runs in a fresh child process, so its peak resident memory
 (``ru_maxrss``, the whole process: Python, numpy, the head, the solver) is its own. Wall and
 CPU seconds are both reported: this machine is shared, and CPU seconds are what a quiet
-machine would show. A baseline's child is killed at ``--cap`` seconds and reported as
-capped.
+machine would show. A baseline's child is stopped after ``--cap`` CPU seconds and reported as
+capped. Our own measurements come first and the report is rewritten after each phase, so
+a run cut short still reports what it measured.
 
 1. per size: facedrive set-up split into stages (patches, alignment matrix, factorisation,
    operator) with the backend that ran, one frame, RMS, peak memory; one ``igl.harmonic``
@@ -255,22 +256,33 @@ def _child(argv) -> None:
 
 
 def _run_child(args, cap: float | None) -> dict:
+    """Run one measurement in a fresh process; a capped one is stopped after ``cap`` CPU seconds.
+
+    The cap counts CPU time (RLIMIT_CPU), not wall time: on a shared machine a wall-clock cap
+    would stop a baseline because of other people's load.
+    """
+    import signal
+
     env = dict(os.environ, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+
+    def limit() -> None:
+        if cap:
+            resource.setrlimit(resource.RLIMIT_CPU, (int(cap), int(cap) + 10))
+
     t = time.perf_counter()
-    try:
-        done = subprocess.run([sys.executable, __file__, "--child", *map(str, args)], capture_output=True, text=True,
-                              timeout=cap, env=env)
-    except subprocess.TimeoutExpired:
-        return {"capped_s": cap}
+    done = subprocess.run([sys.executable, __file__, "--child", *map(str, args)], capture_output=True, text=True,
+                          env=env, preexec_fn=limit)
     for line in done.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[len("RESULT "):])
-    tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+    if cap and done.returncode in (-signal.SIGXCPU, -signal.SIGKILL):
+        return {"capped_cpu_s": cap, "after_s": time.perf_counter() - t}
+    tail = (done.stderr.strip().splitlines() or [f"no output (exit {done.returncode})"])[-1]
     return {"error": tail, "after_s": time.perf_counter() - t}
 
 
 def _growth(ns, times) -> float | None:
-    pairs = [(n, t) for n, t in zip(ns, times, strict=True) if t]
+    pairs = [(n, t) for n, t in zip(ns, times, strict=True) if n and t]
     if len(pairs) < 2:
         return None
     x, y = np.log([p[0] for p in pairs]), np.log([p[1] for p in pairs])
@@ -320,8 +332,8 @@ def _fmt(x, unit="s", digits=2):
 
 
 def _time_cell(r: dict, key: str, cpu_key: str) -> str:
-    if "capped_s" in r:
-        return f"capped at {r['capped_s']:.0f} s"
+    if "capped_cpu_s" in r:
+        return f"capped at {r['capped_cpu_s']:.0f} CPU-s"
     if "error" in r:
         return f"failed: {r['error'][:60]}"
     return f"{r[key]:,.2f} s ({r[cpu_key]:,.1f} CPU-s)"
@@ -446,7 +458,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3], help="subdivision levels (default 0-3)")
     ap.add_argument("--baselines", nargs="*", default=None, help="baselines to run (default: all)")
-    ap.add_argument("--cap", type=float, default=600.0, help="seconds after which a baseline is killed (default 600)")
+    ap.add_argument("--cap", type=float, default=600.0,
+                    help="CPU seconds after which a baseline is stopped and reported as capped (default 600)")
     ap.add_argument("--precision-levels", type=int, nargs="*", default=[0, 1, 2])
     ap.add_argument("--stream-frames", type=int, default=3000, help="frames of the streamed take (0: skip)")
     ap.add_argument("--batch-takes", type=int, default=6, help="takes in the batch benchmark (0: skip)")
@@ -459,41 +472,56 @@ def main() -> None:
 
     names = list(BASELINES) if args.baselines is None else args.baselines
     results = {"argv": sys.argv[1:], "machine": f"{os.cpu_count()} cores, {os.uname().machine}", "sizes": [],
-               "baselines": names}
-    for level in args.levels:
+               "baselines": names, "growth": {}, "precision": []}
+
+    def save() -> None:  # after every phase: a run cut short keeps what it measured
+        results["growth"] = _growths(results, names)
+        text = report(results)
+        if args.markdown:
+            args.markdown.write_text(text)
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=1))
+
+    for level in args.levels:  # facedrive and the one-call libigl reference first, in the same run
         entry = {"level": level, "facedrive": _run_child(["facedrive", level, "float32"], None),
                  "harmonic": _run_child(["harmonic", level], args.cap), "baselines": {}}
         print(f"level {level}: facedrive {entry['facedrive']}", file=sys.stderr, flush=True)
         print(f"level {level}: igl.harmonic {entry['harmonic']}", file=sys.stderr, flush=True)
-        for name in names:
-            entry["baselines"][name] = _run_child(["baseline", level, name], args.cap)
-            print(f"level {level}: {name} {entry['baselines'][name]}", file=sys.stderr, flush=True)
         results["sizes"].append(entry)
-    ns = [s["facedrive"].get("n") for s in results["sizes"]]
-    growth = {"facedrive": (_growth(ns, [s["facedrive"].get("setup_s") for s in results["sizes"]]),
-                            _growth(ns, [s["facedrive"].get("setup_cpu_s") for s in results["sizes"]])),
-              "igl.harmonic (one call)": (_growth(ns, [s["harmonic"].get("call_s") for s in results["sizes"]]),
-                                          _growth(ns, [s["harmonic"].get("call_cpu_s") for s in results["sizes"]]))}
-    for name in names:
-        growth[name] = (_growth(ns, [s["baselines"][name].get("setup_s") for s in results["sizes"]]),
-                        _growth(ns, [s["baselines"][name].get("setup_cpu_s") for s in results["sizes"]]))
-    results["growth"] = growth
-    results["precision"] = [_run_child(["precision", lv], None) for lv in args.precision_levels]
+        save()
     if args.stream_frames:
         with tempfile.TemporaryDirectory() as folder:
             results["stream"] = _run_child(["stream", max(args.levels), args.stream_frames, folder], None)
         print(f"stream {results['stream']}", file=sys.stderr, flush=True)
-    results["product_rate"] = _run_child(["product-rate", 3000], None)
+        save()
     if args.batch_takes:
         with tempfile.TemporaryDirectory() as folder:
             results["batch"] = _batch(args.batch_level, args.batch_takes, args.batch_frames, Path(folder))
         print(f"batch {results['batch']}", file=sys.stderr, flush=True)
-    text = report(results)
-    print(text)
-    if args.markdown:
-        args.markdown.write_text(text)
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1))
+        save()
+    results["precision"] = [_run_child(["precision", lv], None) for lv in args.precision_levels]
+    results["product_rate"] = _run_child(["product-rate", 3000], None)
+    save()
+    for entry in results["sizes"]:
+        for name in names:
+            entry["baselines"][name] = _run_child(["baseline", entry["level"], name], args.cap)
+            print(f"level {entry['level']}: {name} {entry['baselines'][name]}", file=sys.stderr, flush=True)
+            save()
+    print(report(results))
+
+
+def _growths(results: dict, names) -> dict:
+    sizes = results["sizes"]
+    ns = [s["facedrive"].get("n") for s in sizes]
+
+    def fit(get):
+        return _growth(ns, [get(s, "setup_s") for s in sizes]), _growth(ns, [get(s, "setup_cpu_s") for s in sizes])
+
+    growth = {"facedrive": fit(lambda s, k: s["facedrive"].get(k)),
+              "igl.harmonic (one call)": fit(lambda s, k: s["harmonic"].get(k.replace("setup", "call")))}
+    for name in names:
+        growth[name] = fit(lambda s, k, name=name: s["baselines"].get(name, {}).get(k))
+    return growth
 
 
 if __name__ == "__main__":
