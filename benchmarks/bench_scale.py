@@ -126,7 +126,9 @@ def _child_facedrive(level: int, dtype: str) -> dict:
 
 
 def _operator_budget() -> float:
-    return float(os.environ.get("FACEDRIVE_BENCH_BUDGET", 512e6))
+    from facedrive.solve import DEFAULT_MEMORY_BUDGET
+
+    return float(os.environ.get("FACEDRIVE_BENCH_BUDGET", DEFAULT_MEMORY_BUDGET))  # the library's default
 
 
 def _timed(fn) -> float:
