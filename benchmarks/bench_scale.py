@@ -121,8 +121,14 @@ def _child_facedrive(level: int, dtype: str) -> dict:
     return {"n": int(source.n_vertices), "m": int(len(markers)), "setup_s": t1 - t0, "setup_cpu_s": c1 - c0,
             "stages": stages, "frame_s": frame, "batch_frame_s": batch_frame,
             "rms": fd.rms(X, target), "undriven_rms": fd.rms(source.vertices, target),
-            "backend": driver.solver, "operator": driver.has_operator, "dtype": str(driver.dtype),
+            "backend": _backend(driver), "operator": driver.has_operator, "dtype": str(driver.dtype),
             "repr": repr(driver), "peak_gb": _peak_gb(), "rss_before_setup_gb": rss_before}
+
+
+def _backend(driver) -> str:
+    """The factorisation backend that ran, with CHOLMOD's ordering."""
+    ordering = getattr(getattr(driver._system, "factor", None), "ordering", "")
+    return driver.solver + (f" ({ordering})" if ordering else "")
 
 
 def _operator_budget() -> float:
@@ -207,7 +213,7 @@ def _child_stream(level: int, n_frames: int, folder: str) -> dict:
             "setup_s": result.timings["setup"], "drive_s": result.timings["drive"],
             "frames_per_second": result.timings["frames_per_second"], "file_gb": size / 1e9,
             "frames_in_memory_gb": n_frames * mesh.n_vertices * 12 / 1e9, "peak_gb": _peak_gb(),
-            "operator": result.driver.has_operator, "backend": result.driver.solver}
+            "operator": result.driver.has_operator, "backend": _backend(result.driver)}
 
 
 def _child_product_rate(n_frames: int) -> dict:

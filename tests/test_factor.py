@@ -63,3 +63,17 @@ def test_bad_arguments():
         Factor(sp.csr_matrix((3, 4)))
     with pytest.raises(fd.FaceDriveError, match="shape"):
         Factor(_spd()).solve(np.ones(5))
+
+
+@pytest.mark.skipif("cholmod" not in available_solvers(), reason="scikit-sparse (CHOLMOD) is not installed")
+def test_cholmod_orders_large_systems_with_metis_and_small_ones_with_amd(monkeypatch):
+    import facedrive.factor as factor
+
+    A = _spd()
+    small = Factor(A, "cholmod")
+    monkeypatch.setattr(factor, "_METIS_FROM", A.shape[0])  # as if this system were film-sized
+    large = Factor(A, "cholmod")
+    assert (small.ordering, large.ordering) == ("amd", "metis") and "metis" in repr(large)
+    b = np.arange(A.shape[0] * 2.0).reshape(-1, 2)
+    np.testing.assert_allclose(large.solve(b), small.solve(b), rtol=1e-10, atol=1e-12)
+    assert Factor(A, "scipy").ordering == ""

@@ -5,13 +5,19 @@ eq. 19-20, and the Laplacian-editing baseline's normal equations) goes through
 :class:`Factor`. Backends, tried in this order by ``solver="auto"``:
 
 ``"cholmod"``
-    CHOLMOD's supernodal Cholesky with a fill-reducing AMD ordering, through
+    CHOLMOD's supernodal Cholesky with a fill-reducing ordering (AMD, METIS from 400k
+    unknowns), through
     scikit-sparse (``pip install "facedrive[fast]"``, which needs Debian's
     ``libsuitesparse-dev``). It uses BLAS on dense supernodes: on SSLPA's system it
     factored in 0.67x, 0.38x and 0.32x cholespy's time at 11k, 45k and 179k vertices
     (benchmarks/bench_factor.py). AMD was measured against METIS, NESDIS and CHOLMOD's
     default choice at 45k and 179k: METIS/NESDIS give ~25 % less fill but their ordering
     costs more than it saves (AMD 1.2 s / 6.3 s, METIS 2.0 s / 9.4 s, NESDIS 1.7 s / 8.3 s).
+    Counting the 268 operator solves too, at 714k the fill decides: METIS left 121M entries
+    in the factor against AMD's 183M, and factorisation plus operator took 40.2 against
+    43.4 CPU-s (one frame by solves 0.57 against 0.99 s), while at 179k AMD still won, 7.1
+    against 8.1 CPU-s (one run each, in the same process). So systems of at least
+    ``_METIS_FROM`` unknowns are ordered with METIS, smaller ones with AMD.
 ``"cholespy"``
     CHOLMOD again, but its *simplicial* (row-by-row, no BLAS) factorisation, shipped as
     a wheel, so it is always installed.
@@ -45,6 +51,9 @@ SOLVERS = ("auto", "cholmod", "cholespy", "scipy")
 _CHECK_TOLERANCE = 1e-6
 _SOLVE_BLOCK_COLUMNS = 256  # right-hand sides per solve: bounds temporary memory
 SINGULAR_MESSAGE = "the matrix is singular or not positive definite"
+# CHOLMOD orders systems this large with METIS (less fill), smaller ones with AMD (cheaper to compute):
+# the crossover lies between the measured 179k (AMD faster) and 714k (METIS faster); see the module docstring
+_METIS_FROM = 400_000
 
 
 def available_solvers() -> tuple[str, ...]:
@@ -107,6 +116,8 @@ class Factor:
     n : int
     backend : str
         The backend that factored ``A``: ``"cholmod"``, ``"cholespy"`` or ``"scipy"``.
+    ordering : str
+        CHOLMOD's fill-reducing ordering (``"amd"`` or ``"metis"``); ``""`` for the others.
 
     Examples
     --------
@@ -139,6 +150,7 @@ class Factor:
             extra = "facedrive[fast] (needs libsuitesparse-dev)" if solver == "cholmod" else solver
             raise FaceDriveError(f"solver: '{solver}' is not installed (pip install {extra})")
         self.backend = solver
+        self.ordering = ""
         getattr(self, f"_factor_{solver}")(A)
         self._check(A)
 
@@ -147,10 +159,12 @@ class Factor:
     def _factor_cholmod(self, A) -> None:
         from sksparse.cholmod import CholmodError, cholesky
 
+        self.ordering = "metis" if self.n >= _METIS_FROM else "amd"
+
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # CHOLMOD's not-positive-definite warning becomes the error below
             try:
-                self._cholmod = cholesky(A, ordering_method="amd", mode="supernodal")
+                self._cholmod = cholesky(A, ordering_method=self.ordering, mode="supernodal")
             except (CholmodError, Warning) as exc:
                 raise FaceDriveError(self._message) from exc
 
@@ -223,4 +237,5 @@ class Factor:
         return out
 
     def __repr__(self) -> str:
-        return f"Factor(n={self.n}, backend={self.backend!r})"
+        ordering = f", ordering={self.ordering!r}" if self.ordering else ""
+        return f"Factor(n={self.n}, backend={self.backend!r}{ordering})"
