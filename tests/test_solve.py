@@ -436,7 +436,7 @@ def test_a_driver_with_its_operator_pickles_and_drives_the_same(face_model):
     y = face_model.neutral[driver.markers] + 0.2
     y[3] = np.nan  # the missing-marker path needs no factor either
     copy = pickle.loads(pickle.dumps(driver))
-    assert copy._system.factor is None and driver._system.factor is not None
+    assert copy._system.factor is None and driver._system.factor is None  # let go once the operator exists
     np.testing.assert_array_equal(copy.drive(y[None], missing="solve"), driver.drive(y[None], missing="solve"))
     without = fd.FaceDriver(face_model.mesh(), np.unique(markers), operator=False)
     with pytest.raises(TypeError, match="cannot be pickled"):

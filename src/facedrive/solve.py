@@ -42,7 +42,6 @@ Missing markers
 
 from __future__ import annotations
 
-import copy
 import math
 import warnings
 
@@ -398,6 +397,10 @@ class FaceDriver:
                 warnings.warn(f"FaceDriver: {self.operator_note}", RuntimeWarning, stacklevel=2)
         # rows: the operator K's columns (one per label), then the base X_0; so [z | 1] @ it = K z + X_0
         self._operator_rows = self._build_operator() if operator else None
+        if self._operator_rows is not None:
+            # every path now goes through the operator (frames and missing-marker imputation alike), so the
+            # sparse factor, as large as the operator or larger on a big head, is let go
+            self._system.factor = None
         self._imputation = None
 
     # ------------------------------------------------------------------ set-up
@@ -677,11 +680,7 @@ class FaceDriver:
         if self._operator_rows is None:
             raise TypeError("a FaceDriver without its N x m operator holds only its sparse factor, which cannot be "
                             "pickled; build it on the other side (or give it the memory_budget for the operator)")
-        state = dict(self.__dict__)
-        system = copy.copy(self._system)
-        system.factor = None
-        state["_system"] = system
-        return state
+        return dict(self.__dict__)  # the factor is already gone (see __init__)
 
     def __repr__(self) -> str:
         return (f"FaceDriver(N={self.mesh.n_vertices}, m={self.n_markers}, anchors={len(self.anchors)}, "
