@@ -127,7 +127,7 @@ def _child_facedrive(level: int, dtype: str) -> dict:
 
 def _backend(driver) -> str:
     """The factorisation backend that ran, with CHOLMOD's ordering."""
-    ordering = getattr(getattr(driver._system, "factor", None), "ordering", "")
+    ordering = getattr(driver, "ordering", "")
     return driver.solver + (f" ({ordering})" if ordering else "")
 
 

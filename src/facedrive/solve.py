@@ -375,6 +375,7 @@ class FaceDriver:
             self._system = _SoftSystem(self.L, self._S, active, self.beta, solver)
         factor = self._system.factor
         self.solver = factor.backend if factor is not None else "none"
+        self.ordering = factor.ordering if factor is not None else ""  # CHOLMOD's fill-reducing ordering, if it ran
         self._check_translation()
 
         label_source = np.asarray(self._S @ x_n)
@@ -686,7 +687,8 @@ class FaceDriver:
         return (f"FaceDriver(N={self.mesh.n_vertices}, m={self.n_markers}, anchors={len(self.anchors)}, "
                 f"markers={'vertices' if self._label_vertices is not None else 'surface points'}, "
                 f"method={self.method!r}, dim={self.dim}, beta={self.beta}, patches={self.patches.kind!r}, "
-                f"formulation={self.formulation!r}, solver={self.solver!r}, operator={self.has_operator})")
+                f"formulation={self.formulation!r}, solver={self.solver!r}"
+                + (f", ordering={self.ordering!r}" if self.ordering else "") + f", operator={self.has_operator})")
 
 
 def _is_dtype(value) -> bool:
