@@ -27,7 +27,6 @@ Another format (USD time samples, for example) joins by subclassing :class:`Fram
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 import zipfile
 from pathlib import Path
@@ -35,8 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError, positive_int, positive_number
-from ..mesh import Mesh, _vertex_block, as_mesh, obj_face_block, save_mesh
-from .gltf import _FRAME_NAME, SEQUENCE_SUFFIXES, _replace_folder
+from ..files import atomic_folder
+from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
+from .gltf import _FRAME_NAME, SEQUENCE_SUFFIXES
 
 __all__ = ["FrameWriter", "NpzFrameWriter", "FrameFolderWriter", "open_frame_writer", "STREAM_KINDS"]
 
@@ -129,7 +129,8 @@ class NpzFrameWriter(FrameWriter):
         super().__init__(path, mesh, n_frames, frame_rate)
         if self.path.suffix.lower() != ".npz":
             raise FaceDriveError(f"{self.path}: a point cache must end in .npz")
-        handle, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".npz", dir=self._parent)
+        # named like atomic_write's temporaries, so that a stream killed midway is cleaned up by the next writer
+        handle, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.partial.", suffix=".npz", dir=self._parent)
         os.close(handle)
         self._tmp = Path(tmp)
         self._zip = None
@@ -202,32 +203,36 @@ class FrameFolderWriter(FrameWriter):
                 raise FaceDriveError(f"{self.path}: exists and holds files other than frame files (e.g. "
                                      f"{strangers[0]}); choose an empty or new folder")
         self._width = max(5, len(str(self.n_frames - 1)))
-        self._staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self._parent))
         self._shared = ""
         if self.suffix == ".obj":  # polygons and UVs are the same in every frame: format them once
             m = self.mesh
             if m.uv is not None and m.face_uv is not None:
-                self._shared = ("vt %.6f %.6f\n" * len(m.uv)) % tuple(m.uv.ravel())
+                self._shared = obj_uv_block(m.uv)
             self._shared += obj_face_block(m.faces, m.face_uv if m.uv is not None else None)
+        # the crash-safe folder swap of write_obj_sequence, held open while the frames come
+        self._folder = atomic_folder(self.path)
+        self._staging = self._folder.__enter__()
 
     def _write(self, frames: np.ndarray) -> None:
+        frames = np.asarray(frames, dtype=np.float64)  # numbers formatted as write_obj_sequence formats them
         for i, vertices in enumerate(frames, start=self.written):  # one file per frame, by definition
             name = f"frame_{i:0{self._width}d}{self.suffix}"
             if self.suffix == ".obj":
-                (self._staging / name).write_text(f"# written by facedrive: {name}\n" + _vertex_block(vertices)
+                (self._staging / name).write_text(f"# written by facedrive: {name}\n" + obj_vertex_block(vertices)
                                                   + self._shared)
             else:
                 save_mesh(self._staging / name, self.mesh, np.asarray(vertices, dtype=np.float64))
 
     def _close(self) -> None:
-        try:
-            _replace_folder(self._staging, self.path)
-        except BaseException:
-            self.abort()
-            raise
+        folder, self._folder = self._folder, None
+        if folder is not None:
+            folder.__exit__(None, None, None)  # the swap: staging becomes the folder
 
     def abort(self) -> None:
-        shutil.rmtree(self._staging, ignore_errors=True)
+        folder, self._folder = self._folder, None
+        if folder is not None:
+            reason = RuntimeError("stream aborted")
+            folder.__exit__(RuntimeError, reason, None)  # staging deleted, the old folder left as it was
 
 
 def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, frame_format: str = "obj") -> FrameWriter:
