@@ -204,7 +204,22 @@ def _output_kind(out: Path) -> str:
 
 
 def cmd_animate(args) -> int:
+    result = animate_file(args)
+    t = result.timings
+    print(f"wrote {args.output} ({t['n_frames']} frames at {result.frame_rate:g} fps, "
+          f"{len(result.markers)} markers)")
+    print(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    return EXIT_OK
+
+
+def animate_file(args, *, driver=None, show_progress: bool = True):
+    """``facedrive animate`` on parsed arguments: read, drive, write; returns the AnimationResult.
+
+    ``driver`` is a FaceDriver already built for this mesh, map and options (``facedrive
+    batch`` shares one among takes); diagnostics go to stderr.
+    """
     from .animate import animate_take
+    from .export.stream import STREAM_KINDS
     from .mesh import load_mesh
     from .motion import read_marker_map, read_take
     from .progress import stderr_progress
@@ -223,34 +238,54 @@ def cmd_animate(args) -> int:
         from .motion._c3d_sandbox import prestart
 
         prestart()  # the C3D parser's process starts while the mesh loads
-    mesh = load_mesh(mesh_path)
+    mesh = driver.mesh if driver is not None else load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
     _check_markers_seen(take, mapping, stable, stabilise=not args.no_stabilise)
-    progress = stderr_progress(f"driving {take.n_frames} frames")
-    with progress as bar:
-        task = bar.add_task("drive", total=take.n_frames)
-        result = animate_take(
-            mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
-            stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
-            retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
-            repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-            **_driver_kwargs(args, mesh))
+    # NPZ and frame folders are written as the frames come; a GLB (morph basis) or a preview needs them all
+    writer = None
+    if kind in STREAM_KINDS and not args.preview:
+        from .export.stream import open_frame_writer
+
+        writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj")
+    options = {} if driver is not None else _driver_kwargs(args, mesh)
+    try:
+        with stderr_progress(f"driving {take.n_frames} frames") if show_progress else _no_progress() as bar:
+            task = bar.add_task("drive", total=take.n_frames) if bar is not None else None
+            result = animate_take(
+                mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
+                stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
+                retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
+                repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
+                progress=None if bar is None else (lambda done, total: bar.update(task, completed=done, total=total)),
+                writer=writer, driver=driver, **options)
+        if writer is not None:
+            writer.close()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
     if not result.gaps.ok:
         _info(f"gaps in {motion_path}: {result.gaps}")
     if len(result.held_frames):
         _info(f"{len(result.held_frames)} frames could not be solved and hold the nearest solved frame: "
               f"{_frame_list(result.held_frames)}")
-    _write_animation(out, kind, mesh, result, args)
+    if writer is None:
+        _write_animation(out, kind, mesh, result, args)
     if args.preview:
         _write_preview(Path(args.preview), mesh, result)
         print(f"wrote {args.preview}")
-    t = result.timings
-    print(f"wrote {out} ({take.n_frames} frames at {result.frame_rate:g} fps, {len(result.markers)} markers)")
-    print(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
-    return EXIT_OK
+    result.timings["n_frames"] = take.n_frames
+    return result
+
+
+class _no_progress:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc) -> None:
+        return None
 
 
 def _check_markers_seen(take, mapping: dict, stable, *, stabilise: bool) -> None:
@@ -321,6 +356,38 @@ def _write_preview(path: Path, mesh, result) -> None:
         contact_sheet(path, result.frames, faces, frame_rate=result.frame_rate)
 
 
+def cmd_batch(args) -> int:
+    from .batch import read_manifest, run_batch
+    from .progress import stderr_progress
+
+    takes = read_manifest(args.manifest, args.output)
+    with stderr_progress("{task.description}") as bar:
+        task = bar.add_task(f"{len(takes)} takes", total=len(takes))
+
+        def done(outcome) -> None:
+            state = "skipped (output exists)" if outcome.skipped else "ok" if outcome.ok else "FAILED"
+            bar.console.print(f"take {outcome.take.index} {outcome.take.name}: {state}", style=None, highlight=False)
+            bar.advance(task)
+
+        outcomes = run_batch(takes, args.output, scheduler=args.scheduler, workers=args.workers, progress=done)
+    rows = [("take", "frames", "frames/s", "output", "error")]
+    for o in outcomes:
+        done = o.ok and not o.skipped
+        rows.append((str(o.take.take), str(o.frames) if done else "", f"{o.frames_per_second:.0f}" if done else "",
+                     str(o.take.output) + (" (exists, skipped)" if o.skipped else ""), o.error or ""))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    for take, frames, rate, output, error in rows:  # a plain table on stdout: one line a take, easy to grep
+        line = f"{take:<{widths[0]}}  {frames:>{widths[1]}}  {rate:>{widths[2]}}  {output:<{widths[3]}}  {error}"
+        print(line.rstrip())
+    failed = [o for o in outcomes if not o.ok]
+    for o in failed:
+        _err(f"take {o.take.index} ({o.take.take}) failed: {o.error}")
+    if failed:
+        _err(f"{len(failed)} of {len(outcomes)} takes failed: {', '.join(str(o.take.take) for o in failed)}")
+        return EXIT_BAD_INPUT if all(o.bad_input for o in failed) else EXIT_INTERNAL
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from .demo import run_demo
     from .errors import non_negative_int
@@ -330,6 +397,15 @@ def cmd_demo(args) -> int:
 
 
 # ----------------------------------------------------------------------------- entry point
+
+
+def command_parser(name: str) -> argparse.ArgumentParser:
+    """The parser of one command (``facedrive batch`` reads a manifest's options with ``animate``'s)."""
+    parser = build_parser()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[name]
+    raise KeyError(name)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -372,7 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
     p.add_argument("--map", required=True, metavar="MAP", help="marker name -> mesh vertex index (JSON or CSV)")
     p.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="OUT.glb (animated glTF), OUT.npz (point cache) or a folder (one file per frame)")
+                   help="OUT.glb (animated glTF), OUT.npz (point cache) or a folder (one file per frame); NPZ and "
+                        "folders are written as the frames are driven, so a take of any length fits in memory")
     p.add_argument("--frame-format", choices=["obj", "ply"], default=None, help="per-frame files in a folder (default obj)")
     p.add_argument("--preview", metavar="FILE", help="also render a preview: .gif (animated) or .png (contact sheet)")
     g = p.add_argument_group("motion file")
@@ -404,6 +481,22 @@ def build_parser() -> argparse.ArgumentParser:
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
 
+    p = sub.add_parser("batch", help="drive many takes on Dask distributed (a manifest of takes)",
+                       description="Drive every take of MANIFEST (JSON {\"takes\": [...]} or CSV: take, mesh, map, "
+                                   "output and any animate option by its long name) into OUTDIR. Takes sharing a "
+                                   "mesh, map and options share one driver, built once and sent to each worker once; "
+                                   "one task per take; a failed take is reported and the others go on; a rerun skips "
+                                   "takes whose output exists. Exit code 2 (or 1 on an internal error) if any failed.")
+    p.add_argument("manifest", metavar="MANIFEST", help="the takes: .json or .csv")
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder of the outputs (created if absent)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="a running Dask scheduler, e.g. tcp://host:8786 (default: a local cluster on this machine)")
+    from .batch import DEFAULT_WORKERS
+
+    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+                   help=f"workers of the local cluster, one thread each (default {DEFAULT_WORKERS})")
+    p.set_defaults(func=cmd_batch)
+
     from .plan_cli import register as register_plan_markers
 
     register_plan_markers(sub)
@@ -414,11 +507,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    _info(f"facedrive: warning: {message}")
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():  # restored on return, so a caller's own warning handling is untouched
+            warnings.showwarning = _one_line_warning  # diagnostics on stderr, one line, no source location
+            return args.func(args)
     except FaceDriveError as exc:
         _err(str(exc))
         return EXIT_BAD_INPUT
