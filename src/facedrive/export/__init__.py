@@ -1,22 +1,46 @@
-"""Export: animations to glTF 2.0, mesh sequences and point caches; validation; headless pictures."""
+"""Export: animations to glTF 2.0, USD, mesh sequences and point caches; rig fits; previews; validation."""
 
-from .gltf import GlbAnimation, GlbReport, read_glb, write_glb, write_obj_sequence, write_point_cache
-from .render import VIEWS, Picture, contact_sheet, preview_gif, render_comparison, render_mesh
+from .cache import SEQUENCE_SUFFIXES, read_point_cache, write_obj_sequence, write_point_cache
+from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, noise_scale, read_glb, vertex_normals,
+                   write_glb, write_morph_glb)
+from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
+from .rig import Rig, RigFit, fit_rig, load_rig, write_weights_csv
+from .render import VIEWS, Picture, contact_sheet, render_comparison, render_mesh
+from .usd import USD_SUFFIXES, UsdReport, read_usd, usd_available, write_usd
 from .validate import find_gltf_validator, gltf_validator_available, validate_glb
 
 __all__ = [
+    "GLB_ENCODINGS",
+    "GLB_MAX_TARGETS",
     "GlbAnimation",
     "GlbReport",
+    "noise_scale",
     "read_glb",
+    "vertex_normals",
     "write_glb",
+    "write_morph_glb",
+    "SEQUENCE_SUFFIXES",
+    "read_point_cache",
     "write_obj_sequence",
     "write_point_cache",
+    "Rig",
+    "RigFit",
+    "fit_rig",
+    "load_rig",
+    "write_weights_csv",
     "VIEWS",
     "Picture",
     "render_mesh",
     "render_comparison",
     "contact_sheet",
+    "PREVIEW_SUFFIXES",
     "preview_gif",
+    "preview_mp4",
+    "USD_SUFFIXES",
+    "UsdReport",
+    "read_usd",
+    "usd_available",
+    "write_usd",
     "find_gltf_validator",
     "gltf_validator_available",
     "validate_glb",

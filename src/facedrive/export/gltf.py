@@ -1,63 +1,85 @@
-"""Animation export: glTF 2.0 binary with morph-target animation, OBJ/PLY sequences, point caches.
+"""Animation export to glTF 2.0 binary (GLB): morph targets, UVs, quantized by default.
 
 A driven animation is a sequence of frames ``X_f`` (F, N, 3) on one mesh. glTF has no
 per-frame vertex streams, but it has morph targets: a frame is ``base + sum_k w_fk T_k``.
-:func:`write_glb` finds a small set of targets by a truncated SVD of the displacements
+
+Targets. :func:`write_glb` finds them by a truncated SVD of the displacements
 ``D_f = X_f - base`` (an affine rank-K fit ``D ≈ 1 mu^T + W V^T``, the Eckart-Young optimum
-for the mean-centred data), with K the smallest count whose largest per-vertex error over
-all frames is within ``tolerance``.
+for the mean-centred data). K is the smallest count whose RMS reconstruction error is
+below the driven animation's own error scale: the RMS size of its temporally white modes
+(:func:`noise_scale`), which is what marker noise leaves in a driven take. Keeping modes
+below that scale makes the file larger and, measured against the ground truth, no more
+accurate (docs/benchmarks/outputs.md). A cap (``max_targets``, 64 by
+default) bounds the file, and ``targets=K`` asks for exactly K modes.
 
 The weights are mapped affinely into [0, 1] and the constant part becomes one extra target,
-``"offset"``, held at weight 1: every weight then lies in the default shape-key slider range.
-This matters for Blender, whose importer widens a shape key's slider range from the first
-key frame only, and whose shape-key values are clamped to that range, so negative SVD
-weights would otherwise be cut off. The base positions stay the neutral mesh, so with all
-weights at 0 a viewer shows the undriven face.
+``"offset"``, held at weight 1: every weight then lies in the default shape-key slider range
+(Blender widens a slider's range from the first key frame only and clamps to it). Modes are
+named ``motion_01`` ... by the share of the motion they carry; a rig fit
+(:mod:`facedrive.export.rig`) writes the rig's own names through :func:`write_morph_glb`.
+
+UVs. glTF keeps one UV per vertex, so a vertex on a UV seam becomes several glTF vertices.
+The first N glTF vertices are the mesh's vertices in file order; glTF vertex ``N + j`` is a
+copy of file vertex ``seamVertices[j]``, listed in the mesh's
+``extras.facedrive.seamVertices`` (no sidecar file: any JSON reader finds it). So the file
+order is always ``positions[:N]``.
+
+Quantization. By default the file uses KHR_mesh_quantization: positions and target
+displacements as normalized int16 dequantized by the node transform, normals as
+normalized int8. Blender 3.4 (Debian) and three.js read it; the error it adds is reported.
+Determinism: mode signs are fixed (largest component positive) and all data are rounded to
+the file's precision before the reported error is measured, so thread counts change the
+bytes only where a value lies within rounding noise of a quantization step.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import re
-import shutil
 import struct
-import tempfile
-import warnings
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import FaceDriveError, positive_number
+from ..errors import FaceDriveError, non_negative_int, one_of, positive_int, positive_number
 from ..files import atomic_write
-from ..mesh import Mesh, _vertex_block, as_mesh, obj_face_block, save_mesh
+from ..mesh import Mesh, as_mesh, triangulate
+from ._frames import _checked_frames, _checked_suffix
 
 __all__ = [
     "GlbReport",
     "GlbAnimation",
     "write_glb",
+    "write_morph_glb",
     "read_glb",
-    "write_obj_sequence",
-    "write_point_cache",
-    "SEQUENCE_SUFFIXES",
+    "noise_scale",
+    "vertex_normals",
+    "GLB_MAX_TARGETS",
+    "GLB_ENCODINGS",
 ]
 
-#: Per-frame file formats that :func:`write_obj_sequence` writes.
-SEQUENCE_SUFFIXES = (".obj", ".ply")
+#: Default cap on the morph targets of :func:`write_glb`, the ``"offset"`` target included.
+#: 64 keeps every client fast (three.js packs targets into one texture; Blender's shape-key
+#: panel stays usable) and is several times what the criterion picks on measured takes.
+GLB_MAX_TARGETS = 64
+#: Vertex-data encodings: ``"quantized"`` (KHR_mesh_quantization, the default, read by
+#: Blender 3.4 and three.js) and ``"float"`` (plain float32, read by every glTF client).
+GLB_ENCODINGS = ("quantized", "float")
 
-_FLOAT, _UINT16, _UINT32 = 5126, 5123, 5125
+_BYTE, _SHORT, _UINT16, _UINT32, _FLOAT = 5120, 5122, 5123, 5125, 5126
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 _TRIANGLES = 4
 _GLB_MAGIC, _GLB_VERSION = 0x46546C67, 2
 _CHUNK_JSON, _CHUNK_BIN = 0x4E4F534A, 0x004E4942
 _OFFSET_TARGET = "offset"
+_QUANTIZATION = "KHR_mesh_quantization"
 
 
 @dataclass(frozen=True)
 class GlbReport:
-    """What :func:`write_glb` wrote.
+    """What :func:`write_glb` or :func:`write_morph_glb` wrote.
 
     Attributes
     ----------
@@ -65,27 +87,30 @@ class GlbReport:
     n_frames : int
     n_targets : int
         Morph targets in the file, the ``"offset"`` target included.
-    max_error : float
-        Largest per-vertex distance, over all frames, between an input frame and the frame
-        the file reconstructs (``base + sum_k w_fk T_k`` from the stored float32 data), in
-        mesh units.
-    rms_error : float
-        Root mean square of the same per-vertex distances.
-    tolerance : float
+    n_vertices : int
+        glTF vertices: the mesh's plus the copies made at UV seams.
+    max_error, rms_error : float
+        Largest and RMS per-vertex distance, over all frames, between the input frames and
+        the frames the file rebuilds from its stored (rounded) data, in mesh units.
+    error_scale : float or None
+        The RMS error the target count was chosen to stay below (None when it was given).
+    encoding : str
+        One of :data:`GLB_ENCODINGS`.
     file_bytes : int
+    seconds : float
+        Wall time to build and write the file.
     """
 
     path: Path
     n_frames: int
     n_targets: int
+    n_vertices: int
     max_error: float
     rms_error: float
-    tolerance: float
+    error_scale: float | None
+    encoding: str
     file_bytes: int
-
-    @property
-    def tolerance_met(self) -> bool:
-        return self.max_error <= self.tolerance
+    seconds: float
 
 
 @dataclass(frozen=True)
@@ -94,16 +119,22 @@ class GlbAnimation:
 
     Attributes
     ----------
-    positions : (N, 3) float64
-        Base vertex positions.
+    positions : (G, 3) float64
+        Base vertex positions in the mesh's units (node transform and quantization undone).
     triangles : (T, 3) int64
-    targets : (K, N, 3) float64
+    targets : (K, G, 3) float64
         Morph target POSITION displacements.
     target_names : tuple of str
     times : (F,) float64
         Key frame times in seconds.
     weights : (F, K) float64
         Morph weights at the key frames.
+    uv : (G, 2) float64 or None
+        TEXCOORD_0 as stored (glTF's v axis points down).
+    n_file_vertices : int
+        N: glTF vertices ``0..N-1`` are the mesh's in file order (G when the file says nothing).
+    seam_vertices : (G - N,) int64
+        The file vertex each seam copy duplicates.
     """
 
     positions: np.ndarray
@@ -112,103 +143,201 @@ class GlbAnimation:
     target_names: tuple[str, ...]
     times: np.ndarray
     weights: np.ndarray
+    uv: np.ndarray | None = None
+    n_file_vertices: int = 0
+    seam_vertices: np.ndarray | None = None
 
     @property
     def frames(self) -> np.ndarray:
-        """Vertex positions at the key frames, (F, N, 3): ``base + sum_k w_fk T_k``."""
+        """Vertex positions at the key frames, (F, G, 3): ``base + sum_k w_fk T_k``."""
         return self.positions[None] + np.tensordot(self.weights, self.targets, axes=1)
 
-
-# ----------------------------------------------------------------------------- validation
-
-
-def _checked_frames(mesh: Mesh, frames, name: str = "frames") -> np.ndarray:
-    try:
-        frames = np.asarray(frames, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise FaceDriveError(f"{name}: not a numeric array ({exc})") from None
-    if frames.ndim == 2:
-        frames = frames[None]
-    n = mesh.n_vertices
-    if frames.ndim != 3 or frames.shape[1:] != (n, 3):
-        raise FaceDriveError(f"{name}: expected shape (F, {n}, 3) for the {n}-vertex mesh, got {frames.shape}")
-    if frames.shape[0] == 0:
-        raise FaceDriveError(f"{name}: the animation has no frames")
-    bad = ~np.isfinite(frames).all(axis=(1, 2))
-    if bad.any():
-        raise FaceDriveError(
-            f"{name}: {int(bad.sum())} frames hold NaN or infinite coordinates (first: frame {int(np.flatnonzero(bad)[0])})"
-        )
-    return frames
+    @property
+    def file_frames(self) -> np.ndarray:
+        """The key frames in the mesh's file order, (F, N, 3)."""
+        return self.frames[:, : self.n_file_vertices or len(self.positions)]
 
 
-def _checked_suffix(path: Path, allowed: tuple[str, ...], what: str) -> None:
-    if path.suffix.lower() not in allowed:
-        raise FaceDriveError(f"{path}: a {what} must end in {' or '.join(allowed)}")
+# ----------------------------------------------------------------------------- geometry
 
 
-# ----------------------------------------------------------------------------- compression
+def vertex_normals(shapes, triangles) -> np.ndarray:
+    """Area-weighted unit vertex normals of one or many shapes of one triangle mesh.
 
+    Parameters
+    ----------
+    shapes : (N, 3) or (S, N, 3) array
+    triangles : (T, 3) int array
 
-def _compress(displacements: np.ndarray, tolerance: float, max_modes: int):
-    """Affine truncated SVD of (F, N, 3) displacements.
+    Returns
+    -------
+    (N, 3) or (S, N, 3) float64
+        Unit normals; (0, 0, 1) where a vertex has no face of non-zero area.
 
-    Returns ``offset (N, 3)``, ``weights (F, K)`` in [0, 1] and ``modes (K, N, 3)`` with
-    ``displacements ≈ offset + weights @ modes``; K is the smallest count (at most
-    ``max_modes``) whose largest per-vertex error is within ``tolerance``.
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.export import vertex_normals
+    >>> vertex_normals(np.eye(3), np.array([[0, 1, 2]])).round(3)[0]
+    array([0.577, 0.577, 0.577])
     """
-    f, n, _ = displacements.shape
-    # coordinate-major columns (all x, then all y, then all z) keep the error sums contiguous
-    flat = displacements.transpose(0, 2, 1).reshape(f, 3 * n)
-    mean = flat.mean(axis=0)
-    centred = flat - mean
-    # the SVD through the F x F Gram matrix: F is far below 3N, and only the first modes are
-    # needed; eigenvalues below 1e-12 of the largest are rounding noise and count as zero
-    eigenvalues, eigenvectors = np.linalg.eigh(centred @ centred.T)
-    eigenvalues, eigenvectors = eigenvalues[::-1], eigenvectors[:, ::-1]
-    rank = int(np.sum(eigenvalues > eigenvalues[0] * 1e-12)) if eigenvalues[0] > 0 else 0
-    residual = centred.copy()
-    scores, modes = [], []
-    while len(modes) < min(max_modes, rank) and _max_vertex_error(residual, n) > tolerance:
-        k = len(modes)
-        singular = np.sqrt(eigenvalues[k])
-        mode = (eigenvectors[:, k] @ centred) / singular
-        score = eigenvectors[:, k] * singular
-        residual -= np.outer(score, mode)
-        scores.append(score)
-        modes.append(mode)
-    scores = np.array(scores).reshape(len(modes), f).T
-    modes = np.array(modes).reshape(len(modes), 3 * n)
-    low, high = scores.min(axis=0), scores.max(axis=0)
-    span = np.where(high > low, high - low, 1.0)
-    weights = (scores - low) / span
-    offset = mean + low @ modes
-    modes = (modes * span[:, None]).reshape(len(modes), 3, n).transpose(0, 2, 1)
-    return offset.reshape(3, n).T, weights, modes
-
-
-def _max_vertex_error(residual: np.ndarray, n: int) -> float:
-    squared = residual * residual
-    return float(np.sqrt((squared[:, :n] + squared[:, n : 2 * n] + squared[:, 2 * n :]).max()))
-
-
-def _vertex_normals(shapes: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals of (S, N, 3) shapes; (0, 0, 1) where undefined."""
+    shapes = np.asarray(shapes, dtype=np.float64)
+    single = shapes.ndim == 2
+    shapes = shapes[None] if single else shapes
+    triangles = np.asarray(triangles, dtype=np.int64)
     s, n, _ = shapes.shape
     a, b, c = (shapes[:, triangles[:, i]] for i in range(3))
     face_normals = np.cross(b - a, c - a)  # (S, T, 3), length = twice the area
     t = len(triangles)
-    incidence = sp.csr_matrix(
-        (np.ones(3 * t), (triangles.ravel(), np.repeat(np.arange(t), 3))), shape=(n, t)
-    )
-    summed = (incidence @ face_normals.transpose(1, 0, 2).reshape(t, 3 * s)).reshape(n, s, 3)
-    summed = summed.transpose(1, 0, 2)
+    incidence = sp.csr_matrix((np.ones(3 * t), (triangles.ravel(), np.repeat(np.arange(t), 3))), shape=(n, t))
+    summed = (incidence @ face_normals.transpose(1, 0, 2).reshape(t, 3 * s)).reshape(n, s, 3).transpose(1, 0, 2)
     length = np.linalg.norm(summed, axis=2, keepdims=True)
     fallback = np.broadcast_to(np.array([0.0, 0.0, 1.0]), summed.shape)
-    return np.where(length > 1e-12, summed / np.where(length > 1e-12, length, 1.0), fallback)
+    normals = np.where(length > 1e-12, summed / np.where(length > 1e-12, length, 1.0), fallback)
+    return normals[0] if single else normals
 
 
-# ----------------------------------------------------------------------------- GLB writing
+def _split_at_uv_seams(mesh: Mesh):
+    """glTF vertices for a mesh with per-corner UVs.
+
+    Returns ``(triangles (T, 3) in glTF vertices, seam_vertices (S,), uv (N + S, 2) or None)``:
+    glTF vertex i < N is file vertex i with its first UV; vertex N + j copies file vertex
+    ``seam_vertices[j]`` with another UV.
+    """
+    triangles = mesh.triangles()
+    n = mesh.n_vertices
+    if mesh.uv is None or mesh.face_uv is None:
+        return triangles, np.zeros(0, dtype=np.int64), None
+    corner_uv = triangulate(mesh.face_uv)
+    if corner_uv.shape != triangles.shape:
+        return triangles, np.zeros(0, dtype=np.int64), None
+    vertex, uv_index = triangles.ravel(), corner_uv.ravel()
+    pair = vertex * len(mesh.uv) + uv_index
+    unique_pairs, first_corner, corner_to_pair = np.unique(pair, return_index=True, return_inverse=True)
+    pair_vertex = unique_pairs // len(mesh.uv)
+    # the pair seen first (in corner order) for each vertex keeps the file index; the others are copies
+    order = np.lexsort((first_corner, pair_vertex))
+    is_primary = np.zeros(len(unique_pairs), dtype=bool)
+    is_primary[order[np.r_[True, pair_vertex[order][1:] != pair_vertex[order][:-1]]]] = True
+    copies = np.flatnonzero(~is_primary)
+    copies = copies[np.argsort(first_corner[copies], kind="stable")]
+    gltf_index = np.empty(len(unique_pairs), dtype=np.int64)
+    gltf_index[is_primary] = pair_vertex[is_primary]
+    gltf_index[copies] = n + np.arange(len(copies))
+    uv = np.zeros((n + len(copies), 2))
+    uv[gltf_index] = mesh.uv[unique_pairs % len(mesh.uv)]
+    return gltf_index[corner_to_pair].reshape(-1, 3), pair_vertex[copies], uv
+
+
+# ----------------------------------------------------------------------------- target basis
+
+
+#: A mode whose weight curve has a lag-1 autocorrelation below this is counted as noise: real
+#: facial motion sampled at mocap rates persists from frame to frame (autocorrelation near 1),
+#: independent per-frame error does not (near 0); 0.5 is the midpoint.
+WHITE_AUTOCORRELATION = 0.5
+
+
+def _spectrum(centred: np.ndarray):
+    """Eigenvalues (descending, >= 0), eigenvectors of the F x F Gram matrix, and the rank."""
+    # the SVD through the Gram matrix: F is far below 3N and only leading modes are kept;
+    # eigenvalues below 1e-6 of the largest are rounding noise and count as zero; the Gram
+    # product runs in float32 (half the time of float64, and its rounding, 1e-7 of the largest
+    # eigenvalue, is far below the noise modes it has to resolve)
+    single = centred.astype(np.float32)
+    eigenvalues, eigenvectors = np.linalg.eigh((single @ single.T).astype(np.float64))
+    eigenvalues, eigenvectors = np.clip(eigenvalues[::-1], 0.0, None), eigenvectors[:, ::-1]
+    rank = int(np.sum(eigenvalues > eigenvalues[0] * 1e-6)) if eigenvalues[0] > 0 else 0
+    return eigenvalues, eigenvectors, rank
+
+
+def _white_energy(eigenvalues: np.ndarray, eigenvectors: np.ndarray, rank: int) -> float:
+    """Summed variance of the modes whose weight curves are temporally white (noise)."""
+    if rank == 0 or len(eigenvectors) < 3:
+        return 0.0
+    curves = eigenvectors[:, :rank]
+    autocorrelation = (curves[1:] * curves[:-1]).sum(axis=0) / (curves * curves).sum(axis=0)
+    # modes past the numerical rank are rounding-level noise too: all but the persistent modes
+    return float(eigenvalues.sum() - eigenvalues[:rank][autocorrelation >= WHITE_AUTOCORRELATION].sum())
+
+
+def noise_scale(frames) -> float:
+    """The animation's own error scale: RMS per-vertex size of its temporally white part.
+
+    The displacements' principal modes whose weight curves do not persist from one frame to
+    the next (lag-1 autocorrelation below :data:`WHITE_AUTOCORRELATION`) are what marker
+    noise leaves in a driven take; this is the RMS vertex distance they make up. A morph
+    basis that reaches this error keeps the motion and drops (most of) the noise.
+
+    Parameters
+    ----------
+    frames : (F, N, 3) array
+
+    Returns
+    -------
+    float
+        In the frames' units; 0 for fewer than 3 frames.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.export import noise_scale
+    >>> rng = np.random.default_rng(0)
+    >>> smooth = np.sin(np.linspace(0, 6, 300))[:, None, None] * rng.normal(size=(1, 40, 3))
+    >>> noisy = smooth + rng.normal(0, 0.01, (300, 40, 3))
+    >>> round(noise_scale(noisy) / (0.01 * np.sqrt(3)), 1)
+    1.0
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 3 or len(frames) < 3:
+        return 0.0
+    f, n, _ = frames.shape
+    flat = frames.reshape(f, 3 * n)
+    eigenvalues, eigenvectors, rank = _spectrum(flat - flat.mean(axis=0))
+    return float(np.sqrt(_white_energy(eigenvalues, eigenvectors, rank) / (f * n)))
+
+
+def _target_basis(displacements: np.ndarray, n_modes: int | None, error_scale: float, max_modes: int):
+    """Affine truncated SVD of (F, N, 3) displacements.
+
+    Returns ``offset (N, 3)``, ``weights (F, K)`` in [0, 1], ``modes (K, N, 3)`` with
+    ``displacements ≈ offset + weights @ modes``, and the share of the motion's variance each
+    mode carries, and the error scale used. K is ``n_modes`` when given, else the smallest
+    count (at most ``max_modes``) whose RMS error is at most ``error_scale`` (default: the
+    RMS of the temporally white modes, :func:`noise_scale`).
+    """
+    f, n, _ = displacements.shape
+    flat = displacements.reshape(f, 3 * n).astype(np.float64)
+    mean = flat.mean(axis=0)
+    centred = flat - mean
+    eigenvalues, eigenvectors, rank = _spectrum(centred)
+    if error_scale is None:
+        error_scale = float(np.sqrt(_white_energy(eigenvalues, eigenvectors, rank) / (f * n)))
+    if n_modes is None:
+        # RMS per-vertex error after k modes, from the discarded energy (Eckart-Young)
+        discarded = np.concatenate([np.cumsum(eigenvalues[::-1])[::-1], [0.0]])
+        rms_after = np.sqrt(discarded / (f * n))
+        n_modes = int(np.argmax(rms_after <= error_scale)) if (rms_after <= error_scale).any() else rank
+        n_modes = min(n_modes, rank, max_modes)
+    else:
+        n_modes = min(n_modes, rank)
+    singular = np.sqrt(eigenvalues[:n_modes])
+    modes = (eigenvectors[:, :n_modes].T @ centred) / singular[:, None]
+    scores = eigenvectors[:, :n_modes] * singular
+    # a mode's sign is arbitrary: make its largest component positive, so the file does not
+    # depend on which sign the eigensolver returned
+    flip = np.sign(modes[np.arange(n_modes), np.abs(modes).argmax(axis=1)]) if n_modes else np.ones(0)
+    modes, scores = modes * flip[:, None], scores * flip
+    low, high = scores.min(axis=0), scores.max(axis=0)
+    span = np.where(high > low, high - low, 1.0)
+    weights = (scores - low) / span
+    offset = mean + low @ modes
+    modes = (modes * span[:, None]).reshape(n_modes, n, 3)
+    share = eigenvalues[:n_modes] / eigenvalues.sum() if eigenvalues.sum() > 0 else np.zeros(n_modes)
+    return offset.reshape(n, 3), weights, modes, share, error_scale
+
+
+# ----------------------------------------------------------------------------- binary layout
 
 
 class _BinaryBuilder:
@@ -220,22 +349,30 @@ class _BinaryBuilder:
         self.buffer_views: list[dict] = []
         self.accessors: list[dict] = []
 
-    def add(self, array: np.ndarray, kind: str, component: int, *, target=None, bounds=False) -> int:
-        data = np.ascontiguousarray(array).tobytes()
+    def add(self, array: np.ndarray, kind: str, component: int, *, target=None, bounds=False,
+            normalized=False, stride_pad: int = 0) -> int:
+        """Append ``array`` (count, width); ``stride_pad`` zero columns keep 4-byte vertex strides."""
+        array = np.ascontiguousarray(array)
+        rows = array.reshape(array.shape[0], -1)
+        stored = np.concatenate([rows, np.zeros((len(rows), stride_pad), rows.dtype)], axis=1) if stride_pad else rows
+        data = np.ascontiguousarray(stored).tobytes()
         view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
+        if stride_pad:
+            view["byteStride"] = stored.shape[1] * stored.dtype.itemsize
         if target is not None:
             view["target"] = target
         self.buffer_views.append(view)
         pad = (-len(data)) % 4  # every view starts 4-byte aligned
         self.chunks.append(data + b"\0" * pad)
         self.size += len(data) + pad
-        count = int(array.shape[0])
-        accessor = {"bufferView": len(self.buffer_views) - 1, "componentType": component, "count": count, "type": kind}
+        accessor = {"bufferView": len(self.buffer_views) - 1, "componentType": component,
+                    "count": int(len(rows)), "type": kind}
+        if normalized:
+            accessor["normalized"] = True
         if bounds:
-            # the spec wants the exact min/max of the stored values; float32 -> float is exact
-            values = array.reshape(count, -1)
-            accessor["min"] = [_json_number(x) for x in values.min(axis=0)]
-            accessor["max"] = [_json_number(x) for x in values.max(axis=0)]
+            # the exact min/max of the stored values (for integers: the integers themselves)
+            accessor["min"] = [_json_number(x) for x in rows.min(axis=0)]
+            accessor["max"] = [_json_number(x) for x in rows.max(axis=0)]
         self.accessors.append(accessor)
         return len(self.accessors) - 1
 
@@ -252,15 +389,236 @@ def _glb_bytes(document: dict, binary: bytes) -> bytes:
     text += b" " * ((-len(text)) % 4)
     binary += b"\0" * ((-len(binary)) % 4)
     total = 12 + 8 + len(text) + 8 + len(binary)
-    return b"".join(
-        [
-            struct.pack("<III", _GLB_MAGIC, _GLB_VERSION, total),
-            struct.pack("<II", len(text), _CHUNK_JSON),
-            text,
-            struct.pack("<II", len(binary), _CHUNK_BIN),
-            binary,
-        ]
-    )
+    return b"".join([struct.pack("<III", _GLB_MAGIC, _GLB_VERSION, total), struct.pack("<II", len(text), _CHUNK_JSON),
+                     text, struct.pack("<II", len(binary), _CHUNK_BIN), binary])
+
+
+def _quantize_positions(base: np.ndarray, targets: np.ndarray):
+    """int16 codes for base positions and target displacements under one uniform scale.
+
+    Returns ``(base_codes, target_codes, centre (3,), scale)`` with
+    ``base ≈ centre + scale * codes / 32767`` and ``target ≈ scale * codes / 32767``.
+    """
+    low, high = base.min(axis=0), base.max(axis=0)
+    centre = (low + high) / 2.0
+    reach = max(float(np.abs(base - centre).max()), float(np.abs(targets).max()) if targets.size else 0.0, 1e-12)
+    scale = reach
+    base_codes = np.clip(np.rint((base - centre) / scale * 32767.0), -32767, 32767).astype(np.int16)
+    target_codes = np.clip(np.rint(targets / scale * 32767.0), -32767, 32767).astype(np.int16)
+    return base_codes, target_codes, centre, scale
+
+
+def _unit_codes(values: np.ndarray) -> np.ndarray:
+    """Normalized int8 codes of values in [-1, 1] (clipped)."""
+    return np.clip(np.rint(values * 127.0), -127, 127).astype(np.int8)
+
+
+def _progress_step(progress, label: str, done: int, total: int) -> None:
+    if progress is not None:
+        progress(label, done, total)
+
+
+def write_morph_glb(
+    path,
+    mesh: Mesh,
+    targets,
+    weights,
+    frame_rate: float,
+    *,
+    target_names=None,
+    encoding: str = "quantized",
+    morph_normals: bool = True,
+    meters_per_unit: float = 1.0,
+    name: str = "facedrive",
+    progress=None,
+    frames=None,
+    error_scale: float | None = None,
+    started: float | None = None,
+) -> GlbReport:
+    """Write a mesh, morph targets and their weight curves as a glTF 2.0 binary (``.glb``).
+
+    The mesh is split only at UV seams (see the module notes); ``extras.targetNames`` holds
+    the target names, which Blender and three.js show as shape-key / morph names; one
+    animation's LINEAR sampler sets the weights at the frame times ``f / frame_rate``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file, ending in ``.glb``; written atomically.
+    mesh : Mesh
+        Base (rest) shape, polygons and UVs.
+    targets : (K, N, 3) array
+        Morph target displacements in mesh units.
+    weights : (F, K) array
+        Weights per frame (not clipped: glTF allows any value).
+    frame_rate : float
+        Frames per second.
+    target_names : sequence of str, optional
+        Default ``target_00``, ``target_01``, ...
+    encoding : {"quantized", "float"}
+        See :data:`GLB_ENCODINGS`.
+    morph_normals : bool
+        Also write per-target NORMAL displacements, so lighting follows the motion.
+    meters_per_unit : float
+        glTF units are metres; the node is scaled by this (0.01 for a mesh in centimetres).
+    name : str
+        Name of the mesh, node and animation.
+    progress : callable, optional
+        ``progress(label, done, total)`` after each step.
+    frames : (F, N, 3) array, optional
+        The frames the file stands for: when given, the report measures the file against them.
+
+    Returns
+    -------
+    GlbReport
+
+    Examples
+    --------
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.export import write_morph_glb
+    >>> mesh = fd.Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> lift = np.array([[[0, 0, 1.0]] * 3])
+    >>> report = write_morph_glb("/tmp/lift.glb", mesh, lift, [[0.0], [1.0]], 24.0, target_names=["lift"])
+    >>> report.n_targets, report.n_frames
+    (1, 2)
+    """
+    started = time.perf_counter() if started is None else started
+    path = Path(path)
+    _checked_suffix(path, (".glb",), "glTF binary")
+    mesh = as_mesh(mesh, name="mesh")
+    rate = positive_number(frame_rate, "frame_rate")
+    positive_number(meters_per_unit, "meters_per_unit")
+
+    encoding = one_of(encoding, GLB_ENCODINGS, "encoding")
+    targets = np.asarray(targets, dtype=np.float64)
+    n = mesh.n_vertices
+    if targets.ndim != 3 or targets.shape[1:] != (n, 3):
+        raise FaceDriveError(f"targets: expected shape (K, {n}, 3) for the {n}-vertex mesh, got {targets.shape}")
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.ndim != 2 or weights.shape[1] != len(targets) or len(weights) == 0:
+        raise FaceDriveError(f"weights: expected shape (F, {len(targets)}) with F >= 1, got {weights.shape}")
+    if not (np.isfinite(targets).all() and np.isfinite(weights).all()):
+        raise FaceDriveError("targets, weights: hold NaN or infinite values")
+    names = [f"target_{k:02d}" for k in range(len(targets))] if target_names is None else [str(s) for s in target_names]
+    if len(names) != len(targets):
+        raise FaceDriveError(f"target_names: {len(names)} names for {len(targets)} targets")
+
+    triangles, seams, uv = _split_at_uv_seams(mesh)
+    total_steps = 3
+    base = mesh.vertices
+    weights32 = weights.astype(np.float32)
+    builder = _BinaryBuilder()
+    node = {"name": name, "mesh": 0}
+    if encoding == "quantized":
+        base_codes, target_codes, centre, scale = _quantize_positions(base, targets)
+        stored_base = centre + base_codes * (scale / 32767.0)
+        stored_targets = target_codes * (scale / 32767.0)
+        node["translation"] = [float(meters_per_unit * c) for c in centre]
+        node["scale"] = [float(meters_per_unit * scale)] * 3
+        attributes = {"POSITION": builder.add(_with_seams(base_codes, seams), "VEC3", _SHORT, target=_ARRAY_BUFFER,
+                                              bounds=True, normalized=True, stride_pad=1)}
+    else:
+        stored_base = base.astype(np.float32).astype(np.float64)
+        stored_targets = targets.astype(np.float32).astype(np.float64)
+        if meters_per_unit != 1.0:
+            node["scale"] = [float(meters_per_unit)] * 3
+        attributes = {"POSITION": builder.add(_with_seams(base.astype(np.float32), seams), "VEC3", _FLOAT,
+                                              target=_ARRAY_BUFFER, bounds=True)}
+    _progress_step(progress, "GLB: positions", 1, total_steps)
+
+    # normals from the stored shapes, on the split triangles so seams shade like the mesh
+    gltf_base = _with_seams(stored_base, seams)
+    base_normals = vertex_normals(gltf_base, triangles)
+    normal_deltas = None
+    if morph_normals and len(targets):
+        # target k's normal delta: normals with target k applied (on top of the mean pose) minus without
+        pose = gltf_base + np.tensordot(weights.mean(axis=0), _with_seams_k(stored_targets, seams), axes=1)
+        normal_deltas = vertex_normals(pose[None] + _with_seams_k(stored_targets, seams), triangles) - vertex_normals(
+            pose, triangles)[None]
+    if encoding == "quantized":
+        attributes["NORMAL"] = builder.add(_unit_codes(base_normals), "VEC3", _BYTE, target=_ARRAY_BUFFER,
+                                           normalized=True, stride_pad=1)
+    else:
+        attributes["NORMAL"] = builder.add(base_normals.astype(np.float32), "VEC3", _FLOAT, target=_ARRAY_BUFFER)
+    if uv is not None:
+        # glTF's v axis points down from the top of the image
+        attributes["TEXCOORD_0"] = builder.add(np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1).astype(np.float32),
+                                               "VEC2", _FLOAT, target=_ARRAY_BUFFER)
+    primitive_targets = []
+    for k in range(len(targets)):
+        if encoding == "quantized":
+            entry = {"POSITION": builder.add(_with_seams(target_codes[k], seams), "VEC3", _SHORT, target=_ARRAY_BUFFER,
+                                             bounds=True, normalized=True, stride_pad=1)}
+            if normal_deltas is not None:
+                entry["NORMAL"] = builder.add(_unit_codes(normal_deltas[k]), "VEC3", _BYTE, target=_ARRAY_BUFFER,
+                                              normalized=True, stride_pad=1)
+        else:
+            entry = {"POSITION": builder.add(_with_seams(targets[k].astype(np.float32), seams), "VEC3", _FLOAT,
+                                             target=_ARRAY_BUFFER, bounds=True)}
+            if normal_deltas is not None:
+                entry["NORMAL"] = builder.add(normal_deltas[k].astype(np.float32), "VEC3", _FLOAT,
+                                              target=_ARRAY_BUFFER)
+        primitive_targets.append(entry)
+    _progress_step(progress, "GLB: targets", 2, total_steps)
+    # uint16 indices when they fit; 65535 is the primitive-restart value, so it may not occur
+    n_gltf = n + len(seams)
+    index_type, index_code = (np.uint16, _UINT16) if n_gltf <= 65535 else (np.uint32, _UINT32)
+    indices = builder.add(triangles.astype(index_type).ravel(), "SCALAR", index_code, target=_ELEMENT_ARRAY_BUFFER)
+    times = (np.arange(len(weights)) / rate).astype(np.float32)
+    time_accessor = builder.add(times, "SCALAR", _FLOAT, bounds=True)
+    weight_accessor = builder.add(weights32.ravel(), "SCALAR", _FLOAT)
+
+    primitive = {"attributes": attributes, "indices": indices, "material": 0, "mode": _TRIANGLES}
+    if primitive_targets:
+        primitive["targets"] = primitive_targets
+    document = {
+        "asset": {"version": "2.0", "generator": "facedrive"},
+        "scene": 0,
+        "scenes": [{"name": name, "nodes": [0]}],
+        "nodes": [node],
+        "meshes": [{"name": name, "primitives": [primitive], "weights": [0.0] * len(targets),
+                    "extras": {"targetNames": names,
+                               "facedrive": {"fileVertices": int(n), "seamVertices": [int(v) for v in seams],
+                                             "metersPerUnit": float(meters_per_unit)}}}],
+        "materials": [{"name": "skin", "pbrMetallicRoughness": {"baseColorFactor": [0.85, 0.72, 0.64, 1.0],
+                                                                "metallicFactor": 0.0, "roughnessFactor": 0.6}}],
+        "accessors": builder.accessors,
+        "bufferViews": builder.buffer_views,
+        "buffers": [{"byteLength": builder.size}],
+    }
+    if primitive_targets:
+        document["animations"] = [{"name": name,
+                                   "samplers": [{"input": time_accessor, "output": weight_accessor,
+                                                 "interpolation": "LINEAR"}],
+                                   "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]}]
+    if encoding == "quantized":
+        document["extensionsUsed"] = [_QUANTIZATION]
+        document["extensionsRequired"] = [_QUANTIZATION]
+    data = _glb_bytes(document, builder.binary())
+    atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    _progress_step(progress, "GLB: written", 3, total_steps)
+
+    max_error = rms_error = float("nan")
+    if frames is not None:
+        max_error, rms_error = _rebuild_error(stored_base, stored_targets, weights32, frames)
+    return GlbReport(path, len(weights), len(targets), int(n_gltf), max_error, rms_error, error_scale, encoding,
+                     len(data), time.perf_counter() - started)
+
+
+def _with_seams(values: np.ndarray, seams: np.ndarray) -> np.ndarray:
+    """Per-vertex values (N, ...) extended by the seam copies (N + S, ...)."""
+    return np.concatenate([values, values[seams]]) if len(seams) else values
+
+
+def _with_seams_k(values: np.ndarray, seams: np.ndarray) -> np.ndarray:
+    return np.concatenate([values, values[:, seams]], axis=1) if len(seams) else values
+
+
+def _rebuild_error(stored_base, stored_targets, weights32, frames) -> tuple[float, float]:
+    """Largest and RMS vertex distance between the frames and the file's rebuilt frames."""
+    rebuilt = stored_base[None] + np.tensordot(weights32.astype(np.float64), stored_targets, axes=1)
+    distance = np.sqrt(((rebuilt - frames) ** 2).sum(axis=2))
+    return float(distance.max()), float(np.sqrt((distance**2).mean()))
 
 
 def write_glb(
@@ -269,58 +627,59 @@ def write_glb(
     frames,
     frame_rate: float,
     *,
-    tolerance: float = 0.01,
-    max_targets: int = 64,
+    targets: int | None = None,
+    max_targets: int = GLB_MAX_TARGETS,
+    error_scale: float | None = None,
+    encoding: str = "quantized",
     morph_normals: bool = True,
     meters_per_unit: float = 1.0,
     name: str = "facedrive",
+    progress=None,
 ) -> GlbReport:
-    """Write an animation as a glTF 2.0 binary (``.glb``) with morph targets.
+    """Write an animation as a compact glTF 2.0 binary (``.glb``) with morph targets.
 
-    The file holds one triangle mesh (``mesh.triangles()``, one glTF vertex per mesh vertex,
-    in mesh order) with base positions ``mesh.vertices`` and vertex normals, K morph targets
-    found by a truncated SVD of the displacements ``frames - mesh.vertices`` (see the module
-    notes), and one animation whose LINEAR sampler sets the morph weights at the frame times
-    ``f / frame_rate``. Target names go to ``mesh.extras.targetNames``, which Blender and
-    three.js show as shape-key / morph names. Texture coordinates are not written: glTF
-    keeps one UV per vertex, so the mesh would have to be split at UV seams, breaking the
-    one-vertex-per-mesh-vertex order.
+    The targets are the leading modes of the motion (see the module notes); the report gives
+    the error of the written file against ``frames``, the exact animation.
 
     Parameters
     ----------
     path : str or Path
         Output file, ending in ``.glb``; written atomically.
     mesh : Mesh
-        The animated mesh; its vertices are the base (rest) shape.
+        The animated mesh; its vertices are the base (rest) shape, its UVs are written.
     frames : (F, N, 3) array
         Vertex positions of each frame; an (N, 3) array is one frame.
     frame_rate : float
         Frames per second.
-    tolerance : float, optional
-        Largest allowed distance, in mesh units, between an input vertex and its
-        reconstruction in any frame; fewer targets are used when they suffice.
-    max_targets : int, optional
-        Most morph targets to write, the ``"offset"`` target included. When the tolerance
-        needs more, the file keeps this many and a ``UserWarning`` names the error reached.
-    morph_normals : bool, optional
-        Also write per-target NORMAL displacements (normals of each target shape minus the
-        base normals, as DCC tools export shape keys), so lighting follows the motion.
-    meters_per_unit : float, optional
-        glTF units are metres; the mesh node is scaled by this factor (0.01 for a mesh in
-        centimetres such as ICT-FaceKit). The stored vertex data stay in mesh units.
-    name : str, optional
+    targets : int, optional
+        Motion modes to keep (the file then holds ``targets + 1`` targets with the offset);
+        by default the smallest count whose RMS error is below ``error_scale``.
+    max_targets : int
+        Most morph targets, the ``"offset"`` target included (:data:`GLB_MAX_TARGETS`).
+    error_scale : float, optional
+        The RMS error, in mesh units, that the chosen modes must reach; default
+        :func:`noise_scale` of the frames, the animation's own error scale.
+    encoding : {"quantized", "float"}
+        See :data:`GLB_ENCODINGS`.
+    morph_normals : bool
+        Also write per-target NORMAL displacements, so lighting follows the motion.
+    meters_per_unit : float
+        glTF units are metres; the node is scaled by this (0.01 for a mesh in centimetres).
+    name : str
         Name of the mesh, node and animation.
+    progress : callable, optional
+        ``progress(label, done, total)`` after each step.
 
     Returns
     -------
     GlbReport
-        Target count and the reconstruction error reached.
+        Target count, the file's error against ``frames``, size and time.
 
     Raises
     ------
     FaceDriveError
-        On a wrong suffix, frames of the wrong shape or with non-finite values, or a
-        non-positive frame rate, tolerance or target count.
+        On a wrong suffix, frames of the wrong shape or with non-finite values, or a bad
+        frame rate, count, scale or encoding.
 
     Examples
     --------
@@ -328,127 +687,41 @@ def write_glb(
     >>> from facedrive.export import write_glb
     >>> mesh = fd.Mesh(np.eye(3), np.array([[0, 1, 2]]))
     >>> frames = mesh.vertices + np.linspace(0, 1, 5)[:, None, None] * [0, 0, 1]
-    >>> report = write_glb("/tmp/tri.glb", mesh, frames, 25.0)  # doctest: +SKIP
-    >>> report.n_targets, report.max_error < 0.01  # doctest: +SKIP
+    >>> report = write_glb("/tmp/tri.glb", mesh, frames, 25.0)
+    >>> report.n_targets, report.max_error < 1e-4
     (2, True)
     """
+    started = time.perf_counter()
     path = Path(path)
     _checked_suffix(path, (".glb",), "glTF binary")
     mesh = as_mesh(mesh, name="mesh")
     frames = _checked_frames(mesh, frames)
-    rate = positive_number(frame_rate, "frame_rate")
-    if not (np.isfinite(tolerance) and tolerance > 0):
-        raise FaceDriveError(f"tolerance: expected a positive distance in mesh units, got {tolerance!r}")
-    if int(max_targets) != max_targets or max_targets < 1:
-        raise FaceDriveError(f"max_targets: expected an integer >= 1, got {max_targets!r}")
-    if not (np.isfinite(meters_per_unit) and meters_per_unit > 0):
-        raise FaceDriveError(f"meters_per_unit: expected a positive scale, got {meters_per_unit!r}")
-
-    base = mesh.vertices
-    triangles = mesh.triangles()
-    offset, weights, modes = _compress(frames - base, float(tolerance), int(max_targets) - 1)
-    targets = np.concatenate([offset[None], modes]).astype(np.float32)
-    weights = np.concatenate([np.ones((len(frames), 1)), weights], axis=1)
-    weights = np.clip(weights.astype(np.float32), 0.0, 1.0)
-    target_names = [_OFFSET_TARGET] + [f"mode_{k:02d}" for k in range(1, len(targets))]
-
-    base32 = base.astype(np.float32)
-    rebuilt = base32.astype(np.float64)[None] + np.tensordot(
-        weights.astype(np.float64), targets.astype(np.float64), axes=1
-    )
-    distance = np.linalg.norm(rebuilt - frames, axis=2)
-    max_error, rms_error = float(distance.max()), float(np.sqrt((distance**2).mean()))
-    if max_error > tolerance:
-        warnings.warn(
-            f"{path}: {len(targets)} morph targets reach a largest vertex error of {max_error:.4g}, "
-            f"above tolerance {tolerance:g}; raise max_targets for a closer fit",
-            UserWarning,
-            stacklevel=2,
-        )
-
-    builder = _BinaryBuilder()
-    attributes = {"POSITION": builder.add(base32, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True)}
-    base_normals = _vertex_normals(base[None], triangles)[0]
-    attributes["NORMAL"] = builder.add(base_normals.astype(np.float32), "VEC3", _FLOAT, target=_ARRAY_BUFFER)
-    if morph_normals:
-        # target k's normal delta: normals with the target applied minus those without it
-        with_offset = base + targets[0]
-        shapes = np.concatenate([with_offset[None], with_offset[None] + targets[1:]])
-        normals = _vertex_normals(shapes, triangles)
-        normal_deltas = np.concatenate(
-            [normals[:1] - base_normals[None], normals[1:] - normals[:1]]
-        ).astype(np.float32)
-    primitive_targets = []
-    for k, target in enumerate(targets):
-        entry = {"POSITION": builder.add(target, "VEC3", _FLOAT, target=_ARRAY_BUFFER, bounds=True)}
-        if morph_normals:
-            entry["NORMAL"] = builder.add(normal_deltas[k], "VEC3", _FLOAT, target=_ARRAY_BUFFER)
-        primitive_targets.append(entry)
-    # uint16 indices when they fit; 65535 is the primitive-restart value, so it may not occur
-    index_type, index_code = (np.uint16, _UINT16) if mesh.n_vertices <= 65535 else (np.uint32, _UINT32)
-    indices = builder.add(triangles.astype(index_type).ravel(), "SCALAR", index_code, target=_ELEMENT_ARRAY_BUFFER)
-    times = (np.arange(len(frames)) / rate).astype(np.float32)
-    time_accessor = builder.add(times, "SCALAR", _FLOAT, bounds=True)
-    weight_accessor = builder.add(weights.ravel(), "SCALAR", _FLOAT)
-
-    node = {"name": name, "mesh": 0}
-    if meters_per_unit != 1.0:
-        node["scale"] = [float(meters_per_unit)] * 3
-    document = {
-        "asset": {"version": "2.0", "generator": "facedrive"},
-        "scene": 0,
-        "scenes": [{"name": name, "nodes": [0]}],
-        "nodes": [node],
-        "meshes": [
-            {
-                "name": name,
-                "primitives": [
-                    {
-                        "attributes": attributes,
-                        "indices": indices,
-                        "material": 0,
-                        "mode": _TRIANGLES,
-                        "targets": primitive_targets,
-                    }
-                ],
-                "weights": [0.0] * len(targets),
-                "extras": {"targetNames": target_names},
-            }
-        ],
-        "materials": [
-            {
-                "name": "skin",
-                "pbrMetallicRoughness": {
-                    "baseColorFactor": [0.85, 0.72, 0.64, 1.0],
-                    "metallicFactor": 0.0,
-                    "roughnessFactor": 0.6,
-                },
-            }
-        ],
-        "animations": [
-            {
-                "name": name,
-                "samplers": [{"input": time_accessor, "output": weight_accessor, "interpolation": "LINEAR"}],
-                "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
-            }
-        ],
-        "accessors": builder.accessors,
-        "bufferViews": builder.buffer_views,
-        "buffers": [{"byteLength": builder.size}],
-    }
-    data = _glb_bytes(document, builder.binary())
-    atomic_write(path, lambda tmp: tmp.write_bytes(data))
-    return GlbReport(path, len(frames), len(targets), max_error, rms_error, float(tolerance), len(data))
+    positive_number(frame_rate, "frame_rate")
+    cap = positive_int(max_targets, "max_targets")
+    modes = None if targets is None else non_negative_int(targets, "targets")
+    if modes is not None and modes + 1 > cap:
+        raise FaceDriveError(f"targets: {modes} modes plus the offset exceed max_targets={cap}")
+    scale = None if error_scale is None else positive_number(error_scale, "error_scale")
+    offset, weights, basis, share, scale = _target_basis(frames - mesh.vertices, modes, scale, cap - 1)
+    _progress_step(progress, "GLB: target basis", 0, 3)
+    all_targets = np.concatenate([offset[None], basis])
+    all_weights = np.concatenate([np.ones((len(frames), 1)), weights], axis=1)
+    names = [_OFFSET_TARGET] + [f"motion_{k:02d}" for k in range(1, len(all_targets))]
+    return write_morph_glb(path, mesh, all_targets, all_weights, frame_rate, target_names=names, encoding=encoding,
+                           morph_normals=morph_normals, meters_per_unit=meters_per_unit, name=name,
+                           progress=progress, frames=frames, error_scale=None if modes is not None else scale,
+                           started=started)
 
 
 # ----------------------------------------------------------------------------- GLB reading
 
 _NUMPY_TYPE = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_NORMALIZER = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
 
 def _read_accessor(document: dict, binary: bytes, index: int) -> np.ndarray:
-    """An accessor's values as a (count, width) float64 array (strided views allowed)."""
+    """An accessor's values as a (count, width) float64 array (strided, normalized allowed)."""
     accessor = document["accessors"][index]
     view = document["bufferViews"][accessor["bufferView"]]
     dtype = np.dtype(_NUMPY_TYPE[accessor["componentType"]])
@@ -458,15 +731,20 @@ def _read_accessor(document: dict, binary: bytes, index: int) -> np.ndarray:
     offset = view.get("byteOffset", 0) + accessor.get("byteOffset", 0)
     raw = np.frombuffer(binary, dtype=np.uint8, count=stride * (count - 1) + row_bytes, offset=offset)
     rows = np.lib.stride_tricks.as_strided(raw, (count, row_bytes), (stride, 1))
-    return np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
+    values = np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
+    if accessor.get("normalized"):
+        values = np.maximum(values / _NORMALIZER[accessor["componentType"]], -1.0)
+    return values
 
 
 def read_glb(path) -> GlbAnimation:
     """Read the morph-target animation of a GLB file's first mesh.
 
-    Reads what :func:`write_glb` writes, and any GLB whose first mesh's first triangle
-    primitive has morph targets animated by a ``weights`` channel (the first such
-    animation; an unanimated mesh gives its default weights as one frame).
+    Reads what :func:`write_glb` writes (quantized or not), and any GLB whose first mesh's
+    first triangle primitive has morph targets animated by a ``weights`` channel (the first
+    such animation; an unanimated mesh gives its default weights as one frame). Positions
+    come back in the mesh's units: the node's translation and scale are applied, then
+    divided by ``extras.facedrive.metersPerUnit`` where the file has it.
 
     Parameters
     ----------
@@ -476,7 +754,7 @@ def read_glb(path) -> GlbAnimation:
     -------
     GlbAnimation
         Base positions, triangles, targets and the weights at the key frames;
-        ``.frames`` rebuilds the vertex positions.
+        ``.frames`` rebuilds the vertex positions, ``.file_frames`` in file order.
 
     Raises
     ------
@@ -486,8 +764,8 @@ def read_glb(path) -> GlbAnimation:
     Examples
     --------
     >>> from facedrive.export import read_glb
-    >>> animation = read_glb("/tmp/tri.glb")  # doctest: +SKIP
-    >>> animation.frames.shape  # doctest: +SKIP
+    >>> animation = read_glb("/tmp/tri.glb")  # written by the write_glb example
+    >>> animation.frames.shape
     (5, 3, 3)
     """
     path = Path(path)
@@ -509,11 +787,25 @@ def read_glb(path) -> GlbAnimation:
         targets = np.zeros((0,) + positions.shape)
         if primitive.get("targets"):
             targets = np.stack([_read_accessor(document, binary, t["POSITION"]) for t in primitive["targets"]])
+        uv = None
+        if "TEXCOORD_0" in primitive["attributes"]:
+            uv = _read_accessor(document, binary, primitive["attributes"]["TEXCOORD_0"])
+        extras = mesh_doc.get("extras", {})
         default_names = [f"target_{k}" for k in range(len(targets))]
-        names = tuple(mesh_doc.get("extras", {}).get("targetNames", default_names))
+        names = tuple(extras.get("targetNames", default_names))
+        ours = extras.get("facedrive", {})
+        n_file = int(ours.get("fileVertices", len(positions)))
+        seams = np.asarray(ours.get("seamVertices", []), dtype=np.int64)
+        mesh_nodes = [i for i, node in enumerate(document.get("nodes", [])) if node.get("mesh") == 0]
+        node = document["nodes"][mesh_nodes[0]] if mesh_nodes else {}
+        # undo the node's translation and uniform scale (quantization), back to mesh units
+        units = float(ours.get("metersPerUnit", 1.0))
+        scale = np.asarray(node.get("scale", [1.0, 1.0, 1.0])) / units
+        translation = np.asarray(node.get("translation", [0.0, 0.0, 0.0])) / units
+        positions = positions * scale + translation
+        targets = targets * scale
         times = np.zeros(1)
         weights = np.asarray([mesh_doc.get("weights", [0.0] * len(targets))], dtype=np.float64)
-        mesh_nodes = {i for i, node in enumerate(document.get("nodes", [])) if node.get("mesh") == 0}
         channels = [
             (animation, channel)
             for animation in document.get("animations", [])
@@ -532,150 +824,4 @@ def read_glb(path) -> GlbAnimation:
         raise FaceDriveError(
             f"{path}: not a GLB file with a morph-target mesh ({exc.__class__.__name__}: {exc})"
         ) from None
-    return GlbAnimation(positions, triangles, targets, names, times, weights)
-
-
-# ----------------------------------------------------------------------------- sequences
-
-
-_FRAME_NAME = re.compile(r"frame_\d{5,}\.(obj|ply)")
-
-
-def write_obj_sequence(folder, mesh: Mesh, frames, suffix: str = ".obj") -> list[Path]:
-    """Write one mesh file per frame: ``folder/frame_00000.obj``, ``frame_00001.obj``, ...
-
-    The files are written into a temporary sibling folder that is renamed into place at the
-    end, so a failure leaves no partial sequence. An existing ``folder`` is replaced only if
-    it is empty or holds nothing but frame files (a previous sequence); anything else is
-    refused rather than deleted.
-
-    Parameters
-    ----------
-    folder : str or Path
-        Output folder; its parent must exist.
-    mesh : Mesh
-        Supplies polygons (quads stay quads) and, for OBJ, texture coordinates.
-    frames : (F, N, 3) array
-        Vertex positions of each frame.
-    suffix : {".obj", ".ply"}
-        File format. OBJ keeps UVs; its face block is formatted once and shared by all
-        frames. PLY is written through :func:`facedrive.mesh.save_mesh`.
-
-    Returns
-    -------
-    list of Path
-        The frame files, in frame order.
-
-    Raises
-    ------
-    FaceDriveError
-        On an unknown suffix, frames of the wrong shape, a missing parent folder or an
-        existing folder that holds other files.
-
-    Examples
-    --------
-    >>> from facedrive.export import write_obj_sequence
-    >>> files = write_obj_sequence("/tmp/seq", mesh, frames)  # doctest: +SKIP
-    >>> files[0].name  # doctest: +SKIP
-    'frame_00000.obj'
-    """
-    folder = Path(folder)
-    suffix = suffix.lower() if isinstance(suffix, str) else suffix
-    if suffix not in SEQUENCE_SUFFIXES:
-        raise FaceDriveError(f"suffix: expected one of {', '.join(SEQUENCE_SUFFIXES)}, got {suffix!r}")
-    mesh = as_mesh(mesh, name="mesh")
-    frames = _checked_frames(mesh, frames)
-    parent = folder.parent if str(folder.parent) else Path(".")
-    if not parent.is_dir():
-        raise FaceDriveError(f"{folder}: parent folder {parent} does not exist")
-    if folder.exists():
-        if not folder.is_dir():
-            raise FaceDriveError(f"{folder}: exists and is not a folder")
-        strangers = [p.name for p in folder.iterdir() if not (p.is_file() and _FRAME_NAME.fullmatch(p.name))]
-        if strangers:
-            raise FaceDriveError(
-                f"{folder}: exists and holds files other than frame files (e.g. {strangers[0]}); "
-                "choose an empty or new folder"
-            )
-    width = max(5, len(str(len(frames) - 1)))
-    names = [f"frame_{i:0{width}d}{suffix}" for i in range(len(frames))]
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=parent))
-    try:
-        if suffix == ".obj":
-            # the polygons (and UVs) are the same in every frame: format them once
-            shared = ""
-            if mesh.uv is not None and mesh.face_uv is not None:
-                shared = ("vt %.6f %.6f\n" * len(mesh.uv)) % tuple(mesh.uv.ravel())
-            shared += obj_face_block(mesh.faces, mesh.face_uv if mesh.uv is not None else None)
-            for name, vertices in zip(names, frames):
-                (staging / name).write_text(
-                    f"# written by facedrive: {name}\n" + _vertex_block(vertices) + shared
-                )
-        else:
-            for name, vertices in zip(names, frames):
-                save_mesh(staging / name, mesh, vertices)
-        _replace_folder(staging, folder)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return [folder / name for name in names]
-
-
-def _replace_folder(staging: Path, folder: Path) -> None:
-    if not folder.exists():
-        os.replace(staging, folder)
-        return
-    # swap the old sequence aside, move the new one in, then drop the old one
-    retired = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
-    os.replace(folder, retired / folder.name)
-    os.replace(staging, folder)
-    shutil.rmtree(retired, ignore_errors=True)
-
-
-def write_point_cache(path, mesh: Mesh, frames, frame_rate: float) -> Path:
-    """Write an animation as an NPZ point cache.
-
-    The archive holds ``vertices`` (F, N, 3) float32, ``faces`` (F', K) int64 (padded with
-    -1 like :class:`~facedrive.Mesh`) and ``frame_rate`` (a float64 scalar); read it with
-    ``numpy.load``.
-
-    Parameters
-    ----------
-    path : str or Path
-        Output file ending in ``.npz``; written atomically.
-    mesh : Mesh
-        Supplies the polygons.
-    frames : (F, N, 3) array
-        Vertex positions of each frame.
-    frame_rate : float
-        Frames per second.
-
-    Returns
-    -------
-    Path
-
-    Raises
-    ------
-    FaceDriveError
-        On a wrong suffix, frames of the wrong shape or a non-positive frame rate.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from facedrive.export import write_point_cache
-    >>> write_point_cache("/tmp/anim.npz", mesh, frames, 30.0)  # doctest: +SKIP
-    >>> np.load("/tmp/anim.npz")["vertices"].shape  # doctest: +SKIP
-    (120, 11248, 3)
-    """
-    path = Path(path)
-    _checked_suffix(path, (".npz",), "point cache")
-    mesh = as_mesh(mesh, name="mesh")
-    frames = _checked_frames(mesh, frames)
-    rate = positive_number(frame_rate, "frame_rate")
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "wb") as handle:  # a handle: numpy would append .npz to a bare name
-            np.savez(handle, vertices=frames.astype(np.float32), faces=mesh.faces, frame_rate=np.float64(rate))
-
-    atomic_write(path, write)
-    return path
+    return GlbAnimation(positions, triangles, targets, names, times, weights, uv, n_file, seams)

@@ -1,4 +1,6 @@
-"""Headless pictures of meshes: shaded renders, error heat maps, contact sheets, GIF previews.
+"""Headless pictures of meshes: shaded renders, error heat maps, contact sheets.
+
+Animated previews (GIF, MP4) are in :mod:`facedrive.export.preview`, drawn the same way.
 
 No GPU and no display are needed. A mesh is projected orthographically onto the image
 plane of a view, back faces are culled, the remaining triangles are sorted far to near
@@ -20,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError, positive_number
+from ..errors import FaceDriveError
 from ..files import atomic_write
 from ..mesh import as_mesh
-from .gltf import _checked_frames
+from ._frames import _checked_frames
 
-__all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet", "preview_gif"]
+__all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet"]
 
 #: Named views: camera (azimuth about +Y from +Z, elevation), in degrees.
 VIEWS: dict[str, tuple[float, float]] = {
@@ -508,90 +510,3 @@ def contact_sheet(
         caption = f"t = {index / frame_rate:.2f} s" if frame_rate else f"frame {index}"
         ax.set_title(caption, fontsize=8)
     return _save(figure, path)
-
-
-def preview_gif(
-    path,
-    frames,
-    faces,
-    fps: float,
-    *,
-    max_frames: int = 60,
-    view="front",
-    size: tuple[int, int] = (320, 360),
-    loop: bool = True,
-) -> Path:
-    """An animated GIF preview of an animation.
-
-    Long animations are shown at every k-th frame, ``k = ceil(F / max_frames)``, each
-    image held k frame times so the preview plays at the animation's speed. The GIF
-    writer (Pillow) merges identical consecutive images into one, adding their durations,
-    so a still stretch keeps its length.
-
-    Parameters
-    ----------
-    path : str or Path
-        Output file ending in ``.gif``; written atomically.
-    frames : (F, N, 3) array
-    faces : (F', K) int array
-    fps : float
-        Frames per second of the animation.
-    max_frames : int
-        Most images in the GIF.
-    view : str or (azimuth, elevation)
-    size : (width, height)
-        Image size in pixels.
-    loop : bool
-        Loop forever (otherwise play once).
-
-    Returns
-    -------
-    Path
-
-    Raises
-    ------
-    FaceDriveError
-        On frames of the wrong shape, a non-positive ``fps`` or ``max_frames``, or a bad
-        suffix.
-
-    Examples
-    --------
-    >>> from facedrive.export import preview_gif
-    >>> preview_gif("/tmp/anim.gif", frames, model.faces, fps=30)  # doctest: +SKIP
-    """
-    import imageio.v3 as iio
-
-    path = Path(path)
-    if path.suffix.lower() != ".gif":
-        raise FaceDriveError(f"{path}: a preview must end in .gif")
-    fps = positive_number(fps, "fps")
-    if int(max_frames) != max_frames or max_frames < 1:
-        raise FaceDriveError(f"max_frames: expected an integer >= 1, got {max_frames!r}")
-    width, height = (int(s) for s in size)
-    if width < 16 or height < 16:
-        raise FaceDriveError(f"size: expected at least 16 x 16 pixels, got {size!r}")
-    mesh, frames = _animation(frames, faces)
-    stride = int(np.ceil(len(frames) / max_frames))
-    shown = frames[::stride]
-    camera = _camera(view)
-    triangles = mesh.triangles()
-    limits = _limits([(f @ camera.T)[:, :2] for f in shown])
-    dpi = 100.0
-    figure = _new_figure(width / dpi, height / dpi, dpi)
-    ax = figure.add_axes((0, 0, 1, 1))
-    _style(ax, limits)
-    images = np.empty((len(shown), height, width, 3), dtype=np.uint8)
-    for i, vertices in enumerate(shown):
-        # one figure reused for all images; only the collection changes
-        for collection in list(ax.collections):
-            collection.remove()
-        scene = _scene(vertices, triangles, camera)
-        _draw(ax, scene, _facecolors(scene, triangles, None, None, None, _SKIN))
-        figure.canvas.draw()
-        images[i] = np.asarray(figure.canvas.buffer_rgba())[:height, :width, :3]
-    duration_ms = 1000.0 * stride / float(fps)
-    atomic_write(
-        path,
-        lambda tmp: iio.imwrite(tmp, images, extension=".gif", duration=duration_ms, loop=0 if loop else 1),
-    )
-    return path

@@ -1,0 +1,34 @@
+"""Checks shared by every animation writer: the frames array and the output suffix."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FaceDriveError
+from ..mesh import Mesh
+
+def _checked_frames(mesh: Mesh, frames, name: str = "frames") -> np.ndarray:
+    try:
+        frames = np.asarray(frames, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise FaceDriveError(f"{name}: not a numeric array ({exc})") from None
+    if frames.ndim == 2:
+        frames = frames[None]
+    n = mesh.n_vertices
+    if frames.ndim != 3 or frames.shape[1:] != (n, 3):
+        raise FaceDriveError(f"{name}: expected shape (F, {n}, 3) for the {n}-vertex mesh, got {frames.shape}")
+    if frames.shape[0] == 0:
+        raise FaceDriveError(f"{name}: the animation has no frames")
+    bad = ~np.isfinite(frames).all(axis=(1, 2))
+    if bad.any():
+        raise FaceDriveError(
+            f"{name}: {int(bad.sum())} frames hold NaN or infinite coordinates (first: frame {int(np.flatnonzero(bad)[0])})"
+        )
+    return frames
+
+
+def _checked_suffix(path: Path, allowed: tuple[str, ...], what: str) -> None:
+    if path.suffix.lower() not in allowed:
+        raise FaceDriveError(f"{path}: a {what} must end in {' or '.join(allowed)}")
