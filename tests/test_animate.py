@@ -118,9 +118,11 @@ def test_animate_writes_a_valid_glb_and_a_preview(files, capsys):
     code, stdout, err = _run(capsys, "animate", files["mesh"], files["take"], "--map", files["map"], "-o", out,
                              "--neutral-frames", "0:30", "--preview", gif)
     assert code == 0, err
-    assert "frames/s" in stdout
+    assert "frames/s" in err and "error against the exact frames" in err  # timings and reports: stderr
+    # results on stdout, in the order they were written
+    assert [line.split()[1] for line in stdout.splitlines()] == [str(out), str(gif)]
     animation = read_glb(out)
-    assert animation.frames.shape == (60, 11248, 3)
+    assert animation.file_frames.shape == (60, 11248, 3)
     assert len(animation.times) == 60 and animation.times[1] == pytest.approx(1 / 30)
     assert gif.stat().st_size > 0
     if not gltf_validator_available():
@@ -132,8 +134,9 @@ def test_animate_writes_a_valid_glb_and_a_preview(files, capsys):
 @pytest.mark.parametrize("form", ["npz", "folder"])
 def test_animate_writes_point_caches_and_frame_folders(files, capsys, form):
     out = files["dir"] / ("anim.npz" if form == "npz" else "frames")
+    fmt = [] if form == "npz" else ["--frame-format", "ply"]
     code, _, err = _run(capsys, "animate", files["mesh"], files["take"], "--map", files["map"], "-o", out,
-                        "--neutral-frames", "0:30", "--frame-format", "ply")
+                        "--neutral-frames", "0:30", *fmt)
     assert code == 0, err
     if form == "npz":
         cache = np.load(out)
@@ -175,6 +178,72 @@ def test_animate_bad_inputs_exit_2_and_write_nothing(files, capsys, synthetic, s
         assert code == 2, (argv, err)
         assert lines and lines[-1].startswith("facedrive: error:") and re.search(match, lines[-1]), err
         assert "Traceback" not in err
+        assert sorted(p.name for p in d.iterdir()) == before
+
+
+def test_animate_writes_a_usd_point_cache_with_every_frame(files, capsys):
+    pytest.importorskip("pxr", reason="usd-core is not installed (pip install usd-core)")
+    from facedrive.export import read_point_cache, read_usd
+
+    usd, npz = files["dir"] / "anim.usdc", files["dir"] / "exact.npz"
+    for out in (usd, npz):
+        code, _, err = _run(capsys, "animate", files["mesh"], files["take"], "--map", files["map"], "-o", out,
+                            "--neutral-frames", "0:30", "--quiet")
+        assert code == 0 and err == "", err  # --quiet: nothing on stderr
+    frames, rate = read_usd(usd)
+    exact, _, _ = read_point_cache(npz)
+    assert rate == 30.0
+    np.testing.assert_array_equal(frames, exact)
+
+
+def test_animate_fits_a_rig_into_named_targets_and_a_weights_csv(files, capsys, face_model):
+    from facedrive.export import read_glb
+
+    rig = files["dir"] / "rig.npz"
+    np.savez(rig, names=np.array(face_model.expression_names), deltas=face_model.expressions.astype(np.float32))
+    glb, csv = files["dir"] / "rig.glb", files["dir"] / "weights.csv"
+    for out in (glb, csv):
+        code, _, err = _run(capsys, "animate", files["mesh"], files["take"], "--map", files["map"], "-o", out,
+                            "--neutral-frames", "0:30", "--rig", rig)
+        assert code == 0, err
+        assert "rig fit: 53 shapes" in err and "error against the driven frames" in err
+    animation = read_glb(glb)
+    assert animation.target_names == tuple(face_model.expression_names)
+    assert animation.weights.shape == (60, 53) and 0 <= animation.weights.min() and animation.weights.max() <= 1
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert csv.read_text().splitlines()[0] == ",".join(["frame", "time_s", *face_model.expression_names])
+    np.testing.assert_allclose(table[:, 2:], animation.weights, atol=1e-5)
+
+
+def test_animate_glb_target_count_on_request(files, capsys):
+    from facedrive.export import read_glb
+
+    out = files["dir"] / "four.glb"
+    code, _, err = _run(capsys, "animate", files["mesh"], files["take"], "--map", files["map"], "-o", out,
+                        "--neutral-frames", "0:30", "--glb-targets", "4", "--glb-encoding", "float")
+    assert code == 0, err
+    assert len(read_glb(out).target_names) == 5
+
+
+def test_animate_option_errors_name_the_flag_before_reading_the_take(files, capsys):
+    d = files["dir"]
+    missing_take = d / "no_such_take.c3d"  # never read: the options are refused first
+    cases = [
+        (["-o", d / "x.glb", "--glb-max-targets", "0"], "--glb-max-targets"),
+        (["-o", d / "x.glb", "--glb-targets", "-1"], "--glb-targets"),
+        (["-o", d / "x.glb", "--glb-targets", "80"], "--glb-max-targets 64"),
+        (["-o", d / "x.glb", "--glb-error-scale", "-2"], "--glb-error-scale"),
+        (["-o", d / "x.npz", "--glb-targets", "3"], "--glb-targets: applies to GLB output only"),
+        (["-o", d / "x.csv"], "needs --rig"),
+        (["-o", d / "x.npz", "--rig", d / "rig.npz"], "--rig"),
+        (["-o", d / "x.npz", "--frame-format", "obj"], "--frame-format"),
+        (["-o", d / "x.glb", "--preview", d / "x.avi"], "unknown output format"),
+        (["-o", d / "x.fbx"], "unknown output"),
+    ]
+    for argv, match in cases:
+        before = sorted(p.name for p in d.iterdir())
+        code, _, err = _run(capsys, "animate", files["mesh"], missing_take, "--map", files["map"], *argv)
+        assert code == 2 and match in err and "no_such_take" not in err, (argv, err)
         assert sorted(p.name for p in d.iterdir()) == before
 
 

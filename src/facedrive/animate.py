@@ -9,8 +9,9 @@ The pipeline, each step in its own module::
     FaceDriver: factor once            solve.py
     drive in batches, missing markers  solve.py (no refactoring per frame)
     repose (optional)                  motion/stabilise.py
-    GLB / OBJ / PLY folder / NPZ       export/gltf.py
-    preview GIF / contact sheet        export/render.py
+    GLB (morph targets, rig fit)       export/gltf.py, export/rig.py
+    USD / NPZ / OBJ-PLY folder         export/usd.py, export/cache.py
+    preview MP4 / GIF / contact sheet  export/preview.py, export/render.py
 
 Frames that cannot be solved (every driving marker missing, or too few stable markers to
 fit the head pose) are never invented silently: with ``empty_frames="error"`` the take is
@@ -34,8 +35,11 @@ from .solve import FaceDriver
 
 __all__ = ["AnimationResult", "animate_take", "parse_frame_range", "OUTPUT_KINDS"]
 
-#: What ``facedrive animate -o OUT`` can write, by OUT's form.
-OUTPUT_KINDS = {".glb": "glTF 2.0 binary with morph-target animation", ".npz": "NPZ point cache",
+#: What ``facedrive animate -o OUT`` can write, by OUT's suffix ("folder": no suffix); the
+#: CLI's checks and help are made from this one table.
+OUTPUT_KINDS = {".glb": "glTF 2.0 binary with morph targets (the rig's with --rig)",
+                ".usdc": "USD point cache (binary)", ".usda": "USD point cache (text)",
+                ".npz": "NPZ point cache", ".csv": "rig weight curves (needs --rig)",
                 "folder": "one OBJ or PLY file per frame"}
 
 

@@ -95,16 +95,28 @@ def _is_number(tok: str) -> bool:
         return False
 
 
+def _driver_defaults() -> dict:
+    """The driver's own defaults, read from its signature so the help cannot drift from them."""
+    import inspect
+
+    from .solve import FaceDriver
+
+    parameters = inspect.signature(FaceDriver).parameters
+    return {name: parameters[name].default for name in ("dim", "formulation") if name in parameters}
+
+
 def _driver_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
     g.add_argument("--method", choices=["ltsa", "lle"], default="ltsa", help="local patch model (default: ltsa)")
-    g.add_argument("--dim", type=int, choices=[1, 2, 3], default=None, help="LTSA intrinsic dimension (default: library default)")
+    defaults = _driver_defaults()
+    g.add_argument("--dim", type=int, choices=[1, 2, 3], default=None,
+                   help=f"LTSA intrinsic dimension (default: {defaults.get('dim', 'the driver default')})")
     g.add_argument("--beta", type=float, default=10.0, help="weight of the motion data, 'inf' pins the markers (default: 10)")
     g.add_argument("--patches", choices=["face-ring", "one-ring", "k-ring"], default="face-ring",
                    help="patch neighbourhood from the mesh connectivity (default: face-ring)")
     g.add_argument("--k", type=int, default=2, help="ring radius for --patches k-ring (default: 2)")
     g.add_argument("--formulation", choices=["displacement", "absolute"], default=None,
-                   help="solve for X - X_s or for X (eq. 16 exactly) (default: library default)")
+                   help=f"solve for X - X_s or for X (eq. 16 exactly) (default: {defaults.get('formulation', 'the driver default')})")
     g.add_argument("--keep-unlabelled", action="store_true",
                    help="leave connected components without any marker unchanged instead of refusing")
     g.add_argument("--anchors", metavar="FILE",
@@ -167,36 +179,76 @@ def cmd_drive(args) -> int:
 
 
 def _output_kind(out: Path) -> str:
+    from .animate import OUTPUT_KINDS
+
     suffix = out.suffix.lower()
-    if suffix in (".glb", ".npz"):
+    if suffix in OUTPUT_KINDS:
         return suffix
     if suffix == "" or out.is_dir():
         return "folder"
-    raise FaceDriveError(f"-o {out}: unknown output '{suffix}'; use OUT.glb, OUT.npz or a folder for per-frame files")
+    kinds = ", ".join(f"OUT{k}" for k in OUTPUT_KINDS if k != "folder")
+    raise FaceDriveError(f"-o {out}: unknown output '{suffix}'; use {kinds} or a folder for per-frame files")
+
+
+def _checked_animate_options(args, kind: str) -> None:
+    """Every output option checked before any file is read, each error naming its flag."""
+    from .errors import positive_int, positive_number
+
+    glb_only = {"--glb-targets": args.glb_targets, "--glb-error-scale": args.glb_error_scale,
+                "--glb-encoding": args.glb_encoding}
+    if kind != ".glb":
+        given = [flag for flag, value in glb_only.items() if value is not None]
+        if given:
+            raise FaceDriveError(f"{given[0]}: applies to GLB output only, not -o {args.output}")
+    positive_int(args.glb_max_targets, "--glb-max-targets")
+    if args.glb_targets is not None:
+        from .errors import non_negative_int
+
+        non_negative_int(args.glb_targets, "--glb-targets")
+        if args.glb_targets + 1 > args.glb_max_targets:
+            raise FaceDriveError(f"--glb-targets: {args.glb_targets} motion targets plus the offset exceed "
+                                 f"--glb-max-targets {args.glb_max_targets}")
+        if args.rig:
+            raise FaceDriveError("--glb-targets: a rig fit writes the rig's own targets; leave one of them out")
+    if args.glb_error_scale is not None:
+        positive_number(args.glb_error_scale, "--glb-error-scale")
+    if kind == ".csv" and not args.rig:
+        raise FaceDriveError(f"-o {args.output}: a weights table needs --rig RIG.npz")
+    if args.rig and kind not in (".glb", ".csv"):
+        raise FaceDriveError(f"--rig: writes GLB morph targets or a weights CSV, not -o {args.output}")
+    if args.frame_format and kind != "folder":
+        raise FaceDriveError(f"--frame-format: applies to a folder of frames only, not -o {args.output}")
 
 
 def cmd_animate(args) -> int:
     from .animate import animate_take
+    from .export.preview import PREVIEW_SUFFIXES
     from .mesh import load_mesh
     from .motion import read_marker_map, read_take
     from .progress import stderr_progress
 
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
+    inputs = [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None,
+              Path(args.rig) if args.rig else None]
     kind = _output_kind(out)
-    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None])
+    _checked_animate_options(args, kind)
+    _check_output(out, inputs)
     if kind == "folder" and out.exists() and any(out.iterdir()):
         if not all(p.name.startswith("frame_") for p in out.iterdir()):
             raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
     if args.preview:
-        preview = Path(args.preview)
-        _check_output(preview, [mesh_path, motion_path, map_path, out], (".gif", ".png"))
+        _check_output(Path(args.preview), inputs + [out], PREVIEW_SUFFIXES + (".png",))
     mesh = load_mesh(mesh_path)
+    rig = None
+    if args.rig:
+        from .export.rig import load_rig
+
+        rig = load_rig(args.rig, mesh.n_vertices)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
-    progress = stderr_progress(f"driving {take.n_frames} frames")
-    with progress as bar:
-        task = bar.add_task("drive", total=take.n_frames)
+    with stderr_progress(disable=args.quiet) as bar:
+        task = bar.add_task(f"driving {take.n_frames} frames", total=take.n_frames)
         result = animate_take(
             mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
             stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
@@ -204,18 +256,30 @@ def cmd_animate(args) -> int:
             repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
             **_driver_kwargs(args, mesh.n_vertices))
+    t = result.timings
+    say = (lambda msg: None) if args.quiet else _info
     if not result.gaps.ok:
         _info(f"gaps in {motion_path}: {result.gaps}")
     if len(result.held_frames):
         _info(f"{len(result.held_frames)} frames could not be solved and hold the nearest solved frame: "
               f"{_frame_list(result.held_frames)}")
-    _write_animation(out, kind, mesh, result, args)
-    if args.preview:
-        _write_preview(Path(args.preview), mesh, result)
-        print(f"wrote {args.preview}")
-    t = result.timings
+    say(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    with stderr_progress(disable=args.quiet) as bar:
+        task = bar.add_task("writing", total=1)
+
+        def progress(label, done, total):
+            bar.update(task, description=label, completed=done, total=total)
+
+        _write_animation(out, kind, mesh, result, args, rig, progress, say)
     print(f"wrote {out} ({take.n_frames} frames at {result.frame_rate:g} fps, {len(result.markers)} markers)")
-    print(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    if args.preview:
+        with stderr_progress(disable=args.quiet) as bar:
+            task = bar.add_task("preview", total=take.n_frames)
+            started = time.perf_counter()
+            _write_preview(Path(args.preview), mesh, result,
+                           lambda label, done, total: bar.update(task, description=label, completed=done, total=total))
+        say(f"preview {time.perf_counter() - started:.1f} s")
+        print(f"wrote {args.preview}")
     return EXIT_OK
 
 
@@ -224,42 +288,59 @@ def _frame_list(frames, limit: int = 10) -> str:
     return shown + (f" and {len(frames) - limit} more" if len(frames) > limit else "")
 
 
-def _write_animation(out: Path, kind: str, mesh, result, args) -> None:
-    import warnings
+_METERS_PER_UNIT = {"mm": 0.001, "cm": 0.01, "m": 1.0}
 
+
+def _write_animation(out: Path, kind: str, mesh, result, args, rig, progress, say) -> None:
     from .export import write_glb, write_obj_sequence, write_point_cache
 
-    if kind == ".glb":
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            report = _write_glb(out, mesh, result, args, write_glb)
-        for w in caught:
-            _info(f"warning: {w.message}")
-        _info(f"GLB: {report.n_targets} morph targets, largest reconstruction error {report.max_error:.4g} "
-              f"{args.mesh_units} (tolerance {report.tolerance:.4g})")
+    units = args.mesh_units
+    scale = _METERS_PER_UNIT[units]
+    if rig is not None:
+        from .export.gltf import write_morph_glb
+        from .export.rig import fit_rig, write_weights_csv
+
+        fit = fit_rig(rig, mesh, result.frames)
+        say(f"rig fit: {len(rig.names)} shapes, {fit.iterations} iterations in {fit.seconds:.2f} s; error against "
+            f"the driven frames: RMS {fit.rms_error:.4g} {units}, largest {fit.max_error:.4g} {units}")
+        if kind == ".csv":
+            write_weights_csv(out, fit, result.frame_rate)
+        else:
+            report = write_morph_glb(out, mesh, rig.deltas, fit.weights, result.frame_rate, target_names=rig.names,
+                                     encoding=args.glb_encoding or "quantized", meters_per_unit=scale,
+                                     progress=progress)
+            say(f"GLB: {report.n_targets} rig targets, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s")
+    elif kind == ".glb":
+        report = write_glb(out, mesh, result.frames, result.frame_rate, targets=args.glb_targets,
+                           max_targets=args.glb_max_targets, error_scale=args.glb_error_scale,
+                           encoding=args.glb_encoding or "quantized", meters_per_unit=scale, progress=progress)
+        chosen = (f"below the take's noise scale {report.error_scale:.4g} {units}" if report.error_scale is not None
+                  and args.glb_error_scale is None else "as asked")
+        say(f"GLB: {report.n_targets} morph targets ({chosen}), {report.encoding}, {report.file_bytes / 1e6:.2f} MB "
+            f"in {report.seconds:.2f} s; error against the exact frames: RMS {report.rms_error:.4g} {units}, "
+            f"largest {report.max_error:.4g} {units}")
+    elif kind in (".usdc", ".usda"):
+        from .export.usd import write_usd
+
+        report = write_usd(out, mesh, result.frames, result.frame_rate, meters_per_unit=scale,
+                           up_axis=args.mesh_up_axis, progress=progress)
+        say(f"USD: {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s (every frame exact)")
     elif kind == ".npz":
         write_point_cache(out, mesh, result.frames, result.frame_rate)
     else:
         write_obj_sequence(out, mesh, result.frames, suffix="." + (args.frame_format or "obj"))
 
 
-def _write_glb(out: Path, mesh, result, args, write_glb):
-    tolerance = args.glb_tolerance
-    if tolerance is None:  # relative to the head's size, so the default means the same in any unit
-        tolerance = 1e-3 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
-    return write_glb(out, mesh, result.frames, result.frame_rate, tolerance=tolerance,
-                     max_targets=args.glb_max_targets,
-                     meters_per_unit={"mm": 0.001, "cm": 0.01, "m": 1.0}[args.mesh_units])
+def _write_preview(path: Path, mesh, result, progress) -> None:
+    from .export import contact_sheet, preview_gif, preview_mp4
 
-
-def _write_preview(path: Path, mesh, result) -> None:
-    from .export import contact_sheet, preview_gif
-
-    faces = mesh.triangles()
-    if path.suffix.lower() == ".gif":
-        preview_gif(path, result.frames, faces, result.frame_rate)
+    suffix = path.suffix.lower()
+    if suffix == ".gif":
+        preview_gif(path, result.frames, mesh.faces, result.frame_rate, progress=progress)
+    elif suffix == ".mp4":
+        preview_mp4(path, result.frames, mesh.faces, result.frame_rate, progress=progress)
     else:
-        contact_sheet(path, result.frames, faces, frame_rate=result.frame_rate)
+        contact_sheet(path, result.frames, mesh.faces, frame_rate=result.frame_rate)
 
 
 def cmd_demo(args) -> int:
@@ -302,17 +383,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the face pair and the random markers (default: 0)")
     p.set_defaults(func=cmd_demo)
 
+    from .animate import OUTPUT_KINDS
+    from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
+
+    kinds = "; ".join(f"{'a folder' if k == 'folder' else 'OUT' + k}: {v}" for k, v in OUTPUT_KINDS.items())
     p = sub.add_parser("animate", help="drive a mesh with a whole motion-capture take",
                        description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the head, "
                                    "retarget the actor's displacements onto the mesh, factor once, drive every frame "
-                                   "(missing markers solved per frame), write OUT.glb, OUT.npz or a folder of frames.")
+                                   "(missing markers solved per frame), write OUT.")
     p.add_argument("mesh", metavar="MESH", help="neutral mesh to animate (.obj, .ply, ...)")
     p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
     p.add_argument("--map", required=True, metavar="MAP", help="marker name -> mesh vertex index (JSON or CSV)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT",
-                   help="OUT.glb (animated glTF), OUT.npz (point cache) or a folder (one file per frame)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help=kinds)
     p.add_argument("--frame-format", choices=["obj", "ply"], default=None, help="per-frame files in a folder (default obj)")
-    p.add_argument("--preview", metavar="FILE", help="also render a preview: .gif (animated) or .png (contact sheet)")
+    p.add_argument("--preview", metavar="FILE", help="also render a preview: .mp4 (every frame, true rate), .gif "
+                   "(true duration) or .png (contact sheet)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars and no timing lines (errors still shown)")
+    g = p.add_argument_group("GLB and rig output")
+    g.add_argument("--glb-targets", type=int, default=None, metavar="K",
+                   help="keep exactly K motion modes (K + 1 targets with the offset) instead of choosing them")
+    g.add_argument("--glb-max-targets", type=int, default=GLB_MAX_TARGETS,
+                   help=f"most morph targets when they are chosen (default {GLB_MAX_TARGETS})")
+    g.add_argument("--glb-error-scale", type=float, default=None, metavar="D",
+                   help="RMS error in mesh units the chosen modes must reach (default: the take's own noise scale, "
+                        "the RMS of its temporally white modes)")
+    g.add_argument("--glb-encoding", choices=GLB_ENCODINGS, default=None,
+                   help=f"vertex data: {GLB_ENCODINGS[0]} (KHR_mesh_quantization, Blender 3.4 and three.js read it) "
+                        f"or {GLB_ENCODINGS[1]} (every glTF reader) (default {GLB_ENCODINGS[0]})")
+    g.add_argument("--rig", metavar="RIG.npz", help="fit the user's blendshape rig (names (K,), deltas (K, N, 3)) with "
+                   "weights in [0, 1]: OUT.glb gets the rig's named targets and weight curves, OUT.csv the weights")
     g = p.add_argument_group("motion file")
     g.add_argument("--units", choices=["mm", "cm", "m"], help="units of the motion file (when it does not say)")
     g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
@@ -332,11 +431,6 @@ def build_parser() -> argparse.ArgumentParser:
                         "positions as they are (they must sit on the mesh) (default global)")
     g.add_argument("--no-align", action="store_true", help="assume the take and the mesh share their axes")
     g.add_argument("--repose", action="store_true", help="put the head motion back on the driven meshes")
-    g.add_argument("--glb-tolerance", type=float, default=None,
-                   help="largest GLB reconstruction error in mesh units (default: 0.1%% of the mesh's bounding-box "
-                        "diagonal, 0.04 cm on the ICT head)")
-    g.add_argument("--glb-max-targets", type=int, default=256,
-                   help="most morph targets in the GLB (default 256; 3 x markers + 1 is always exact)")
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
 

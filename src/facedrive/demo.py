@@ -122,13 +122,7 @@ def animation_demo(out_dir: Path, *, preview: bool = True, progress=None) -> dic
     per_frame = np.sqrt(((result.frames - truth) ** 2).sum(axis=2).mean(axis=1))
     undriven = np.sqrt(((mesh.vertices[None] - truth) ** 2).sum(axis=2).mean(axis=1))
     save_mesh(out_dir / "neutral.obj", mesh)
-    tolerance = 1e-3 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the achieved error is reported below
-        glb = write_glb(out_dir / "animation.glb", mesh, result.frames, result.frame_rate, tolerance=tolerance,
-                        max_targets=256, meters_per_unit=0.01)
+    glb = write_glb(out_dir / "animation.glb", mesh, result.frames, result.frame_rate, meters_per_unit=0.01)
     if preview:
         preview_gif(out_dir / "animation.gif", result.frames, mesh.triangles(), result.frame_rate)
     info = {"frames": int(result.frames.shape[0]), "frame_rate": result.frame_rate,

@@ -5,7 +5,7 @@ from __future__ import annotations
 __all__ = ["stderr_progress"]
 
 
-def stderr_progress(description: str = "{task.description}", *, transient: bool = True):
+def stderr_progress(description: str = "{task.description}", *, transient: bool = True, disable: bool = False):
     """A ``rich.progress.Progress`` writing to stderr: description, bar, count or percentage, time.
 
     Parameters
@@ -14,9 +14,11 @@ def stderr_progress(description: str = "{task.description}", *, transient: bool 
         The text column (``"{task.description}"`` shows each task's own description).
     transient : bool
         Remove the bar when done (the command then prints its own summary).
+    disable : bool
+        Show nothing (``--quiet``); the calls still work.
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     return Progress(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TimeRemainingColumn(), console=Console(stderr=True), transient=transient)
+                    TimeRemainingColumn(), console=Console(stderr=True), transient=transient, disable=disable)

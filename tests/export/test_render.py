@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from facedrive.errors import FaceDriveError
-from facedrive.export.render import contact_sheet, preview_gif, render_comparison, render_mesh
+from facedrive.export.render import contact_sheet, render_comparison, render_mesh
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -98,17 +98,6 @@ def test_contact_sheet_picks_evenly_spaced_frames(grid, tmp_path):
     assert iio.imread(tmp_path / "short.png").shape[:2] == (short.height, short.width)
 
 
-def test_preview_gif_has_the_expected_frames_size_and_timing(grid, tmp_path):
-    # motion in the image plane: GIF writers merge identical consecutive images
-    frames = np.stack([grid.vertices + [0, 0.05 * i, 0] for i in range(7)])
-    preview_gif(tmp_path / "anim.gif", frames, grid.faces, fps=10.0, max_frames=3, size=(96, 80))
-    images = iio.imread(tmp_path / "anim.gif", index=None)
-    assert images.shape[:3] == (3, 80, 96)  # frames 0, 3 and 6
-    meta = iio.immeta(tmp_path / "anim.gif")
-    assert meta["duration"] == 300 and meta["loop"] == 0
-    assert not np.array_equal(images[0], images[-1])
-
-
 @pytest.mark.parametrize(
     "call, match",
     [
@@ -119,8 +108,6 @@ def test_preview_gif_has_the_expected_frames_size_and_timing(grid, tmp_path):
         (lambda g, p: render_comparison(p / "x.jpg", {"a": g.vertices}, g.faces), "must end in"),
         (lambda g, p: render_comparison(p / "x.png", {"a": g.vertices}, g.faces, {"b": None}), "not one of the meshes"),
         (lambda g, p: render_comparison(p / "x.png", {}, g.faces), "at least one"),
-        (lambda g, p: preview_gif(p / "x.png", np.stack([g.vertices]), g.faces, fps=10), "must end in .gif"),
-        (lambda g, p: preview_gif(p / "x.gif", np.stack([g.vertices]), g.faces, fps=0), "fps"),
         (lambda g, p: contact_sheet(p / "x.png", np.zeros((2, 3, 3)), g.faces), "face indices|expected shape"),
     ],
 )
