@@ -343,6 +343,52 @@ def _write_preview(path: Path, mesh, result, progress) -> None:
         contact_sheet(path, result.frames, mesh.faces, frame_rate=result.frame_rate)
 
 
+def cmd_view(args) -> int:
+    from .export.review import write_review_page
+    from .progress import stderr_progress
+
+    glb = Path(args.glb)
+    out = Path(args.output) if args.output else glb.with_suffix(".html")
+    inputs = [glb, Path(args.take) if args.take else None, Path(args.map) if args.map else None]
+    _check_output(out, inputs, (".html",))
+    if (args.take is None) != (args.map is None):
+        raise FaceDriveError("--take and --map: give both (the markers need the take and its map) or neither")
+    with stderr_progress(disable=args.quiet) as bar:
+        task = bar.add_task("review page", total=2)
+        page = write_review_page(out, glb, take=args.take, marker_map=args.map, neutral_frames=args.neutral_frames,
+                                 progress=lambda label, done, total: bar.update(task, description=label,
+                                                                               completed=done, total=total))
+    if page.residual_rms is not None and not args.quiet:
+        _info(f"residual, markers to driven surface points: mean RMS {np.nanmean(page.residual_rms):.4g}, "
+              f"largest {np.nanmax(page.residual_rms):.4g} (mesh units)")
+    print(f"wrote {out} ({page.n_frames} frames, {page.n_markers} markers, {page.file_bytes / 1e6:.1f} MB)")
+    return EXIT_OK
+
+
+def cmd_sample_data(args) -> int:
+    from .sampledata import write_sample_data
+
+    for path in write_sample_data(Path(args.output)).values():
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def cmd_blender_import_script(args) -> int:
+    from importlib import resources
+
+    text = (resources.files("facedrive") / "export" / "blender_import.py.txt").read_text(encoding="utf-8")
+    if args.output:
+        from .files import atomic_write
+
+        out = Path(args.output)
+        _check_output(out, [], (".py",))
+        atomic_write(out, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+        print(f"wrote {out}")
+    else:
+        sys.stdout.write(text)
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -376,9 +422,13 @@ def build_parser() -> argparse.ArgumentParser:
     _driver_options(p)
     p.set_defaults(func=cmd_drive)
 
-    p = sub.add_parser("demo", help="drive the bundled head with a bundled expression and compare methods",
-                       description="Drive the bundled ICT neutral head with motion data from a bundled expression; "
-                                   "writes source, results and truth meshes and a summary to DIR.")
+    p = sub.add_parser("demo", help="drive the bundled head with the bundled 10 s take, then compare methods on one frame",
+                       description="1. Animation: the bundled 10 s synthetic mocap take (one ICT identity, with head "
+                                   "motion, marker noise and dropouts) is stabilised, retargeted onto another "
+                                   "identity's neutral head and drives it: DIR/animation/animation.glb, a GIF preview "
+                                   "and the per-frame RMS against the ground truth. 2. One frame, every method: a "
+                                   "seeded face pair driven by SSLPA and the baselines, with meshes, error heat maps "
+                                   "and a summary in DIR/compare/.")
     p.add_argument("-o", "--output", default="facedrive-demo", metavar="DIR", help="output folder (default: facedrive-demo)")
     p.add_argument("--seed", type=int, default=0, help="seed of the face pair and the random markers (default: 0)")
     p.set_defaults(func=cmd_demo)
@@ -433,6 +483,33 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--repose", action="store_true", help="put the head motion back on the driven meshes")
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
+
+    p = sub.add_parser("view", help="write a self-contained HTML page that plays a GLB (three.js, offline)",
+                       description="Write one HTML page (three.js r187 and the GLB embedded, no network needed) that "
+                                   "plays OUT.glb with a timeline scrubber; with --take and --map it also shows the "
+                                   "markers and the driven surface points and plots the per-frame residual.")
+    p.add_argument("glb", metavar="GLB", help="an animated GLB from facedrive animate")
+    p.add_argument("--take", metavar="MOTION", help="the take the GLB was driven from")
+    p.add_argument("--map", metavar="MAP", help="its marker map (marker name -> mesh vertex)")
+    p.add_argument("--neutral-frames", default="0:1", metavar="A:B",
+                   help="the actor's neutral frames, as given to animate (default 0:1)")
+    p.add_argument("-o", "--output", metavar="PAGE.html", help="output page (default: GLB with .html)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("sample-data", help="write sample inputs for the README's commands",
+                       description="Write, from the bundled data, the files the README's commands use: neutral.obj, "
+                                   "take.c3d, marker-map.json (name -> vertex, for --map), anchors.txt, markers.txt "
+                                   "(index list, for drive --markers), frame.csv, expression.obj, rig.npz, README.txt.")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder (created if needed)")
+    p.set_defaults(func=cmd_sample_data)
+
+    p = sub.add_parser("blender-import-script", help="print (or write) a Blender script that imports a facedrive GLB",
+                       description="A script for Blender's Python (blender --python SCRIPT -- take.glb) that sets the "
+                                   "scene frame rate before importing, imports with smooth shading and sets the frame "
+                                   "range to the animation.")
+    p.add_argument("-o", "--output", metavar="SCRIPT.py", help="write it here instead of to stdout")
+    p.set_defaults(func=cmd_blender_import_script)
 
     from .bench.cli import register as register_bench
 

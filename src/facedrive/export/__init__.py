@@ -4,6 +4,7 @@ from .cache import SEQUENCE_SUFFIXES, read_point_cache, write_obj_sequence, writ
 from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, noise_scale, read_glb, vertex_normals,
                    write_glb, write_morph_glb)
 from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
+from .review import ReviewPage, write_review_page
 from .rig import Rig, RigFit, fit_rig, load_rig, write_weights_csv
 from .render import VIEWS, Picture, contact_sheet, render_comparison, render_mesh
 from .usd import USD_SUFFIXES, UsdReport, read_usd, usd_available, write_usd
@@ -23,6 +24,8 @@ __all__ = [
     "read_point_cache",
     "write_obj_sequence",
     "write_point_cache",
+    "ReviewPage",
+    "write_review_page",
     "Rig",
     "RigFit",
     "fit_rig",

@@ -1,0 +1,183 @@
+"""A self-contained review page for a driven take: ``facedrive view OUT.glb``.
+
+One HTML file, no network needed: three.js r187 (MIT, vendored in ``facedrive/export/three``
+with its licence) is embedded through an import map of ``data:`` URLs, and the GLB itself as
+base64. The page plays the morph-target animation with a timeline scrubber, and with the take
+and its marker map also shows, per frame, the markers (the take's markers stabilised and
+retargeted onto the mesh, as ``facedrive animate`` does with its defaults) and the driven
+surface points (the mapped vertices of the animated mesh), and plots the per-frame residual
+between them (RMS distance in mesh units) with a cursor at the current time.
+
+For scripted checks the page exposes ``window.facedrive`` (``ready``, ``setTime(s)``,
+``play()``, ``pause()``, ``time()``, ``duration``) and reads ``#t=SECONDS`` (show that time,
+paused) or ``#play`` from its URL.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FaceDriveError
+from ..files import atomic_write
+from .gltf import read_glb
+
+__all__ = ["ReviewPage", "write_review_page", "THREE_VERSION"]
+
+THREE_VERSION = "r187"
+# bare names for the vendored modules; their relative imports are rewritten to these
+_MODULES = {
+    "three": ("three.module.js", {"./three.core.js": "three/core"}),
+    "three/core": ("three.core.js", {}),
+    "three/addons/BufferGeometryUtils": ("BufferGeometryUtils.js", {}),
+    "three/addons/SkeletonUtils": ("SkeletonUtils.js", {}),
+    "three/addons/GLTFLoader": ("GLTFLoader.js", {"../utils/BufferGeometryUtils.js": "three/addons/BufferGeometryUtils",
+                                                 "../utils/SkeletonUtils.js": "three/addons/SkeletonUtils"}),
+    "three/addons/OrbitControls": ("OrbitControls.js", {}),
+}
+_UNITS_BY_SCALE = {0.001: "mm", 0.01: "cm", 1.0: "m"}
+
+
+@dataclass(frozen=True)
+class ReviewPage:
+    """What :func:`write_review_page` wrote.
+
+    Attributes
+    ----------
+    path : Path
+    n_frames : int
+    n_markers : int
+        Markers shown (0 without a take).
+    residual_rms : (F,) float64 or None
+        Per-frame RMS distance between markers and driven surface points, in mesh units.
+    file_bytes : int
+    """
+
+    path: Path
+    n_frames: int
+    n_markers: int
+    residual_rms: np.ndarray | None
+    file_bytes: int
+
+
+def _import_map() -> dict:
+    folder = resources.files("facedrive") / "export" / "three"
+    imports = {}
+    for name, (file, rewrites) in _MODULES.items():
+        text = (folder / file).read_text(encoding="utf-8")
+        for old, new in rewrites.items():
+            if f"'{old}'" not in text:
+                raise FaceDriveError(f"vendored three.js: {file} no longer imports {old}; update export/review.py")
+            text = text.replace(f"'{old}'", f"'{new}'")
+        imports[name] = "data:text/javascript;base64," + base64.b64encode(text.encode("utf-8")).decode("ascii")
+    return {"imports": imports}
+
+
+def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str):
+    """Retargeted take markers and driven surface points per frame, (F, m, 3) each, mesh units."""
+    from ..animate import parse_frame_range
+    from ..motion import Retargeter, neutral_pose, read_marker_map, read_take, resolve_marker_map
+    from ..motion import stabilise as stabilise_take
+
+    take = read_take(take_path)
+    mapping = read_marker_map(map_path)
+    frames = animation.file_frames
+    columns, vertices = resolve_marker_map(take, mapping, frames.shape[1])
+    take = take.to_units(units).to_up_axis("y")
+    if take.n_frames != len(frames):
+        raise FaceDriveError(f"--take {take_path}: has {take.n_frames} frames, the GLB {len(frames)}")
+    # the preparation facedrive animate does with its defaults: stabilise, then retarget
+    stabilisation = stabilise_take(take)
+    positions = stabilisation.positions[:, columns]
+    names = [take.marker_names[c] for c in columns]
+    actor_neutral = neutral_pose(positions, parse_frame_range(neutral_frames, take.n_frames))
+    base = animation.positions[: animation.n_file_vertices or len(animation.positions)]
+    retargeter = Retargeter(actor_neutral, base[vertices], marker_names=names)
+    return retargeter.apply(positions), frames[:, vertices]
+
+
+def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="0:1", title: str | None = None,
+                      progress=None) -> ReviewPage:
+    """Write one self-contained HTML page that plays a GLB animation.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output page ending in ``.html``; written atomically.
+    glb : str or Path
+        A GLB written by :func:`facedrive.export.write_glb` (or any morph-target GLB).
+    take, marker_map : str or Path, optional
+        The take the GLB was driven from and its marker map: the page then shows markers,
+        driven surface points and the per-frame residual.
+    neutral_frames : str
+        The actor's neutral frames, as given to ``facedrive animate --neutral-frames``.
+    title : str, optional
+        Page title; default the GLB's file name.
+    progress : callable, optional
+        ``progress(label, done, total)``.
+
+    Returns
+    -------
+    ReviewPage
+
+    Raises
+    ------
+    FaceDriveError
+        On a wrong suffix, an unreadable GLB, or a take that does not fit the GLB.
+
+    Examples
+    --------
+    >>> from facedrive.export import write_review_page
+    >>> write_review_page("/tmp/tri.html", "/tmp/tri.glb").n_frames  # doctest: +SKIP
+    5
+    """
+    path, glb = Path(path), Path(glb)
+    if path.suffix.lower() not in (".html", ".htm"):
+        raise FaceDriveError(f"-o {path}: a review page must end in .html")
+    if (take is None) != (marker_map is None):
+        raise FaceDriveError("--take and --map: give both (the markers need the take and its map) or neither")
+    animation = read_glb(glb)
+    data = glb.read_bytes()
+    document = json.loads(data[20 : 20 + int.from_bytes(data[12:16], "little")])
+    scale = float(document["meshes"][0].get("extras", {}).get("facedrive", {}).get("metersPerUnit", 1.0))
+    units = _UNITS_BY_SCALE.get(scale, "m")
+    frame_rate = 1.0 / float(np.diff(animation.times).mean()) if len(animation.times) > 1 else 30.0
+    payload = {"glb": base64.b64encode(data).decode("ascii"), "frameRate": frame_rate,
+               "nFrames": int(len(animation.times)), "metersPerUnit": scale, "units": units,
+               "title": title or glb.name, "markers": None, "surface": None, "residual": None}
+    residual = None
+    n_markers = 0
+    if take is not None:
+        if progress is not None:
+            progress("review: markers", 0, 2)
+        markers, surface = _markers_on_mesh(animation, take, marker_map, neutral_frames, units)
+        distance = np.linalg.norm(markers - surface, axis=2)
+        finite = np.isfinite(distance)
+        residual = np.sqrt(np.where(finite, distance**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))
+        n_markers = markers.shape[1]
+        # scene coordinates are metres (the GLB node's scale); missing markers are NaN -> null
+        payload["markers"] = np.round(np.where(np.isfinite(markers), markers * scale, np.nan), 6).tolist()
+        payload["surface"] = np.round(surface * scale, 6).tolist()
+        payload["residual"] = np.round(residual, 6).tolist()
+    if progress is not None:
+        progress("review: page", 1, 2)
+    text = json.dumps(payload, allow_nan=True).replace("NaN", "null")
+    licence = (resources.files("facedrive") / "export" / "three" / "LICENSE").read_text(encoding="utf-8")
+    page = (resources.files("facedrive") / "export" / "review.html").read_text(encoding="utf-8")
+    page = (page.replace("__IMPORT_MAP__", json.dumps(_import_map()))
+                .replace("__DATA__", text.replace("</", "<\\/"))
+                .replace("__TITLE__", _html_escape(payload["title"]))
+                .replace("__THREE_LICENSE__", _html_escape(licence)))
+    atomic_write(path, lambda tmp: tmp.write_text(page, encoding="utf-8"))
+    if progress is not None:
+        progress("review: page", 2, 2)
+    return ReviewPage(path, int(len(animation.times)), n_markers, residual, path.stat().st_size)
+
+
+def _html_escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
