@@ -1,0 +1,277 @@
+"""Outputs of a driven take: size, write time, error against the exact point cache, clients.
+
+Drives the bundled 10 s take (as ``facedrive demo`` does), writes every output kind and
+setting, and measures each against the exact frames (the NPZ point cache) and the ground
+truth. Write times are also given as ratios to the NPZ cache's write time in the same run
+(absolute times are noisy on a shared machine). Then it opens each file in the clients at
+hand: pygltflib, the Khronos validator (FACEDRIVE_GLTF_VALIDATOR), Debian's Blender 3.4,
+three.js r187 in headless Chromium (the review page), usd-core's own reader.
+
+A second table checks the target-count criterion across synthetic takes (seeds, marker noise
+and frame rates): the chosen count, and the RMS against the ground truth of the chosen basis,
+of 16 targets and of the exact frames.
+
+    nice -n 10 python benchmarks/bench_outputs.py [--quick] [-o docs/benchmarks/outputs.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import facedrive
+from facedrive.animate import animate_take
+from facedrive.datasets import load_face_model, static_vertices
+from facedrive.export import (read_glb, read_point_cache, read_usd, usd_available, write_glb, write_morph_glb,
+                              write_obj_sequence, write_point_cache, write_review_page, write_usd)
+from facedrive.export.rig import Rig, fit_rig
+from facedrive.mesh import load_mesh
+from facedrive.motion import load_bundled_take, synthesize_take
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--enable-unsafe-swiftshader", "--window-size=640,640", "--virtual-time-budget=8000"]
+BLENDER_CHECK = """
+import runpy, sys, bpy
+script, glb = sys.argv[sys.argv.index("--") + 1:]
+objects = runpy.run_path(script, run_name="facedrive_import")["import_facedrive_glb"](glb)
+mesh = [o for o in objects if o.type == "MESH"][0]
+keys = mesh.data.shape_keys
+print("FACEDRIVE", len(mesh.data.vertices), len(keys.key_blocks) - 1 if keys else 0, bpy.context.scene.frame_end)
+"""
+
+
+def _drive(synthetic, model):
+    mesh = model.mesh(synthetic.target_neutral(model))
+    anchors = static_vertices(model, exclude=list(synthetic.marker_map.values()))
+    neutral = synthetic.neutral_frames
+    result = animate_take(mesh, synthetic.take, synthetic.marker_map, anchors=anchors,
+                          neutral_frames=slice(neutral.start, neutral.stop))
+    return mesh, np.ascontiguousarray(result.frames, dtype=np.float64), result.frame_rate
+
+
+def _errors(rebuilt, exact):
+    distance = np.linalg.norm(rebuilt - exact, axis=2)
+    return float(distance.max()), float(distance.mean()), float(np.sqrt((distance**2).mean()))
+
+
+def _rms(frames, truth):
+    return float(np.sqrt(((frames - truth) ** 2).sum(axis=2).mean()))
+
+
+def _timed(call):
+    start = time.perf_counter()
+    value = call()
+    return value, time.perf_counter() - start
+
+
+def _size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*")) if path.is_dir() else path.stat().st_size
+
+
+# ----------------------------------------------------------------------------- clients
+
+
+def _pygltflib(path):
+    try:
+        import pygltflib
+    except ImportError:
+        return "not installed"
+    gltf = pygltflib.GLTF2().load(str(path))
+    targets = len(gltf.meshes[0].primitives[0].targets or [])
+    return f"reads ({targets} targets)"
+
+
+def _validator(path):
+    from facedrive.export import gltf_validator_available, validate_glb
+
+    if not gltf_validator_available():
+        return "not installed"
+    issues = validate_glb(path)["issues"]
+    return f"{issues['numErrors']} errors, {issues['numWarnings']} warnings"
+
+
+def _blender(path, script):
+    blender = shutil.which("blender")
+    if blender is None:
+        return "not installed"
+    with tempfile.TemporaryDirectory() as tmp:
+        check = Path(tmp) / "check.py"
+        check.write_text(BLENDER_CHECK)
+        run = subprocess.run([blender, "-b", "--factory-startup", "--python", str(check), "--", str(script), str(path)],
+                             capture_output=True, text=True, timeout=300)
+    found = re.search(r"FACEDRIVE (\d+) (\d+) (\d+)", run.stdout)
+    if not found:
+        return "fails: " + (run.stderr.strip().splitlines() or ["?"])[-1][:80]
+    return f"reads ({found.group(2)} shape keys, frames to {found.group(3)})"
+
+
+def _chromium(path, folder):
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        return "not installed"
+    page = folder / (path.stem + ".html")
+    write_review_page(page, path)
+    with tempfile.TemporaryDirectory() as profile:
+        run = subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom",
+                              page.as_uri() + "#t=5"], capture_output=True, text=True, timeout=180)
+    found = re.search(r'<pre id="report"[^>]*>([^<]*)</pre>', run.stdout)
+    if not found:
+        return "fails: no page report"
+    state = json.loads(found.group(1).replace("&quot;", '"'))
+    if not state["ready"] or state["errors"]:
+        return f"fails: {state['errors'][:1]}"
+    return f"plays ({state['morphTargets']} morph targets)"
+
+
+# ----------------------------------------------------------------------------- main table
+
+
+def output_table(folder: Path, quick: bool):
+    model = load_face_model()
+    synthetic = load_bundled_take()
+    mesh, frames, rate = _drive(synthetic, model)
+    truth = synthetic.ground_truth(model)
+    exact_npz = folder / "exact.npz"
+    _, npz_seconds = _timed(lambda: write_point_cache(exact_npz, mesh, frames, rate))
+    exact = read_point_cache(exact_npz)[0].astype(np.float64)
+    script = folder / "facedrive_import.py"
+    script.write_text((Path(facedrive.__file__).parent / "export" / "blender_import.py.txt").read_text())
+    rows = []
+
+    def glb_row(label, path, report, rebuilt):
+        rows.append({"output": label, "file": path, "bytes": report.file_bytes, "seconds": report.seconds,
+                     "targets": report.n_targets, "errors": _errors(rebuilt, exact), "truth": _rms(rebuilt, truth)})
+
+    settings = [("GLB quantized, default count", {}), ("GLB float, default count", {"encoding": "float"}),
+                ("GLB quantized, 16 targets", {"targets": 15}), ("GLB float, 16 targets", {"targets": 15, "encoding": "float"}),
+                ("GLB quantized, 64 targets", {"targets": 63})]
+    for label, kwargs in settings:
+        path = folder / (re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-") + ".glb")
+        report = write_glb(path, mesh, frames, rate, meters_per_unit=0.01, **kwargs)
+        glb_row(label, path, report, read_glb(path).file_frames)
+    rig = Rig(tuple(model.expression_names), model.expressions)
+    fit, fit_seconds = _timed(lambda: fit_rig(rig, mesh, frames))
+    path = folder / "rig-ict.glb"
+    report = write_morph_glb(path, mesh, rig.deltas, fit.weights, rate, target_names=rig.names, meters_per_unit=0.01)
+    glb_row("GLB rig fit (ICT 53 shapes; best case)", path, report, read_glb(path).file_frames)
+    rows[-1]["note"] = f"fit {fit_seconds:.2f} s, {fit.iterations} iterations"
+    if usd_available():
+        for suffix in (".usdc",) if quick else (".usdc", ".usda"):
+            path = folder / f"take{suffix}"
+            report = write_usd(path, mesh, frames, rate)
+            back = read_usd(path)[0].astype(np.float64)
+            rows.append({"output": f"USD {suffix}", "file": path, "bytes": report.file_bytes, "seconds": report.seconds,
+                         "targets": None, "errors": _errors(back, exact), "truth": _rms(back, truth),
+                         "clients": {"usd-core": f"reads {len(back)} time samples"}})
+    rows.append({"output": "NPZ point cache (reference)", "file": exact_npz, "bytes": _size(exact_npz),
+                 "seconds": npz_seconds, "targets": None, "errors": (0.0, 0.0, 0.0), "truth": _rms(exact, truth),
+                 "clients": {"numpy": "reads"}})
+    if not quick:
+        path = folder / "frames"
+        files, seconds = _timed(lambda: write_obj_sequence(path, mesh, frames))
+        back = np.stack([load_mesh(f).vertices for f in files])
+        rows.append({"output": f"OBJ folder ({len(files)} files)", "file": path, "bytes": _size(path),
+                     "seconds": seconds, "targets": None, "errors": _errors(back, exact), "truth": _rms(back, truth)})
+    for row in rows:
+        if row["file"].suffix == ".glb":
+            row["clients"] = {"pygltflib": _pygltflib(row["file"]), "validator": _validator(row["file"]),
+                              "Blender 3.4": _blender(row["file"], script),
+                              "three.js r187 (Chromium)": _chromium(row["file"], folder)}
+    return rows, npz_seconds, _rms(frames, truth), frames.shape
+
+
+# ----------------------------------------------------------------------------- criterion
+
+
+def criterion_table(quick: bool):
+    model = load_face_model()
+    cases = [(seed, noise, fps) for seed in (0, 1, 2) for noise in (0.1, 0.3, 1.0) for fps in (30.0, 60.0)]
+    if quick:
+        cases = cases[:4]
+    rows = []
+    for seed, noise, fps in cases:
+        synthetic = synthesize_take(seed=seed + 10, duration_s=6.0, fps=fps, noise_mm=noise, model=model)
+        mesh, frames, rate = _drive(synthetic, model)
+        truth = synthetic.ground_truth(model)
+        with tempfile.TemporaryDirectory() as tmp:
+            chosen = write_glb(Path(tmp) / "c.glb", mesh, frames, rate, encoding="float")
+            default = read_glb(Path(tmp) / "c.glb").file_frames
+            write_glb(Path(tmp) / "s.glb", mesh, frames, rate, targets=15, encoding="float")
+            sixteen = read_glb(Path(tmp) / "s.glb").file_frames
+        rows.append({"seed": seed + 10, "noise_mm": noise, "fps": fps, "targets": chosen.n_targets,
+                     "scale": chosen.error_scale, "rms_exact": chosen.rms_error, "truth_chosen": _rms(default, truth),
+                     "truth_16": _rms(sixteen, truth), "truth_exact": _rms(frames, truth)})
+        print(f"criterion: seed {seed + 10} noise {noise} mm {fps:g} fps -> {chosen.n_targets} targets", file=sys.stderr)
+    return rows
+
+
+def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
+    clients = ["pygltflib", "validator", "Blender 3.4", "three.js r187 (Chromium)", "usd-core"]
+    lines = ["# Outputs of a driven take", "",
+             f"Generated by `benchmarks/bench_outputs.py`{' --quick' if quick else ''} on {platform.machine()} "
+             f"({os.cpu_count()} cores, shared; absolute times are noisy, the ratio column is to the NPZ cache's "
+             f"write time, {npz_seconds:.2f} s, in the same run). The bundled take: {shape[0]} frames of "
+             f"{shape[1]} vertices at 30 fps, driven as `facedrive demo` drives it; errors in cm against the exact "
+             f"point cache (largest and mean vertex distance over all frames) and RMS against the ground truth "
+             f"(the exact driven frames: {driven_rms:.4f} cm).", "",
+             "| output | targets | size (MB) | write (s) | x NPZ | max err | mean err | RMS vs truth |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        targets = "" if r["targets"] is None else str(r["targets"])
+        lines.append(f"| {r['output']} | {targets} | {r['bytes'] / 1e6:.2f} | {r['seconds']:.2f} | "
+                     f"{r['seconds'] / npz_seconds:.1f} | {r['errors'][0]:.4f} | {r['errors'][1]:.4f} | {r['truth']:.4f} |")
+    lines += ["", "Notes: " + "; ".join(f"{r['output']}: {r['note']}" for r in rows if r.get("note")) + ".", "",
+              "## Which clients read each", "",
+              "| output | " + " | ".join(clients) + " |", "|---|" + "---|" * len(clients)]
+    for r in rows:
+        lines.append(f"| {r['output']} | " + " | ".join(r.get("clients", {}).get(c, "") for c in clients) + " |")
+    lines += ["", "Blender: Debian's 3.4.1 importing with `facedrive blender-import-script` (fps set before import, "
+              "smooth shading, frame range from the action). three.js: the `facedrive view` page in headless "
+              "Chromium, loaded at t = 5 s, no console error. EXT_meshopt_compression is not written (see "
+              "docs/animation.md, Not done).", "",
+              "## The morph-target count across takes", "",
+              "Synthetic 6 s takes (other seeds than the bundled one), three marker-noise levels and two frame rates. "
+              "The default count is the smallest whose RMS error is below the take's noise scale (the RMS of its "
+              "temporally white modes). RMS against the ground truth, cm:", "",
+              "| seed | noise (mm) | fps | targets | noise scale | RMS vs exact | truth: chosen | truth: 16 | truth: exact |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for c in criterion:
+        lines.append(f"| {c['seed']} | {c['noise_mm']} | {c['fps']:g} | {c['targets']} | {c['scale']:.4f} | "
+                     f"{c['rms_exact']:.4f} | {c['truth_chosen']:.4f} | {c['truth_16']:.4f} | {c['truth_exact']:.4f} |")
+    better = sum(c["truth_chosen"] <= c["truth_exact"] for c in criterion)
+    lines += ["", f"The chosen basis is at least as close to the ground truth as the exact frames in {better} of "
+              f"{len(criterion)} takes: the modes it leaves out are, on these takes, mostly marker noise. Its largest "
+              "vertex error against the exact frames is larger than its RMS (see the first table): a rare, local "
+              "motion that few frames share is cut with the noise; `--glb-targets` keeps more.", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer settings and takes")
+    parser.add_argument("-o", "--output", default=str(ROOT / "docs" / "benchmarks" / "outputs.md"))
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        rows, npz_seconds, driven_rms, shape = output_table(Path(tmp), args.quick)
+        criterion = criterion_table(args.quick)
+        text = markdown(rows, npz_seconds, driven_rms, shape, criterion, args.quick)
+    Path(args.output).write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
