@@ -156,7 +156,8 @@ def output_table(folder: Path, quick: bool):
                      "targets": report.n_targets, "errors": _errors(rebuilt, exact), "truth": _rms(rebuilt, truth)})
 
     settings = [("GLB quantized, default count", {}), ("GLB float, default count", {"encoding": "float"}),
-                ("GLB quantized, 16 targets", {"targets": 15}), ("GLB float, 16 targets", {"targets": 15, "encoding": "float"}),
+                ("GLB quantized, 16 targets", {"targets": 15}),
+                ("GLB float, 16 targets", {"targets": 15, "encoding": "float"}),
                 ("GLB quantized, 64 targets", {"targets": 63})]
     for label, kwargs in settings:
         path = folder / (re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-") + ".glb")
@@ -214,7 +215,8 @@ def criterion_table(quick: bool):
         rows.append({"seed": seed + 10, "noise_mm": noise, "fps": fps, "targets": chosen.n_targets,
                      "scale": chosen.error_scale, "rms_exact": chosen.rms_error, "truth_chosen": _rms(default, truth),
                      "truth_16": _rms(sixteen, truth), "truth_exact": _rms(frames, truth)})
-        print(f"criterion: seed {seed + 10} noise {noise} mm {fps:g} fps -> {chosen.n_targets} targets", file=sys.stderr)
+        print(f"criterion: seed {seed + 10} noise {noise} mm {fps:g} fps -> {chosen.n_targets} targets",
+              file=sys.stderr)
     return rows
 
 
@@ -232,7 +234,8 @@ def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
     for r in rows:
         targets = "" if r["targets"] is None else str(r["targets"])
         lines.append(f"| {r['output']} | {targets} | {r['bytes'] / 1e6:.2f} | {r['seconds']:.2f} | "
-                     f"{r['seconds'] / npz_seconds:.1f} | {r['errors'][0]:.4f} | {r['errors'][1]:.4f} | {r['truth']:.4f} |")
+                     f"{r['seconds'] / npz_seconds:.1f} | {r['errors'][0]:.4f} | {r['errors'][1]:.4f} | "
+                     f"{r['truth']:.4f} |")
     lines += ["", "Notes: " + "; ".join(f"{r['output']}: {r['note']}" for r in rows if r.get("note")) + ".", "",
               "## Which clients read each", "",
               "| output | " + " | ".join(clients) + " |", "|---|" + "---|" * len(clients)]
@@ -246,7 +249,8 @@ def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
               "Synthetic 6 s takes (other seeds than the bundled one), three marker-noise levels and two frame rates. "
               "The default count is the smallest whose RMS error is below the take's noise scale (the RMS of its "
               "temporally white modes). RMS against the ground truth, cm:", "",
-              "| seed | noise (mm) | fps | targets | noise scale | RMS vs exact | truth: chosen | truth: 16 | truth: exact |",
+              "| seed | noise (mm) | fps | targets | noise scale | RMS vs exact | truth: chosen | truth: 16 "
+              "| truth: exact |",
               "|---|---|---|---|---|---|---|---|---|"]
     for c in criterion:
         lines.append(f"| {c['seed']} | {c['noise_mm']} | {c['fps']:g} | {c['targets']} | {c['scale']:.4f} | "

@@ -21,7 +21,8 @@ def readme_shell_blocks(text: str) -> list[str]:
 
 
 def test_the_extractor_finds_the_blocks_and_drops_installs():
-    blocks = readme_shell_blocks("x\n```bash\npip install .\nfacedrive demo\n```\n```python\nno\n```\n```bash\nls\n```\n")
+    text = "x\n```bash\npip install .\nfacedrive demo\n```\n```python\nno\n```\n```bash\nls\n```\n"
+    blocks = readme_shell_blocks(text)
     assert blocks == ["facedrive demo", "ls"]
 
 

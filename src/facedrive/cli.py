@@ -233,9 +233,8 @@ def cmd_animate(args) -> int:
     kind = _output_kind(out)
     _checked_animate_options(args, kind)
     _check_output(out, inputs)
-    if kind == "folder" and out.exists() and any(out.iterdir()):
-        if not all(p.name.startswith("frame_") for p in out.iterdir()):
-            raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
+    if kind == "folder" and out.exists() and not all(p.name.startswith("frame_") for p in out.iterdir()):
+        raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
     if args.preview:
         _check_output(Path(args.preview), inputs + [out], PREVIEW_SUFFIXES + (".png",))
     mesh = load_mesh(mesh_path)
@@ -422,14 +421,16 @@ def build_parser() -> argparse.ArgumentParser:
     _driver_options(p)
     p.set_defaults(func=cmd_drive)
 
-    p = sub.add_parser("demo", help="drive the bundled head with the bundled 10 s take, then compare methods on one frame",
+    p = sub.add_parser("demo",
+                       help="drive the bundled head with the bundled 10 s take, then compare methods on one frame",
                        description="1. Animation: the bundled 10 s synthetic mocap take (one ICT identity, with head "
                                    "motion, marker noise and dropouts) is stabilised, retargeted onto another "
                                    "identity's neutral head and drives it: DIR/animation/animation.glb, a GIF preview "
                                    "and the per-frame RMS against the ground truth. 2. One frame, every method: a "
                                    "seeded face pair driven by SSLPA and the baselines, with meshes, error heat maps "
                                    "and a summary in DIR/compare/.")
-    p.add_argument("-o", "--output", default="facedrive-demo", metavar="DIR", help="output folder (default: facedrive-demo)")
+    p.add_argument("-o", "--output", default="facedrive-demo", metavar="DIR",
+                   help="output folder (default: facedrive-demo)")
     p.add_argument("--seed", type=int, default=0, help="seed of the face pair and the random markers (default: 0)")
     p.set_defaults(func=cmd_demo)
 
@@ -438,14 +439,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     kinds = "; ".join(f"{'a folder' if k == 'folder' else 'OUT' + k}: {v}" for k, v in OUTPUT_KINDS.items())
     p = sub.add_parser("animate", help="drive a mesh with a whole motion-capture take",
-                       description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the head, "
-                                   "retarget the actor's displacements onto the mesh, factor once, drive every frame "
+                       description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the "
+                                   "head, retarget the actor's displacements onto the mesh, factor once, drive every frame "
                                    "(missing markers solved per frame), write OUT.")
     p.add_argument("mesh", metavar="MESH", help="neutral mesh to animate (.obj, .ply, ...)")
     p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
     p.add_argument("--map", required=True, metavar="MAP", help="marker name -> mesh vertex index (JSON or CSV)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help=kinds)
-    p.add_argument("--frame-format", choices=["obj", "ply"], default=None, help="per-frame files in a folder (default obj)")
+    p.add_argument("--frame-format", choices=["obj", "ply"], default=None,
+                   help="per-frame files in a folder (default obj)")
     p.add_argument("--preview", metavar="FILE", help="also render a preview: .mp4 (every frame, true rate), .gif "
                    "(true duration) or .png (contact sheet)")
     p.add_argument("--quiet", action="store_true", help="no progress bars and no timing lines (errors still shown)")

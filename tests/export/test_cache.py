@@ -18,7 +18,7 @@ def test_sequence_round_trips_every_frame(face_model, tmp_path, suffix):
     files = write_obj_sequence(tmp_path / "seq", mesh, frames, suffix=suffix)
     assert [f.name for f in files] == [f"frame_{i:05d}{suffix}" for i in range(3)]
     assert sorted(p.name for p in (tmp_path / "seq").iterdir()) == [f.name for f in files]
-    for f, frame in zip(files, frames):
+    for f, frame in zip(files, frames, strict=True):
         back = load_mesh(f)
         np.testing.assert_allclose(back.vertices, frame, atol=1e-5)
         np.testing.assert_array_equal(back.faces, mesh.faces)  # quads stay quads

@@ -95,7 +95,8 @@ def test_blender_imports_the_glb_at_the_take_rate_and_matches_the_point_cache(ta
 
 
 def _chromium(page: Path, profile: Path, *extra: str, budget_ms: int = 10000) -> subprocess.CompletedProcess:
-    return subprocess.run([CHROMIUM, *_CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--virtual-time-budget={budget_ms}",
+    return subprocess.run([CHROMIUM, *_CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                           f"--virtual-time-budget={budget_ms}",
                            "--enable-logging=stderr", "--v=0", *extra], capture_output=True, text=True, timeout=180)
 
 

@@ -175,7 +175,8 @@ def test_validator_flags_a_broken_file(face_glb, tmp_path):
     text = json.dumps(doc).encode()
     text += b" " * ((-len(text)) % 4)
     binary = data[20 + json_length :]
-    broken = struct.pack("<III", 0x46546C67, 2, 20 + len(text) + len(binary)) + struct.pack("<II", len(text), 0x4E4F534A)
+    broken = struct.pack("<III", 0x46546C67, 2, 20 + len(text) + len(binary))
+    broken += struct.pack("<II", len(text), 0x4E4F534A)
     (tmp_path / "broken.glb").write_bytes(broken + text + binary)
     assert validate_glb(tmp_path / "broken.glb")["issues"]["numErrors"] > 0
 
@@ -196,7 +197,8 @@ def test_the_default_count_keeps_the_motion_and_drops_the_noise(grid, tmp_path):
     report = write_glb(tmp_path / "denoised.glb", grid, noisy, 30.0, encoding="float")
     assert report.n_targets == 1 + 3  # the offset and the three real modes, not the noise
     rebuilt = read_glb(tmp_path / "denoised.glb").file_frames
-    assert np.sqrt(((rebuilt - clean) ** 2).sum(axis=2).mean()) < 0.5 * np.sqrt(((noisy - clean) ** 2).sum(axis=2).mean())
+    rms = lambda a, b: np.sqrt(((a - b) ** 2).sum(axis=2).mean())  # noqa: E731
+    assert rms(rebuilt, clean) < 0.5 * rms(noisy, clean)
     # asking for more modes keeps more of the noise
     more = write_glb(tmp_path / "more.glb", grid, noisy, 30.0, targets=20, encoding="float")
     assert more.n_targets == 21 and more.error_scale is None and more.rms_error < report.rms_error

@@ -67,7 +67,8 @@ def test_comparison_figure_is_a_png_with_the_shared_error_range(face_model, tmp_
     half = 0.5 * (face_model.neutral + jaw)
     errors = {"source": np.linalg.norm(jaw - face_model.neutral, axis=1), "half": np.linalg.norm(jaw - half, axis=1)}
     meshes = {"source": face_model.neutral, "half": half, "truth": jaw}
-    picture = render_comparison(tmp_path / "cmp.png", meshes, face_model.faces, errors, views=("front", "side"), units="cm")
+    picture = render_comparison(tmp_path / "cmp.png", meshes, face_model.faces, errors, views=("front", "side"),
+                                units="cm")
     assert (tmp_path / "cmp.png").read_bytes()[:8] == PNG_SIGNATURE
     image = iio.imread(tmp_path / "cmp.png")
     assert image.shape[:2] == (picture.height, picture.width)

@@ -54,7 +54,8 @@ def test_rig_files_are_checked(tmp_path, grid):
         "short.npz": ({"names": ["a"], "deltas": np.ones((1, n - 1, 3))}, "shape"),
         "names.npz": ({"names": ["a", "b", "c"], "deltas": np.ones((2, n, 3))}, "3 names for 2 shapes"),
         "twice.npz": ({"names": ["a", "a"], "deltas": np.ones((2, n, 3))}, "more than once"),
-        "still.npz": ({"names": ["a", "b"], "deltas": np.stack([np.ones((n, 3)), np.zeros((n, 3))])}, "moves no vertex"),
+        "still.npz": ({"names": ["a", "b"], "deltas": np.stack([np.ones((n, 3)), np.zeros((n, 3))])},
+                      "moves no vertex"),
         "nan.npz": ({"names": ["a"], "deltas": np.full((1, n, 3), np.nan)}, "NaN"),
         "nonames.npz": ({"deltas": np.ones((1, n, 3))}, "names"),
     }

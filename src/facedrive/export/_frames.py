@@ -24,7 +24,8 @@ def _checked_frames(mesh: Mesh, frames, name: str = "frames") -> np.ndarray:
     bad = ~np.isfinite(frames).all(axis=(1, 2))
     if bad.any():
         raise FaceDriveError(
-            f"{name}: {int(bad.sum())} frames hold NaN or infinite coordinates (first: frame {int(np.flatnonzero(bad)[0])})"
+            f"{name}: {int(bad.sum())} frames hold NaN or infinite coordinates "
+            f"(first: frame {int(np.flatnonzero(bad)[0])})"
         )
     return frames
 

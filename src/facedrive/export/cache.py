@@ -94,12 +94,12 @@ def write_obj_sequence(folder, mesh: Mesh, frames, suffix: str = ".obj") -> list
             if mesh.uv is not None and mesh.face_uv is not None:
                 shared = ("vt %.6f %.6f\n" * len(mesh.uv)) % tuple(mesh.uv.ravel())
             shared += obj_face_block(mesh.faces, mesh.face_uv if mesh.uv is not None else None)
-            for name, vertices in zip(names, frames):
+            for name, vertices in zip(names, frames, strict=True):
                 (staging / name).write_text(
                     f"# written by facedrive: {name}\n" + _vertex_block(vertices) + shared
                 )
         else:
-            for name, vertices in zip(names, frames):
+            for name, vertices in zip(names, frames, strict=True):
                 save_mesh(staging / name, mesh, vertices)
         _replace_folder(staging, folder)
     except BaseException:

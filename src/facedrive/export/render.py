@@ -79,7 +79,8 @@ def _camera(view) -> np.ndarray:
         try:
             azimuth, elevation = (float(a) for a in view)
         except (TypeError, ValueError):
-            raise FaceDriveError(f"view: expected a view name or (azimuth, elevation) in degrees, got {view!r}") from None
+            raise FaceDriveError(
+                f"view: expected a view name or (azimuth, elevation) in degrees, got {view!r}") from None
         if not -89.0 <= elevation <= 89.0:
             raise FaceDriveError(f"view: elevation must lie within -89..89 degrees, got {elevation}")
     a, e = np.deg2rad(azimuth), np.deg2rad(elevation)
@@ -414,7 +415,7 @@ def render_comparison(
         n_rows, len(ratios), width_ratios=ratios, wspace=0.02, hspace=0.08,
         left=0.01, right=1.0 - (label_inches + 0.05) / width_inches, top=0.92 if title else 0.95, bottom=0.01,
     )
-    for v, (view, camera) in enumerate(zip(views, cameras)):
+    for v, camera in enumerate(cameras):
         scenes = {label: _scene(shapes[label].vertices, triangles, camera) for label in labels}
         limits = _limits([(shapes[label].vertices @ camera.T)[:, :2] for label in labels])
         for c, label in enumerate(labels):
