@@ -58,6 +58,8 @@ __all__ = [
     "vertex_normals",
     "GLB_MAX_TARGETS",
     "GLB_ENCODINGS",
+    "WHITE_AUTOCORRELATION",
+    "MIN_FRAMES_FOR_NOISE",
 ]
 
 #: Default cap on the morph targets of :func:`write_glb`, the ``"offset"`` target included.
@@ -236,6 +238,10 @@ def _split_at_uv_seams(mesh: Mesh):
 #: facial motion sampled at mocap rates persists from frame to frame (autocorrelation near 1),
 #: independent per-frame error does not (near 0); 0.5 is the midpoint.
 WHITE_AUTOCORRELATION = 0.5
+#: Below this many frames the test cannot tell noise from motion (white noise's lag-1
+#: autocorrelation has a standard deviation of about 1/sqrt(F), and 3/sqrt(F) < 0.5 needs
+#: F > 36), so nothing counts as noise and the modes are kept up to the cap.
+MIN_FRAMES_FOR_NOISE = 37
 
 
 def _spectrum(centred: np.ndarray):
@@ -253,7 +259,7 @@ def _spectrum(centred: np.ndarray):
 
 def _white_energy(eigenvalues: np.ndarray, eigenvectors: np.ndarray, rank: int) -> float:
     """Summed variance of the modes whose weight curves are temporally white (noise)."""
-    if rank == 0 or len(eigenvectors) < 3:
+    if rank == 0 or len(eigenvectors) < MIN_FRAMES_FOR_NOISE:
         return 0.0
     curves = eigenvectors[:, :rank]
     autocorrelation = (curves[1:] * curves[:-1]).sum(axis=0) / (curves * curves).sum(axis=0)
@@ -276,7 +282,7 @@ def noise_scale(frames) -> float:
     Returns
     -------
     float
-        In the frames' units; 0 for fewer than 3 frames.
+        In the frames' units; 0 for fewer than :data:`MIN_FRAMES_FOR_NOISE` frames.
 
     Examples
     --------
@@ -285,11 +291,11 @@ def noise_scale(frames) -> float:
     >>> rng = np.random.default_rng(0)
     >>> smooth = np.sin(np.linspace(0, 6, 300))[:, None, None] * rng.normal(size=(1, 40, 3))
     >>> noisy = smooth + rng.normal(0, 0.01, (300, 40, 3))
-    >>> round(noise_scale(noisy) / (0.01 * np.sqrt(3)), 1)
+    >>> round(float(noise_scale(noisy) / (0.01 * np.sqrt(3))), 1)
     1.0
     """
     frames = np.asarray(frames, dtype=np.float64)
-    if frames.ndim != 3 or len(frames) < 3:
+    if frames.ndim != 3 or len(frames) < MIN_FRAMES_FOR_NOISE:
         return 0.0
     f, n, _ = frames.shape
     flat = frames.reshape(f, 3 * n)
@@ -763,9 +769,11 @@ def read_glb(path) -> GlbAnimation:
 
     Examples
     --------
-    >>> from facedrive.export import read_glb
-    >>> animation = read_glb("/tmp/tri.glb")  # written by the write_glb example
-    >>> animation.frames.shape
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.export import read_glb, write_glb
+    >>> mesh = fd.Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> _ = write_glb("/tmp/rise.glb", mesh, mesh.vertices + np.zeros((5, 1, 3)) + [[[0, 0, 0.1]]], 25.0)
+    >>> read_glb("/tmp/rise.glb").frames.shape
     (5, 3, 3)
     """
     path = Path(path)
