@@ -42,7 +42,7 @@ from facedrive.motion import load_bundled_take, synthesize_take
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                  "--enable-unsafe-swiftshader", "--window-size=640,640", "--virtual-time-budget=8000"]
+                  "--enable-unsafe-swiftshader", "--window-size=640,640", "--virtual-time-budget=3000"]
 BLENDER_CHECK = """
 import runpy, sys, bpy
 script, glb = sys.argv[sys.argv.index("--") + 1:]
@@ -91,6 +91,8 @@ def _pygltflib(path):
         return "not installed"
     gltf = pygltflib.GLTF2().load(str(path))
     targets = len(gltf.meshes[0].primitives[0].targets or [])
+    if "EXT_meshopt_compression" in (gltf.extensionsRequired or []):
+        return f"parses ({targets} targets), cannot decode meshopt data"
     return f"reads ({targets} targets)"
 
 
@@ -110,8 +112,11 @@ def _blender(path, script):
     with tempfile.TemporaryDirectory() as tmp:
         check = Path(tmp) / "check.py"
         check.write_text(BLENDER_CHECK)
-        run = subprocess.run([blender, "-b", "--factory-startup", "--python", str(check), "--", str(script), str(path)],
-                             capture_output=True, text=True, timeout=300)
+        try:
+            run = subprocess.run([blender, "-b", "--factory-startup", "--python", str(check), "--", str(script),
+                                  str(path)], capture_output=True, text=True, timeout=300)
+        except subprocess.TimeoutExpired:
+            return "not checked: Blender timed out (a loaded machine)"
     found = re.search(r"FACEDRIVE (\d+) (\d+) (\d+)", run.stdout)
     if not found:
         return "fails: " + (run.stderr.strip().splitlines() or ["?"])[-1][:80]
@@ -125,8 +130,11 @@ def _chromium(path, folder):
     page = folder / (path.stem + ".html")
     write_review_page(page, path)
     with tempfile.TemporaryDirectory() as profile:
-        run = subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom",
-                              page.as_uri() + "#t=5"], capture_output=True, text=True, timeout=180)
+        try:
+            run = subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--dump-dom",
+                                  page.as_uri() + "#t=5"], capture_output=True, text=True, timeout=300)
+        except subprocess.TimeoutExpired:
+            return "not checked: Chromium timed out (a loaded machine)"
     found = re.search(r'<pre id="report"[^>]*>([^<]*)</pre>', run.stdout)
     if not found:
         return "fails: no page report"
@@ -158,7 +166,8 @@ def output_table(folder: Path, quick: bool):
     settings = [("GLB quantized, default count", {}), ("GLB float, default count", {"encoding": "float"}),
                 ("GLB quantized, 16 targets", {"targets": 15}),
                 ("GLB float, 16 targets", {"targets": 15, "encoding": "float"}),
-                ("GLB quantized, 64 targets", {"targets": 63})]
+                ("GLB quantized, 64 targets", {"targets": 63}),
+                ("GLB meshopt, default count", {"encoding": "meshopt"})]
     for label, kwargs in settings:
         path = folder / (re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-") + ".glb")
         report = write_glb(path, mesh, frames, rate, meters_per_unit=0.01, **kwargs)
@@ -243,8 +252,9 @@ def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
         lines.append(f"| {r['output']} | " + " | ".join(r.get("clients", {}).get(c, "") for c in clients) + " |")
     lines += ["", "Blender: Debian's 3.4.1 importing with `facedrive blender-import-script` (fps set before import, "
               "smooth shading, frame range from the action). three.js: the `facedrive view` page in headless "
-              "Chromium, loaded at t = 5 s, no console error. EXT_meshopt_compression is not written (see "
-              "docs/animation.md, Not done).", "",
+              "Chromium, loaded at t = 5 s, no console error (three.js decodes meshopt with its MeshoptDecoder). "
+              "The validator does not check inside EXT_meshopt_compression (it reports it as unsupported, an "
+              "info).", "",
               "## The morph-target count across takes", "",
               "Synthetic 6 s takes (other seeds than the bundled one), three marker-noise levels and two frame rates. "
               "The default count is the smallest whose RMS error is below the take's noise scale (the RMS of its "

@@ -460,8 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="RMS error in mesh units the chosen modes must reach (default: the take's own noise scale, "
                         "the RMS of its temporally white modes)")
     g.add_argument("--glb-encoding", choices=GLB_ENCODINGS, default=None,
-                   help=f"vertex data: {GLB_ENCODINGS[0]} (KHR_mesh_quantization, Blender 3.4 and three.js read it) "
-                        f"or {GLB_ENCODINGS[1]} (every glTF reader) (default {GLB_ENCODINGS[0]})")
+                   help=f"vertex data: {GLB_ENCODINGS[0]} (KHR_mesh_quantization, Blender 3.4 and three.js read it), "
+                        f"{GLB_ENCODINGS[1]} (every glTF reader) or {GLB_ENCODINGS[2]} (quantized and "
+                        f"EXT_meshopt_compression: smaller, for the web; three.js reads it, Blender 3.4 cannot; "
+                        f"needs pip install meshopt) (default {GLB_ENCODINGS[0]})")
     g.add_argument("--rig", metavar="RIG.npz", help="fit the user's blendshape rig (names (K,), deltas (K, N, 3)) with "
                    "weights in [0, 1]: OUT.glb gets the rig's named targets and weight curves, OUT.csv the weights")
     g = p.add_argument_group("motion file")

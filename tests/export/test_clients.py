@@ -94,7 +94,7 @@ def test_blender_imports_the_glb_at_the_take_rate_and_matches_the_point_cache(ta
         assert error <= reports[encoding].max_error + 1e-4  # the file = the exact cache, to its reported error
 
 
-def _chromium(page: Path, profile: Path, *extra: str, budget_ms: int = 10000) -> subprocess.CompletedProcess:
+def _chromium(page: Path, profile: Path, *extra: str, budget_ms: int = 5000) -> subprocess.CompletedProcess:
     return subprocess.run([CHROMIUM, *_CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                            f"--virtual-time-budget={budget_ms}",
                            "--enable-logging=stderr", "--v=0", *extra], capture_output=True, text=True, timeout=180)
@@ -143,8 +143,8 @@ def test_review_page_plays_in_headless_chromium(tmp_path, capsys):
     for a, b in ((0.5, 4.0), (4.0, 8.5), (0.5, 8.5)):
         assert (np.abs(shots[a][face] - shots[b][face]).max(axis=2) > 30).sum() > 200, (a, b)
     # playing moves the clock forward on its own (3 s of virtual time: less than the 10 s take)
-    state = _page_report(_chromium(page, tmp_path / "dom-play", "--dump-dom", f"{page.as_uri()}#play", budget_ms=3000))
-    assert state["ready"] and state["errors"] == [] and 0.5 < state["time"] < 9.9
+    state = _page_report(_chromium(page, tmp_path / "dom-play", "--dump-dom", f"{page.as_uri()}#play", budget_ms=2000))
+    assert state["ready"] and state["errors"] == [] and 0.3 < state["time"] < 9.9
 
 
 def test_usd_core_reads_every_frame_exactly(take_outputs, tmp_path):

@@ -77,7 +77,7 @@ def _rebuild_with_pygltflib(path):
     return gltf, frames * scale + translation
 
 
-@pytest.fixture(scope="module", params=GLB_ENCODINGS)
+@pytest.fixture(scope="module", params=["quantized", "float"])
 def face_glb(request, tmp_path_factory, face_model):
     frames = _face_animation(face_model)
     path = tmp_path_factory.mktemp("glb") / f"face-{request.param}.glb"
@@ -224,8 +224,30 @@ def test_a_still_pose_needs_only_the_offset_target(grid, tmp_path):
     assert single.n_frames == 1 and single.n_targets == 1
 
 
+def test_meshopt_compression_is_lossless_and_smaller(face_model, tmp_path):
+    pytest.importorskip("meshopt", reason="the meshopt package is not installed (pip install meshopt)")
+    frames = _face_animation(face_model, 40)
+    quantized = write_glb(tmp_path / "q.glb", face_model.mesh(), frames, 24.0, meters_per_unit=0.01, targets=6)
+    packed = write_glb(tmp_path / "m.glb", face_model.mesh(), frames, 24.0, meters_per_unit=0.01, targets=6,
+                       encoding="meshopt")
+    assert packed.file_bytes < 0.7 * quantized.file_bytes
+    a, b = read_glb(tmp_path / "q.glb"), read_glb(tmp_path / "m.glb")
+    np.testing.assert_array_equal(a.frames, b.frames)  # the vertex codec is lossless
+    # the index codec may rotate a triangle's corners, never its winding
+    same = np.zeros(len(a.triangles), dtype=bool)
+    for r in range(3):
+        same |= (np.roll(b.triangles, r, axis=1) == a.triangles).all(axis=1)
+    assert same.all()
+    doc = _document(tmp_path / "m.glb")
+    assert doc["extensionsRequired"] == ["KHR_mesh_quantization", "EXT_meshopt_compression"]
+    assert doc["buffers"][1]["extensions"]["EXT_meshopt_compression"]["fallback"] is True
+    if gltf_validator_available():
+        issues = validate_glb(tmp_path / "m.glb")["issues"]
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+
+
 @needs_validator
-@pytest.mark.parametrize("encoding", GLB_ENCODINGS)
+@pytest.mark.parametrize("encoding", ["quantized", "float"])
 def test_small_files_validate_too(grid, tmp_path, encoding):
     rng = np.random.default_rng(2)
     frames = grid.vertices + 0.05 * rng.normal(size=(5, grid.n_vertices, 3))

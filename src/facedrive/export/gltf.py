@@ -67,8 +67,10 @@ __all__ = [
 #: panel stays usable) and is several times what the criterion picks on measured takes.
 GLB_MAX_TARGETS = 64
 #: Vertex-data encodings: ``"quantized"`` (KHR_mesh_quantization, the default, read by
-#: Blender 3.4 and three.js) and ``"float"`` (plain float32, read by every glTF client).
-GLB_ENCODINGS = ("quantized", "float")
+#: Blender 3.4 and three.js), ``"float"`` (plain float32, read by every glTF client) and
+#: ``"meshopt"`` (quantized, then EXT_meshopt_compression: for the web; three.js reads it with
+#: its MeshoptDecoder, Blender 3.4 cannot; needs the ``meshopt`` package).
+GLB_ENCODINGS = ("quantized", "float", "meshopt")
 
 _BYTE, _SHORT, _UINT16, _UINT32, _FLOAT = 5120, 5122, 5123, 5125, 5126
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -77,6 +79,7 @@ _GLB_MAGIC, _GLB_VERSION = 0x46546C67, 2
 _CHUNK_JSON, _CHUNK_BIN = 0x4E4F534A, 0x004E4942
 _OFFSET_TARGET = "offset"
 _QUANTIZATION = "KHR_mesh_quantization"
+_MESHOPT = "EXT_meshopt_compression"
 
 
 @dataclass(frozen=True)
@@ -347,13 +350,55 @@ def _target_basis(displacements: np.ndarray, n_modes: int | None, error_scale: f
 
 
 class _BinaryBuilder:
-    """Accumulates accessors, buffer views and the binary chunk of a glTF file."""
+    """Accumulates accessors, buffer views and the binary chunk of a glTF file.
 
-    def __init__(self) -> None:
+    With ``compress``, vertex and index views are stored EXT_meshopt_compression-encoded in
+    the binary chunk (buffer 0); their uncompressed layout lives in a fallback buffer 1 that
+    has no data (the extension is required, so no reader needs it).
+    """
+
+    def __init__(self, compress: bool = False) -> None:
         self.chunks: list[bytes] = []
         self.size = 0
+        self.fallback_size = 0
         self.buffer_views: list[dict] = []
         self.accessors: list[dict] = []
+        self.compress = compress
+        if compress:
+            try:
+                import meshopt
+            except ImportError:
+                raise FaceDriveError('encoding="meshopt" needs the meshopt package: pip install meshopt') from None
+            self._meshopt = meshopt
+
+    def _append(self, data: bytes) -> int:
+        offset = self.size
+        self.chunks.append(data + b"\0" * ((-len(data)) % 4))  # every view starts 4-byte aligned
+        self.size += len(self.chunks[-1])
+        return offset
+
+    def _view(self, stored: np.ndarray, target, stride_pad: int) -> dict:
+        data = np.ascontiguousarray(stored).tobytes()
+        stride = stored.shape[1] * stored.dtype.itemsize if stored.ndim == 2 else stored.dtype.itemsize
+        if not (self.compress and target is not None):
+            view = {"buffer": 0, "byteOffset": self._append(data), "byteLength": len(data)}
+            if stride_pad:
+                view["byteStride"] = stride
+        else:
+            # meshopt's vertex codec wants 4-byte multiples: compress only such views
+            indices = target == _ELEMENT_ARRAY_BUFFER
+            mode = "TRIANGLES" if indices else "ATTRIBUTES"
+            rows = stored.ravel() if indices else np.ascontiguousarray(stored).view(np.uint8).reshape(len(stored), -1)
+            packed = self._meshopt.encode_gltf_buffer(rows, mode)
+            view = {"buffer": 1, "byteOffset": self.fallback_size, "byteLength": len(data)}
+            if not indices:
+                view["byteStride"] = stride
+            view["extensions"] = {_MESHOPT: {"buffer": 0, "byteOffset": self._append(packed), "byteLength": len(packed),
+                                             "byteStride": stride, "count": int(len(rows)), "mode": mode}}
+            self.fallback_size += len(data) + (-len(data)) % 4
+        if target is not None:
+            view["target"] = target
+        return view
 
     def add(self, array: np.ndarray, kind: str, component: int, *, target=None, bounds=False,
             normalized=False, stride_pad: int = 0) -> int:
@@ -361,16 +406,11 @@ class _BinaryBuilder:
         array = np.ascontiguousarray(array)
         rows = array.reshape(array.shape[0], -1)
         stored = np.concatenate([rows, np.zeros((len(rows), stride_pad), rows.dtype)], axis=1) if stride_pad else rows
-        data = np.ascontiguousarray(stored).tobytes()
-        view = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
-        if stride_pad:
-            view["byteStride"] = stored.shape[1] * stored.dtype.itemsize
-        if target is not None:
-            view["target"] = target
-        self.buffer_views.append(view)
-        pad = (-len(data)) % 4  # every view starts 4-byte aligned
-        self.chunks.append(data + b"\0" * pad)
-        self.size += len(data) + pad
+        if target == _ELEMENT_ARRAY_BUFFER:
+            stored = array.ravel()
+        elif self.compress and target is not None and (stored.shape[1] * stored.dtype.itemsize) % 4:
+            raise FaceDriveError("internal: a compressed vertex view needs a stride that is a multiple of 4")
+        self.buffer_views.append(self._view(stored, target, stride_pad))
         accessor = {"bufferView": len(self.buffer_views) - 1, "componentType": component,
                     "count": int(len(rows)), "type": kind}
         if normalized:
@@ -384,6 +424,12 @@ class _BinaryBuilder:
 
     def binary(self) -> bytes:
         return b"".join(self.chunks)
+
+    def buffers(self) -> list[dict]:
+        buffers = [{"byteLength": self.size}]
+        if self.compress:
+            buffers.append({"byteLength": self.fallback_size, "extensions": {_MESHOPT: {"fallback": True}}})
+        return buffers
 
 
 def _json_number(x):
@@ -513,9 +559,10 @@ def write_morph_glb(
     total_steps = 3
     base = mesh.vertices
     weights32 = weights.astype(np.float32)
-    builder = _BinaryBuilder()
+    builder = _BinaryBuilder(compress=encoding == "meshopt")
+    quantized = encoding in ("quantized", "meshopt")
     node = {"name": name, "mesh": 0}
-    if encoding == "quantized":
+    if quantized:
         base_codes, target_codes, centre, scale = _quantize_positions(base, targets)
         stored_base = centre + base_codes * (scale / 32767.0)
         stored_targets = target_codes * (scale / 32767.0)
@@ -541,7 +588,7 @@ def write_morph_glb(
         pose = gltf_base + np.tensordot(weights.mean(axis=0), _with_seams_k(stored_targets, seams), axes=1)
         normal_deltas = vertex_normals(pose[None] + _with_seams_k(stored_targets, seams), triangles) - vertex_normals(
             pose, triangles)[None]
-    if encoding == "quantized":
+    if quantized:
         attributes["NORMAL"] = builder.add(_unit_codes(base_normals), "VEC3", _BYTE, target=_ARRAY_BUFFER,
                                            normalized=True, stride_pad=1)
     else:
@@ -552,7 +599,7 @@ def write_morph_glb(
                                                "VEC2", _FLOAT, target=_ARRAY_BUFFER)
     primitive_targets = []
     for k in range(len(targets)):
-        if encoding == "quantized":
+        if quantized:
             entry = {"POSITION": builder.add(_with_seams(target_codes[k], seams), "VEC3", _SHORT, target=_ARRAY_BUFFER,
                                              bounds=True, normalized=True, stride_pad=1)}
             if normal_deltas is not None:
@@ -590,16 +637,17 @@ def write_morph_glb(
                                                                 "metallicFactor": 0.0, "roughnessFactor": 0.6}}],
         "accessors": builder.accessors,
         "bufferViews": builder.buffer_views,
-        "buffers": [{"byteLength": builder.size}],
+        "buffers": builder.buffers(),
     }
     if primitive_targets:
         document["animations"] = [{"name": name,
                                    "samplers": [{"input": time_accessor, "output": weight_accessor,
                                                  "interpolation": "LINEAR"}],
                                    "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]}]
-    if encoding == "quantized":
-        document["extensionsUsed"] = [_QUANTIZATION]
-        document["extensionsRequired"] = [_QUANTIZATION]
+    if quantized:
+        extensions = [_QUANTIZATION] + ([_MESHOPT] if encoding == "meshopt" else [])
+        document["extensionsUsed"] = extensions
+        document["extensionsRequired"] = list(extensions)
     data = _glb_bytes(document, builder.binary())
     atomic_write(path, lambda tmp: tmp.write_bytes(data))
     _progress_step(progress, "GLB: written", 3, total_steps)
@@ -726,6 +774,21 @@ _NORMALIZER = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
 
+def _view_data(document: dict, binary: bytes, view: dict) -> tuple[bytes, int]:
+    """A buffer view's bytes and the offset of the view in them (meshopt views decoded)."""
+    packed = view.get("extensions", {}).get(_MESHOPT)
+    if packed is None:
+        return binary, view.get("byteOffset", 0)
+    try:
+        import meshopt
+    except ImportError:
+        raise FaceDriveError("the file is EXT_meshopt_compression-compressed: pip install meshopt to read it") from None
+    start = packed.get("byteOffset", 0)
+    data = meshopt.decode_gltf_buffer(binary[start : start + packed["byteLength"]], packed["count"],
+                                      packed["byteStride"], packed["mode"], packed.get("filter"))
+    return np.ascontiguousarray(data).tobytes(), 0
+
+
 def _read_accessor(document: dict, binary: bytes, index: int) -> np.ndarray:
     """An accessor's values as a (count, width) float64 array (strided, normalized allowed)."""
     accessor = document["accessors"][index]
@@ -734,8 +797,9 @@ def _read_accessor(document: dict, binary: bytes, index: int) -> np.ndarray:
     width, count = _WIDTH[accessor["type"]], accessor["count"]
     row_bytes = dtype.itemsize * width
     stride = view.get("byteStride", row_bytes)
-    offset = view.get("byteOffset", 0) + accessor.get("byteOffset", 0)
-    raw = np.frombuffer(binary, dtype=np.uint8, count=stride * (count - 1) + row_bytes, offset=offset)
+    data, start = _view_data(document, binary, view)
+    offset = start + accessor.get("byteOffset", 0)
+    raw = np.frombuffer(data, dtype=np.uint8, count=stride * (count - 1) + row_bytes, offset=offset)
     rows = np.lib.stride_tricks.as_strided(raw, (count, row_bytes), (stride, 1))
     values = np.ascontiguousarray(rows).view(dtype).reshape(count, width).astype(np.float64)
     if accessor.get("normalized"):

@@ -39,6 +39,7 @@ _MODULES = {
     "three/addons/GLTFLoader": ("GLTFLoader.js", {"../utils/BufferGeometryUtils.js": "three/addons/BufferGeometryUtils",
                                                  "../utils/SkeletonUtils.js": "three/addons/SkeletonUtils"}),
     "three/addons/OrbitControls": ("OrbitControls.js", {}),
+    "three/addons/MeshoptDecoder": ("meshopt_decoder.module.js", {}),
 }
 _UNITS_BY_SCALE = {0.001: "mm", 0.01: "cm", 1.0: "m"}
 
