@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from facedrive.errors import FaceDriveError
-from facedrive.export import GLB_ENCODINGS, noise_scale, read_glb, write_glb, write_morph_glb
+from facedrive.export import noise_scale, read_glb, write_glb, write_morph_glb
 from facedrive.export.validate import gltf_validator_available, validate_glb
 
 needs_validator = pytest.mark.skipif(
