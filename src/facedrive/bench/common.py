@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError
+from ..export.render import new_figure  # the one figure factory, shared with the renders
 from ..files import atomic_write
 
 __all__ = [
@@ -381,14 +382,6 @@ def write_csv(path: Path, rows: list[dict], columns: list[str] | None = None) ->
     return path
 
 
-def new_figure(width_in: float, height_in: float, dpi: float = 110.0):
-    """A matplotlib Figure on an Agg canvas (no display, no pyplot state)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(width_in, height_in), dpi=dpi, facecolor="white")
-    FigureCanvasAgg(figure)
-    return figure
 
 
 def save_figure(figure, path: Path) -> Path:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, positive_int, positive_number
 from ..files import atomic_write
-from .render import _SKIN, _animation, _camera, _draw, _facecolors, _limits, _new_figure, _scene, _style
+from .render import _SKIN, _animation, _camera, _draw, _facecolors, _limits, new_figure, _scene, _style
 
 __all__ = ["PREVIEW_SUFFIXES", "preview_gif", "preview_mp4", "gif_delays"]
 
@@ -42,7 +42,7 @@ def _images(frames: np.ndarray, triangles: np.ndarray, view, size: tuple[int, in
     camera = _camera(view)
     limits = _limits([(f @ camera.T)[:, :2] for f in frames[:: max(1, len(frames) // 50)]], margin=0.08)
     dpi = 100.0
-    figure = _new_figure(width / dpi, height / dpi, dpi)
+    figure = new_figure(width / dpi, height / dpi, dpi)
     ax = figure.add_axes((0, 0, 1, 1))
     _style(ax, limits)
     images = np.empty((len(frames), height, width, 3), dtype=np.uint8)

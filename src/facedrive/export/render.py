@@ -27,7 +27,7 @@ from ..files import atomic_write
 from ..mesh import as_mesh
 from ._frames import _checked_frames
 
-__all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet"]
+__all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet", "new_figure"]
 
 #: Named views: camera (azimuth about +Y from +Z, elevation), in degrees.
 VIEWS: dict[str, tuple[float, float]] = {
@@ -163,7 +163,28 @@ def _range(value_sets, vmin, vmax) -> tuple[float, float]:
     return low, high
 
 
-def _new_figure(width_in: float, height_in: float, dpi: float):
+def new_figure(width_in: float, height_in: float, dpi: float = 110.0):
+    """A matplotlib Figure on an Agg canvas: no display and no pyplot state.
+
+    The one figure factory of facedrive's pictures (renders, comparisons, previews and the
+    experiments' plots).
+
+    Parameters
+    ----------
+    width_in, height_in : float
+        Size in inches.
+    dpi : float
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> from facedrive.export.render import new_figure
+    >>> new_figure(2.0, 1.0, dpi=50).canvas.get_width_height()
+    (100, 50)
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -292,7 +313,7 @@ def render_mesh(
         norm = Normalize(*_range([values], vmin, vmax))
     cmap = _colormap(cmap)
     if ax is None:
-        ax = _new_figure(4.0, 4.0, dpi).add_axes((0.02, 0.02, 0.96, 0.96))
+        ax = new_figure(4.0, 4.0, dpi).add_axes((0.02, 0.02, 0.96, 0.96))
     _draw(ax, scene, _facecolors(scene, triangles, values, cmap, norm, color))
     _style(ax, limits if limits is not None else _limits([(mesh.vertices @ camera.T)[:, :2]]))
     if colorbar and norm is not None:
@@ -409,7 +430,7 @@ def render_comparison(
     bar_width = 0.08 if norm else 0.0
     label_inches = 0.75 if norm else 0.0  # room for the colour bar's ticks and label
     width_inches = panel_inches * (n_cols + bar_width) + label_inches + 0.1
-    figure = _new_figure(width_inches, panel_inches * n_rows + (0.5 if title else 0.3), dpi)
+    figure = new_figure(width_inches, panel_inches * n_rows + (0.5 if title else 0.3), dpi)
     ratios = [1.0] * n_cols + ([bar_width] if norm else [])
     grid = figure.add_gridspec(
         n_rows, len(ratios), width_ratios=ratios, wspace=0.02, hspace=0.08,
@@ -501,7 +522,7 @@ def contact_sheet(
     camera = _camera(view)
     triangles = mesh.triangles()
     limits = _limits([(frames[i] @ camera.T)[:, :2] for i in picked])
-    figure = _new_figure(panel_inches * cols, panel_inches * rows * 1.08, dpi)
+    figure = new_figure(panel_inches * cols, panel_inches * rows * 1.08, dpi)
     grid = figure.add_gridspec(rows, cols, wspace=0.02, hspace=0.1, left=0.01, right=0.99, top=0.96, bottom=0.01)
     for slot, index in enumerate(picked):
         ax = figure.add_subplot(grid[slot // cols, slot % cols])
