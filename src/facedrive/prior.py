@@ -102,7 +102,7 @@ def load_training(path, mesh) -> np.ndarray:
     Parameters
     ----------
     path : str or Path
-        An ``.npz`` file (its one array, or the array named ``displacements``), or a folder
+        An ``.npz`` file (its one array, or the array named ``displacements``, or ``deltas`` as in a ``--rig`` file), or a folder
         of OBJ/PLY meshes in the mesh's vertex order (displacement = that mesh - ``mesh``).
     mesh : Mesh
         The neutral mesh the displacements belong to.
@@ -133,9 +133,11 @@ def load_training(path, mesh) -> np.ndarray:
     try:
         with np.load(path, allow_pickle=False) as data:
             names = list(data.files)
-            key = "displacements" if "displacements" in names else names[0] if len(names) == 1 else None
+            # a rig file (--rig: named blendshape "deltas") is a set of example deformations too
+            key = next((k for k in ("displacements", "deltas") if k in names), names[0] if len(names) == 1 else None)
             if key is None:
-                raise FaceDriveError(f"{path}: holds {len(names)} arrays; name the displacements 'displacements'")
+                raise FaceDriveError(f"{path}: holds {len(names)} arrays; name the displacements 'displacements' "
+                                     f"(or 'deltas', as in a --rig file)")
             array = data[key]
     except (OSError, ValueError) as exc:
         if isinstance(exc, FaceDriveError):

@@ -1,4 +1,6 @@
-"""Headless pictures of meshes: shaded renders, error heat maps, contact sheets, GIF previews.
+"""Headless pictures of meshes: shaded renders, error heat maps, contact sheets.
+
+Animated previews (GIF, MP4) are in :mod:`facedrive.export.preview`, drawn the same way.
 
 No GPU and no display are needed. A mesh is projected orthographically onto the image
 plane of a view, back faces are culled, the remaining triangles are sorted far to near
@@ -20,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError, positive_number
+from ..errors import FaceDriveError
 from ..files import atomic_write
 from ..mesh import as_mesh
-from .gltf import _checked_frames
+from ._frames import _checked_frames
 
-__all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet", "preview_gif"]
+__all__ = ["VIEWS", "Picture", "render_mesh", "render_comparison", "contact_sheet", "new_figure"]
 
 #: Named views: camera (azimuth about +Y from +Z, elevation), in degrees.
 VIEWS: dict[str, tuple[float, float]] = {
@@ -77,7 +79,8 @@ def _camera(view) -> np.ndarray:
         try:
             azimuth, elevation = (float(a) for a in view)
         except (TypeError, ValueError):
-            raise FaceDriveError(f"view: expected a view name or (azimuth, elevation) in degrees, got {view!r}") from None
+            raise FaceDriveError(
+                f"view: expected a view name or (azimuth, elevation) in degrees, got {view!r}") from None
         if not -89.0 <= elevation <= 89.0:
             raise FaceDriveError(f"view: elevation must lie within -89..89 degrees, got {elevation}")
     a, e = np.deg2rad(azimuth), np.deg2rad(elevation)
@@ -160,7 +163,28 @@ def _range(value_sets, vmin, vmax) -> tuple[float, float]:
     return low, high
 
 
-def _new_figure(width_in: float, height_in: float, dpi: float):
+def new_figure(width_in: float, height_in: float, dpi: float = 110.0):
+    """A matplotlib Figure on an Agg canvas: no display and no pyplot state.
+
+    The one figure factory of facedrive's pictures (renders, comparisons, previews and the
+    experiments' plots).
+
+    Parameters
+    ----------
+    width_in, height_in : float
+        Size in inches.
+    dpi : float
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Examples
+    --------
+    >>> from facedrive.export.render import new_figure
+    >>> new_figure(2.0, 1.0, dpi=50).canvas.get_width_height()
+    (100, 50)
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -289,7 +313,7 @@ def render_mesh(
         norm = Normalize(*_range([values], vmin, vmax))
     cmap = _colormap(cmap)
     if ax is None:
-        ax = _new_figure(4.0, 4.0, dpi).add_axes((0.02, 0.02, 0.96, 0.96))
+        ax = new_figure(4.0, 4.0, dpi).add_axes((0.02, 0.02, 0.96, 0.96))
     _draw(ax, scene, _facecolors(scene, triangles, values, cmap, norm, color))
     _style(ax, limits if limits is not None else _limits([(mesh.vertices @ camera.T)[:, :2]]))
     if colorbar and norm is not None:
@@ -406,13 +430,13 @@ def render_comparison(
     bar_width = 0.08 if norm else 0.0
     label_inches = 0.75 if norm else 0.0  # room for the colour bar's ticks and label
     width_inches = panel_inches * (n_cols + bar_width) + label_inches + 0.1
-    figure = _new_figure(width_inches, panel_inches * n_rows + (0.5 if title else 0.3), dpi)
+    figure = new_figure(width_inches, panel_inches * n_rows + (0.5 if title else 0.3), dpi)
     ratios = [1.0] * n_cols + ([bar_width] if norm else [])
     grid = figure.add_gridspec(
         n_rows, len(ratios), width_ratios=ratios, wspace=0.02, hspace=0.08,
         left=0.01, right=1.0 - (label_inches + 0.05) / width_inches, top=0.92 if title else 0.95, bottom=0.01,
     )
-    for v, (view, camera) in enumerate(zip(views, cameras)):
+    for v, camera in enumerate(cameras):
         scenes = {label: _scene(shapes[label].vertices, triangles, camera) for label in labels}
         limits = _limits([(shapes[label].vertices @ camera.T)[:, :2] for label in labels])
         for c, label in enumerate(labels):
@@ -498,7 +522,7 @@ def contact_sheet(
     camera = _camera(view)
     triangles = mesh.triangles()
     limits = _limits([(frames[i] @ camera.T)[:, :2] for i in picked])
-    figure = _new_figure(panel_inches * cols, panel_inches * rows * 1.08, dpi)
+    figure = new_figure(panel_inches * cols, panel_inches * rows * 1.08, dpi)
     grid = figure.add_gridspec(rows, cols, wspace=0.02, hspace=0.1, left=0.01, right=0.99, top=0.96, bottom=0.01)
     for slot, index in enumerate(picked):
         ax = figure.add_subplot(grid[slot // cols, slot % cols])
@@ -508,90 +532,3 @@ def contact_sheet(
         caption = f"t = {index / frame_rate:.2f} s" if frame_rate else f"frame {index}"
         ax.set_title(caption, fontsize=8)
     return _save(figure, path)
-
-
-def preview_gif(
-    path,
-    frames,
-    faces,
-    fps: float,
-    *,
-    max_frames: int = 60,
-    view="front",
-    size: tuple[int, int] = (320, 360),
-    loop: bool = True,
-) -> Path:
-    """An animated GIF preview of an animation.
-
-    Long animations are shown at every k-th frame, ``k = ceil(F / max_frames)``, each
-    image held k frame times so the preview plays at the animation's speed. The GIF
-    writer (Pillow) merges identical consecutive images into one, adding their durations,
-    so a still stretch keeps its length.
-
-    Parameters
-    ----------
-    path : str or Path
-        Output file ending in ``.gif``; written atomically.
-    frames : (F, N, 3) array
-    faces : (F', K) int array
-    fps : float
-        Frames per second of the animation.
-    max_frames : int
-        Most images in the GIF.
-    view : str or (azimuth, elevation)
-    size : (width, height)
-        Image size in pixels.
-    loop : bool
-        Loop forever (otherwise play once).
-
-    Returns
-    -------
-    Path
-
-    Raises
-    ------
-    FaceDriveError
-        On frames of the wrong shape, a non-positive ``fps`` or ``max_frames``, or a bad
-        suffix.
-
-    Examples
-    --------
-    >>> from facedrive.export import preview_gif
-    >>> preview_gif("/tmp/anim.gif", frames, model.faces, fps=30)  # doctest: +SKIP
-    """
-    import imageio.v3 as iio
-
-    path = Path(path)
-    if path.suffix.lower() != ".gif":
-        raise FaceDriveError(f"{path}: a preview must end in .gif")
-    fps = positive_number(fps, "fps")
-    if int(max_frames) != max_frames or max_frames < 1:
-        raise FaceDriveError(f"max_frames: expected an integer >= 1, got {max_frames!r}")
-    width, height = (int(s) for s in size)
-    if width < 16 or height < 16:
-        raise FaceDriveError(f"size: expected at least 16 x 16 pixels, got {size!r}")
-    mesh, frames = _animation(frames, faces)
-    stride = int(np.ceil(len(frames) / max_frames))
-    shown = frames[::stride]
-    camera = _camera(view)
-    triangles = mesh.triangles()
-    limits = _limits([(f @ camera.T)[:, :2] for f in shown])
-    dpi = 100.0
-    figure = _new_figure(width / dpi, height / dpi, dpi)
-    ax = figure.add_axes((0, 0, 1, 1))
-    _style(ax, limits)
-    images = np.empty((len(shown), height, width, 3), dtype=np.uint8)
-    for i, vertices in enumerate(shown):
-        # one figure reused for all images; only the collection changes
-        for collection in list(ax.collections):
-            collection.remove()
-        scene = _scene(vertices, triangles, camera)
-        _draw(ax, scene, _facecolors(scene, triangles, None, None, None, _SKIN))
-        figure.canvas.draw()
-        images[i] = np.asarray(figure.canvas.buffer_rgba())[:height, :width, :3]
-    duration_ms = 1000.0 * stride / float(fps)
-    atomic_write(
-        path,
-        lambda tmp: iio.imwrite(tmp, images, extension=".gif", duration=duration_ms, loop=0 if loop else 1),
-    )
-    return path

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import FaceDriveError, positive_int, positive_number
 from ..files import atomic_folder
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
-from .gltf import _FRAME_NAME, SEQUENCE_SUFFIXES
+from .cache import _FRAME_NAME, SEQUENCE_SUFFIXES
 
 __all__ = ["FrameWriter", "NpzFrameWriter", "FrameFolderWriter", "open_frame_writer", "STREAM_KINDS"]
 
