@@ -171,7 +171,8 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         raise FaceDriveError(f"batch_size: expected a positive integer, got {batch_size!r}")
     timings: dict = {}
     t0 = time.perf_counter()
-    columns, vertices = resolve_marker_map(take, marker_map, mesh.n_vertices)
+    columns, binding = resolve_marker_map(take, marker_map, mesh)
+    vertices = binding.vertices
     take = take.to_units(mesh_units).to_up_axis(mesh_up_axis)
     neutral_slice = parse_frame_range(neutral_frames, take.n_frames)
 

@@ -244,7 +244,7 @@ def test_the_manual_data_file_round_trips_through_the_loader(tmp_path):
         ("m.txt", "1\n2\nabc\n", "index 'abc' is not an integer"),
         ("m.txt", "1, 2.5", "index '2.5' is not an integer"),
         ("m.txt", "1\n12\n3\n", "index 12 is out of range 0..9"),
-        ("m.txt", "1\n-1\n", "index -1 is out of range"),
+        ("m.txt", "1\n-1\n", "index -1 is negative"),
         ("m.txt", "4\n2\n4\n", "index 4 is repeated"),
         ("m.txt", "\n# nothing\n  \n", "no feature vertex indices"),
         ("m.txt", "", "no feature vertex indices"),

@@ -492,9 +492,10 @@ def manual_plus_random(resolution: str, n_extra: int, seed: int, count: int | No
 def load_feature_file(path, n_vertices: int) -> tuple[np.ndarray, list[str] | None]:
     """Read a feature vertex set (marker list) from a file.
 
-    Formats: a JSON list of indices; a JSON object name -> index (names kept, file order);
-    or text / CSV with indices separated by commas, whitespace or newlines (``#`` starts a
-    comment). Indices are 0-based.
+    Formats (those of :func:`facedrive.motion.markers.read_index_file`, the one reader of
+    every name -> index file): a JSON list of indices; a JSON object name -> index (names
+    kept, file order); CSV rows ``name,index``; or text / CSV with indices separated by
+    commas, whitespace or newlines (``#`` starts a comment). Indices are 0-based.
 
     Parameters
     ----------
@@ -522,67 +523,22 @@ def load_feature_file(path, n_vertices: int) -> tuple[np.ndarray, list[str] | No
     >>> load_feature_file(p, 10)
     (array([3, 1, 7]), None)
     """
-    if isinstance(n_vertices, bool) or not isinstance(n_vertices, (int, np.integer)) or n_vertices < 1:
-        raise FaceDriveError(f"n_vertices: expected a positive integer, got {n_vertices!r}")
-    path = Path(path)
-    if not path.exists():
-        raise FaceDriveError(f"{path}: no such file")
-    if not path.is_file():
-        raise FaceDriveError(f"{path}: not a file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FaceDriveError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from None
-    stripped = text.lstrip()
-    names = None
-    if path.suffix.lower() == ".json" or stripped.startswith(("[", "{")):
-        try:
-            data = json.loads(text, object_pairs_hook=lambda pairs: _unique_names(path, pairs))
-        except json.JSONDecodeError as exc:
-            raise FaceDriveError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-        if isinstance(data, dict):
-            names = [str(k) for k in data]
-            values = list(data.values())
-        elif isinstance(data, list):
-            values = data
-        else:
-            raise FaceDriveError(f"{path}: expected a JSON list of indices or an object name -> index")
-        labels = names if names is not None else [f"entry {i}" for i in range(len(values))]
-        indices = []
-        for label, value in zip(labels, values):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise FaceDriveError(f"{path}: {label}: index {value!r} is not an integer")
-            indices.append(value)
-    else:
-        tokens = []
-        for line in text.splitlines():
-            tokens += line.split("#", 1)[0].replace(",", " ").split()
-        indices = []
-        for tok in tokens:
-            try:
-                indices.append(int(tok))
-            except ValueError:
-                raise FaceDriveError(f"{path}: index '{tok}' is not an integer") from None
-    if not indices:
-        raise FaceDriveError(f"{path}: no feature vertex indices in the file")
-    # checked as Python ints first: a huge number must read as out of range, not overflow
-    bad = [v for v in indices if not 0 <= v < n_vertices]
+    from ..errors import positive_int
+    from ..motion.markers import read_index_file
+
+    n_vertices = positive_int(n_vertices, "n_vertices")
+    # the one reader of name -> index files, so --markers, --anchors and --map agree
+    names, values = read_index_file(path, what="feature vertex indices")
+    labels = names if names is not None else [f"entry {i}" for i in range(len(values))]
+    bad = [(label, v) for label, v in zip(labels, values) if v >= n_vertices]
     if bad:
         raise FaceDriveError(
-            f"{path}: index {bad[0]} is out of range 0..{n_vertices - 1} ({len(bad)} index(es) out of range)"
+            f"{path}: {bad[0][0]}: index {bad[0][1]} is out of range 0..{n_vertices - 1} "
+            f"({len(bad)} index(es) out of range)"
         )
-    idx = np.array(indices, dtype=np.int64)
+    idx = np.array(values, dtype=np.int64)
     uniq, counts = np.unique(idx, return_counts=True)
     if (counts > 1).any():
         rep = uniq[counts > 1]
         raise FaceDriveError(f"{path}: index {int(rep[0])} is repeated ({len(rep)} repeated index(es))")
     return idx, names
-
-
-def _unique_names(path: Path, pairs: list) -> dict:
-    seen = {}
-    for key, value in pairs:
-        if key in seen:
-            raise FaceDriveError(f"{path}: name '{key}' is repeated")
-        seen[key] = value
-    return seen

@@ -4,7 +4,8 @@ The path from a mocap take to the face driver's input:
 
 1. :func:`read_take` a C3D / TRC / CSV / NPY / NPZ file into a :class:`Take` (NaN = missing);
    :meth:`Take.to_units` / :meth:`Take.to_up_axis` to the mesh's conventions.
-2. :func:`read_marker_map` and :func:`resolve_marker_map`: which marker drives which vertex.
+2. :func:`read_marker_map` and :func:`resolve_marker_map`: which marker drives which vertex
+   or surface point; :func:`facedrive.register.register_markers` makes the map.
 3. :func:`gap_report`: where markers are missing for too long.
 4. :func:`stabilise`: remove the rigid head motion (batched Kabsch on stable markers);
    :func:`repose` puts it back on the driven meshes.
@@ -15,7 +16,9 @@ The path from a mocap take to the face driver's input:
 """
 
 from .io import TAKE_SUFFIXES, UNITS, Take, read_take, write_c3d, write_csv, write_take, write_trc
-from .markers import Gap, GapReport, gap_report, read_marker_map, resolve_marker_map, write_marker_map
+from .gaps import Gap, GapReport, gap_report
+from .markers import (MarkerBinding, SurfacePoint, read_index_file, read_marker_map, resolve_marker_map,
+                      write_marker_map)
 from .retarget import SCALINGS, Retargeter, neutral_pose
 from .stabilise import DEFAULT_STABLE_MARKERS, Stabilisation, repose, rigid_fit, similarity_fit, stabilise
 from .synthetic import MarkerSet, SyntheticTake, default_marker_set, load_bundled_take, synthesize_take
@@ -29,7 +32,10 @@ __all__ = [
     "write_csv",
     "TAKE_SUFFIXES",
     "UNITS",
+    "read_index_file",
     "read_marker_map",
+    "SurfacePoint",
+    "MarkerBinding",
     "write_marker_map",
     "resolve_marker_map",
     "Gap",

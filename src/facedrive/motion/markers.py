@@ -1,14 +1,23 @@
-"""Which marker drives which mesh vertex, and where markers are missing.
+"""Which marker drives which point of the mesh: the one reader for name -> index files.
 
-A *marker map* names, for each marker of a take, the feature vertex of the face mesh it
-drives (``name -> vertex index``). It is stored as a JSON object or a two-column CSV
-(``name,index``). :func:`resolve_marker_map` checks it against a take and a mesh and turns
-it into the two index arrays the solver needs.
+A *marker map* names, for each marker of a take, the point of the face mesh it drives:
+either a vertex index, or a point on the surface given as a polygon and weights over its
+corners (barycentric for a triangle, bilinear or mean-value for a quad; they sum to 1)::
 
-A *gap report* lists the runs of frames in which a marker is missing for longer than a
-tolerance, and the frames in which every marker is missing: the driver can solve a frame
-with the markers it has, but long gaps and empty frames are worth knowing about before a
-take is used.
+    {"NoseHead": 4275, "Chin": {"face": 3120, "weights": [0.2, 0.5, 0.3, 0.0]}}
+
+:func:`read_index_file` is the one reader of every name -> index file facedrive takes
+(``--map``, ``--markers``, ``--anchors``, ``--landmarks``), so that every one accepts the
+same formats and refuses the same mistakes:
+
+* JSON: an object ``{"name": index, ...}`` (surface points where allowed), or a list
+  ``[index, ...]``; a name given twice is refused (``json`` would silently keep the last);
+* CSV / text: rows ``name,index`` (an optional header row), or indices separated by commas,
+  whitespace or newlines; ``#`` starts a comment.
+
+Indices are 0-based integers: booleans, floats (even ``2.0``) and negative numbers are
+refused. :func:`resolve_marker_map` checks a map against a take and a mesh and returns the
+take columns and a :class:`MarkerBinding` (the constraint rows of the solver's ``S``).
 """
 
 from __future__ import annotations
@@ -16,40 +25,198 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import FaceDriveError
 from ..files import atomic_write
 from .io import Take, _name_list
 
 __all__ = [
+    "SurfacePoint",
+    "MarkerBinding",
+    "read_index_file",
     "read_marker_map",
     "write_marker_map",
     "resolve_marker_map",
-    "Gap",
-    "GapReport",
-    "gap_report",
 ]
 
-
-def _index_value(value, where: str, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, (float, np.floating)) and float(value).is_integer():
-            return int(value)
-        if isinstance(value, str) and value.strip().lstrip("+").isdigit():
-            return int(value)
-        raise FaceDriveError(f"{where}: marker '{name}' maps to {value!r}, not a vertex index")
-    return int(value)
+#: How far a surface point's weights may sum from 1, and dip below 0 (rounding in files).
+WEIGHT_TOLERANCE = 1e-6
 
 
-def read_marker_map(path) -> dict[str, int]:
-    """Read a marker map (marker name -> vertex index) from JSON or CSV.
+@dataclass(frozen=True)
+class SurfacePoint:
+    """A point on a polygon: ``sum_i weights[i] * vertex(corner i of face)``.
 
-    JSON: one object ``{"name": index, ...}``. CSV: rows ``name,index``, with an optional
-    header row (a first row whose index cell is not a number).
+    Parameters
+    ----------
+    face : int
+        Polygon index in the mesh's face order.
+    weights : tuple of float
+        One weight per corner, in the polygon's corner order; they sum to 1.
+
+    Examples
+    --------
+    >>> SurfacePoint(3, (0.2, 0.3, 0.5))
+    SurfacePoint(face=3, weights=(0.2, 0.3, 0.5))
+    """
+
+    face: int
+    weights: tuple[float, ...]
+
+    def as_json(self) -> dict:
+        """The map-file form ``{"face": F, "weights": [...]}``."""
+        return {"face": int(self.face), "weights": [float(w) for w in self.weights]}
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _integer_entry(value, where: str, label: str) -> int:
+    """An index from a file: a JSON integer, or a CSV / text cell holding one."""
+    if isinstance(value, str):
+        cell = value.strip()
+        if cell.lstrip("+-").isdigit():
+            value = int(cell)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise FaceDriveError(f"{where}: {label}: index {value!r} is not an integer")
+    value = int(value)
+    if value < 0:
+        raise FaceDriveError(f"{where}: {label}: index {value} is negative")
+    return value
+
+
+def _surface_point_entry(value: dict, where: str, label: str) -> SurfacePoint:
+    if set(value) != {"face", "weights"}:
+        raise FaceDriveError(f"{where}: {label}: a surface point is {{\"face\": F, \"weights\": [...]}}, "
+                             f"got keys {sorted(value)}")
+    face = _integer_entry(value["face"], where, f"{label} face")
+    weights = value["weights"]
+    if not isinstance(weights, list) or not 3 <= len(weights) <= 4 or not all(
+            isinstance(w, numbers.Real) and not isinstance(w, bool) for w in weights):
+        raise FaceDriveError(f"{where}: {label}: weights must be a list of 3 or 4 numbers, got {weights!r}")
+    weights = tuple(float(w) for w in weights)
+    if not all(math.isfinite(w) for w in weights):
+        raise FaceDriveError(f"{where}: {label}: weights hold NaN or infinity")
+    if abs(sum(weights) - 1.0) > WEIGHT_TOLERANCE:
+        raise FaceDriveError(f"{where}: {label}: weights sum to {sum(weights):.9g}, not 1")
+    if min(weights) < -WEIGHT_TOLERANCE:
+        raise FaceDriveError(f"{where}: {label}: weight {min(weights):.6g} is negative (the point is off the face)")
+    return SurfacePoint(face, weights)
+
+
+def _unique_keys(where: str, pairs: list) -> dict:
+    seen: dict = {}
+    for key, value in pairs:
+        if key in seen:
+            raise FaceDriveError(f"{where}: name '{key}' is repeated")
+        seen[key] = value
+    return seen
+
+
+def read_index_file(path, *, what: str = "vertex indices", surface_points: bool = False,
+                    names_required: bool = False) -> tuple[list[str] | None, list]:
+    """Read a name -> index file (or a bare index list): the one reader behind every option.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file holds, for messages (``"marker map"``, ``"anchors"``, ...).
+    surface_points : bool
+        Accept ``{"face": F, "weights": [...]}`` values (JSON objects only).
+    names_required : bool
+        Refuse a bare list of indices (a marker map must name its markers).
+
+    Returns
+    -------
+    names : list of str, or None
+        In file order; None for a bare list.
+    values : list of int or SurfacePoint
+        Checked to be non-negative integers (or well-formed surface points); their range is
+        checked against a mesh by the caller.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "map.csv"
+    >>> _ = p.write_text("marker,vertex\\nchin,12\\nnose,4\\n")
+    >>> read_index_file(p)
+    (['chin', 'nose'], [12, 4])
+    """
+    path = Path(path)
+    where = str(path)
+    if not path.exists():
+        raise FaceDriveError(f"{where}: no such file")
+    if not path.is_file():
+        raise FaceDriveError(f"{where}: not a file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FaceDriveError(f"{where}: cannot read ({exc.__class__.__name__}: {exc})") from None
+    names: list[str] | None = None
+    if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
+        try:
+            data = json.loads(text, object_pairs_hook=lambda pairs: _unique_keys(where, pairs))
+        except json.JSONDecodeError as exc:
+            raise FaceDriveError(f"{where}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        if isinstance(data, dict):
+            names = [str(k) for k in data]
+            raw = list(data.values())
+        elif isinstance(data, list):
+            raw = data
+        else:
+            raise FaceDriveError(f"{where}: expected a JSON list of indices or an object name -> index")
+        for value in raw:
+            if isinstance(value, str):  # JSON has real integers: a quoted one is a mistake
+                label = names[raw.index(value)] if names else f"entry {raw.index(value)}"
+                raise FaceDriveError(f"{where}: {label}: index {value!r} is not an integer")
+    else:
+        rows = [row for row in csv.reader(io.StringIO(text)) if row]
+        rows = [[c.split("#", 1)[0].strip() for c in row] for row in rows]
+        rows = [[c for c in row if c] for row in rows]
+        rows = [row for row in rows if row]
+        if rows and len(rows[0]) == 2 and not _is_number(rows[0][0]) and not _is_number(rows[0][1]):
+            rows = rows[1:]  # a header row such as "marker,vertex"
+        if rows and len(rows[0]) == 2 and not _is_number(rows[0][0]):
+            for r, row in enumerate(rows):
+                if len(row) != 2:
+                    raise FaceDriveError(f"{where}: row {r + 1} has {len(row)} cells, expected name,index")
+            pairs = _unique_keys(where, [(name, value) for name, value in rows])
+            names, raw = list(pairs), list(pairs.values())
+        else:
+            raw = [tok for row in rows for cell in row for tok in cell.split()]
+    if not raw:
+        raise FaceDriveError(f"{where}: no {what} in the file")
+    if names is None and names_required:
+        raise FaceDriveError(f"{where}: a {what} must name its markers (a JSON object or name,index rows)")
+    labels = names if names is not None else [f"entry {i}" for i in range(len(raw))]
+    values: list = []
+    for label, value in zip(labels, raw):
+        if isinstance(value, dict):
+            if not surface_points:
+                raise FaceDriveError(f"{where}: {label}: expected a vertex index, got a surface point")
+            values.append(_surface_point_entry(value, where, label))
+        else:
+            values.append(_integer_entry(value, where, label))
+    return names, values
+
+
+def read_marker_map(path) -> dict[str, int | SurfacePoint]:
+    """Read a marker map: marker name -> vertex index or :class:`SurfacePoint`.
+
+    Formats as :func:`read_index_file`; surface points need JSON.
 
     Parameters
     ----------
@@ -57,7 +224,7 @@ def read_marker_map(path) -> dict[str, int]:
 
     Returns
     -------
-    dict of str -> int
+    dict of str -> int or SurfacePoint
         In file order.
 
     Examples
@@ -66,53 +233,16 @@ def read_marker_map(path) -> dict[str, int]:
     >>> from pathlib import Path
     >>> from facedrive.motion import read_marker_map
     >>> path = Path(tempfile.mkdtemp()) / "map.json"
-    >>> _ = path.write_text(json.dumps({"nose_tip": 4275, "chin": 1511}))
+    >>> _ = path.write_text(json.dumps({"nose_tip": 4275, "chin": {"face": 7, "weights": [0.5, 0.5, 0]}}))
     >>> read_marker_map(path)
-    {'nose_tip': 4275, 'chin': 1511}
+    {'nose_tip': 4275, 'chin': SurfacePoint(face=7, weights=(0.5, 0.5, 0.0))}
     """
-    path = Path(path)
-    where = str(path)
-    if not path.is_file():
-        raise FaceDriveError(f"{where}: no such file")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise FaceDriveError(f"{where}: not a text file (not UTF-8)") from None
-    suffix = path.suffix.lower()
-    if suffix == ".json":
-        try:
-            payload = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise FaceDriveError(f"{where}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-        if not isinstance(payload, dict):
-            raise FaceDriveError(f"{where}: a marker map must be a JSON object name -> vertex index")
-        pairs = list(payload.items())
-    elif suffix == ".csv":
-        rows = [row for row in csv.reader(io.StringIO(text)) if any(c.strip() for c in row)]
-        for r, row in enumerate(rows):
-            if len(row) != 2:
-                raise FaceDriveError(f"{where}: row {r + 1} has {len(row)} cells, expected name,index")
-        if rows and not rows[0][1].strip().lstrip("+").isdigit():
-            rows = rows[1:]  # a header row
-        pairs = [(name.strip(), index.strip()) for name, index in rows]
-    else:
-        raise FaceDriveError(f"{where}: unknown marker-map format '{path.suffix}' (expected .json or .csv)")
-    if not pairs:
-        raise FaceDriveError(f"{where}: the marker map is empty")
-    mapping: dict[str, int] = {}
-    for name, value in pairs:
-        name = str(name)
-        if name in mapping:
-            raise FaceDriveError(f"{where}: marker '{name}' is mapped twice")
-        index = _index_value(value, where, name)
-        if index < 0:
-            raise FaceDriveError(f"{where}: marker '{name}' maps to negative vertex index {index}")
-        mapping[name] = index
-    return mapping
+    names, values = read_index_file(path, what="marker map", surface_points=True, names_required=True)
+    return dict(zip(names, values))
 
 
-def write_marker_map(path, mapping: dict[str, int]) -> None:
-    """Write a marker map as JSON or CSV (by suffix), atomically.
+def write_marker_map(path, mapping: dict) -> None:
+    """Write a marker map as JSON or CSV (by suffix), atomically; surface points need JSON.
 
     Examples
     --------
@@ -125,10 +255,18 @@ def write_marker_map(path, mapping: dict[str, int]) -> None:
     {'a': 3, 'b': 7}
     """
     path = Path(path)
-    entries = {str(k): _index_value(v, "mapping", str(k)) for k, v in dict(mapping).items()}
-    if path.suffix.lower() == ".json":
+    entries: dict = {}
+    for name, value in dict(mapping).items():
+        if isinstance(value, SurfacePoint):
+            entries[str(name)] = value.as_json()
+        else:
+            entries[str(name)] = _integer_entry(value, "mapping", str(name))
+    suffix = path.suffix.lower()
+    if suffix == ".json":
         text = json.dumps(entries, indent=1) + "\n"
-    elif path.suffix.lower() == ".csv":
+    elif suffix == ".csv":
+        if any(isinstance(v, dict) for v in entries.values()):
+            raise FaceDriveError(f"{path}: surface-point markers need a .json map, not .csv")
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(["marker", "vertex"])
@@ -139,7 +277,79 @@ def write_marker_map(path, mapping: dict[str, int]) -> None:
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
-def resolve_marker_map(take: Take, mapping: dict[str, int], n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class MarkerBinding:
+    """Where each mapped marker sits on the mesh: one row of corner weights per marker.
+
+    A vertex marker is the row ``[v]`` with weight 1; a surface point is its polygon's
+    corners with their weights. Stacked, the rows are the sparse (m, N) matrix ``S`` of
+    the constraint term (method.md eq. 16-20), whose product with the vertices gives the
+    markers' points on the mesh.
+
+    Attributes
+    ----------
+    names : list of str
+    corners : (m, K) int64
+        Vertex indices, padded by repeating the first corner (with weight 0).
+    weights : (m, K) float64
+    faces : (m,) int64
+        Polygon of each surface point, -1 for a vertex marker.
+    n_corners : (m,) int64
+        Corners of each marker's polygon (1 for a vertex marker).
+    n_vertices : int
+    """
+
+    names: list
+    corners: np.ndarray
+    weights: np.ndarray
+    faces: np.ndarray
+    n_corners: np.ndarray
+    n_vertices: int
+
+    @property
+    def n_markers(self) -> int:
+        return len(self.names)
+
+    @property
+    def is_vertex(self) -> np.ndarray:
+        """(m,) bool: the marker is bound to a vertex."""
+        return self.faces < 0
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(m,) int64: each marker's vertex, or the heaviest corner of its surface point.
+
+        What a driver that takes vertex constraints only (biharmonic, ARAP in libigl) is
+        given for a surface point.
+        """
+        return self.corners[np.arange(self.n_markers), np.argmax(self.weights, axis=1)]
+
+    def weight_matrix(self) -> sp.csr_matrix:
+        """The (m, N) sparse matrix ``S`` (3-4 entries a row for surface points, 1 for vertices)."""
+        rows = np.repeat(np.arange(self.n_markers), self.corners.shape[1])
+        S = sp.csr_matrix((self.weights.ravel(), (rows, self.corners.ravel())),
+                          shape=(self.n_markers, self.n_vertices))
+        S.eliminate_zeros()
+        return S
+
+    def points(self, vertices) -> np.ndarray:
+        """The markers' points on a mesh pose: (N, 3) -> (m, 3), (F, N, 3) -> (F, m, 3)."""
+        vertices = np.asarray(vertices)
+        return np.einsum("mk,...mkc->...mc", self.weights, vertices[..., self.corners, :])
+
+    def as_mapping(self) -> dict:
+        """name -> vertex index or :class:`SurfacePoint`, as :func:`write_marker_map` takes it."""
+        out: dict = {}
+        for j, name in enumerate(self.names):
+            if self.faces[j] < 0:
+                out[name] = int(self.corners[j, 0])
+            else:
+                k = int(self.n_corners[j])
+                out[name] = SurfacePoint(int(self.faces[j]), tuple(float(w) for w in self.weights[j, :k]))
+        return out
+
+
+def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, MarkerBinding]:
     """Match a marker map to a take and a mesh.
 
     A map name matches the take's marker of that name or, failing that, the one take marker
@@ -149,172 +359,97 @@ def resolve_marker_map(take: Take, mapping: dict[str, int], n_vertices: int) -> 
     Parameters
     ----------
     take : Take
-    mapping : dict of str -> int
-        Marker name -> vertex index, e.g. from :func:`read_marker_map`.
-    n_vertices : int
-        Vertex count of the mesh the markers drive.
+    mapping : dict of str -> int or SurfacePoint
+        E.g. from :func:`read_marker_map`.
+    mesh : Mesh or int
+        The mesh the markers drive; a vertex count is enough for a map of vertices only.
 
     Returns
     -------
-    columns : (k,) int64
+    columns : (m,) int64
         Marker columns of ``take.positions``, in map order.
-    vertices : (k,) int64
-        The mesh vertex each of those markers drives.
+    binding : MarkerBinding
+        Where each of those markers sits on the mesh.
 
     Examples
     --------
     >>> import numpy as np
     >>> from facedrive.motion import Take, resolve_marker_map
     >>> take = Take(np.zeros((1, 3, 3)), ["a", "b", "c"], frame_rate=30.0)
-    >>> resolve_marker_map(take, {"c": 10, "a": 4}, n_vertices=100)
+    >>> columns, binding = resolve_marker_map(take, {"c": 10, "a": 4}, 100)
+    >>> columns, binding.vertices
     (array([2, 0]), array([10,  4]))
     """
+    from ..mesh import Mesh
+
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
     mapping = dict(mapping)
     if not mapping:
         raise FaceDriveError("marker map: empty (it must name at least one marker)")
-    n_vertices = int(n_vertices)
+    faces = mesh.faces if isinstance(mesh, Mesh) else None
+    n_vertices = mesh.n_vertices if isinstance(mesh, Mesh) else int(mesh)
     exact = {n: i for i, n in enumerate(take.marker_names)}
     by_suffix: dict[str, list[int]] = {}
     for i, n in enumerate(take.marker_names):
         if ":" in n:
             by_suffix.setdefault(n.rsplit(":", 1)[1], []).append(i)
-    columns, vertices, absent = [], [], []
-    for name, value in mapping.items():
+    columns, absent = [], []
+    for name in mapping:
         if name in exact:
             columns.append(exact[name])
         elif len(by_suffix.get(name, [])) == 1:
             columns.append(by_suffix[name][0])
         else:
             absent.append(name)
-            continue
-        vertices.append(_index_value(value, "marker map", name))
     if absent:
         raise FaceDriveError(
             f"marker map: {len(absent)} mapped markers are not in {take.source}: {_name_list(absent)}"
         )
-    vertices_arr = np.array(vertices, dtype=np.int64)
     names = list(mapping)
-    outside = np.flatnonzero((vertices_arr < 0) | (vertices_arr >= n_vertices))
-    if len(outside):
-        j = int(outside[0])
-        raise FaceDriveError(
-            f"marker map: marker '{names[j]}' maps to vertex {vertices_arr[j]}, outside the mesh's "
-            f"{n_vertices} vertices ({len(outside)} such markers)"
-        )
-    order = np.argsort(vertices_arr, kind="stable")
-    repeated = np.flatnonzero(np.diff(vertices_arr[order]) == 0)
-    if len(repeated):
-        a, b = order[repeated[0]], order[repeated[0] + 1]
-        raise FaceDriveError(
-            f"marker map: markers '{names[a]}' and '{names[b]}' both map to vertex {vertices_arr[a]}"
-        )
+    m = len(names)
+    width = 4 if faces is None else max(int(faces.shape[1]), 1)
+    corners = np.zeros((m, width), dtype=np.int64)
+    weights = np.zeros((m, width))
+    face_of = np.full(m, -1, dtype=np.int64)
+    n_corners = np.ones(m, dtype=np.int64)
+    for j, (name, value) in enumerate(mapping.items()):
+        if isinstance(value, SurfacePoint):
+            if faces is None:
+                raise FaceDriveError(f"marker map: marker '{name}' is a surface point; pass the mesh, not a count")
+            if not 0 <= value.face < len(faces):
+                raise FaceDriveError(f"marker map: marker '{name}' names face {value.face}, outside the mesh's "
+                                     f"{len(faces)} faces")
+            polygon = faces[value.face][faces[value.face] >= 0]
+            if len(value.weights) != len(polygon):
+                raise FaceDriveError(f"marker map: marker '{name}' gives {len(value.weights)} weights for face "
+                                     f"{value.face}, which has {len(polygon)} corners")
+            corners[j, : len(polygon)] = polygon
+            corners[j, len(polygon):] = polygon[0]
+            weights[j, : len(polygon)] = value.weights
+            face_of[j] = value.face
+            n_corners[j] = len(polygon)
+        else:
+            index = _integer_entry(value, "marker map", f"marker '{name}'")
+            if index >= n_vertices:
+                outside = sum(1 for v in mapping.values() if not isinstance(v, SurfacePoint) and int(v) >= n_vertices)
+                raise FaceDriveError(
+                    f"marker map: marker '{name}' maps to vertex {index}, outside the mesh's "
+                    f"{n_vertices} vertices ({outside} such markers)"
+                )
+            corners[j] = index
+            weights[j, 0] = 1.0
+    # two markers on one point would make S rank-deficient and the data contradictory
+    rows = np.round(np.concatenate([np.sort(corners, axis=1), weights[np.arange(m)[:, None],
+                                    np.argsort(corners, axis=1)]], axis=1), 9)
+    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    inverse = np.asarray(inverse).ravel()
+    if len(first) < m:
+        b = int(np.flatnonzero(np.arange(m) != first[inverse])[0])
+        a = int(first[inverse[b]])
+        where = f"vertex {corners[a, 0]}" if face_of[a] < 0 else f"the same point of face {face_of[a]}"
+        raise FaceDriveError(f"marker map: markers '{names[a]}' and '{names[b]}' both map to {where}")
     columns_arr = np.array(columns, dtype=np.int64)
     if len(np.unique(columns_arr)) != len(columns_arr):
         raise FaceDriveError("marker map: two map names match the same take marker")
-    return columns_arr, vertices_arr
-
-
-@dataclass(frozen=True)
-class Gap:
-    """A run of frames ``start, ..., start + length - 1`` in which ``marker`` is missing."""
-
-    marker: str
-    start: int
-    length: int
-
-
-@dataclass(frozen=True)
-class GapReport:
-    """Gaps longer than ``max_gap_frames`` and the frames with no marker at all.
-
-    Attributes
-    ----------
-    gaps : list of Gap
-        Ordered by marker (take order), then start frame.
-    empty_frames : (E,) int64
-        Frames in which every marker is missing.
-    missing_fraction : (m,) float64
-        Fraction of frames in which each marker is missing.
-    marker_names : list of str
-    max_gap_frames : int
-    n_frames : int
-    """
-
-    gaps: list[Gap]
-    empty_frames: np.ndarray
-    missing_fraction: np.ndarray
-    marker_names: list[str]
-    max_gap_frames: int
-    n_frames: int
-
-    @property
-    def ok(self) -> bool:
-        """True when there is no gap longer than allowed and no empty frame."""
-        return not self.gaps and len(self.empty_frames) == 0
-
-    def __str__(self) -> str:
-        lines = [
-            f"{len(self.gaps)} gaps longer than {self.max_gap_frames} frames in {self.n_frames} frames; "
-            f"{len(self.empty_frames)} frames with no marker; "
-            f"{100 * float(self.missing_fraction.mean()):.2f}% of samples missing"
-        ]
-        if len(self.empty_frames):
-            starts, lengths = _runs(np.isin(np.arange(self.n_frames), self.empty_frames)[:, None])[1:]
-            lines.append("  empty frames: " + ", ".join(
-                f"{s}" if n == 1 else f"{s}-{s + n - 1}" for s, n in zip(starts, lengths)))
-        for gap in self.gaps:
-            lines.append(f"  {gap.marker}: frames {gap.start}-{gap.start + gap.length - 1} ({gap.length})")
-        return "\n".join(lines)
-
-
-def _runs(missing: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Runs of True down each column of an (F, m) mask: (column, start, length), column-major."""
-    padded = np.zeros((missing.shape[0] + 2, missing.shape[1]), dtype=np.int8)
-    padded[1:-1] = missing
-    step = np.diff(padded, axis=0).T  # (m, F + 1)
-    column, start = np.nonzero(step == 1)
-    _, end = np.nonzero(step == -1)  # same order: runs alternate start/end within a column
-    return column, start, end - start
-
-
-def gap_report(take: Take, max_gap_frames: int = 0) -> GapReport:
-    """List the runs of missing samples longer than ``max_gap_frames``, and the empty frames.
-
-    Parameters
-    ----------
-    take : Take
-    max_gap_frames : int
-        Longest tolerated run of missing frames per marker (0 reports every gap).
-
-    Returns
-    -------
-    GapReport
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from facedrive.motion import Take, gap_report
-    >>> positions = np.zeros((10, 2, 3)); positions[3:7, 1] = np.nan
-    >>> report = gap_report(Take(positions, ["a", "b"], frame_rate=30.0), max_gap_frames=2)
-    >>> report.gaps
-    [Gap(marker='b', start=3, length=4)]
-    """
-    if not isinstance(take, Take):
-        raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
-    if isinstance(max_gap_frames, bool) or int(max_gap_frames) != max_gap_frames or max_gap_frames < 0:
-        raise FaceDriveError(f"max_gap_frames: expected a whole number >= 0, got {max_gap_frames!r}")
-    missing = ~take.present
-    column, start, length = _runs(missing)
-    keep = length > max_gap_frames
-    gaps = [Gap(take.marker_names[c], int(s), int(n))
-            for c, s, n in zip(column[keep], start[keep], length[keep])]
-    return GapReport(
-        gaps=gaps,
-        empty_frames=np.flatnonzero(missing.all(axis=1)),
-        missing_fraction=missing.mean(axis=0),
-        marker_names=list(take.marker_names),
-        max_gap_frames=int(max_gap_frames),
-        n_frames=take.n_frames,
-    )
+    return columns_arr, MarkerBinding(names, corners, weights, face_of, n_corners, n_vertices)
