@@ -1,0 +1,539 @@
+"""Register a take's markers on a mesh: the marker map, made from a few landmarks.
+
+The set-up step of a facial solver (Vicon Shogun's or Faceware's): put each of the actor's
+markers on the point of the mesh's skin where it belongs. The steps:
+
+1. **Neutral.** Stabilise the take on its most rigid markers and take the window of frames
+   closest to the median pose (:mod:`facedrive.motion.auto`), in the mesh's units and axes.
+2. **Initial pose.** A least-squares similarity (Umeyama) fit of the landmark markers onto
+   their landmark vertices (three to six: nose tip, mouth corners, outer eye corners,
+   chin). Without landmarks the take's and the mesh's declared axes are trusted (both Y or
+   Z up, facing +Z after :meth:`Take.to_up_axis`), the scale is one (the take is already in
+   the mesh's units) and the nose tips (the most forward marker and vertex) are put
+   together; that mode is refused unless the refinement then converges.
+3. **Robust ICP against the surface.** Each marker's closest point on the *front-facing
+   skin* (libigl's point-mesh squared distance), weighted by Tukey's biweight of its
+   distance; landmarks keep pulling to their vertices; a weighted similarity fit; repeat
+   until the pose stops changing. Optionally a non-rigid step after it: a smooth
+   (Gaussian-kernel, regularised) displacement field that carries the landmarks onto their
+   vertices and every other marker toward the surface, to absorb the actor's proportions.
+4. **Projection.** Each (aligned) marker is bound to its closest point of the front skin:
+   the polygon and the corner weights of the point (barycentric on the polygon's triangle,
+   written over all the polygon's corners, the fourth being 0 on a quad).
+
+*Front-facing skin*: faces whose normal points towards the markers (within 80 degrees of
+the direction from the mesh's centre to the aligned markers' centroid) and that can be
+seen from that direction and most of a cone of directions around it (an orthographic
+depth buffer per direction): the inside of the mouth and the eye pockets, the backs of
+the ears and the underside of the chin are excluded.
+
+The result reports each marker's distance to the surface and warns about markers far from
+it or on top of one another; a registration that does not converge raises
+:class:`FaceDriveError` with its residual instead of returning a poor map.
+
+:func:`auto_anchors` is the mesh-side partner for driving: vertices farther (geodesically,
+libigl's heat method) than a distance taken from the marker layout from every marker.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import FaceDriveError, positive_int, positive_number
+from .mesh import Mesh, as_mesh
+from .motion import Take, stabilise
+from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers
+from .motion.markers import SurfacePoint
+from .motion.stabilise import _procrustes
+
+__all__ = ["Registration", "register_markers", "front_skin", "auto_anchors", "AnchorChoice"]
+
+_FRONT_COS = np.cos(np.radians(80.0))
+_CONE_DEGREES = 35.0
+_CONE_DIRECTIONS = 8
+_VISIBLE_IN = 6  # of the 1 + 8 directions
+
+
+@dataclass(frozen=True)
+class Registration:
+    """A registered marker map and how well it fits.
+
+    Attributes
+    ----------
+    mapping : dict of str -> SurfacePoint or int
+        The marker map (surface points, or vertices with ``snap="vertex"``).
+    names : list of str
+    aligned : (m, 3)
+        The actor's neutral markers after the fit, in the mesh's frame.
+    points : (m, 3)
+        Their bound points on the mesh.
+    distance : (m,)
+        Marker-to-surface distance, mesh units.
+    scale, rotation, translation
+        The similarity actor -> mesh.
+    neutral_frames : slice
+    iterations : int
+    converged : bool
+    warnings : list of str
+    landmark_error : (l,)
+        Distance of each landmark marker's bound point from its landmark vertex.
+    """
+
+    mapping: dict
+    names: list
+    aligned: np.ndarray
+    points: np.ndarray
+    distance: np.ndarray
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    neutral_frames: slice
+    iterations: int
+    converged: bool
+    warnings: list = field(default_factory=list)
+    landmark_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def report(self) -> str:
+        """Per-marker residuals, one line each, then the summary."""
+        lines = [f"{n:>20s}  {d:.3f}" for n, d in zip(self.names, self.distance)]
+        lines.append(self.summary())
+        return "\n".join(lines)
+
+    def summary(self) -> str:
+        text = (f"registered {len(self.names)} markers in {self.iterations} iterations: distance to the surface "
+                f"mean {self.distance.mean():.3f}, max {self.distance.max():.3f} "
+                f"({self.names[int(self.distance.argmax())]}), scale {self.scale:.4g}")
+        if len(self.landmark_error):
+            text += f"; landmarks off their vertices by {self.landmark_error.mean():.3f} on average"
+        return text
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+def _face_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    p = vertices[triangles]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(length > 0, length, 1.0)
+
+
+def _basis(direction: np.ndarray) -> np.ndarray:
+    """Rows a, b, u: an orthonormal frame with u = direction."""
+    u = direction / np.linalg.norm(direction)
+    helper = np.array([0.0, 1.0, 0.0]) if abs(u[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    a = np.cross(helper, u)
+    a /= np.linalg.norm(a)
+    return np.stack([a, np.cross(u, a), u])
+
+
+# barycentric sample points of a triangle for the depth buffer: corners, edge midpoints, centre
+_SAMPLES = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0.5, 0.5, 0], [0, 0.5, 0.5], [0.5, 0, 0.5],
+                     [1 / 3, 1 / 3, 1 / 3]])
+
+
+def _visible(vertices: np.ndarray, triangles: np.ndarray, direction: np.ndarray, cell: float) -> np.ndarray:
+    """(T,) bool: the triangle's centre is in front in an orthographic depth buffer along ``direction``."""
+    frame = _basis(direction)
+    points = np.einsum("sk,tkc->tsc", _SAMPLES, vertices[triangles])  # (T, S, 3)
+    projected = points @ frame.T
+    ij = np.floor(projected[..., :2] / cell).astype(np.int64)
+    ij -= ij.reshape(-1, 2).min(axis=0)
+    width = int(ij[..., 1].max()) + 1
+    key = ij[..., 0] * width + ij[..., 1]
+    depth = projected[..., 2]
+    buffer = np.full(int(key.max()) + 1, -np.inf)
+    np.maximum.at(buffer, key.ravel(), depth.ravel())
+    centre = -1
+    return depth[:, centre] >= buffer[key[:, centre]] - 1.5 * cell
+
+
+def front_skin(mesh, direction, *, cone_degrees: float = _CONE_DEGREES) -> np.ndarray:
+    """Triangles of the front-facing, visible skin seen from ``direction``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    direction : (3,) array
+        Towards the viewer (the markers), e.g. ``[0, 0, 1]`` for a face looking along +Z.
+    cone_degrees : float
+        Half-angle of the cone of extra view directions a face must also be seen from
+        (most of them): this is what excludes mouth and eye pockets, which are seen only
+        straight on, through their opening.
+
+    Returns
+    -------
+    (T,) bool over ``mesh.triangles()``
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> mesh = load_face_model().mesh()
+    >>> front = front_skin(mesh, [0.0, 0.0, 1.0])
+    >>> 0.2 < front.mean() < 0.8
+    True
+    """
+    mesh = as_mesh(mesh)
+    direction = np.asarray(direction, dtype=np.float64)
+    if direction.shape != (3,) or not np.isfinite(direction).all() or np.linalg.norm(direction) == 0:
+        raise FaceDriveError(f"direction: expected a non-zero 3-vector, got {direction!r}")
+    direction = direction / np.linalg.norm(direction)
+    triangles = mesh.triangles()
+    vertices = mesh.vertices
+    normals = _face_normals(vertices, triangles)
+    edge = np.linalg.norm(vertices[triangles[:, 1]] - vertices[triangles[:, 0]], axis=1)
+    cell = float(np.median(edge))
+    frame = _basis(direction)
+    tilt = np.radians(positive_number(cone_degrees, "cone_degrees"))
+    angles = 2 * np.pi * np.arange(_CONE_DIRECTIONS) / _CONE_DIRECTIONS
+    cone = [direction] + [np.cos(tilt) * frame[2] + np.sin(tilt) * (np.cos(t) * frame[0] + np.sin(t) * frame[1])
+                          for t in angles]
+    seen = np.sum([_visible(vertices, triangles, d, cell) for d in cone], axis=0)
+    return (normals @ direction > _FRONT_COS) & (seen >= _VISIBLE_IN)
+
+
+def _triangle_weights(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of points (on or near) their triangles: (m, 3), clipped, summing to 1."""
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    v0, v1, v2 = b - a, c - a, points - a
+    d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+    d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
+    denom = np.where(np.abs(d00 * d11 - d01**2) > 0, d00 * d11 - d01**2, 1.0)
+    v = (d11 * d20 - d01 * d21) / denom
+    w = (d00 * d21 - d01 * d20) / denom
+    weights = np.clip(np.stack([1 - v - w, v, w], axis=1), 0.0, 1.0)
+    return weights / weights.sum(axis=1, keepdims=True)
+
+
+def _polygon_of_triangle(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each fan triangle of ``triangulate(faces)``: its polygon and its corners' positions in it."""
+    k = faces.shape[1]
+    polygon = np.repeat(np.arange(len(faces)), k - 2)
+    slot = np.stack([np.zeros((len(faces), k - 2), np.int64),
+                     np.tile(np.arange(1, k - 1), (len(faces), 1)),
+                     np.tile(np.arange(2, k), (len(faces), 1))], axis=2).reshape(-1, 3)
+    real = (faces[polygon[:, None], slot] >= 0).all(axis=1)  # same filter as triangulate
+    return polygon[real], slot[real]
+
+
+# ----------------------------------------------------------------------------- registration
+
+
+def _tukey(distance: np.ndarray, scale: float) -> np.ndarray:
+    r = distance / max(scale, 1e-12)
+    return np.where(r < 1, (1 - r**2) ** 2, 0.0)
+
+
+def _neutral(take: Take, neutral_frames, stable_markers):
+    from .animate import parse_frame_range
+
+    stable = choose_stable_markers(take).names if stable_markers is None else list(stable_markers)
+    stabilisation = stabilise(take, stable_markers=stable)
+    positions = stabilisation.positions
+    if neutral_frames == NEUTRAL_AUTO:
+        frames = choose_neutral_frames(positions, take.frame_rate).frames
+    else:
+        frames = parse_frame_range(neutral_frames, take.n_frames)
+    window = positions[frames]
+    seen = np.isfinite(window).all(axis=2).any(axis=0)
+    if seen.sum() < 3:
+        raise FaceDriveError(f"{take.source}: fewer than 3 markers are seen in the neutral frames "
+                             f"{frames.start}:{frames.stop}; no registration is possible")
+    with np.errstate(invalid="ignore"):
+        neutral = np.nanmean(window, axis=0)
+    return neutral, seen, frames
+
+
+def _check_landmarks(landmarks, take: Take, n_vertices: int) -> dict:
+    landmarks = dict(landmarks)
+    if len(landmarks) < 3:
+        raise FaceDriveError(f"landmarks: at least 3 are needed (nose tip, mouth corners, outer eye corners, "
+                             f"chin), got {len(landmarks)}")
+    absent = [n for n in landmarks if n not in take.marker_names]
+    if absent:
+        raise FaceDriveError(f"landmarks: {', '.join(absent[:5])} not in the take {take.source}")
+    for name, v in landmarks.items():
+        if isinstance(v, SurfacePoint):
+            raise FaceDriveError(f"landmarks: '{name}' must name a vertex index, not a surface point")
+        if not 0 <= int(v) < n_vertices:
+            raise FaceDriveError(f"landmarks: '{name}' names vertex {v}, outside the mesh's 0..{n_vertices - 1}")
+    return {n: int(v) for n, v in landmarks.items()}
+
+
+def _smooth_field(points: np.ndarray, displacement: np.ndarray, weights: np.ndarray, width: float,
+                  smoothing: float) -> np.ndarray:
+    """A Gaussian-kernel displacement field through weighted targets, evaluated at the points."""
+    kernel = np.exp(-((points[:, None] - points[None]) ** 2).sum(-1) / (2 * width**2))
+    system = kernel + smoothing * np.diag(1.0 / np.maximum(weights, 1e-3))
+    return kernel @ np.linalg.solve(system, displacement)
+
+
+def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL_AUTO, stable_markers=None,
+                     mesh_units: str = "cm", mesh_up_axis: str = "y", nonrigid: bool = True,
+                     snap: str = "surface", max_iterations: int = 50, tolerance: float | None = None,
+                     far: float | None = None) -> Registration:
+    """Register a take's markers on a mesh: neutral, similarity from landmarks, robust ICP, projection.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The neutral face.
+    take : Take
+    landmarks : dict of str -> int, optional
+        Marker name -> vertex index for three to six easy markers. Without them the
+        automatic mode (declared axes, nose tips together, then ICP) is tried.
+    neutral_frames : "auto" or str or slice
+    stable_markers : sequence of str, optional
+        For the stabilisation before the neutral is taken (default: chosen automatically).
+    mesh_units, mesh_up_axis : str
+        The mesh's conventions; the take is converted to them.
+    nonrigid : bool
+        Follow the similarity ICP with the smooth non-rigid step.
+    snap : {"surface", "vertex"}
+        Bind each marker to its closest surface point, or to the nearest vertex of it.
+    max_iterations : int
+    tolerance : float, optional
+        RMS marker-to-surface distance above which the registration is refused (default:
+        a quarter of the markers' median nearest-neighbour spacing).
+    far : float, optional
+        Warn about markers farther than this from the surface (default: half the spacing).
+
+    Returns
+    -------
+    Registration
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.datasets import load_face_model
+    >>> from facedrive.motion import Take
+    >>> model = load_face_model()
+    >>> picked = model.landmarks[[8, 30, 36, 45, 48, 54, 19, 24, 2, 14]]     # 10 face points
+    >>> actor = (model.neutral[picked] * 10.0)[None].repeat(5, axis=0)       # in mm, 5 frames
+    >>> names = [f"m{i}" for i in range(10)]
+    >>> take = Take(actor, names, 30.0, units="mm", up_axis="y")
+    >>> reg = register_markers(model.mesh(), take, dict(zip(names[:4], picked[:4].tolist())),
+    ...                        stable_markers=names[1:5])
+    >>> bool(reg.distance.max() < 0.05)
+    True
+    """
+    from .errors import one_of
+    from .motion.io import UNITS
+
+    mesh = as_mesh(mesh)
+    if not isinstance(take, Take):
+        raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
+    one_of(mesh_units, UNITS, "mesh_units")
+    one_of(snap, ("surface", "vertex"), "snap")
+    max_iterations = positive_int(max_iterations, "max_iterations")
+    if landmarks is not None:
+        landmarks = _check_landmarks(landmarks, take, mesh.n_vertices)
+    take = take.to_units(mesh_units).to_up_axis(mesh_up_axis)
+    neutral, seen, frames = _neutral(take, neutral_frames, stable_markers)
+    names = [n for n, ok in zip(take.marker_names, seen) if ok]
+    actor = neutral[seen]
+    spacing = float(np.median(cKDTree(actor).query(actor, k=2)[0][:, 1]))
+    tolerance = 0.25 * spacing if tolerance is None else positive_number(tolerance, "tolerance")
+    far = 0.5 * spacing if far is None else positive_number(far, "far")
+
+    vertices = mesh.vertices
+    lm_rows = np.array([names.index(n) for n in landmarks], dtype=np.int64) if landmarks else np.zeros(0, np.int64)
+    lm_vertices = np.array(list(landmarks.values()), dtype=np.int64) if landmarks else np.zeros(0, np.int64)
+    if landmarks:
+        scale, rotation, translation, valid = _procrustes(actor[lm_rows], vertices[lm_vertices], None, True)
+        if not valid:
+            raise FaceDriveError("landmarks: the landmark markers are collinear; pick ones that span the face")
+    else:
+        scale, rotation = 1.0, np.eye(3)
+        forward = 2 if mesh_up_axis == "y" else 1
+        translation = vertices[np.argmax(vertices[:, forward])] - actor[np.argmax(actor[:, forward])]
+
+    def pose(points):
+        return scale * points @ rotation.T + translation
+
+    aligned = pose(actor)
+    direction = aligned.mean(axis=0) - vertices.mean(axis=0)
+    triangles = mesh.triangles()
+    front = front_skin(mesh, direction)
+    if not front.any():
+        raise FaceDriveError(f"{mesh.source}: no front-facing skin towards the markers; check the mesh's axes")
+    front_tris = triangles[front]
+    lm_weight = 2.0  # a landmark counts as two surface matches: it is the user's word
+
+    converged = False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        sq, _, closest = _closest(aligned, vertices, front_tris)
+        distance = np.sqrt(sq)
+        robust = 4.685 * max(1.4826 * float(np.median(distance)), 0.1 * spacing)
+        w = _tukey(distance, robust)
+        source = np.concatenate([actor, actor[lm_rows]])
+        target = np.concatenate([closest, vertices[lm_vertices]])
+        weight = np.concatenate([w, np.full(len(lm_rows), lm_weight)])
+        if weight.sum() == 0 or np.count_nonzero(weight) < 3:
+            break
+        s_new, r_new, t_new, valid = _procrustes(source, target, weight, True)
+        if not valid:
+            break
+        moved = np.linalg.norm(pose(actor) - (s_new * actor @ r_new.T + t_new), axis=1).max()
+        scale, rotation, translation = float(s_new), r_new, t_new
+        aligned = pose(actor)
+        if moved < 1e-3 * spacing:  # a hundredth of a millimetre on a face: the pose has stopped
+            converged = True
+            break
+
+    if nonrigid:
+        for _ in range(3):
+            sq, _, closest = _closest(aligned, vertices, front_tris)
+            target = closest.copy()
+            target[lm_rows] = vertices[lm_vertices]
+            weight = _tukey(np.sqrt(sq), 4 * spacing)
+            weight[lm_rows] = lm_weight
+            aligned = aligned + _smooth_field(aligned, target - aligned, weight, width=2 * spacing, smoothing=0.3)
+
+    sq, tri_index, closest = _closest(aligned, vertices, front_tris)
+    distance = np.sqrt(sq)
+    rms = float(np.sqrt(sq.mean()))
+    if not converged or rms > tolerance:
+        why = "did not converge" if not converged else "converged to a poor fit"
+        hint = "" if landmarks else "; the automatic mode needs the take and mesh axes to agree: pass --landmarks"
+        raise FaceDriveError(
+            f"registration {why} after {iterations} iterations: RMS marker-to-surface distance {rms:.3g} "
+            f"{mesh_units} (tolerance {tolerance:.3g}){hint}; no map written"
+        )
+    mapping, points = _bind(mesh, closest, np.flatnonzero(front)[tri_index], names, snap)
+    warnings = []
+    for j in np.flatnonzero(distance > far):
+        warnings.append(f"marker {names[j]} is {distance[j]:.3g} {mesh_units} from the surface (over {far:.3g})")
+    pairs = cKDTree(points).query_pairs(0.1 * spacing)
+    for a, b in sorted(pairs):
+        warnings.append(f"markers {names[a]} and {names[b]} landed within {0.1 * spacing:.3g} {mesh_units} "
+                        f"of each other")
+    if not landmarks:
+        # a face fits a face in many slid and scaled poses: the surface residual cannot tell
+        warnings.append("automatic mode (no landmarks): the markers fit the surface, but nothing checks where "
+                        "along it they sit; check the preview, or pass --landmarks")
+    landmark_error = np.linalg.norm(points[lm_rows] - vertices[lm_vertices], axis=1)
+    return Registration(mapping, names, aligned, points, np.linalg.norm(points - aligned, axis=1), scale,
+                        rotation, translation, frames, iterations, converged, warnings, landmark_error)
+
+
+def _closest(points, vertices, triangles):
+    import igl
+
+    return igl.point_mesh_squared_distance(np.ascontiguousarray(points, dtype=np.float64), vertices,
+                                           np.ascontiguousarray(triangles, dtype=np.int64))
+
+
+def _bind(mesh: Mesh, closest: np.ndarray, triangle: np.ndarray, names, snap: str):
+    triangles = mesh.triangles()
+    polygon, slot = _polygon_of_triangle(mesh.faces)
+    corners = triangles[triangle]
+    tri_weights = _triangle_weights(closest, mesh.vertices[corners])
+    mapping: dict = {}
+    points = np.empty_like(closest)
+    k = mesh.faces.shape[1]
+    for j, name in enumerate(names):  # one small dict entry per marker, not a hot path
+        if snap == "vertex":
+            v = int(corners[j, int(np.argmax(tri_weights[j]))])
+            mapping[name] = v
+            points[j] = mesh.vertices[v]
+            continue
+        face = int(polygon[triangle[j]])
+        weights = np.zeros(k)
+        np.add.at(weights, slot[triangle[j]], tri_weights[j])
+        size = int(np.count_nonzero(mesh.faces[face] >= 0))
+        mapping[name] = SurfacePoint(face, tuple(float(w) for w in np.round(weights[:size], 12)))
+        points[j] = tri_weights[j] @ mesh.vertices[corners[j]]
+    return mapping, points
+
+
+# ----------------------------------------------------------------------------- anchors
+
+
+@dataclass(frozen=True)
+class AnchorChoice:
+    """What :func:`auto_anchors` chose.
+
+    Attributes
+    ----------
+    vertices : (a,) int64
+    radius : float
+        Geodesic distance from every marker beyond which vertices may be anchors.
+    far_fraction : float
+        Fraction of the mesh's vertices beyond ``radius`` (0 when the markers cover it).
+    """
+
+    vertices: np.ndarray
+    radius: float
+    far_fraction: float
+
+    def __str__(self) -> str:
+        return (f"anchors (auto): {len(self.vertices)} vertices farther than {self.radius:.3g} (geodesic) from "
+                f"every marker, {100 * self.far_fraction:.0f}% of the mesh lies there")
+
+
+def _heat_distance(vertices: np.ndarray, triangles: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    import igl
+
+    data = igl.HeatGeodesicsData()
+    igl.heat_geodesics_precompute(vertices, triangles, data)
+    distance = igl.heat_geodesics_solve(data, np.asarray(sources, dtype=np.int64))
+    return np.where(np.isfinite(distance), distance, np.inf)
+
+
+def auto_anchors(mesh, marker_vertices, *, radius_factor: float = 2.5, count: int | None = None,
+                 min_far_fraction: float = 0.05) -> AnchorChoice:
+    """Anchors for a mesh without a blendshape model: vertices far from every marker.
+
+    The radius is ``radius_factor`` times the markers' median nearest-neighbour spacing
+    (the marker layout's own scale): motion does not reach farther from the layout than a
+    couple of marker spacings in a real face, so vertices beyond it (the back of the head,
+    the neck, the ears) are held at rest. ``count`` of them are spread by farthest-point
+    sampling; the geodesic distance is libigl's heat method on the triangulated mesh.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    marker_vertices : (m,) int
+        The markers' vertices (or the heaviest corners of their surface points).
+    radius_factor : float
+    count : int, optional
+        Anchors to keep (default: as many as markers, at least 16).
+    min_far_fraction : float
+        When less than this fraction of the vertices lies beyond the radius, the markers
+        cover the mesh and no anchor is chosen.
+
+    Returns
+    -------
+    AnchorChoice
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> choice = auto_anchors(model.mesh(), model.landmarks)
+    >>> len(choice.vertices) >= 16 and choice.far_fraction > 0.2
+    True
+    """
+    from .datasets.sampling import farthest_point_sample
+
+    mesh = as_mesh(mesh)
+    markers = np.unique(np.asarray(marker_vertices, dtype=np.int64))
+    if markers.size < 2 or markers.min() < 0 or markers.max() >= mesh.n_vertices:
+        raise FaceDriveError(f"marker_vertices: expected at least two indices in 0..{mesh.n_vertices - 1}")
+    radius_factor = positive_number(radius_factor, "radius_factor")
+    vertices = mesh.vertices
+    spacing = float(np.median(cKDTree(vertices[markers]).query(vertices[markers], k=2)[0][:, 1]))
+    radius = radius_factor * spacing
+    distance = _heat_distance(vertices, mesh.triangles(), markers)
+    far = np.flatnonzero(distance > radius)
+    far_fraction = len(far) / mesh.n_vertices
+    if far_fraction < min_far_fraction or len(far) == 0:
+        return AnchorChoice(np.zeros(0, np.int64), radius, far_fraction)
+    count = max(16, len(markers)) if count is None else positive_int(count, "count")
+    picked = farthest_point_sample(vertices, far, markers, min(count, len(far)))
+    return AnchorChoice(np.sort(picked), radius, far_fraction)
