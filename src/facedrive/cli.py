@@ -262,6 +262,42 @@ def _write_preview(path: Path, mesh, result) -> None:
         contact_sheet(path, result.frames, faces, frame_rate=result.frame_rate)
 
 
+def cmd_register(args) -> int:
+    from .mesh import load_mesh
+    from .motion import read_take, write_marker_map
+    from .register import register_markers, render_registration
+
+    mesh_path, motion_path, out = Path(args.mesh), Path(args.motion), Path(args.output)
+    landmarks_path = Path(args.landmarks) if args.landmarks else None
+    _check_output(out, [mesh_path, motion_path, landmarks_path], (".json", ".csv"))
+    if args.preview:
+        _check_output(Path(args.preview), [mesh_path, motion_path, landmarks_path, out], (".png", ".pdf", ".svg"))
+    mesh = load_mesh(mesh_path)
+    take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
+    landmarks = None
+    if landmarks_path is not None:
+        from .motion.markers import read_index_file
+
+        names, values = read_index_file(landmarks_path, what="landmarks", names_required=True)
+        landmarks = dict(zip(names, values))
+    stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
+    registration = register_markers(mesh, take, landmarks, neutral_frames=args.neutral_frames,
+                                    stable_markers=stable, mesh_units=args.mesh_units,
+                                    mesh_up_axis=args.mesh_up_axis, nonrigid=not args.rigid, snap=args.snap)
+    _info(f"neutral frames {registration.neutral_frames.start}:{registration.neutral_frames.stop}")
+    for line in registration.report().splitlines()[:-1]:
+        _info(line)
+    for warning in registration.warnings:
+        _info(f"warning: {warning}")
+    write_marker_map(out, registration.mapping)
+    print(registration.summary())
+    print(f"wrote {out}")
+    if args.preview:
+        render_registration(args.preview, mesh, registration)
+        print(f"wrote {args.preview}")
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
@@ -339,6 +375,35 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most morph targets in the GLB (default 256; 3 x markers + 1 is always exact)")
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
+
+    from .motion.auto import NEUTRAL_AUTO
+    from .motion.io import UNITS
+    from .register import SNAPS
+
+    p = sub.add_parser("register", help="register a take's markers on a mesh: write the marker map",
+                       description="Bind every marker of MOTION to a point of MESH's front skin: neutral frames, "
+                                   "similarity fit of a few landmarks, robust ICP against the surface, projection "
+                                   "to the closest surface point. Writes MAP (.json; .csv with --snap vertex).")
+    p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
+    p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
+    p.add_argument("-o", "--output", required=True, metavar="MAP", help="marker map to write (.json or .csv)")
+    p.add_argument("--landmarks", metavar="FILE",
+                   help="marker name -> vertex index for 3-6 easy markers (nose tip, mouth and outer eye corners, "
+                        "chin), JSON or name,index CSV; without it an automatic mode is tried")
+    p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: closest to the median pose)")
+    p.add_argument("--stable-markers", metavar="A,B,C", help="markers for stabilisation (default: the most rigid)")
+    p.add_argument("--snap", choices=SNAPS, default=SNAPS[0],
+                   help=f"bind markers to surface points or to vertices (default {SNAPS[0]})")
+    p.add_argument("--rigid", action="store_true", help="skip the non-rigid refinement after the similarity ICP")
+    p.add_argument("--preview", metavar="PNG", help="render the markers over the mesh, front and side, with names")
+    g = p.add_argument_group("motion file")
+    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
+    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
+    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
+    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
+    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    p.set_defaults(func=cmd_register)
 
     from .bench.cli import register as register_bench
 

@@ -49,7 +49,11 @@ from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_mark
 from .motion.markers import SurfacePoint
 from .motion.stabilise import _procrustes
 
-__all__ = ["Registration", "register_markers", "front_skin", "auto_anchors", "AnchorChoice"]
+__all__ = ["Registration", "register_markers", "render_registration", "front_skin", "auto_anchors", "AnchorChoice",
+           "SNAPS"]
+
+#: How :func:`register_markers` binds a marker: to its closest surface point, or to a vertex.
+SNAPS = ("surface", "vertex")
 
 _FRONT_COS = np.cos(np.radians(80.0))
 _CONE_DEGREES = 35.0
@@ -327,7 +331,7 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
     one_of(mesh_units, UNITS, "mesh_units")
-    one_of(snap, ("surface", "vertex"), "snap")
+    one_of(snap, SNAPS, "snap")
     max_iterations = positive_int(max_iterations, "max_iterations")
     if landmarks is not None:
         landmarks = _check_landmarks(landmarks, take, mesh.n_vertices)
@@ -537,3 +541,54 @@ def auto_anchors(mesh, marker_vertices, *, radius_factor: float = 2.5, count: in
     count = max(16, len(markers)) if count is None else positive_int(count, "count")
     picked = farthest_point_sample(vertices, far, markers, min(count, len(far)))
     return AnchorChoice(np.sort(picked), radius, far_fraction)
+
+
+# ----------------------------------------------------------------------------- preview
+
+
+def render_registration(path, mesh, registration: Registration, *, dpi: float = 110.0) -> None:
+    """Picture of the registered markers over the mesh, front and side, with their names.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.png``, ``.pdf`` or ``.svg``; written atomically.
+    mesh : Mesh
+    registration : Registration
+
+    Examples
+    --------
+    >>> render_registration("/tmp/map.png", mesh, registration)  # doctest: +SKIP
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .export.render import _camera, render_mesh  # the renderer's own camera, so markers line up
+    from .files import atomic_write
+
+    mesh = as_mesh(mesh)
+    figure, axes = plt.subplots(1, 2, figsize=(12, 7), dpi=dpi)
+    # only the head around the markers: the marker box grown by half its size
+    low, high = registration.points.min(axis=0), registration.points.max(axis=0)
+    grow = 0.5 * (high - low).max()
+    for ax, view in zip(axes, ("front", "side")):
+        camera = _camera(view)
+        box = np.array([[x, y, z] for x in (low[0] - grow, high[0] + grow) for y in (low[1] - grow, high[1] + grow)
+                        for z in (low[2] - grow, high[2] + grow)]) @ camera.T
+        limits = ((box[:, 0].min(), box[:, 0].max()), (box[:, 1].min(), box[:, 1].max()))
+        render_mesh(mesh.vertices, mesh.faces, view=view, ax=ax, limits=limits)
+        shown = registration.points @ camera.T
+        # markers behind the head (side view, far cheek) would be drawn over it: skip them
+        front = np.ones(len(shown), bool) if view == "front" else shown[:, 2] >= np.percentile(shown[:, 2], 40)
+        colours = plt.cm.viridis(np.clip(registration.distance / max(registration.distance.max(), 1e-9), 0, 1))
+        ax.scatter(shown[front, 0], shown[front, 1], s=14, c=colours[front], edgecolors="k", linewidths=0.4, zorder=3)
+        for j in np.flatnonzero(front):
+            ax.annotate(registration.names[j], shown[j, :2], xytext=(3, 2), textcoords="offset points", fontsize=5.5,
+                        color="navy", zorder=4)
+        ax.set_title(f"{view}: {len(registration.names)} markers, mean distance {registration.distance.mean():.3f}",
+                     fontsize=9)
+    figure.tight_layout()
+    atomic_write(path, lambda tmp: figure.savefig(tmp, format=str(path).rsplit(".", 1)[-1]))
+    plt.close(figure)
