@@ -62,7 +62,7 @@ def test_exact_markers_on_the_mesh_are_reproduced_without_retargeting(face_model
     frames = face_model.neutral + np.tensordot(weights, face_model.expressions, axes=1)
     take = Take(frames[:, markers], [f"m{i}" for i in markers], frame_rate=24.0, units="cm")
     mapping = {f"m{i}": int(i) for i in markers}
-    result = animate_take(face_model.mesh(), take, mapping, stabilise=False, retarget=None)
+    result = animate_take(face_model.mesh(), take, mapping, stabilise=False, retarget=None, anchors="none")
     direct = fd.FaceDriver(face_model.mesh(), markers, dtype="float32").drive(frames[:, markers])
     np.testing.assert_allclose(result.frames, direct, atol=1e-4)
 
@@ -204,7 +204,7 @@ def test_stabilise_then_repose_recovers_a_known_head_motion(face_model):
     moved = np.einsum("fij,fnj->fni", R, truth) + t[:, None]
     take = Take(moved[:, markers], names, frame_rate=30.0, units="cm")
     mapping = {n: int(v) for n, v in zip(names, markers)}
-    common = dict(stable_markers=[f"head_{i}" for i in stable], retarget=None, dtype="float64")
+    common = dict(stable_markers=[f"head_{i}" for i in stable], retarget=None, dtype="float64", anchors="none")
     still = animate_take(face_model.mesh(), take, mapping, **common)
     posed = animate_take(face_model.mesh(), take, mapping, repose_head=True, **common)
     exact = fd.FaceDriver(face_model.mesh(), markers).drive(truth[:, markers])

@@ -27,12 +27,21 @@ import numpy as np
 
 from .errors import FaceDriveError
 from .mesh import Mesh, as_mesh
-from .motion import (GapReport, Retargeter, Take, gap_report, neutral_pose, repose, resolve_marker_map,
-                     stabilise as stabilise_take)
+from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
+                     resolve_marker_map, stabilise as stabilise_take)
+from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers, marker_regions
 from .motion.io import UNITS
 from .solve import FaceDriver
 
-__all__ = ["AnimationResult", "animate_take", "parse_frame_range", "OUTPUT_KINDS"]
+__all__ = ["AnimationResult", "animate_take", "parse_frame_range", "OUTPUT_KINDS", "ANCHORS_AUTO", "ANCHORS_NONE",
+           "STABLE_AUTO", "REGIONS_AUTO"]
+
+#: ``anchors=`` / ``--anchors`` values besides a vertex list: choose them, or use none.
+ANCHORS_AUTO, ANCHORS_NONE = "auto", "none"
+#: ``stable_markers=`` / ``--stable-markers`` value for the automatic choice.
+STABLE_AUTO = "auto"
+#: ``regions=`` / ``--regions`` value for regions found from the marker layout.
+REGIONS_AUTO = "auto"
 
 #: What ``facedrive animate -o OUT`` can write, by OUT's form.
 OUTPUT_KINDS = {".glb": "glTF 2.0 binary with morph-target animation", ".npz": "NPZ point cache",
@@ -60,6 +69,12 @@ class AnimationResult:
         Seconds per stage (``setup``, ``drive``, ...) and ``frames_per_second``.
     stabilised : bool
     retargeted : bool
+    choices : list of str
+        The automatic choices made (stable markers, neutral frames, anchors, regions).
+    anchors : (a,) int64
+        Vertices held at rest.
+    binding : MarkerBinding
+        Where the mapped markers sit on the mesh.
     """
 
     frames: np.ndarray
@@ -71,6 +86,9 @@ class AnimationResult:
     timings: dict = field(default_factory=dict)
     stabilised: bool = True
     retargeted: bool = True
+    choices: list = field(default_factory=list)
+    anchors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    binding: object = None
 
 
 def parse_frame_range(text, n_frames: int, *, name: str = "--neutral-frames") -> slice:
@@ -95,11 +113,15 @@ def parse_frame_range(text, n_frames: int, *, name: str = "--neutral-frames") ->
     return slice(start, stop)
 
 
-def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: str = "cm", mesh_up_axis: str = "y",
-                 stabilise: bool = True, stable_markers=None, neutral_frames="0:1", retarget: str | None = "global",
-                 regions=None, align: bool = True, repose_head: bool = False, max_gap_frames: int = 15,
-                 empty_frames: str = "hold", batch_size: int = 500, progress=None, **driver_params) -> AnimationResult:
+def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", mesh_up_axis: str = "y",
+                 stabilise: bool = True, stable_markers=None, neutral_frames=NEUTRAL_AUTO,
+                 retarget: str | None = "global", regions=None, align: bool = True, repose_head: bool = False,
+                 max_gap_frames: int = 15, empty_frames: str = "hold", batch_size: int = 500, progress=None,
+                 method: str = "sslpa-ltsa", anchors=ANCHORS_AUTO, report=None, **driver_params) -> AnimationResult:
     """Drive a mesh with a whole take: stabilise, retarget, factor once, drive in batches.
+
+    Every automatic choice (stable markers, neutral frames, anchors, regions) is described
+    in ``result.choices`` and passed to ``report`` as it is made; each can be overridden.
 
     Parameters
     ----------
@@ -107,25 +129,29 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         The neutral face to animate.
     take : Take
         Marker positions (F, M, 3), NaN where missing.
-    marker_map : dict of str -> int
-        Marker name -> the mesh vertex it drives. Take markers not in the map (for example
-        head markers) are used for stabilisation only.
+    marker_map : dict of str -> int or SurfacePoint
+        Marker name -> the mesh vertex or surface point it drives (e.g. from
+        ``facedrive register``). Take markers not in the map (for example head markers)
+        are used for stabilisation only.
     mesh_units : {"mm", "cm", "m"}
         Units of the mesh; the take is converted to them.
     mesh_up_axis : {"y", "z"}
     stabilise : bool
         Remove the rigid head motion (least-squares rigid fit of ``stable_markers``).
-    stable_markers : sequence of str, optional
-        Default: the named forehead / nose-bridge / temple set, where the take has it.
-    neutral_frames : str or slice
+    stable_markers : sequence of str, "auto" or None
+        ``None``: the named forehead / nose-bridge / temple set where the take has it, else
+        the automatic choice (:func:`facedrive.motion.auto.choose_stable_markers`).
+    neutral_frames : "auto", str or slice
         The actor's neutral (``"A:B"``, averaged, NaN-aware): displacements are measured
-        from it when retargeting.
+        from it when retargeting. ``"auto"``: the window closest to the median pose.
     retarget : {"global", "region", "none"} or None
-        Carry each marker's displacement from the actor's neutral onto its mesh vertex,
-        scaled globally or per region. ``None`` feeds the (stabilised) positions straight
-        to the driver: the markers must then sit on the mesh, in its frame.
-    regions : dict, optional
-        Region name -> marker names, for ``retarget="region"``.
+        Carry each marker's displacement from the actor's neutral onto its mesh point,
+        scaled globally, per region or not at all (``"none"``: the take is already in the
+        mesh's size). ``None`` feeds the (stabilised) positions straight to the driver:
+        the markers must then sit on the mesh, in its frame.
+    regions : dict or "auto", optional
+        Region name -> marker names, for ``retarget="region"``; ``"auto"`` (the default
+        there) groups the marker layout (:func:`facedrive.motion.auto.marker_regions`).
     align : bool
         Rotate the actor's frame onto the mesh's (similarity fit of the neutral markers).
     repose_head : bool
@@ -136,11 +162,19 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         A frame that cannot be solved: repeat the nearest solved frame (and report it), or
         refuse the take.
     batch_size : int
-        Frames per :meth:`FaceDriver.drive` call (bounds memory).
+        Frames per ``drive`` call (bounds memory).
     progress : callable, optional
         ``progress(done, total)`` after each batch.
+    method : str
+        Any :func:`facedrive.make_driver` name (``"ltsa"`` / ``"lle"`` mean the SSLPA ones).
+    anchors : "auto", "none", None or (a,) int array
+        Vertices held at rest. ``"auto"``: vertices geodesically far from every marker
+        (:func:`facedrive.register.auto_anchors`), none when the markers cover the mesh.
+        Drivers other than SSLPA get them as extra markers at their rest positions.
+    report : callable, optional
+        ``report(text)`` for each automatic choice.
     **driver_params
-        Passed to :class:`FaceDriver` (method, dim, beta, patches, formulation, ...).
+        Passed to the driver (for SSLPA: dim, beta, patches, formulation, ...).
 
     Returns
     -------
@@ -158,47 +192,73 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
     >>> result.frames.shape
     (60, 11248, 3)
     """
+    from .drivers import driver_names
+    from .errors import one_of, positive_int
+
     mesh: Mesh = as_mesh(mesh)
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
-    if mesh_units not in UNITS:
-        raise FaceDriveError(f"mesh_units: expected one of {', '.join(UNITS)}, got {mesh_units!r}")
-    if retarget not in (None, "none", "global", "region"):
-        raise FaceDriveError(f"retarget: expected global, region, none or None, got {retarget!r}")
-    if empty_frames not in ("hold", "error"):
-        raise FaceDriveError(f"empty_frames: expected 'hold' or 'error', got {empty_frames!r}")
-    if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
-        raise FaceDriveError(f"batch_size: expected a positive integer, got {batch_size!r}")
+    one_of(mesh_units, UNITS, "mesh_units")
+    if retarget is not None:
+        one_of(retarget, SCALINGS, "retarget")
+    one_of(empty_frames, ("hold", "error"), "empty_frames")
+    batch_size = positive_int(batch_size, "batch_size")
+    method = {"ltsa": "sslpa-ltsa", "lle": "sslpa-lle"}.get(method, method)
+    one_of(method, driver_names(), "method")
+    if repose_head and not stabilise:  # refused before any work, not after the whole take
+        raise FaceDriveError("repose_head: needs stabilise=True (the head motion comes from the stabilisation)")
+    choices: list[str] = []
+
+    def chose(text: str) -> None:
+        choices.append(text)
+        if report is not None:
+            report(text)
+
     timings: dict = {}
     t0 = time.perf_counter()
     columns, binding = resolve_marker_map(take, marker_map, mesh)
     vertices = binding.vertices
     take = take.to_units(mesh_units).to_up_axis(mesh_up_axis)
-    neutral_slice = parse_frame_range(neutral_frames, take.n_frames)
+    names = [take.marker_names[c] for c in columns]
 
     valid_pose = np.ones(take.n_frames, dtype=bool)
     stabilisation = None
     if stabilise:
+        if isinstance(stable_markers, str) and stable_markers == STABLE_AUTO or (
+                stable_markers is None and sum(n in take.marker_names for n in DEFAULT_STABLE_MARKERS) < 3):
+            stable = choose_stable_markers(take)
+            chose(str(stable))
+            stable_markers = stable.names
         stabilisation = stabilise_take(take, stable_markers=stable_markers)
         valid_pose = stabilisation.valid
         positions = stabilisation.positions[:, columns]
     else:
         positions = take.positions[:, columns]
-    driving_take = take.select(markers=[take.marker_names[c] for c in columns])
+    driving_take = take.select(markers=names)
     gaps = gap_report(driving_take, max_gap_frames)
 
+    if isinstance(neutral_frames, str) and neutral_frames == NEUTRAL_AUTO:
+        neutral = choose_neutral_frames(positions, take.frame_rate)
+        chose(str(neutral))
+        neutral_slice = neutral.frames
+    else:
+        neutral_slice = parse_frame_range(neutral_frames, take.n_frames)
+
     retargeter = None
-    if retarget in ("global", "region"):
+    if retarget is not None:
         actor_neutral = neutral_pose(positions, neutral_slice)
-        names = [take.marker_names[c] for c in columns]
         if not np.isfinite(actor_neutral).all():
             absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1)) if not ok]
             raise FaceDriveError(
                 f"{take.source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
                 f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
             )
-        retargeter = Retargeter(actor_neutral, mesh.vertices[vertices], scaling=retarget, regions=regions,
-                                align=align, marker_names=names)
+        if retarget == "region" and (regions is None or (isinstance(regions, str) and regions == REGIONS_AUTO)):
+            regions = marker_regions(actor_neutral, names)
+            chose("regions (auto): " + "; ".join(f"{r}: {', '.join(m)}" for r, m in regions.items()))
+        retargeter = Retargeter(actor_neutral, binding.points(mesh.vertices) if _takes_surface_points(method)
+                                else mesh.vertices[vertices], scaling=retarget,
+                                regions=regions if retarget == "region" else None, align=align, marker_names=names)
         positions = retargeter.apply(positions)
     timings["prepare"] = time.perf_counter() - t0
 
@@ -212,22 +272,33 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
         )
 
     t1 = time.perf_counter()
-    driver_params.setdefault("dtype", "float32")
-    driver = FaceDriver(mesh, vertices, **driver_params)
+    anchor_vertices = _anchors(mesh, anchors, vertices, chose)
+    driver = _build_driver(method, mesh, binding, anchor_vertices, driver_params)
     timings["setup"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()
+    dtype = getattr(driver, "dtype", np.dtype(np.float64))
     # frames live as a (F, 3, N) block seen as (F, N, 3): the driver's one product per batch
     # then writes straight into it, with no transposing copy
-    block = np.empty((take.n_frames, 3, mesh.n_vertices), dtype=driver.dtype)
+    block = np.empty((take.n_frames, 3, mesh.n_vertices), dtype=dtype)
     frames = block.transpose(0, 2, 1)
     todo = np.flatnonzero(solvable)
+    sslpa = isinstance(driver, FaceDriver)
+    if not sslpa and not np.isfinite(positions[todo]).all():
+        raise FaceDriveError(f"method: {method} cannot solve frames with missing markers; use sslpa-ltsa or "
+                             f"sslpa-lle, which do")
     for start in range(0, len(todo), batch_size):
         chunk = todo[start : start + batch_size]
-        if chunk[-1] - chunk[0] == len(chunk) - 1:  # a run of consecutive frames
-            driver.drive(positions[chunk], missing="solve", out=frames[chunk[0] : chunk[-1] + 1])
+        batch = positions[chunk]
+        if not sslpa:
+            if len(anchor_vertices):
+                rest = np.broadcast_to(mesh.vertices[anchor_vertices], (len(chunk), len(anchor_vertices), 3))
+                batch = np.concatenate([batch, rest], axis=1)
+            frames[chunk] = driver.drive(batch)
+        elif chunk[-1] - chunk[0] == len(chunk) - 1:  # a run of consecutive frames
+            driver.drive(batch, missing="solve", out=frames[chunk[0] : chunk[-1] + 1])
         else:
-            frames[chunk] = driver.drive(positions[chunk], missing="solve")
+            frames[chunk] = driver.drive(batch, missing="solve")
         if progress is not None:
             progress(min(start + batch_size, len(todo)), len(todo))
     if len(held):
@@ -240,12 +311,48 @@ def animate_take(mesh, take: Take, marker_map: dict[str, int], *, mesh_units: st
     timings["frames_per_second"] = len(todo) / timings["drive"] if timings["drive"] > 0 else float("inf")
 
     if repose_head:
-        if stabilisation is None:
-            raise FaceDriveError("repose_head: needs stabilise=True (the head motion comes from the stabilisation)")
         rot, trans = stabilisation.rotations, stabilisation.translations
         if retargeter is not None:
             rot, trans = retargeter.pose_to_mesh(rot, trans)
         ok = np.isfinite(rot).all(axis=(1, 2)) & np.isfinite(trans).all(axis=1)
         frames[ok] = repose(frames[ok], rot[ok], trans[ok])
     return AnimationResult(frames, take.frame_rate, driver, vertices, held, gaps, timings,
-                           stabilised=stabilise, retargeted=retargeter is not None)
+                           stabilised=stabilise, retargeted=retargeter is not None, choices=choices,
+                           anchors=anchor_vertices, binding=binding)
+
+
+def _takes_surface_points(method: str) -> bool:
+    """Whether the driver constrains surface points itself (else: the nearest vertex)."""
+    return False  # until FaceDriver takes SurfacePoints: every driver gets the heaviest corner
+
+
+def _anchors(mesh: Mesh, anchors, marker_vertices: np.ndarray, chose) -> np.ndarray:
+    from .errors import vertex_indices
+    from .register import auto_anchors
+
+    if anchors is None or (isinstance(anchors, str) and anchors == ANCHORS_NONE):
+        return np.zeros(0, dtype=np.int64)
+    if isinstance(anchors, str):
+        if anchors != ANCHORS_AUTO:
+            raise FaceDriveError(f"anchors: expected {ANCHORS_AUTO!r}, {ANCHORS_NONE!r} or vertex indices, "
+                                 f"got {anchors!r}")
+        choice = auto_anchors(mesh, marker_vertices)
+        chose(str(choice))
+        return np.setdiff1d(choice.vertices, marker_vertices)
+    found = vertex_indices(anchors, mesh.n_vertices, "anchors", allow_empty=True)
+    both = np.intersect1d(found, marker_vertices)
+    if len(both):
+        raise FaceDriveError(f"anchors: vertex {int(both[0])} is also a marker; a vertex is one or the other")
+    return found
+
+
+def _build_driver(method: str, mesh: Mesh, binding, anchors: np.ndarray, params: dict):
+    from .drivers import make_driver
+
+    vertices = binding.vertices
+    if method.startswith("sslpa-"):
+        params = dict(params)
+        params.setdefault("dtype", "float32")
+        return make_driver(method, mesh, vertices, anchors=anchors if len(anchors) else None, **params)
+    # baselines know no anchors: they become markers that stay at rest
+    return make_driver(method, mesh, np.concatenate([vertices, anchors]), **params)

@@ -95,9 +95,13 @@ def _is_number(tok: str) -> bool:
         return False
 
 
-def _driver_options(p: argparse.ArgumentParser) -> None:
+def _driver_options(p: argparse.ArgumentParser, methods=None) -> None:
     g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
-    g.add_argument("--method", choices=["ltsa", "lle"], default="ltsa", help="local patch model (default: ltsa)")
+    if methods is None:
+        g.add_argument("--method", choices=["ltsa", "lle"], default="ltsa", help="local patch model (default: ltsa)")
+    else:
+        g.add_argument("--method", choices=methods, default=methods[0],
+                       help=f"driver: SSLPA with LTSA / LLE patches or a baseline (default: {methods[0]})")
     g.add_argument("--dim", type=int, choices=[1, 2, 3], default=None, help="LTSA intrinsic dimension (default: library default)")
     g.add_argument("--beta", type=float, default=10.0, help="weight of the motion data, 'inf' pins the markers (default: 10)")
     g.add_argument("--patches", choices=["face-ring", "one-ring", "k-ring"], default="face-ring",
@@ -107,15 +111,27 @@ def _driver_options(p: argparse.ArgumentParser) -> None:
                    help="solve for X - X_s or for X (eq. 16 exactly) (default: library default)")
     g.add_argument("--keep-unlabelled", action="store_true",
                    help="leave connected components without any marker unchanged instead of refusing")
-    g.add_argument("--anchors", metavar="FILE",
-                   help="vertices held at their source positions (same formats as --markers): regions no marker "
-                        "reaches that must not move, such as the back of the head")
+    if methods is None:
+        g.add_argument("--anchors", metavar="FILE",
+                       help="vertices held at their source positions (same formats as --markers): regions no marker "
+                            "reaches that must not move, such as the back of the head")
+    else:
+        from .animate import ANCHORS_AUTO, ANCHORS_NONE
+
+        g.add_argument("--anchors", metavar=f"{ANCHORS_AUTO}|{ANCHORS_NONE}|FILE", default=ANCHORS_AUTO,
+                       help=f"vertices held at rest: {ANCHORS_AUTO} (default: vertices geodesically far from every "
+                            f"marker, none when the markers cover the mesh), {ANCHORS_NONE}, or a file (same formats "
+                            f"as --markers)")
 
 
 def _driver_kwargs(args, n_vertices: int) -> dict:
+    from .animate import ANCHORS_AUTO, ANCHORS_NONE
+
     kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k,
               unlabelled="keep" if args.keep_unlabelled else "error")
-    if args.anchors:
+    if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE):
+        kw["anchors"] = args.anchors
+    elif args.anchors:
         from .datasets.features import load_feature_file
 
         kw["anchors"] = load_feature_file(args.anchors, n_vertices)[0]
@@ -175,15 +191,36 @@ def _output_kind(out: Path) -> str:
     raise FaceDriveError(f"-o {out}: unknown output '{suffix}'; use OUT.glb, OUT.npz or a folder for per-frame files")
 
 
+#: ``--scaling`` value that feeds the marker positions to the driver as they are (no retargeting).
+SCALING_OFF = "off"
+
+
+def _read_regions(path: Path) -> dict:
+    """A regions file: a JSON object region name -> list of marker names."""
+    import json
+
+    if not path.is_file():
+        raise FaceDriveError(f"--regions {path}: no such file")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FaceDriveError(f"--regions {path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or not all(isinstance(v, list) and all(isinstance(n, str) for n in v)
+                                            for v in data.values()):
+        raise FaceDriveError(f"--regions {path}: expected a JSON object region name -> list of marker names")
+    return data
+
+
 def cmd_animate(args) -> int:
-    from .animate import animate_take
+    from .animate import ANCHORS_AUTO, ANCHORS_NONE, REGIONS_AUTO, STABLE_AUTO, animate_take
     from .mesh import load_mesh
     from .motion import read_marker_map, read_take
     from .progress import stderr_progress
 
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
     kind = _output_kind(out)
-    _check_output(out, [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None])
+    anchors_file = Path(args.anchors) if args.anchors not in (None, ANCHORS_AUTO, ANCHORS_NONE) else None
+    _check_output(out, [mesh_path, motion_path, map_path, anchors_file])
     if kind == "folder" and out.exists() and any(out.iterdir()):
         if not all(p.name.startswith("frame_") for p in out.iterdir()):
             raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
@@ -193,17 +230,25 @@ def cmd_animate(args) -> int:
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
-    stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
+    stable = args.stable_markers
+    if stable and stable != STABLE_AUTO:
+        stable = [s.strip() for s in stable.split(",")]
+    regions = args.regions if args.regions in (None, REGIONS_AUTO) else _read_regions(Path(args.regions))
+    if regions is not None and args.scaling != "region":
+        raise FaceDriveError(f"--regions: only used with --scaling region, not {args.scaling}")
+    params = _driver_kwargs(args, mesh.n_vertices)
+    if not args.method.startswith(("sslpa", "ltsa", "lle")):  # a baseline: the SSLPA options do not apply
+        params = {"method": args.method, "anchors": params.get("anchors")}
     progress = stderr_progress(f"driving {take.n_frames} frames")
     with progress as bar:
         task = bar.add_task("drive", total=take.n_frames)
         result = animate_take(
             mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
             stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
-            retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
+            retarget=None if args.scaling == SCALING_OFF else args.scaling, regions=regions, align=not args.no_align,
             repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-            **_driver_kwargs(args, mesh.n_vertices))
+            progress=lambda done, total: bar.update(task, completed=done, total=total), report=_info,
+            **params)
     if not result.gaps.ok:
         _info(f"gaps in {motion_path}: {result.gaps}")
     if len(result.held_frames):
@@ -338,6 +383,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the face pair and the random markers (default: 0)")
     p.set_defaults(func=cmd_demo)
 
+    from .animate import REGIONS_AUTO, STABLE_AUTO
+    from .motion import DEFAULT_STABLE_MARKERS, SCALINGS
+    from .motion.auto import NEUTRAL_AUTO
+
     p = sub.add_parser("animate", help="drive a mesh with a whole motion-capture take",
                        description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the head, "
                                    "retarget the actor's displacements onto the mesh, factor once, drive every frame "
@@ -360,12 +409,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames that cannot be solved: hold the nearest solved frame and report them, or refuse (default hold)")
     g = p.add_argument_group("processing")
     g.add_argument("--no-stabilise", action="store_true", help="do not remove the rigid head motion")
-    g.add_argument("--stable-markers", metavar="A,B,C", help="markers on rigid parts of the head (default: forehead_c, "
-                   "forehead_l, forehead_r, nose_bridge, temple_l, temple_r where present)")
-    g.add_argument("--neutral-frames", default="0:1", metavar="A:B", help="the actor's neutral frames (default 0:1)")
-    g.add_argument("--scaling", choices=["global", "region", "none", "off"], default="global",
-                   help="retarget displacements with global, per-region or no scaling; 'off' uses the marker "
-                        "positions as they are (they must sit on the mesh) (default global)")
+    g.add_argument("--stable-markers", metavar="auto|A,B,C",
+                   help=f"markers on rigid parts of the head (default: {', '.join(DEFAULT_STABLE_MARKERS)} where "
+                        f"present, else {STABLE_AUTO}: the most rigid subset of the take)")
+    g.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose)")
+    g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global",
+                   help=f"retarget displacements with global, per-region or no scaling; '{SCALING_OFF}' uses the "
+                        "marker positions as they are (they must sit on the mesh) (default global)")
+    g.add_argument("--regions", metavar=f"{REGIONS_AUTO}|FILE",
+                   help=f"regions for --scaling region: {REGIONS_AUTO} (default: groups of the marker layout) or a "
+                        "JSON object region -> marker names")
     g.add_argument("--no-align", action="store_true", help="assume the take and the mesh share their axes")
     g.add_argument("--repose", action="store_true", help="put the head motion back on the driven meshes")
     g.add_argument("--glb-tolerance", type=float, default=None,
@@ -373,10 +427,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "diagonal, 0.04 cm on the ICT head)")
     g.add_argument("--glb-max-targets", type=int, default=256,
                    help="most morph targets in the GLB (default 256; 3 x markers + 1 is always exact)")
-    _driver_options(p)
+    from .drivers import driver_names
+
+    _driver_options(p, methods=["ltsa", "lle", *driver_names()])
     p.set_defaults(func=cmd_animate)
 
-    from .motion.auto import NEUTRAL_AUTO
     from .motion.io import UNITS
     from .register import SNAPS
 
