@@ -75,6 +75,8 @@ class AnimationResult:
         Vertices held at rest.
     binding : MarkerBinding
         Where the mapped markers sit on the mesh.
+    driving_positions : (F, m, 3) float64
+        What the driver was given per frame (stabilised, retargeted), NaN where missing.
     """
 
     frames: np.ndarray
@@ -89,6 +91,7 @@ class AnimationResult:
     choices: list = field(default_factory=list)
     anchors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     binding: object = None
+    driving_positions: np.ndarray | None = None
 
 
 def parse_frame_range(text, n_frames: int, *, name: str = "--neutral-frames") -> slice:
@@ -318,7 +321,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         frames[ok] = repose(frames[ok], rot[ok], trans[ok])
     return AnimationResult(frames, take.frame_rate, driver, vertices, held, gaps, timings,
                            stabilised=stabilise, retargeted=retargeter is not None, choices=choices,
-                           anchors=anchor_vertices, binding=binding)
+                           anchors=anchor_vertices, binding=binding, driving_positions=positions)
 
 
 def _takes_surface_points(method: str) -> bool:

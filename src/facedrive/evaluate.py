@@ -1,0 +1,127 @@
+"""Leave-one-marker-out accuracy: how well a driver predicts a marker it was not given.
+
+A real take has no ground truth for the mesh, but every marker is a measurement of one
+point of it. Drive the mesh with all markers but one, and compare the left-out marker's
+point on the driven mesh with the position the take (stabilised and retargeted, exactly as
+:func:`facedrive.animate.animate_take` prepares it) gives that marker. Repeated for every
+marker, the RMS of those errors compares layouts, registrations and methods on the take
+itself; it is what ``facedrive evaluate`` prints.
+
+The driver is set up once per left-out marker (m set-ups) and drives a sample of the
+take's frames; frames where the left-out marker is missing do not count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .animate import _build_driver, _takes_surface_points, animate_take
+from .errors import FaceDriveError, positive_int
+from .motion.markers import MarkerBinding
+
+__all__ = ["CrossValidation", "leave_one_out"]
+
+
+@dataclass(frozen=True)
+class CrossValidation:
+    """Leave-one-marker-out errors of one method on one take.
+
+    Attributes
+    ----------
+    method : str
+    names : list of str
+    errors : (m,) float64
+        RMS over the sampled frames of each left-out marker's error, mesh units.
+    frames : (k,) int64
+        The frames used.
+    """
+
+    method: str
+    names: list
+    errors: np.ndarray
+    frames: np.ndarray
+
+    @property
+    def rms(self) -> float:
+        """RMS over markers and frames."""
+        return float(np.sqrt(np.mean(self.errors**2)))
+
+    def __str__(self) -> str:
+        worst = int(np.argmax(self.errors))
+        return (f"{self.method}: leave-one-marker-out RMS {self.rms:.4f} over {len(self.names)} markers and "
+                f"{len(self.frames)} frames (worst {self.names[worst]} {self.errors[worst]:.4f})")
+
+
+def _without(binding: MarkerBinding, j: int) -> MarkerBinding:
+    keep = np.arange(binding.n_markers) != j
+    return MarkerBinding([n for i, n in enumerate(binding.names) if i != j], binding.corners[keep],
+                         binding.weights[keep], binding.faces[keep], binding.n_corners[keep], binding.n_vertices)
+
+
+def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_step: int = 10, report=None,
+                  **animate_options) -> CrossValidation:
+    """Leave-one-marker-out accuracy of a driver on a take.
+
+    Parameters
+    ----------
+    mesh, take, marker_map
+        As for :func:`facedrive.animate.animate_take`.
+    method : str
+        Any :func:`facedrive.make_driver` name.
+    frame_step : int
+        Use every ``frame_step``-th frame of the take.
+    report : callable, optional
+        Receives the automatic choices, as in ``animate_take``.
+    **animate_options
+        Passed to :func:`animate_take` (stabilisation, retargeting, anchors, driver
+        parameters); they prepare the positions and the anchors exactly as animating does.
+
+    Returns
+    -------
+    CrossValidation
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> from facedrive.motion import load_bundled_take
+    >>> synthetic = load_bundled_take()
+    >>> mesh = load_face_model().mesh(synthetic.target_neutral())
+    >>> cv = leave_one_out(mesh, synthetic.take.select(frames=slice(0, 40)), synthetic.marker_map,
+    ...                    method="rbf", frame_step=10, neutral_frames="0:30", anchors="none")
+    >>> cv.errors.shape == (len(synthetic.marker_map),) and cv.rms > 0
+    True
+    """
+    frame_step = positive_int(frame_step, "frame_step")
+    frames = np.arange(0, take.n_frames, frame_step)
+    method = {"ltsa": "sslpa-ltsa", "lle": "sslpa-lle"}.get(method, method)
+    driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "operator", "memory_budget",
+                   "dtype", "solver"}
+    driver_params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
+    # one pass of the pipeline (with a cheap driver) prepares positions, binding and anchors
+    prepared = animate_take(mesh, take.select(frames=frames), marker_map, method="rbf", report=report,
+                            **animate_options)
+    binding, positions = prepared.binding, prepared.driving_positions
+    if binding.n_markers < 4:
+        raise FaceDriveError(f"marker map: leave-one-out needs at least 4 markers, got {binding.n_markers}")
+    errors = np.full(binding.n_markers, np.nan)
+    for j in range(binding.n_markers):  # one set-up per left-out marker: the point of the measure
+        others = np.arange(binding.n_markers) != j
+        seen = np.isfinite(positions[:, j]).all(axis=1) & np.isfinite(positions[:, others]).all(axis=(1, 2))
+        if not seen.any():
+            continue
+        reduced = _without(binding, j)
+        anchors = np.setdiff1d(prepared.anchors, reduced.vertices)
+        driver = _build_driver(method, prepared.driver.mesh, reduced, anchors, driver_params)
+        batch = positions[seen][:, others]
+        if len(anchors) and not method.startswith("sslpa-"):
+            rest = np.broadcast_to(prepared.driver.mesh.vertices[anchors], (len(batch), len(anchors), 3))
+            batch = np.concatenate([batch, rest], axis=1)
+        driven = driver.drive(batch)
+        # measured where the retargeting put the marker's rest: its surface point, or its vertex
+        predicted = binding.points(driven)[:, j] if _takes_surface_points(method) else driven[:, binding.vertices[j]]
+        errors[j] = float(np.sqrt(np.mean(np.sum((predicted - positions[seen, j]) ** 2, axis=1))))
+    return CrossValidation(method, list(binding.names), errors, frames)
+
+
