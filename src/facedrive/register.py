@@ -506,7 +506,8 @@ def auto_anchors(mesh, marker_vertices, *, radius_factor: float = 2.5, count: in
         The markers' vertices (or the heaviest corners of their surface points).
     radius_factor : float
     count : int, optional
-        Anchors to keep (default: as many as markers, at least 16).
+        Anchors to keep (default: as many as markers, within 16..64: enough to pin a region,
+        few enough not to stiffen the system).
     min_far_fraction : float
         When less than this fraction of the vertices lies beyond the radius, the markers
         cover the mesh and no anchor is chosen.
@@ -538,7 +539,7 @@ def auto_anchors(mesh, marker_vertices, *, radius_factor: float = 2.5, count: in
     far_fraction = len(far) / mesh.n_vertices
     if far_fraction < min_far_fraction or len(far) == 0:
         return AnchorChoice(np.zeros(0, np.int64), radius, far_fraction)
-    count = max(16, len(markers)) if count is None else positive_int(count, "count")
+    count = int(np.clip(len(markers), 16, 64)) if count is None else positive_int(count, "count")
     picked = farthest_point_sample(vertices, far, markers, min(count, len(far)))
     return AnchorChoice(np.sort(picked), radius, far_fraction)
 

@@ -1,0 +1,101 @@
+"""Registration of a take's markers on a mesh, front skin and auto anchors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from facedrive.cli import main
+from facedrive.errors import FaceDriveError
+from facedrive.motion import SurfacePoint, Take, read_marker_map, resolve_marker_map
+from facedrive.register import auto_anchors, front_skin, register_markers
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+LANDMARKS = Path(__file__).resolve().parents[1] / "benchmarks" / "data"
+
+
+def _actor(face_model, seed=0):
+    """Markers on random front-skin points of a known similarity copy of the ICT head, in mm."""
+    rng = np.random.default_rng(seed)
+    mesh = face_model.mesh()
+    front = np.flatnonzero(front_skin(mesh, [0.0, 0.0, 1.0]))
+    tris = mesh.triangles()[rng.choice(front, 30, replace=False)]
+    w = rng.dirichlet(np.ones(3), size=30)
+    points = np.einsum("mk,mkc->mc", w, mesh.vertices[tris])
+    lm = face_model.landmarks[[30, 8, 36, 45, 48, 54]]
+    points = np.concatenate([mesh.vertices[lm], points])
+    names = ["nose", "chin", "eye_r", "eye_l", "mouth_r", "mouth_l"] + [f"m{i}" for i in range(30)]
+    R = Rotation.from_euler("xyz", [3, -5, 2], degrees=True).as_matrix()
+    actor = 10.0 * 1.1 * points @ R.T + [40.0, 700.0, 5.0]  # mm, bigger, moved and turned
+    take = Take(np.repeat(actor[None], 4, axis=0), names, 30.0, units="mm", up_axis="y")
+    return mesh, take, points, dict(zip(names[:6], lm.tolist()))
+
+
+def test_registration_recovers_markers_on_a_known_surface(face_model):
+    mesh, take, points, landmarks = _actor(face_model)
+    reg = register_markers(mesh, take, landmarks, stable_markers=["nose", "eye_r", "eye_l", "m0"])
+    assert reg.converged
+    # cm: the markers are on the surface; eye corners sit on the lid margin, at the edge of the front skin
+    assert np.median(reg.distance) < 0.01 and reg.distance.max() < 0.1
+    assert np.median(np.linalg.norm(reg.points - points, axis=1)) < 0.05  # half a millimetre of slide
+    assert all(isinstance(v, SurfacePoint) for v in reg.mapping.values())
+    _, binding = resolve_marker_map(take, reg.mapping, mesh)
+    np.testing.assert_allclose(binding.points(mesh.vertices), reg.points, atol=1e-9)
+    assert reg.scale == pytest.approx(1 / 1.1, rel=0.01)  # mm -> cm first, then the 1.1 enlargement
+
+
+def test_registration_refusals(face_model):
+    mesh, take, _, landmarks = _actor(face_model)
+    with pytest.raises(FaceDriveError, match="at least 3"):
+        register_markers(mesh, take, dict(list(landmarks.items())[:2]))
+    with pytest.raises(FaceDriveError, match="not in the take"):
+        register_markers(mesh, take, {**landmarks, "absent": 3})
+    with pytest.raises(FaceDriveError, match="outside the mesh"):
+        register_markers(mesh, take, {**landmarks, "nose": mesh.n_vertices})
+    with pytest.raises(FaceDriveError, match="no map written"):
+        register_markers(mesh, take, landmarks, stable_markers=["nose", "eye_r", "eye_l", "m0"], max_iterations=1)
+    sparse = take.positions.copy()
+    sparse[:, 2:] = np.nan  # no frame holds enough markers
+    empty = Take(sparse, take.marker_names, 30.0, units="mm")
+    with pytest.raises(FaceDriveError):
+        register_markers(mesh, empty, landmarks, stable_markers=["nose", "eye_r", "eye_l"])
+
+
+def test_front_skin_excludes_the_back_and_the_inside(face_model):
+    mesh = face_model.mesh()
+    front = front_skin(mesh, [0.0, 0.0, 1.0])
+    centres = mesh.vertices[mesh.triangles()].mean(axis=1)
+    assert not front[centres[:, 2] < np.percentile(centres[:, 2], 5)].any()  # the back of the head
+    assert front[np.isin(mesh.triangles(), face_model.landmarks[30]).any(axis=1)].any()  # the nose tip
+
+
+def test_auto_anchors_lie_far_from_every_marker(face_model):
+    mesh = face_model.mesh()
+    choice = auto_anchors(mesh, face_model.landmarks)
+    assert len(choice.vertices) >= 16 and choice.radius > 0
+    gap = np.linalg.norm(mesh.vertices[choice.vertices][:, None] - mesh.vertices[face_model.landmarks][None], axis=-1)
+    assert gap.min() > 0.5 * choice.radius  # geodesic >= Euclidean: far on the surface is far in space, roughly
+    from facedrive.datasets.sampling import farthest_point_sample
+
+    everywhere = farthest_point_sample(mesh.vertices, np.arange(mesh.n_vertices), np.array([0]), 300)
+    assert len(auto_anchors(mesh, everywhere).vertices) == 0  # markers cover the mesh: no anchor
+
+
+@pytest.mark.skipif(not (SHARED / "animface" / "jaw.c3d").exists(), reason="../shared/data/animface is absent")
+def test_register_command_on_the_real_take(tmp_path, capsys):
+    out = tmp_path / "map.json"
+    code = main(["register", str(SHARED / "makehuman" / "head_neutral.obj"), str(SHARED / "animface" / "jaw.c3d"),
+                 "--landmarks", str(LANDMARKS / "landmarks_makehuman.json"), "-o", str(out)])
+    assert code == 0
+    mapping = read_marker_map(out)
+    assert len(mapping) == 41 and all(isinstance(v, SurfacePoint) for v in mapping.values())
+    bad = tmp_path / "lm.json"
+    bad.write_text(json.dumps({"NoseHead": 297, "Chin": 1624}))
+    assert main(["register", str(SHARED / "makehuman" / "head_neutral.obj"), str(SHARED / "animface" / "jaw.c3d"),
+                 "--landmarks", str(bad), "-o", str(tmp_path / "b.json")]) == 2
+    assert not (tmp_path / "b.json").exists()
+    assert "at least 3" in capsys.readouterr().err
