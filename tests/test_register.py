@@ -32,7 +32,7 @@ def _actor(face_model, seed=0):
     R = Rotation.from_euler("xyz", [3, -5, 2], degrees=True).as_matrix()
     actor = 10.0 * 1.1 * points @ R.T + [40.0, 700.0, 5.0]  # mm, bigger, moved and turned
     take = Take(np.repeat(actor[None], 4, axis=0), names, 30.0, units="mm", up_axis="y")
-    return mesh, take, points, dict(zip(names[:6], lm.tolist()))
+    return mesh, take, points, dict(zip(names[:6], lm.tolist(), strict=True))
 
 
 def test_registration_recovers_markers_on_a_known_surface(face_model):

@@ -120,7 +120,8 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
                  stabilise: bool = True, stable_markers=None, neutral_frames=NEUTRAL_AUTO,
                  retarget: str | None = "global", regions=None, align: bool = True, repose_head: bool = False,
                  max_gap_frames: int = 15, empty_frames: str = "hold", batch_size: int = 500, progress=None,
-                 method: str = "sslpa-ltsa", anchors=ANCHORS_AUTO, report=None, **driver_params) -> AnimationResult:
+                 method: str = "sslpa-ltsa", anchors=ANCHORS_AUTO, report=None, prepare_only: bool = False,
+                 **driver_params) -> AnimationResult:
     """Drive a mesh with a whole take: stabilise, retarget, factor once, drive in batches.
 
     Every automatic choice (stable markers, neutral frames, anchors, regions) is described
@@ -176,6 +177,10 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         Drivers other than SSLPA get them as extra markers at their rest positions.
     report : callable, optional
         ``report(text)`` for each automatic choice.
+    prepare_only : bool
+        Stop before the driver is built: the result has the choices, binding, anchors and
+        ``driving_positions``, but no frames and no driver (for evaluations that build
+        their own drivers).
     **driver_params
         Passed to the driver (for SSLPA: dim, beta, patches, formulation, ...).
 
@@ -251,7 +256,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     if retarget is not None:
         actor_neutral = neutral_pose(positions, neutral_slice)
         if not np.isfinite(actor_neutral).all():
-            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1)) if not ok]
+            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
             raise FaceDriveError(
                 f"{take.source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
                 f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
@@ -276,6 +281,10 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
 
     t1 = time.perf_counter()
     anchor_vertices = _anchors(mesh, anchors, vertices, chose)
+    if prepare_only:
+        return AnimationResult(None, take.frame_rate, None, vertices, held, gaps, timings, stabilised=stabilise,
+                               retargeted=retargeter is not None, choices=choices, anchors=anchor_vertices,
+                               binding=binding, driving_positions=positions)
     driver = _build_driver(method, mesh, binding, anchor_vertices, driver_params)
     timings["setup"] = time.perf_counter() - t1
 

@@ -324,7 +324,7 @@ def cmd_register(args) -> int:
         from .motion.markers import read_index_file
 
         names, values = read_index_file(landmarks_path, what="landmarks", names_required=True)
-        landmarks = dict(zip(names, values))
+        landmarks = dict(zip(names, values, strict=False))
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
     registration = register_markers(mesh, take, landmarks, neutral_frames=args.neutral_frames,
                                     stable_markers=stable, mesh_units=args.mesh_units,
@@ -340,6 +340,40 @@ def cmd_register(args) -> int:
     if args.preview:
         render_registration(args.preview, mesh, registration)
         print(f"wrote {args.preview}")
+    return EXIT_OK
+
+
+def cmd_evaluate(args) -> int:
+    from .drivers import driver_names
+    from .evaluate import leave_one_out
+    from .mesh import load_mesh
+    from .motion import read_marker_map, read_take
+
+    methods = driver_names() if args.methods == "all" else [m.strip() for m in args.methods.split(",")]
+    known = driver_names()
+    for method in methods:
+        if method not in known:
+            raise FaceDriveError(f"--methods: unknown driver '{method}'; choose from {', '.join(known)} or all")
+    mesh = load_mesh(Path(args.mesh))
+    take = read_take(Path(args.motion), units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
+    mapping = read_marker_map(Path(args.map))
+    stable = args.stable_markers
+    if stable and stable != "auto":
+        stable = [s.strip() for s in stable.split(",")]
+    anchors = args.anchors
+    if anchors not in ("auto", "none"):
+        from .datasets.features import load_feature_file
+
+        anchors = load_feature_file(anchors, mesh.n_vertices)[0]
+    print("| method | leave-one-marker-out RMS | worst marker |")
+    print("|---|---|---|")
+    for i, method in enumerate(methods):
+        cv = leave_one_out(mesh, take, mapping, method=method, frame_step=args.frame_step,
+                           report=_info if i == 0 else None, mesh_units=args.mesh_units,
+                           mesh_up_axis=args.mesh_up_axis, stable_markers=stable, neutral_frames=args.neutral_frames,
+                           retarget=None if args.scaling == SCALING_OFF else args.scaling, anchors=anchors)
+        worst = int(np.nanargmax(cv.errors))
+        print(f"| {method} | {cv.rms:.4f} {args.mesh_units} | {cv.names[worst]} {cv.errors[worst]:.4f} |", flush=True)
     return EXIT_OK
 
 
@@ -459,6 +493,28 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
     g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
     p.set_defaults(func=cmd_register)
+
+    p = sub.add_parser("evaluate", help="leave-one-marker-out accuracy of drivers on a take",
+                       description="For every marker: drive MESH with all the others and measure the left-out "
+                                   "marker's error against its stabilised, retargeted position; one RMS per method. "
+                                   "Compares maps, registrations and methods on a take without ground truth.")
+    p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
+    p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
+    p.add_argument("--map", required=True, metavar="MAP", help="marker map (JSON or CSV), e.g. from facedrive register")
+    p.add_argument("--methods", default="sslpa-ltsa", metavar="A,B|all",
+                   help="make_driver names, comma-separated, or all (default sslpa-ltsa)")
+    p.add_argument("--frame-step", type=int, default=10, help="use every N-th frame (default 10)")
+    p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B", help="as for animate (default auto)")
+    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
+    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
+    p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
+    g = p.add_argument_group("motion file")
+    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
+    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
+    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
+    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
+    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    p.set_defaults(func=cmd_evaluate)
 
     from .bench.cli import register as register_bench
 

@@ -8,7 +8,8 @@ marker, the RMS of those errors compares layouts, registrations and methods on t
 itself; it is what ``facedrive evaluate`` prints.
 
 The driver is set up once per left-out marker (m set-ups) and drives a sample of the
-take's frames; frames where the left-out marker is missing do not count.
+take's frames (the neutral and the other automatic choices are made on the whole take);
+frames where the left-out marker is missing do not count.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 
 from .animate import _build_driver, _takes_surface_points, animate_take
 from .errors import FaceDriveError, positive_int
+from .mesh import as_mesh
 from .motion.markers import MarkerBinding
 
 __all__ = ["CrossValidation", "leave_one_out"]
@@ -99,10 +101,11 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
     driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "operator", "memory_budget",
                    "dtype", "solver"}
     driver_params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
-    # one pass of the pipeline (with a cheap driver) prepares positions, binding and anchors
-    prepared = animate_take(mesh, take.select(frames=frames), marker_map, method="rbf", report=report,
+    # the pipeline of animate_take up to the driver: positions, binding and anchors as animating
+    prepared = animate_take(mesh, take, marker_map, method=method, report=report, prepare_only=True,
                             **animate_options)
-    binding, positions = prepared.binding, prepared.driving_positions
+    binding, positions = prepared.binding, prepared.driving_positions[frames]
+    mesh = as_mesh(mesh)
     if binding.n_markers < 4:
         raise FaceDriveError(f"marker map: leave-one-out needs at least 4 markers, got {binding.n_markers}")
     errors = np.full(binding.n_markers, np.nan)
@@ -113,10 +116,10 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
             continue
         reduced = _without(binding, j)
         anchors = np.setdiff1d(prepared.anchors, reduced.vertices)
-        driver = _build_driver(method, prepared.driver.mesh, reduced, anchors, driver_params)
+        driver = _build_driver(method, mesh, reduced, anchors, driver_params)
         batch = positions[seen][:, others]
         if len(anchors) and not method.startswith("sslpa-"):
-            rest = np.broadcast_to(prepared.driver.mesh.vertices[anchors], (len(batch), len(anchors), 3))
+            rest = np.broadcast_to(mesh.vertices[anchors], (len(batch), len(anchors), 3))
             batch = np.concatenate([batch, rest], axis=1)
         driven = driver.drive(batch)
         # measured where the retargeting put the marker's rest: its surface point, or its vertex

@@ -102,7 +102,7 @@ class Registration:
 
     def report(self) -> str:
         """Per-marker residuals, one line each, then the summary."""
-        lines = [f"{n:>20s}  {d:.3f}" for n, d in zip(self.names, self.distance)]
+        lines = [f"{n:>20s}  {d:.3f}" for n, d in zip(self.names, self.distance, strict=True)]
         lines.append(self.summary())
         return "\n".join(lines)
 
@@ -337,7 +337,7 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
         landmarks = _check_landmarks(landmarks, take, mesh.n_vertices)
     take = take.to_units(mesh_units).to_up_axis(mesh_up_axis)
     neutral, seen, frames = _neutral(take, neutral_frames, stable_markers)
-    names = [n for n, ok in zip(take.marker_names, seen) if ok]
+    names = [n for n, ok in zip(take.marker_names, seen, strict=True) if ok]
     actor = neutral[seen]
     spacing = float(np.median(cKDTree(actor).query(actor, k=2)[0][:, 1]))
     tolerance = 0.25 * spacing if tolerance is None else positive_number(tolerance, "tolerance")
@@ -369,7 +369,8 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
 
     converged = False
     iterations = 0
-    for iterations in range(1, max_iterations + 1):
+    for _ in range(max_iterations):
+        iterations += 1
         sq, _, closest = _closest(aligned, vertices, front_tris)
         distance = np.sqrt(sq)
         robust = 4.685 * max(1.4826 * float(np.median(distance)), 0.1 * spacing)
@@ -574,7 +575,7 @@ def render_registration(path, mesh, registration: Registration, *, dpi: float = 
     # only the head around the markers: the marker box grown by half its size
     low, high = registration.points.min(axis=0), registration.points.max(axis=0)
     grow = 0.5 * (high - low).max()
-    for ax, view in zip(axes, ("front", "side")):
+    for ax, view in zip(axes, ("front", "side"), strict=True):
         camera = _camera(view)
         box = np.array([[x, y, z] for x in (low[0] - grow, high[0] + grow) for y in (low[1] - grow, high[1] + grow)
                         for z in (low[2] - grow, high[2] + grow)]) @ camera.T

@@ -19,6 +19,7 @@ and a user can override it.
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,7 +84,8 @@ class NeutralChoice:
 def _pair_variation(positions: np.ndarray) -> np.ndarray:
     """(M, M) RMS deviation of each marker pair's distance from its median over the frames."""
     distances = np.linalg.norm(positions[:, :, None, :] - positions[:, None, :, :], axis=-1)  # (F, M, M)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a pair never seen together: inf below
         deviation = distances - np.nanmedian(distances, axis=0)
         variation = np.sqrt(np.nanmean(deviation**2, axis=0))
     return np.where(np.isfinite(variation), variation, np.inf)
@@ -138,7 +140,8 @@ def choose_stable_markers(take: Take, count: int = 6, *, minimum: int = 4) -> St
     favour = np.array([_FAVOUR if _FAVOURED.search(take.marker_names[c]) else 1.0 for c in usable])
     score = variation * np.sqrt(favour[:, None] * favour[None, :])
     np.fill_diagonal(score, np.inf)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         typical = np.nanmedian(positions, axis=0)  # (k, 3), for the spread test
     a, b = np.unravel_index(int(np.argmin(score)), score.shape)
     chosen = [int(a), int(b)]
@@ -208,7 +211,8 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     enough = present.sum(axis=1) >= max(3, int(np.ceil(0.8 * positions.shape[1])))
     if not enough.any():
         raise FaceDriveError("positions: no frame has 80 % of the markers present; cannot choose a neutral")
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames: excluded just below
         median = np.nanmedian(positions[enough], axis=0)
         offset = np.sqrt(np.nanmean(((positions - median) ** 2).sum(axis=2), axis=1))  # (F,)
     offset = np.where(enough, offset, np.inf)
@@ -220,7 +224,8 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     means[(bad[window:] - bad[:-window]) > 0] = np.inf
     start = int(np.argmin(means))
     chosen = slice(start, start + window)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         mean_pose = np.nanmean(positions[chosen], axis=0)
         distance = float(np.sqrt(np.nanmean(((mean_pose - median) ** 2).sum(axis=1))))
     return NeutralChoice(chosen, distance, float(np.median(offset[finite])))

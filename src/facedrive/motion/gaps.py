@@ -65,7 +65,7 @@ class GapReport:
         if len(self.empty_frames):
             starts, lengths = _runs(np.isin(np.arange(self.n_frames), self.empty_frames)[:, None])[1:]
             lines.append("  empty frames: " + ", ".join(
-                f"{s}" if n == 1 else f"{s}-{s + n - 1}" for s, n in zip(starts, lengths)))
+                f"{s}" if n == 1 else f"{s}-{s + n - 1}" for s, n in zip(starts, lengths, strict=True)))
         for gap in self.gaps:
             lines.append(f"  {gap.marker}: frames {gap.start}-{gap.start + gap.length - 1} ({gap.length})")
         return "\n".join(lines)
@@ -110,7 +110,7 @@ def gap_report(take: Take, max_gap_frames: int = 0) -> GapReport:
     column, start, length = _runs(missing)
     keep = length > max_gap_frames
     gaps = [Gap(take.marker_names[c], int(s), int(n))
-            for c, s, n in zip(column[keep], start[keep], length[keep])]
+            for c, s, n in zip(column[keep], start[keep], length[keep], strict=True)]
     return GapReport(
         gaps=gaps,
         empty_frames=np.flatnonzero(missing.all(axis=1)),

@@ -203,7 +203,7 @@ def read_index_file(path, *, what: str = "vertex indices", surface_points: bool 
         raise FaceDriveError(f"{where}: a {what} must name its markers (a JSON object or name,index rows)")
     labels = names if names is not None else [f"entry {i}" for i in range(len(raw))]
     values: list = []
-    for label, value in zip(labels, raw):
+    for label, value in zip(labels, raw, strict=True):
         if isinstance(value, dict):
             if not surface_points:
                 raise FaceDriveError(f"{where}: {label}: expected a vertex index, got a surface point")
@@ -238,7 +238,7 @@ def read_marker_map(path) -> dict[str, int | SurfacePoint]:
     {'nose_tip': 4275, 'chin': SurfacePoint(face=7, weights=(0.5, 0.5, 0.0))}
     """
     names, values = read_index_file(path, what="marker map", surface_points=True, names_required=True)
-    return dict(zip(names, values))
+    return dict(zip(names, values, strict=True))
 
 
 def write_marker_map(path, mapping: dict) -> None:

@@ -237,7 +237,8 @@ def stabilise(take: Take, stable_markers=None, reference=None) -> Stabilisation:
         if len(names) < 3:
             raise FaceDriveError(
                 f"{take.source}: the take has {len(names)} of the default stable markers "
-                f"({', '.join(DEFAULT_STABLE_MARKERS)}); pass stable_markers= (--stable-markers A,B,C: at least 3 names) or turn stabilisation off (--no-stabilise)"
+                f"({', '.join(DEFAULT_STABLE_MARKERS)}); pass stable_markers= (--stable-markers A,B,C: at least "
+                f"3 names, or auto) or turn stabilisation off (--no-stabilise)"
             )
     else:
         names = [stable_markers] if isinstance(stable_markers, str) else list(stable_markers)

@@ -108,7 +108,7 @@ class MarkerSet:
     @property
     def mapping(self) -> dict[str, int]:
         """Marker name -> vertex index (a marker map)."""
-        return {n: int(v) for n, v in zip(self.names, self.vertices)}
+        return {n: int(v) for n, v in zip(self.names, self.vertices, strict=False)}
 
     def region_columns(self) -> dict[str, np.ndarray]:
         """Region name -> marker column indices, for :class:`facedrive.motion.Retargeter`."""
