@@ -210,3 +210,59 @@ def test_stabilise_then_repose_recovers_a_known_head_motion(face_model):
     exact = fd.FaceDriver(face_model.mesh(), markers).drive(truth[:, markers])
     np.testing.assert_allclose(still.frames, exact, atol=1e-6)  # the head motion is removed exactly
     np.testing.assert_allclose(posed.frames, np.einsum("fij,fnj->fni", R, exact) + t[:, None], atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- automatic choices (issue 7)
+
+
+def test_scaling_none_retargets_at_scale_one_unlike_off(synthetic, short, target_mesh):
+    moved = replace(short, positions=short.positions + np.array([300.0, 0.0, 0.0]))  # actor 30 cm off the mesh
+    common = dict(neutral_frames="0:30", anchors="none", align=False)
+    none = animate_take(target_mesh, moved, synthetic.marker_map, retarget="none", **common)
+    off = animate_take(target_mesh, moved, synthetic.marker_map, retarget=None, **common)
+    markers = none.markers
+    # displacements carried onto the mesh: the driven markers stay near their vertices
+    assert np.abs(none.frames[:, markers] - target_mesh.vertices[markers]).max() < 10.0
+    # positions taken as they are: the driven markers follow the (offset) take
+    assert np.abs(off.frames[:, markers] - target_mesh.vertices[markers]).max() > 20.0
+
+
+def test_repose_without_stabilise_is_refused_before_any_work(target_mesh, short):
+    with pytest.raises(fd.FaceDriveError, match="repose_head"):
+        animate_take(target_mesh, short, {"no such marker": 0}, stabilise=False, repose_head=True)
+
+
+@pytest.fixture(scope="module")
+def complete(synthetic):
+    """40 frames of the bundled take with every marker present (the baselines need them all)."""
+    whole = np.flatnonzero(synthetic.take.present.all(axis=1))
+    return synthetic.take.select(frames=whole[:40])
+
+
+def test_auto_choices_are_reported_and_baselines_drive_with_anchors(synthetic, complete, target_mesh):
+    short = complete
+    said = []
+    result = animate_take(target_mesh, short, synthetic.marker_map, stable_markers="auto", method="rbf",
+                          report=said.append)
+    assert [c.split(" (auto)")[0] for c in result.choices] == ["stable markers", "neutral frames", "anchors"]
+    assert said == result.choices and len(result.anchors) > 0
+    # anchors are extra rest markers for a baseline: they do not move
+    np.testing.assert_allclose(result.frames[:, result.anchors], np.broadcast_to(
+        target_mesh.vertices[result.anchors], (short.n_frames, len(result.anchors), 3)), atol=1e-6)
+    regions = animate_take(target_mesh, short, synthetic.marker_map, retarget="region", neutral_frames="0:30",
+                           anchors="none")
+    assert any(c.startswith("regions (auto)") for c in regions.choices)
+
+
+def test_animate_command_region_scaling_and_a_baseline_method(tmp_path, synthetic, complete, target_mesh):
+    take = complete
+    write_take(tmp_path / "t.c3d", take)
+    (tmp_path / "map.json").write_text(json.dumps(synthetic.marker_map))
+    fd.save_mesh(tmp_path / "head.obj", target_mesh)
+    base = ["animate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json")]
+    assert main([*base, "-o", str(tmp_path / "a.npz"), "--scaling", "region", "--method", "biharmonic"]) == 0
+    (tmp_path / "regions.json").write_text(json.dumps({"all": list(synthetic.marker_map)}))
+    assert main([*base, "-o", str(tmp_path / "b.npz"), "--scaling", "region", "--regions",
+                 str(tmp_path / "regions.json")]) == 0
+    assert main([*base, "-o", str(tmp_path / "c.npz"), "--regions", str(tmp_path / "regions.json")]) == 2
+    assert not (tmp_path / "c.npz").exists()
