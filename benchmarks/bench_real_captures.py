@@ -5,9 +5,9 @@ landmarks_<head>.json, picked once on each mesh by looking), then drive the whol
 measure
 
 * marker-to-surface distance of the registration;
-* static-region drift: RMS motion of the vertices geodesically far from every marker (the
-  back of the head and the neck, which must not move in a stabilised take), with auto
-  anchors and without;
+* static-region drift: RMS and largest motion of the vertices geodesically farther than the
+  auto anchors' radius from every marker (the back of the head and the neck, which must not
+  move in a stabilised take), with auto anchors and without, for ``--drift-methods``;
 * triangle flips: driven triangles whose normal turns more than 90 degrees from rest;
 * frames/s of the drive, set-up separate (absolute times are noisy on a shared machine:
   compare within one run);
@@ -55,8 +55,11 @@ def _flips(rest, frames, triangles):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frame-step", type=int, default=20)
-    parser.add_argument("--methods", default=None, help="comma-separated make_driver names (default: all)")
+    parser.add_argument("--frame-step", type=int, default=20, help="leave-one-out: every N-th frame (default 20)")
+    parser.add_argument("--methods", default=None, help="leave-one-out: make_driver names (default: all)")
+    parser.add_argument("--kinds", default="vertex,surface", help="leave-one-out marker kinds (default both)")
+    parser.add_argument("--drift-methods", default="sslpa-ltsa,sslpa-lle,laplacian",
+                        help="drive the whole take with these, anchors auto and none (default %(default)s)")
     parser.add_argument("--pictures", default=str(ROOT / "docs" / "img"))
     args = parser.parse_args(argv)
     if not TAKE.exists() or not MAKEHUMAN.exists():
@@ -70,50 +73,64 @@ def main(argv=None) -> int:
     from facedrive.register import _heat_distance, register_markers, render_registration
 
     methods = args.methods.split(",") if args.methods else driver_names()
+    kinds = args.kinds.split(",")
     take = read_take(TAKE)
     pictures = Path(args.pictures)
-    rows, cv_rows = [], []
+    reg_rows, drift_rows, cv_rows = [], [], []
     for head, mesh in _heads().items():
         landmarks = json.loads((ROOT / "benchmarks" / "data" / f"landmarks_{head}.json").read_text())
         t0 = time.perf_counter()
         surface = register_markers(mesh, take, landmarks)
         t_register = time.perf_counter() - t0
         vertex = register_markers(mesh, take, landmarks, snap="vertex")
+        rigid = register_markers(mesh, take, landmarks, nonrigid=False)
         render_registration(pictures / f"registered-{head}.png", mesh, surface)
-        marker_vertices = np.unique(vertex.mapping and list(vertex.mapping.values()))
+        reg_rows.append((head, surface.distance.mean(), surface.distance.max(), rigid.distance.mean(),
+                         rigid.distance.max(), np.linalg.norm(vertex.points - vertex.aligned, axis=1).mean(),
+                         surface.landmark_error.mean(), t_register))
+        marker_vertices = np.unique(list(vertex.mapping.values()))
+        # the static region: farther (geodesically) than auto anchors' radius from every marker
         distance = _heat_distance(mesh.vertices, mesh.triangles(), marker_vertices)
-        spacing = float(np.median(np.sort(np.linalg.norm(
-            surface.points[:, None] - surface.points[None], axis=-1), axis=1)[:, 1]))
-        static = np.flatnonzero(distance > 2.5 * spacing)
-        for anchors in ("auto", "none"):
-            result = animate_take(mesh, take, vertex.mapping, anchors=anchors)
-            drift = np.sqrt(((result.frames[:, static] - mesh.vertices[static]) ** 2).sum(-1).mean())
-            rows.append((head, anchors, surface.distance.mean(), surface.distance.max(),
-                         np.linalg.norm(vertex.points - vertex.aligned, axis=1).mean(), float(drift),
-                         _flips(mesh.vertices, result.frames[::10], mesh.triangles()), result.timings["setup"],
-                         result.timings["frames_per_second"], t_register, len(result.anchors)))
-            if head == "makehuman" and anchors == "auto":
-                contact_sheet(pictures / "driven-makehuman.png", result.frames, mesh.faces, n=12,
-                              frame_rate=result.frame_rate)
+        for method in args.drift_methods.split(","):
+            for anchors in ("auto", "none"):
+                result = animate_take(mesh, take, vertex.mapping, anchors=anchors, method=method)
+                if anchors == "auto":
+                    radius = float(result.choices[-1].split("farther than ")[1].split(" ")[0])
+                    static = np.flatnonzero(distance > radius)
+                moved = np.sqrt(((result.frames[:, static] - mesh.vertices[static]) ** 2).sum(-1))
+                drift_rows.append((head, method, anchors, float(np.sqrt((moved**2).mean())), float(moved.max()),
+                                   _flips(mesh.vertices, result.frames[::10], mesh.triangles()),
+                                   result.timings["setup"], result.timings["frames_per_second"],
+                                   len(result.anchors)))
+                print(f"  {drift_rows[-1]}", file=sys.stderr, flush=True)
+                if head == "makehuman" and anchors == "auto" and method == "sslpa-ltsa":
+                    contact_sheet(pictures / "driven-makehuman.png", result.frames, mesh.faces, n=12,
+                                  frame_rate=result.frame_rate)
+                del result
         for method in methods:
-            for kind, reg in (("vertex", vertex), ("surface", surface)):
+            for kind in kinds:
+                reg = vertex if kind == "vertex" else surface
                 cv = leave_one_out(mesh, take, reg.mapping, method=method, frame_step=args.frame_step)
                 cv_rows.append((head, method, kind, cv.rms))
                 print(f"  {head} {method} {kind}: {cv.rms:.4f}", file=sys.stderr, flush=True)
-    print("| head | anchors | marker-surface mean / max (cm) | vertex snap mean (cm) | static drift RMS (cm) "
-          "| flipped triangles | set-up (s) | frames/s | register (s) | anchors |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.3f} / {r[3]:.3f} | {r[4]:.3f} | {r[5]:.4f} | {r[6]} | {r[7]:.2f} | "
-              f"{r[8]:.0f} | {r[9]:.2f} | {r[10]} |")
+    print("| head | marker-surface mean / max (cm) | without the non-rigid step | vertex snap mean (cm) "
+          "| landmarks off their vertex (cm) | register (s) |")
+    print("|---|---|---|---|---|---|")
+    for r in reg_rows:
+        print(f"| {r[0]} | {r[1]:.3f} / {r[2]:.3f} | {r[3]:.3f} / {r[4]:.3f} | {r[5]:.3f} | {r[6]:.3f} | {r[7]:.2f} |")
     print()
-    print("| head | method | vertex markers (cm) | surface-point markers (cm) |")
-    print("|---|---|---|---|")
+    print("| head | method | anchors | static drift RMS / max (cm) | flipped triangles | set-up (s) | frames/s "
+          "| anchors |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in drift_rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.4f} / {r[4]:.3f} | {r[5]} | {r[6]:.2f} | {r[7]:.0f} | {r[8]} |")
+    print()
+    print("| head | method | " + " | ".join(f"{k} markers (cm)" for k in kinds) + " |")
+    print("|---|---|" + "---|" * len(kinds))
     table = {(h, m, k): v for h, m, k, v in cv_rows}
     for head in ("ict", "makehuman"):
         for method in methods:
-            print(f"| {head} | {method} | {table[(head, method, 'vertex')]:.4f} | "
-                  f"{table[(head, method, 'surface')]:.4f} |")
+            print(f"| {head} | {method} | " + " | ".join(f"{table[(head, method, k)]:.4f}" for k in kinds) + " |")
     return 0
 
 

@@ -60,7 +60,8 @@ class AnimationResult:
     frame_rate : float
     driver : FaceDriver
     markers : (m,) int64
-        Mesh vertices driven by the take's mapped markers (map order).
+        Mesh vertices driven by the take's mapped markers (map order); for surface-point
+        markers the largest-weight corner of each (``binding`` has the points).
     held_frames : (H,) int64
         Frames that could not be solved and repeat the nearest solved frame.
     gaps : GapReport
@@ -264,8 +265,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         if retarget == "region" and (regions is None or (isinstance(regions, str) and regions == REGIONS_AUTO)):
             regions = marker_regions(actor_neutral, names)
             chose("regions (auto): " + "; ".join(f"{r}: {', '.join(m)}" for r, m in regions.items()))
-        retargeter = Retargeter(actor_neutral, binding.points(mesh.vertices) if _takes_surface_points(method)
-                                else mesh.vertices[vertices], scaling=retarget,
+        retargeter = Retargeter(actor_neutral, binding.points(mesh.vertices), scaling=retarget,
                                 regions=regions if retarget == "region" else None, align=align, marker_names=names)
         positions = retargeter.apply(positions)
     timings["prepare"] = time.perf_counter() - t0
@@ -333,11 +333,6 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
                            anchors=anchor_vertices, binding=binding, driving_positions=positions)
 
 
-def _takes_surface_points(method: str) -> bool:
-    """Whether the driver constrains surface points itself (else: the nearest vertex)."""
-    return False  # until FaceDriver takes SurfacePoints: every driver gets the heaviest corner
-
-
 def _anchors(mesh: Mesh, anchors, marker_vertices: np.ndarray, chose) -> np.ndarray:
     from .errors import vertex_indices
     from .register import auto_anchors
@@ -359,12 +354,23 @@ def _anchors(mesh: Mesh, anchors, marker_vertices: np.ndarray, chose) -> np.ndar
 
 
 def _build_driver(method: str, mesh: Mesh, binding, anchors: np.ndarray, params: dict):
+    """The driver for a binding's markers (vertex indices or surface points) and anchors."""
     from .drivers import make_driver
+    from .surface_points import SurfacePoints
 
-    vertices = binding.vertices
+    markers = binding.markers
     if method.startswith("sslpa-"):
         params = dict(params)
         params.setdefault("dtype", "float32")
-        return make_driver(method, mesh, vertices, anchors=anchors if len(anchors) else None, **params)
-    # baselines know no anchors: they become markers that stay at rest
-    return make_driver(method, mesh, np.concatenate([vertices, anchors]), **params)
+        return make_driver(method, mesh, markers, anchors=anchors if len(anchors) else None, **params)
+    if len(anchors):  # baselines know no anchors: they become markers that stay at rest
+        if isinstance(markers, SurfacePoints):
+            rest = SurfacePoints.from_vertices(anchors, mesh)
+            width = max(markers.weights.shape[1], rest.weights.shape[1])
+            weights = np.zeros((len(markers) + len(rest), width))
+            weights[: len(markers), : markers.weights.shape[1]] = markers.weights
+            weights[len(markers):, : rest.weights.shape[1]] = rest.weights
+            markers = SurfacePoints(np.concatenate([markers.faces, rest.faces]), weights)
+        else:
+            markers = np.concatenate([markers, anchors])
+    return make_driver(method, mesh, markers, **params)

@@ -18,10 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .animate import _build_driver, _takes_surface_points, animate_take
+from .animate import _build_driver, animate_take
 from .errors import FaceDriveError, positive_int
 from .mesh import as_mesh
-from .motion.markers import MarkerBinding
 
 __all__ = ["CrossValidation", "leave_one_out"]
 
@@ -54,12 +53,6 @@ class CrossValidation:
         worst = int(np.argmax(self.errors))
         return (f"{self.method}: leave-one-marker-out RMS {self.rms:.4f} over {len(self.names)} markers and "
                 f"{len(self.frames)} frames (worst {self.names[worst]} {self.errors[worst]:.4f})")
-
-
-def _without(binding: MarkerBinding, j: int) -> MarkerBinding:
-    keep = np.arange(binding.n_markers) != j
-    return MarkerBinding([n for i, n in enumerate(binding.names) if i != j], binding.corners[keep],
-                         binding.weights[keep], binding.faces[keep], binding.n_corners[keep], binding.n_vertices)
 
 
 def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_step: int = 10, report=None,
@@ -114,7 +107,7 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
         seen = np.isfinite(positions[:, j]).all(axis=1) & np.isfinite(positions[:, others]).all(axis=(1, 2))
         if not seen.any():
             continue
-        reduced = _without(binding, j)
+        reduced = binding.subset(others)
         anchors = np.setdiff1d(prepared.anchors, reduced.vertices)
         driver = _build_driver(method, mesh, reduced, anchors, driver_params)
         batch = positions[seen][:, others]
@@ -122,8 +115,7 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
             rest = np.broadcast_to(mesh.vertices[anchors], (len(batch), len(anchors), 3))
             batch = np.concatenate([batch, rest], axis=1)
         driven = driver.drive(batch)
-        # measured where the retargeting put the marker's rest: its surface point, or its vertex
-        predicted = binding.points(driven)[:, j] if _takes_surface_points(method) else driven[:, binding.vertices[j]]
+        predicted = binding.points(driven)[:, j]  # the left-out marker's point: its vertex or surface point
         errors[j] = float(np.sqrt(np.mean(np.sum((predicted - positions[seen, j]) ** 2, axis=1))))
     return CrossValidation(method, list(binding.names), errors, frames)
 

@@ -67,6 +67,7 @@ def test_bad_csv_maps(tmp_path):
 def test_resolve_gives_columns_and_vertices_in_map_order():
     columns, binding = resolve_marker_map(_take(), {"d": 40, "a": 10, "c": 30}, 50)
     assert columns.tolist() == [3, 0, 2] and binding.vertices.tolist() == [40, 10, 30]
+    assert not binding.on_surface and binding.markers.tolist() == [40, 10, 30]
 
 
 def test_resolve_matches_vicon_subject_prefixes():
@@ -130,9 +131,12 @@ def test_surface_points_round_trip_and_give_the_weighted_point(tmp_path):
     S = binding.weight_matrix()
     assert S.shape == (3, 7) and S.getnnz(axis=1).tolist() == [4, 1, 3]
     np.testing.assert_allclose(S @ mesh.vertices, binding.points(mesh.vertices))
-    assert binding.is_vertex.tolist() == [False, True, False]
+    assert binding.on_surface  # a mixed map: the vertex marker is a one-hot surface point
+    np.testing.assert_allclose(binding.weight_matrix().toarray()[1], np.eye(7)[6])
     assert binding.vertices[1] == 6 and binding.vertices[2] == 5  # the heaviest corner
-    assert binding.as_mapping() == mapping
+    back = binding.as_mapping()
+    assert back["a"] == mapping["a"] and back["c"] == mapping["c"]
+    assert back["b"] == SurfacePoint(2, (0.0, 1.0, 0.0))  # vertex 6 as a one-hot point of its polygon
     with pytest.raises(FaceDriveError, match="need a .json map"):
         write_marker_map(tmp_path / "m.csv", mapping)
 
@@ -145,7 +149,7 @@ def test_surface_points_checked_against_the_mesh():
         resolve_marker_map(_take(), {"a": SurfacePoint(0, (1, 0, 0))}, mesh)
     with pytest.raises(FaceDriveError, match="pass the mesh"):
         resolve_marker_map(_take(), {"a": SurfacePoint(0, (1, 0, 0, 0))}, 7)
-    with pytest.raises(FaceDriveError, match="'a' and 'b' both map to the same point of face 0"):
+    with pytest.raises(FaceDriveError, match="'a' and 'b' both map to the same point of the surface"):
         resolve_marker_map(_take(), {"a": SurfacePoint(0, (0.5, 0.5, 0, 0)), "b": SurfacePoint(0, (0.5, 0.5, 0, 0))},
                            mesh)
 

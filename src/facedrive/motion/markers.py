@@ -35,6 +35,7 @@ import scipy.sparse as sp
 
 from ..errors import FaceDriveError
 from ..files import atomic_write
+from ..surface_points import WEIGHT_TOLERANCE, SurfacePoints
 from .io import Take, _name_list
 
 __all__ = [
@@ -46,8 +47,6 @@ __all__ = [
     "resolve_marker_map",
 ]
 
-#: How far a surface point's weights may sum from 1, and dip below 0 (rounding in files).
-WEIGHT_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -279,74 +278,72 @@ def write_marker_map(path, mapping: dict) -> None:
 
 @dataclass(frozen=True)
 class MarkerBinding:
-    """Where each mapped marker sits on the mesh: one row of corner weights per marker.
-
-    A vertex marker is the row ``[v]`` with weight 1; a surface point is its polygon's
-    corners with their weights. Stacked, the rows are the sparse (m, N) matrix ``S`` of
-    the constraint term (method.md eq. 16-20), whose product with the vertices gives the
-    markers' points on the mesh.
+    """Where each mapped marker sits on the mesh: vertex indices, or surface points.
 
     Attributes
     ----------
     names : list of str
-    corners : (m, K) int64
-        Vertex indices, padded by repeating the first corner (with weight 0).
-    weights : (m, K) float64
-    faces : (m,) int64
-        Polygon of each surface point, -1 for a vertex marker.
-    n_corners : (m,) int64
-        Corners of each marker's polygon (1 for a vertex marker).
-    n_vertices : int
+    markers : (m,) int64 array or SurfacePoints
+        What every driver of :func:`facedrive.make_driver` takes: vertex indices when the
+        map names vertices only, else :class:`facedrive.SurfacePoints` (vertex markers of a
+        mixed map become one-hot points on a polygon that uses the vertex). Their rows are
+        the sparse (m, N) matrix ``S`` of the constraint term (method.md eq. 16-20).
+    mesh : Mesh or None
+        The mesh (None for a vertex-only map resolved against a vertex count).
     """
 
     names: list
-    corners: np.ndarray
-    weights: np.ndarray
-    faces: np.ndarray
-    n_corners: np.ndarray
-    n_vertices: int
+    markers: object
+    mesh: object = None
 
     @property
     def n_markers(self) -> int:
         return len(self.names)
 
     @property
-    def is_vertex(self) -> np.ndarray:
-        """(m,) bool: the marker is bound to a vertex."""
-        return self.faces < 0
+    def on_surface(self) -> bool:
+        """True when the markers are surface points (not all vertices)."""
+        return isinstance(self.markers, SurfacePoints)
 
     @property
     def vertices(self) -> np.ndarray:
-        """(m,) int64: each marker's vertex, or the heaviest corner of its surface point.
+        """(m,) int64: each marker's vertex, or the largest-weight corner of its surface point.
 
-        What a driver that takes vertex constraints only (biharmonic, ARAP in libigl) is
-        given for a surface point.
+        What drivers that take vertex constraints only (biharmonic, ARAP in libigl)
+        constrain for a surface point.
         """
-        return self.corners[np.arange(self.n_markers), np.argmax(self.weights, axis=1)]
+        return self.markers.nearest_vertices(self.mesh) if self.on_surface else self.markers
 
     def weight_matrix(self) -> sp.csr_matrix:
         """The (m, N) sparse matrix ``S`` (3-4 entries a row for surface points, 1 for vertices)."""
-        rows = np.repeat(np.arange(self.n_markers), self.corners.shape[1])
-        S = sp.csr_matrix((self.weights.ravel(), (rows, self.corners.ravel())),
-                          shape=(self.n_markers, self.n_vertices))
-        S.eliminate_zeros()
-        return S
+        from ..surface_points import constraint_matrix
+
+        if self.mesh is None:
+            raise FaceDriveError("marker map: resolve it against the mesh (not a vertex count) for S")
+        return constraint_matrix(self.markers, self.mesh)[0]
 
     def points(self, vertices) -> np.ndarray:
         """The markers' points on a mesh pose: (N, 3) -> (m, 3), (F, N, 3) -> (F, m, 3)."""
         vertices = np.asarray(vertices)
-        return np.einsum("mk,...mkc->...mc", self.weights, vertices[..., self.corners, :])
+        if not self.on_surface:
+            return vertices[..., self.markers, :]
+        return self.markers.positions(self.mesh, vertices)
+
+    def subset(self, keep) -> MarkerBinding:
+        """The binding of the markers selected by ``keep`` (a boolean mask or indices)."""
+        keep = np.arange(self.n_markers)[keep]
+        names = [self.names[i] for i in keep]
+        if not self.on_surface:
+            return MarkerBinding(names, self.markers[keep], self.mesh)
+        return MarkerBinding(names, SurfacePoints(self.markers.faces[keep], self.markers.weights[keep]), self.mesh)
 
     def as_mapping(self) -> dict:
         """name -> vertex index or :class:`SurfacePoint`, as :func:`write_marker_map` takes it."""
-        out: dict = {}
-        for j, name in enumerate(self.names):
-            if self.faces[j] < 0:
-                out[name] = int(self.corners[j, 0])
-            else:
-                k = int(self.n_corners[j])
-                out[name] = SurfacePoint(int(self.faces[j]), tuple(float(w) for w in self.weights[j, :k]))
-        return out
+        if not self.on_surface:
+            return {n: int(v) for n, v in zip(self.names, self.markers, strict=True)}
+        sizes = np.count_nonzero(self.mesh.faces[self.markers.faces] >= 0, axis=1)
+        return {n: SurfacePoint(int(f), tuple(float(x) for x in w[:k]))
+                for n, f, w, k in zip(self.names, self.markers.faces, self.markers.weights, sizes, strict=True)}
 
 
 def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, MarkerBinding]:
@@ -369,7 +366,8 @@ def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, Mar
     columns : (m,) int64
         Marker columns of ``take.positions``, in map order.
     binding : MarkerBinding
-        Where each of those markers sits on the mesh.
+        Where each of those markers sits on the mesh (``binding.markers`` is what every
+        driver takes: vertex indices, or :class:`facedrive.SurfacePoints`).
 
     Examples
     --------
@@ -408,48 +406,67 @@ def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, Mar
         )
     names = list(mapping)
     m = len(names)
-    width = 4 if faces is None else max(int(faces.shape[1]), 1)
-    corners = np.zeros((m, width), dtype=np.int64)
-    weights = np.zeros((m, width))
-    face_of = np.full(m, -1, dtype=np.int64)
-    n_corners = np.ones(m, dtype=np.int64)
+    surface = [j for j, v in enumerate(mapping.values()) if isinstance(v, SurfacePoint)]
+    if surface and faces is None:
+        raise FaceDriveError(f"marker map: marker '{names[surface[0]]}' is a surface point; pass the mesh, "
+                             "not a count")
+    vertex_of = np.full(m, -1, dtype=np.int64)
     for j, (name, value) in enumerate(mapping.items()):
         if isinstance(value, SurfacePoint):
-            if faces is None:
-                raise FaceDriveError(f"marker map: marker '{name}' is a surface point; pass the mesh, not a count")
             if not 0 <= value.face < len(faces):
                 raise FaceDriveError(f"marker map: marker '{name}' names face {value.face}, outside the mesh's "
                                      f"{len(faces)} faces")
-            polygon = faces[value.face][faces[value.face] >= 0]
-            if len(value.weights) != len(polygon):
+            size = int(np.count_nonzero(faces[value.face] >= 0))
+            if len(value.weights) != size:
                 raise FaceDriveError(f"marker map: marker '{name}' gives {len(value.weights)} weights for face "
-                                     f"{value.face}, which has {len(polygon)} corners")
-            corners[j, : len(polygon)] = polygon
-            corners[j, len(polygon):] = polygon[0]
-            weights[j, : len(polygon)] = value.weights
-            face_of[j] = value.face
-            n_corners[j] = len(polygon)
-        else:
-            index = _integer_entry(value, "marker map", f"marker '{name}'")
-            if index >= n_vertices:
-                outside = sum(1 for v in mapping.values() if not isinstance(v, SurfacePoint) and int(v) >= n_vertices)
-                raise FaceDriveError(
-                    f"marker map: marker '{name}' maps to vertex {index}, outside the mesh's "
-                    f"{n_vertices} vertices ({outside} such markers)"
-                )
-            corners[j] = index
-            weights[j, 0] = 1.0
-    # two markers on one point would make S rank-deficient and the data contradictory
-    rows = np.round(np.concatenate([np.sort(corners, axis=1), weights[np.arange(m)[:, None],
-                                    np.argsort(corners, axis=1)]], axis=1), 9)
-    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+                                     f"{value.face}, which has {size} corners")
+            continue
+        index = _integer_entry(value, "marker map", f"marker '{name}'")
+        if index >= n_vertices:
+            outside = sum(1 for v in mapping.values() if not isinstance(v, SurfacePoint) and int(v) >= n_vertices)
+            raise FaceDriveError(
+                f"marker map: marker '{name}' maps to vertex {index}, outside the mesh's "
+                f"{n_vertices} vertices ({outside} such markers)"
+            )
+        vertex_of[j] = index
+    if surface:
+        from ..surface_points import SurfacePoints as _Points
+
+        width = faces.shape[1]
+        face_of = np.zeros(m, dtype=np.int64)
+        weights = np.zeros((m, width))
+        for j in surface:
+            point = mapping[names[j]]
+            face_of[j] = point.face
+            weights[j, : len(point.weights)] = point.weights
+        plain = np.flatnonzero(vertex_of >= 0)
+        if len(plain):  # vertex markers of a mixed map: one-hot points on a polygon of the vertex
+            one_hot = _Points.from_vertices(vertex_of[plain], mesh)
+            face_of[plain] = one_hot.faces
+            weights[plain, : one_hot.weights.shape[1]] = one_hot.weights
+        markers = _Points(face_of, weights)
+        # two markers on one point would make S rank-deficient and the data contradictory
+        S = markers.matrix(mesh).tocsr()
+        S.sort_indices()
+        seen_rows: dict = {}
+        keys = []
+        for j in range(m):  # one small key per marker, not per vertex
+            row = slice(S.indptr[j], S.indptr[j + 1])
+            keys.append(seen_rows.setdefault((tuple(S.indices[row]), tuple(np.round(S.data[row], 9))), j))
+        first = np.unique(keys)
+        inverse = np.searchsorted(first, keys)
+        where = "the same point of the surface"
+    else:
+        markers = vertex_of
+        _, first, inverse = np.unique(vertex_of, return_index=True, return_inverse=True)
+        where = None
     inverse = np.asarray(inverse).ravel()
     if len(first) < m:
         b = int(np.flatnonzero(np.arange(m) != first[inverse])[0])
         a = int(first[inverse[b]])
-        where = f"vertex {corners[a, 0]}" if face_of[a] < 0 else f"the same point of face {face_of[a]}"
-        raise FaceDriveError(f"marker map: markers '{names[a]}' and '{names[b]}' both map to {where}")
+        place = where or f"vertex {vertex_of[a]}"
+        raise FaceDriveError(f"marker map: markers '{names[a]}' and '{names[b]}' both map to {place}")
     columns_arr = np.array(columns, dtype=np.int64)
     if len(np.unique(columns_arr)) != len(columns_arr):
         raise FaceDriveError("marker map: two map names match the same take marker")
-    return columns_arr, MarkerBinding(names, corners, weights, face_of, n_corners, n_vertices)
+    return columns_arr, MarkerBinding(names, markers, mesh if isinstance(mesh, Mesh) else None)
