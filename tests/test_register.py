@@ -22,8 +22,12 @@ def _actor(face_model, seed=0):
     """Markers on random front-skin points of a known similarity copy of the ICT head, in mm."""
     rng = np.random.default_rng(seed)
     mesh = face_model.mesh()
-    front = np.flatnonzero(front_skin(mesh, [0.0, 0.0, 1.0]))
-    tris = mesh.triangles()[rng.choice(front, 30, replace=False)]
+    tris = mesh.triangles()
+    p = mesh.vertices[tris]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    facing = normal[:, 2] > 0.5 * np.linalg.norm(normal, axis=1)  # clearly front, not at the skin's edge
+    front = np.flatnonzero(front_skin(mesh, [0.0, 0.0, 1.0]) & facing)
+    tris = tris[rng.choice(front, 30, replace=False)]
     w = rng.dirichlet(np.ones(3), size=30)
     points = np.einsum("mk,mkc->mc", w, mesh.vertices[tris])
     lm = face_model.landmarks[[30, 8, 36, 45, 48, 54]]
@@ -56,8 +60,13 @@ def test_registration_refusals(face_model):
         register_markers(mesh, take, {**landmarks, "absent": 3})
     with pytest.raises(FaceDriveError, match="outside the mesh"):
         register_markers(mesh, take, {**landmarks, "nose": mesh.n_vertices})
+    # landmarks right, the other markers scattered 4 cm off any surface: not this face, no map comes out
+    noise = np.random.default_rng(1).normal(size=(1, take.n_markers, 3)) * 40.0
+    noise[:, :6] = 0.0
+    scattered = take.positions + noise
     with pytest.raises(FaceDriveError, match="no map written"):
-        register_markers(mesh, take, landmarks, stable_markers=["nose", "eye_r", "eye_l", "m0"], max_iterations=1)
+        register_markers(mesh, Take(scattered, take.marker_names, 30.0, units="mm"), landmarks,
+                         stable_markers=["nose", "eye_r", "eye_l", "m0"])
     sparse = take.positions.copy()
     sparse[:, 2:] = np.nan  # no frame holds enough markers
     empty = Take(sparse, take.marker_names, 30.0, units="mm")

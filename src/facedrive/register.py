@@ -21,7 +21,7 @@ markers on the point of the mesh's skin where it belongs. The steps:
    the polygon and the corner weights of the point (barycentric on the polygon's triangle,
    written over all the polygon's corners, the fourth being 0 on a quad).
 
-*Front-facing skin*: faces whose normal points towards the markers (within 80 degrees of
+*Front-facing skin*: faces whose normal points towards the markers (within 95 degrees of
 the direction from the mesh's centre to the aligned markers' centroid) and that can be
 seen from that direction and most of a cone of directions around it (an orthographic
 depth buffer per direction): the inside of the mouth and the eye pockets, the backs of
@@ -55,10 +55,11 @@ __all__ = ["Registration", "register_markers", "render_registration", "front_ski
 #: How :func:`register_markers` binds a marker: to its closest surface point, or to a vertex.
 SNAPS = ("surface", "vertex")
 
-_FRONT_COS = np.cos(np.radians(80.0))
+_FRONT_COS = np.cos(np.radians(95.0))  # the sides of the jaw face sideways: keep them; the back is out
 _CONE_DEGREES = 35.0
+_MAX_RESCALE = 1.25  # the ICP may correct the landmark (or unit) scale by this factor, not more
 _CONE_DIRECTIONS = 8
-_VISIBLE_IN = 6  # of the 1 + 8 directions
+_VISIBLE_IN = 5  # of the 1 + 8 directions: pockets are seen from 1-3, oblique skin (jaw sides) from 5
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,7 @@ def front_skin(mesh, direction, *, cone_degrees: float = _CONE_DEGREES) -> np.nd
     >>> from facedrive.datasets import load_face_model
     >>> mesh = load_face_model().mesh()
     >>> front = front_skin(mesh, [0.0, 0.0, 1.0])
-    >>> 0.2 < front.mean() < 0.8
+    >>> bool(0.2 < front.mean() < 0.8)
     True
     """
     mesh = as_mesh(mesh)
@@ -300,8 +301,10 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
         Bind each marker to its closest surface point, or to the nearest vertex of it.
     max_iterations : int
     tolerance : float, optional
-        RMS marker-to-surface distance above which the registration is refused (default:
-        a quarter of the markers' median nearest-neighbour spacing).
+        RMS marker-to-surface distance after the similarity fit above which the
+        registration is refused (default: half the markers' median nearest-neighbour
+        spacing: a face that fits the mesh is much closer, a wrong pose or a wrong mesh is
+        not).
     far : float, optional
         Warn about markers farther than this from the surface (default: half the spacing).
 
@@ -321,7 +324,7 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     >>> take = Take(actor, names, 30.0, units="mm", up_axis="y")
     >>> reg = register_markers(model.mesh(), take, dict(zip(names[:4], picked[:4].tolist())),
     ...                        stable_markers=names[1:5])
-    >>> bool(reg.distance.max() < 0.05)
+    >>> bool(reg.distance.max() < 0.05)   # cm: on the surface
     True
     """
     from .errors import one_of
@@ -340,7 +343,7 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     names = [n for n, ok in zip(take.marker_names, seen, strict=True) if ok]
     actor = neutral[seen]
     spacing = float(np.median(cKDTree(actor).query(actor, k=2)[0][:, 1]))
-    tolerance = 0.25 * spacing if tolerance is None else positive_number(tolerance, "tolerance")
+    tolerance = 0.5 * spacing if tolerance is None else positive_number(tolerance, "tolerance")
     far = 0.5 * spacing if far is None else positive_number(far, "far")
 
     vertices = mesh.vertices
@@ -354,6 +357,8 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
         scale, rotation = 1.0, np.eye(3)
         forward = 2 if mesh_up_axis == "y" else 1
         translation = vertices[np.argmax(vertices[:, forward])] - actor[np.argmax(actor[:, forward])]
+
+    initial_scale = float(scale)
 
     def pose(points):
         return scale * points @ rotation.T + translation
@@ -390,6 +395,19 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
             converged = True
             break
 
+    # judged on the similarity fit: the non-rigid step would pull any cloud onto the surface
+    rigid_rms = float(np.sqrt(_closest(aligned, vertices, front_tris)[0].mean()))
+    # a cloud that is not this face fits only by shrinking onto it: the scale gives it away
+    rescaled = abs(np.log(scale / initial_scale)) > np.log(_MAX_RESCALE)
+    if not converged or rigid_rms > tolerance or rescaled:
+        why = ("did not converge" if not converged else
+               f"changed the scale by {100 * (scale / initial_scale - 1):+.0f}% from the initial fit" if rescaled
+               else "converged to a poor fit")
+        hint = "" if landmarks else "; the automatic mode needs the take and mesh axes to agree: pass --landmarks"
+        raise FaceDriveError(
+            f"registration {why} after {iterations} iterations: RMS marker-to-surface distance {rigid_rms:.3g} "
+            f"{mesh_units} after the similarity fit (tolerance {tolerance:.3g}){hint}; no map written"
+        )
     if nonrigid:
         for _ in range(3):
             sq, _, closest = _closest(aligned, vertices, front_tris)
@@ -401,14 +419,6 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
 
     sq, tri_index, closest = _closest(aligned, vertices, front_tris)
     distance = np.sqrt(sq)
-    rms = float(np.sqrt(sq.mean()))
-    if not converged or rms > tolerance:
-        why = "did not converge" if not converged else "converged to a poor fit"
-        hint = "" if landmarks else "; the automatic mode needs the take and mesh axes to agree: pass --landmarks"
-        raise FaceDriveError(
-            f"registration {why} after {iterations} iterations: RMS marker-to-surface distance {rms:.3g} "
-            f"{mesh_units} (tolerance {tolerance:.3g}){hint}; no map written"
-        )
     mapping, points = _bind(mesh, closest, np.flatnonzero(front)[tri_index], names, snap)
     warnings = []
     for j in np.flatnonzero(distance > far):
