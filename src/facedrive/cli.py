@@ -374,7 +374,8 @@ def cmd_evaluate(args) -> int:
     for i, method in enumerate(methods):
         cv = leave_one_out(mesh, take, mapping, method=method, frame_step=args.frame_step,
                            report=_info if i == 0 else None, mesh_units=args.mesh_units,
-                           mesh_up_axis=args.mesh_up_axis, stable_markers=stable, neutral_frames=args.neutral_frames,
+                           mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise, stable_markers=stable,
+                           neutral_frames=args.neutral_frames,
                            retarget=None if args.scaling == SCALING_OFF else args.scaling, anchors=anchors)
         worst = int(np.nanargmax(cv.errors))
         print(f"| {method} | {cv.rms:.4f} {args.mesh_units} | {cv.names[worst]} {cv.errors[worst]:.4f} |", flush=True)
@@ -510,6 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-step", type=int, default=10, help="use every N-th frame (default 10)")
     p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B", help="as for animate (default auto)")
     p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
+    p.add_argument("--no-stabilise", action="store_true", help="as for animate")
     p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
     p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
     g = p.add_argument_group("motion file")

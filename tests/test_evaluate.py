@@ -1,0 +1,61 @@
+"""Leave-one-marker-out evaluation and the ``facedrive evaluate`` command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from facedrive.cli import main
+from facedrive.evaluate import leave_one_out
+from facedrive.motion import SurfacePoint, Take, write_take
+
+
+def _jaw_take(face_model, markers):
+    weights = np.zeros((6, len(face_model.expression_names)))
+    weights[:, face_model.expression_names.index("jawOpen")] = np.linspace(0, 1, 6)
+    frames = face_model.neutral + np.tensordot(weights, face_model.expressions, axes=1)
+    return frames, Take(frames[:, markers], [f"m{i}" for i in markers], 30.0, units="cm")
+
+
+@pytest.mark.parametrize("method", ["rbf", "sslpa-ltsa"])
+def test_left_out_markers_are_predicted_better_than_standing_still(face_model, method):
+    markers = np.unique(face_model.landmarks[::5])  # 14 landmarks spread over the face
+    frames, take = _jaw_take(face_model, markers)
+    mapping = {f"m{i}": int(i) for i in markers}
+    cv = leave_one_out(face_model.mesh(), take, mapping, method=method, frame_step=1, stabilise=False,
+                       retarget=None, anchors="none", neutral_frames="0:1")
+    still = np.sqrt(((frames[:, markers] - face_model.neutral[markers]) ** 2).sum(-1).mean(0))  # (m,)
+    assert cv.errors.shape == (len(markers),) and np.isfinite(cv.errors).all()
+    assert cv.rms < np.sqrt((still**2).mean())
+    assert cv.rms > 0  # a left-out marker is predicted, not copied
+
+
+def test_surface_point_markers_are_measured_at_their_points(face_model):
+    # a surface point at a polygon's first corner is that vertex: the same errors
+    mesh = face_model.mesh()
+    faces = np.arange(0, mesh.n_faces, 800)[:12]
+    corners = mesh.faces[faces, 0]
+    frames, take = _jaw_take(face_model, corners)
+    size = mesh.faces.shape[1]
+    points = {f"m{v}": SurfacePoint(int(f), (1.0,) + (0.0,) * (size - 1)) for f, v in zip(faces, corners, strict=True)}
+    options = dict(method="rbf", frame_step=1, stabilise=False, retarget=None, anchors="none", neutral_frames="0:1")
+    on_points = leave_one_out(mesh, take, points, **options)
+    on_vertices = leave_one_out(mesh, take, {f"m{v}": int(v) for v in corners}, **options)
+    np.testing.assert_allclose(on_points.errors, on_vertices.errors, rtol=1e-6, atol=1e-9)
+
+
+def test_evaluate_command(tmp_path, face_model, capsys):
+    markers = np.unique(face_model.landmarks[::5])
+    _, take = _jaw_take(face_model, markers)
+    write_take(tmp_path / "t.c3d", take)
+    (tmp_path / "map.json").write_text(json.dumps({f"m{i}": int(i) for i in markers}))
+    from facedrive.mesh import save_mesh
+
+    save_mesh(tmp_path / "head.obj", face_model.mesh())
+    args = ["evaluate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json"),
+            "--frame-step", "2", "--no-stabilise", "--scaling", "off", "--anchors", "none", "--neutral-frames", "0:1"]
+    assert main([*args, "--methods", "rbf"]) == 0
+    assert "| rbf |" in capsys.readouterr().out
+    assert main([*args, "--methods", "nope"]) == 2
