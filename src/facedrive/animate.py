@@ -212,7 +212,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         one_of(retarget, SCALINGS, "retarget")
     one_of(empty_frames, ("hold", "error"), "empty_frames")
     batch_size = positive_int(batch_size, "batch_size")
-    method = {"ltsa": "sslpa-ltsa", "lle": "sslpa-lle"}.get(method, method)
+    method = _driver_name(method)
     one_of(method, driver_names(), "method")
     if repose_head and not stabilise:  # refused before any work, not after the whole take
         raise FaceDriveError("repose_head: needs stabilise=True (the head motion comes from the stabilisation)")
@@ -331,6 +331,13 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     return AnimationResult(frames, take.frame_rate, driver, vertices, held, gaps, timings,
                            stabilised=stabilise, retargeted=retargeter is not None, choices=choices,
                            anchors=anchor_vertices, binding=binding, driving_positions=positions)
+
+
+def _driver_name(method: str) -> str:
+    """A make_driver name; the bare patch models (``"ltsa"``, ``"lle"``) mean their SSLPA driver."""
+    from .solve import METHODS
+
+    return f"sslpa-{method}" if method in METHODS else method
 
 
 def _anchors(mesh: Mesh, anchors, marker_vertices: np.ndarray, chose) -> np.ndarray:

@@ -468,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="most morph targets in the GLB (default 256; 3 x markers + 1 is always exact)")
     from .drivers import driver_names
 
-    _driver_options(p, methods=["ltsa", "lle", *driver_names()])
+    _driver_options(p, methods=[*solve.METHODS, *driver_names()])
     p.set_defaults(func=cmd_animate)
 
     from .motion.io import UNITS

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .animate import _build_driver, animate_take
+from .animate import _build_driver, _driver_name, animate_take
 from .errors import FaceDriveError, positive_int
 from .mesh import as_mesh
 
@@ -90,7 +90,7 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
     """
     frame_step = positive_int(frame_step, "frame_step")
     frames = np.arange(0, take.n_frames, frame_step)
-    method = {"ltsa": "sslpa-ltsa", "lle": "sslpa-lle"}.get(method, method)
+    method = _driver_name(method)
     driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "operator", "memory_budget",
                    "dtype", "solver"}
     driver_params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
