@@ -60,6 +60,7 @@ def main(argv=None) -> int:
     parser.add_argument("--kinds", default="vertex,surface", help="leave-one-out marker kinds (default both)")
     parser.add_argument("--drift-methods", default="sslpa-ltsa,sslpa-lle,laplacian",
                         help="drive the whole take with these, anchors auto and none (default %(default)s)")
+    parser.add_argument("--heads", default="ict,makehuman", help="heads to measure (default %(default)s)")
     parser.add_argument("--pictures", default=str(ROOT / "docs" / "img"))
     args = parser.parse_args(argv)
     if not TAKE.exists() or not MAKEHUMAN.exists():
@@ -72,12 +73,15 @@ def main(argv=None) -> int:
     from facedrive.motion import read_take
     from facedrive.register import _heat_distance, register_markers, render_registration
 
-    methods = args.methods.split(",") if args.methods else driver_names()
+    methods = driver_names() if args.methods is None else [m for m in args.methods.split(",") if m]
     kinds = args.kinds.split(",")
     take = read_take(TAKE)
     pictures = Path(args.pictures)
     reg_rows, drift_rows, cv_rows = [], [], []
+    heads = args.heads.split(",")
     for head, mesh in _heads().items():
+        if head not in heads:
+            continue
         landmarks = json.loads((ROOT / "benchmarks" / "data" / f"landmarks_{head}.json").read_text())
         t0 = time.perf_counter()
         surface = register_markers(mesh, take, landmarks)
@@ -88,10 +92,11 @@ def main(argv=None) -> int:
         reg_rows.append((head, surface.distance.mean(), surface.distance.max(), rigid.distance.mean(),
                          rigid.distance.max(), np.linalg.norm(vertex.points - vertex.aligned, axis=1).mean(),
                          surface.landmark_error.mean(), t_register))
+        print(f"  {reg_rows[-1]}", file=sys.stderr, flush=True)
         marker_vertices = np.unique(list(vertex.mapping.values()))
         # the static region: farther (geodesically) than auto anchors' radius from every marker
         distance = _heat_distance(mesh.vertices, mesh.triangles(), marker_vertices)
-        for method in args.drift_methods.split(","):
+        for method in [m for m in args.drift_methods.split(",") if m]:
             for anchors in ("auto", "none"):
                 result = animate_take(mesh, take, vertex.mapping, anchors=anchors, method=method)
                 if anchors == "auto":
@@ -128,7 +133,7 @@ def main(argv=None) -> int:
     print("| head | method | " + " | ".join(f"{k} markers (cm)" for k in kinds) + " |")
     print("|---|---|" + "---|" * len(kinds))
     table = {(h, m, k): v for h, m, k, v in cv_rows}
-    for head in ("ict", "makehuman"):
+    for head in heads:
         for method in methods:
             print(f"| {head} | {method} | " + " | ".join(f"{table[(head, method, k)]:.4f}" for k in kinds) + " |")
     return 0
