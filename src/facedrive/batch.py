@@ -43,6 +43,9 @@ MANIFEST_SUFFIXES = (".json", ".csv")
 #: Workers of the default LocalCluster: this machine's two cores.
 DEFAULT_WORKERS = 2
 _REQUIRED = ("take", "mesh", "map", "output")
+# animate_take's own keywords: the rest of animate_take_options is the driver's options
+_TAKE_KEYWORDS = ("mesh_units", "mesh_up_axis", "stabilise", "stable_markers", "neutral_frames", "retarget",
+                  "regions", "align", "repose_head", "max_gap_frames", "empty_frames")
 
 
 @dataclass(frozen=True)
@@ -310,9 +313,10 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
     """
     import hashlib
 
-    from .cli import _driver_kwargs
+    from .animate import _driver_name, animate_take
+    from .cli import animate_take_options
     from .mesh import load_mesh
-    from .motion import read_marker_map, read_take, resolve_marker_map
+    from .motion import read_marker_map, read_take
 
     groups: dict[str, tuple[list[BatchTake], tuple]] = {}
     meshes: dict[Path, object] = {}
@@ -323,9 +327,15 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
             if mesh is None:
                 mesh = meshes[t.mesh.resolve()] = load_mesh(t.mesh)
             take = read_take(t.take, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
-            _, vertices = resolve_marker_map(take, read_marker_map(t.map), mesh.n_vertices)
-            options = _driver_kwargs(args, mesh)
-            options.setdefault("dtype", "float32")  # as animate_take builds it
+            mapping = read_marker_map(t.map)
+            # prepared exactly as animate prepares it: binding (vertices or surface points), anchors
+            kwargs = animate_take_options(args, mesh, take, mapping)
+            prepared = animate_take(mesh, take, mapping, prepare_only=True, **kwargs)
+            method = _driver_name(kwargs.pop("method", "sslpa-ltsa"))
+            kwargs.pop("anchors", None)
+            driver_params = {k: v for k, v in kwargs.items() if k not in _TAKE_KEYWORDS}
+            vertices = prepared.binding
+            options = (method, prepared.anchors, driver_params)
             t.output.parent.mkdir(parents=True, exist_ok=True)
         except (FaceDriveError, OSError) as exc:
             outcomes[t.index] = TakeOutcome(t, error=str(exc))
@@ -334,9 +344,16 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
             continue
         digest = hashlib.sha256()
         digest.update(str(t.mesh.resolve()).encode())
-        digest.update(vertices.tobytes())
-        for key in sorted(options):  # arrays (anchors, a prior) by their bytes: repr truncates large ones
-            value = options[key]
+        markers = vertices.markers
+        if hasattr(markers, "faces"):  # surface points
+            digest.update(markers.faces.tobytes())
+            digest.update(markers.weights.tobytes())
+        else:
+            digest.update(np.asarray(markers).tobytes())
+        digest.update(method.encode())
+        digest.update(prepared.anchors.tobytes())
+        for key in sorted(driver_params):  # arrays (a prior) by their bytes: repr truncates large ones
+            value = driver_params[key]
             digest.update(key.encode())
             digest.update(np.ascontiguousarray(value).tobytes() if isinstance(value, np.ndarray) else repr(value).encode())
         members, _ = groups.setdefault(digest.hexdigest(), ([], (mesh, vertices, options)))
@@ -344,12 +361,13 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
     return groups
 
 
-def _build_driver(mesh, vertices, options):
-    """The FaceDriver that ``animate`` would build, and its set-up seconds."""
-    from .solve import FaceDriver
+def _build_driver(mesh, binding, options):
+    """The driver that ``animate`` would build for this binding and options, and its set-up seconds."""
+    from .animate import build_driver
 
+    method, anchors, params = options
     t0 = time.perf_counter()
-    driver = FaceDriver(mesh, vertices, **options)
+    driver = build_driver(method, mesh, binding, anchors, params)
     return driver, time.perf_counter() - t0
 
 

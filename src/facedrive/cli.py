@@ -112,10 +112,14 @@ def _is_number(tok: str) -> bool:
         return False
 
 
-def _driver_options(p: argparse.ArgumentParser) -> None:
+def _driver_options(p: argparse.ArgumentParser, methods=None) -> None:
     g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
-    g.add_argument("--method", choices=solve.METHODS, default=solve.DEFAULT_METHOD,
-                   help=f"local patch model (default: {solve.DEFAULT_METHOD})")
+    if methods is None:
+        g.add_argument("--method", choices=solve.METHODS, default=solve.DEFAULT_METHOD,
+                       help=f"local patch model (default: {solve.DEFAULT_METHOD})")
+    else:
+        g.add_argument("--method", choices=methods, default=methods[0],
+                       help=f"driver: SSLPA with LTSA / LLE patches or any make_driver name (default: {methods[0]})")
     g.add_argument("--dim", type=int, choices=solve.DIMS, default=solve.DEFAULT_DIM,
                    help=f"LTSA intrinsic dimension (default: {solve.DEFAULT_DIM})")
     g.add_argument("--beta", type=float, default=solve.DEFAULT_BETA,
@@ -130,19 +134,33 @@ def _driver_options(p: argparse.ArgumentParser) -> None:
                    help="sparse Cholesky backend (default: auto, the fastest installed)")
     g.add_argument("--keep-unlabelled", action="store_true",
                    help="leave connected components without any marker unchanged instead of refusing")
-    g.add_argument("--anchors", metavar="FILE",
-                   help="vertices held at their source positions (same formats as --markers): regions no marker "
-                        "reaches that must not move, such as the back of the head")
+    if methods is None:
+        g.add_argument("--anchors", metavar="FILE",
+                       help="vertices held at their source positions (same formats as --markers): regions no marker "
+                            "reaches that must not move, such as the back of the head")
+    else:
+        from .animate import ANCHORS_AUTO, ANCHORS_NONE
+
+        g.add_argument("--anchors", metavar=f"{ANCHORS_AUTO}|{ANCHORS_NONE}|FILE", default=ANCHORS_AUTO,
+                       help=f"vertices held at rest: {ANCHORS_AUTO} (default: vertices geodesically far from every "
+                            f"marker, none when the markers cover the mesh), {ANCHORS_NONE}, or a file (same formats "
+                            f"as --markers)")
+
+
     g.add_argument("--prior", metavar="FILE.npz|DIR",
                    help="a learned prior from example displacements of the mesh (same formats as plan-markers "
-                        "--training): fitted once, one extra fixed product per frame")
+                        "--training; a --rig file works too): fitted once, one extra fixed product per frame")
 
 
 def _driver_kwargs(args, mesh) -> dict:
+    from .animate import ANCHORS_AUTO, ANCHORS_NONE
+
     kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k, dim=args.dim,
               formulation=args.formulation, solver=args.solver,
               unlabelled="keep" if args.keep_unlabelled else solve.DEFAULT_UNLABELLED)
-    if args.anchors:
+    if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE):
+        kw["anchors"] = args.anchors
+    elif args.anchors:
         from .datasets.features import load_feature_file
 
         kw["anchors"] = load_feature_file(args.anchors, mesh.n_vertices)[0]
@@ -236,6 +254,26 @@ def _checked_animate_options(args, kind: str) -> None:
         raise FaceDriveError(f"--frame-format: applies to a folder of frames only, not -o {args.output}")
 
 
+#: ``--scaling`` value that feeds the marker positions to the driver as they are (no retargeting).
+SCALING_OFF = "off"
+
+
+def _read_regions(path: Path) -> dict:
+    """A regions file: a JSON object region name -> list of marker names."""
+    import json
+
+    if not path.is_file():
+        raise FaceDriveError(f"--regions {path}: no such file")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FaceDriveError(f"--regions {path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or not all(isinstance(v, list) and all(isinstance(n, str) for n in v)
+                                            for v in data.values()):
+        raise FaceDriveError(f"--regions {path}: expected a JSON object region name -> list of marker names")
+    return data
+
+
 def cmd_animate(args) -> int:
     animate_file(args)
     return EXIT_OK
@@ -248,7 +286,7 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
     batch`` shares one among takes); diagnostics go to stderr, "wrote" lines to stdout in the
     order the files are written.
     """
-    from .animate import animate_take
+    from .animate import ANCHORS_AUTO, ANCHORS_NONE, animate_take
     from .export.preview import PREVIEW_SUFFIXES
     from .export.stream import STREAM_KINDS
     from .mesh import load_mesh
@@ -257,10 +295,13 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
 
     quiet = args.quiet or not show_progress
     mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
-    inputs = [mesh_path, motion_path, map_path, Path(args.anchors) if args.anchors else None,
+    anchors_file = Path(args.anchors) if args.anchors not in (None, ANCHORS_AUTO, ANCHORS_NONE) else None
+    inputs = [mesh_path, motion_path, map_path, anchors_file,
               Path(args.rig) if args.rig else None, Path(args.prior) if args.prior else None]
     kind = _output_kind(out)
     _checked_animate_options(args, kind)  # every option before the take is read
+    if args.regions is not None and args.scaling != "region":
+        raise FaceDriveError(f"--regions: only used with --scaling region, not {args.scaling}")
     _check_output(out, inputs, folder=kind == "folder")
     if kind == "folder" and out.is_dir() and not all(p.name.startswith("frame_") for p in out.iterdir()):
         raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
@@ -278,8 +319,7 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
         rig = load_rig(args.rig, mesh.n_vertices)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
-    stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
-    _check_markers_seen(take, mapping, stable, stabilise=not args.no_stabilise)
+    take_options = animate_take_options(args, mesh, take, mapping, driver=driver)
     # NPZ and frame folders are written as the frames come; a GLB (morph basis), a rig fit or a
     # preview needs them all
     writer = None
@@ -287,17 +327,12 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
         from .export.stream import open_frame_writer
 
         writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj")
-    options = {} if driver is not None else _driver_kwargs(args, mesh)
     try:
         with stderr_progress(disable=quiet) as bar:
             task = bar.add_task(f"driving {take.n_frames} frames", total=take.n_frames)
             result = animate_take(
-                mesh, take, mapping, mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis,
-                stabilise=not args.no_stabilise, stable_markers=stable, neutral_frames=args.neutral_frames,
-                retarget=None if args.scaling == "off" else args.scaling, align=not args.no_align,
-                repose_head=args.repose, max_gap_frames=args.max_gap, empty_frames=args.empty_frames,
-                progress=lambda done, total: bar.update(task, completed=done, total=total),
-                writer=writer, driver=driver, **options)
+                mesh, take, mapping, progress=lambda done, total: bar.update(task, completed=done, total=total),
+                report=None if quiet else _info, writer=writer, driver=driver, **take_options)
         if writer is not None:
             writer.close()
     except BaseException:
@@ -331,6 +366,31 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
         say(f"preview {time.perf_counter() - started:.1f} s")
         print(f"wrote {args.preview}")
     return result
+
+
+def animate_take_options(args, mesh, take, mapping, *, driver=None) -> dict:
+    """``animate_take``'s keyword arguments from parsed ``animate`` options (stabilisation,
+    retargeting, anchors and the driver's own options), so that ``facedrive batch`` prepares
+    and builds each shared driver exactly as ``animate`` does."""
+    from .animate import ANCHORS_AUTO, ANCHORS_NONE, REGIONS_AUTO, STABLE_AUTO
+
+    stable = args.stable_markers
+    if stable and stable != STABLE_AUTO:
+        stable = [s.strip() for s in stable.split(",")]
+    _check_markers_seen(take, mapping, stable if stable != STABLE_AUTO else None, stabilise=not args.no_stabilise)
+    regions = args.regions if args.regions in (None, REGIONS_AUTO) else _read_regions(Path(args.regions))
+    if driver is None:
+        params = _driver_kwargs(args, mesh)
+        if not args.method.startswith(("sslpa", "ltsa", "lle")):  # a baseline: the SSLPA options do not apply
+            params = {"method": args.method, "anchors": params.get("anchors")}
+    else:  # a prebuilt driver: only what animate_take itself needs to check it
+        params = {"method": args.method, "anchors": args.anchors if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE)
+                  else _driver_kwargs(args, mesh).get("anchors")}
+    return dict(mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise,
+                stable_markers=stable, neutral_frames=args.neutral_frames,
+                retarget=None if args.scaling == SCALING_OFF else args.scaling, regions=regions,
+                align=not args.no_align, repose_head=args.repose, max_gap_frames=args.max_gap,
+                empty_frames=args.empty_frames, **params)
 
 
 def _check_markers_seen(take, mapping: dict, stable, *, stabilise: bool) -> None:
@@ -496,6 +556,77 @@ def cmd_batch(args) -> int:
     return EXIT_OK
 
 
+def cmd_register(args) -> int:
+    from .mesh import load_mesh
+    from .motion import read_take, write_marker_map
+    from .register import register_markers, render_registration
+
+    mesh_path, motion_path, out = Path(args.mesh), Path(args.motion), Path(args.output)
+    landmarks_path = Path(args.landmarks) if args.landmarks else None
+    _check_output(out, [mesh_path, motion_path, landmarks_path], (".json", ".csv"))
+    if args.preview:
+        _check_output(Path(args.preview), [mesh_path, motion_path, landmarks_path, out], (".png", ".pdf", ".svg"))
+    mesh = load_mesh(mesh_path)
+    take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
+    landmarks = None
+    if landmarks_path is not None:
+        from .motion.markers import read_index_file
+
+        names, values = read_index_file(landmarks_path, what="landmarks", names_required=True)
+        landmarks = dict(zip(names, values, strict=False))
+    stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
+    registration = register_markers(mesh, take, landmarks, neutral_frames=args.neutral_frames,
+                                    stable_markers=stable, mesh_units=args.mesh_units,
+                                    mesh_up_axis=args.mesh_up_axis, nonrigid=not args.rigid, snap=args.snap)
+    _info(f"neutral frames {registration.neutral_frames.start}:{registration.neutral_frames.stop}")
+    for line in registration.report().splitlines()[:-1]:
+        _info(line)
+    for warning in registration.warnings:
+        _info(f"warning: {warning}")
+    write_marker_map(out, registration.mapping)
+    print(registration.summary())
+    print(f"wrote {out}")
+    if args.preview:
+        render_registration(args.preview, mesh, registration)
+        print(f"wrote {args.preview}")
+    return EXIT_OK
+
+
+def cmd_evaluate(args) -> int:
+    from .drivers import driver_names
+    from .evaluate import leave_one_out
+    from .mesh import load_mesh
+    from .motion import read_marker_map, read_take
+
+    methods = driver_names() if args.methods == "all" else [m.strip() for m in args.methods.split(",")]
+    known = driver_names()
+    for method in methods:
+        if method not in known:
+            raise FaceDriveError(f"--methods: unknown driver '{method}'; choose from {', '.join(known)} or all")
+    mesh = load_mesh(Path(args.mesh))
+    take = read_take(Path(args.motion), units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
+    mapping = read_marker_map(Path(args.map))
+    stable = args.stable_markers
+    if stable and stable != "auto":
+        stable = [s.strip() for s in stable.split(",")]
+    anchors = args.anchors
+    if anchors not in ("auto", "none"):
+        from .datasets.features import load_feature_file
+
+        anchors = load_feature_file(anchors, mesh.n_vertices)[0]
+    print("| method | leave-one-marker-out RMS | worst marker |")
+    print("|---|---|---|")
+    for i, method in enumerate(methods):
+        cv = leave_one_out(mesh, take, mapping, method=method, frame_step=args.frame_step,
+                           report=_info if i == 0 else None, mesh_units=args.mesh_units,
+                           mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise, stable_markers=stable,
+                           neutral_frames=args.neutral_frames,
+                           retarget=None if args.scaling == SCALING_OFF else args.scaling, anchors=anchors)
+        worst = int(np.nanargmax(cv.errors))
+        print(f"| {method} | {cv.rms:.4f} {args.mesh_units} | {cv.names[worst]} {cv.errors[worst]:.4f} |", flush=True)
+    return EXIT_OK
+
+
 def cmd_demo(args) -> int:
     from .demo import run_demo
     from .errors import non_negative_int
@@ -558,6 +689,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
 
     kinds = "; ".join(f"{'a folder' if k == 'folder' else 'OUT' + k}: {v}" for k, v in OUTPUT_KINDS.items())
+    from .animate import REGIONS_AUTO, STABLE_AUTO
+    from .motion import DEFAULT_STABLE_MARKERS, SCALINGS
+    from .motion.auto import NEUTRAL_AUTO
+
     p = sub.add_parser("animate", help="drive a mesh with a whole motion-capture take",
                        description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the "
                                    "head, retarget the actor's displacements onto the mesh, factor once, drive every frame "
@@ -597,18 +732,74 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frames that cannot be solved: hold the nearest solved frame and report them, or refuse (default hold)")
     g = p.add_argument_group("processing")
     g.add_argument("--no-stabilise", action="store_true", help="do not remove the rigid head motion")
-    from .motion.stabilise import DEFAULT_STABLE_MARKERS
-
-    g.add_argument("--stable-markers", metavar="A,B,C", help="markers on rigid parts of the head (default: "
-                   f"{', '.join(DEFAULT_STABLE_MARKERS)} where present)")
-    g.add_argument("--neutral-frames", default="0:1", metavar="A:B", help="the actor's neutral frames (default 0:1)")
-    g.add_argument("--scaling", choices=["global", "region", "none", "off"], default="global",
-                   help="retarget displacements with global, per-region or no scaling; 'off' uses the marker "
-                        "positions as they are (they must sit on the mesh) (default global)")
+    g.add_argument("--stable-markers", metavar="auto|A,B,C",
+                   help=f"markers on rigid parts of the head (default: {', '.join(DEFAULT_STABLE_MARKERS)} where "
+                        f"present, else {STABLE_AUTO}: the most rigid subset of the take)")
+    g.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose)")
+    g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global",
+                   help=f"retarget displacements with global, per-region or no scaling; '{SCALING_OFF}' uses the "
+                        "marker positions as they are (they must sit on the mesh) (default global)")
+    g.add_argument("--regions", metavar=f"{REGIONS_AUTO}|FILE",
+                   help=f"regions for --scaling region: {REGIONS_AUTO} (default: groups of the marker layout) or a "
+                        "JSON object region -> marker names")
     g.add_argument("--no-align", action="store_true", help="assume the take and the mesh share their axes")
     g.add_argument("--repose", action="store_true", help="put the head motion back on the driven meshes")
-    _driver_options(p)
+    from .drivers import driver_names
+
+    _driver_options(p, methods=[*solve.METHODS, *driver_names()])
     p.set_defaults(func=cmd_animate)
+
+    from .motion.io import UNITS
+    from .register import SNAPS
+
+    p = sub.add_parser("register", help="register a take's markers on a mesh: write the marker map",
+                       description="Bind every marker of MOTION to a point of MESH's front skin: neutral frames, "
+                                   "similarity fit of a few landmarks, robust ICP against the surface, projection "
+                                   "to the closest surface point. Writes MAP (.json; .csv with --snap vertex).")
+    p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
+    p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
+    p.add_argument("-o", "--output", required=True, metavar="MAP", help="marker map to write (.json or .csv)")
+    p.add_argument("--landmarks", metavar="FILE",
+                   help="marker name -> vertex index for 3-6 easy markers (nose tip, mouth and outer eye corners, "
+                        "chin), JSON or name,index CSV; without it an automatic mode is tried")
+    p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: closest to the median pose)")
+    p.add_argument("--stable-markers", metavar="A,B,C", help="markers for stabilisation (default: the most rigid)")
+    p.add_argument("--snap", choices=SNAPS, default=SNAPS[0],
+                   help=f"bind markers to surface points or to vertices (default {SNAPS[0]})")
+    p.add_argument("--rigid", action="store_true", help="skip the non-rigid refinement after the similarity ICP")
+    p.add_argument("--preview", metavar="PNG", help="render the markers over the mesh, front and side, with names")
+    g = p.add_argument_group("motion file")
+    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
+    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
+    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
+    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
+    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    p.set_defaults(func=cmd_register)
+
+    p = sub.add_parser("evaluate", help="leave-one-marker-out accuracy of drivers on a take",
+                       description="For every marker: drive MESH with all the others and measure the left-out "
+                                   "marker's error against its stabilised, retargeted position; one RMS per method. "
+                                   "Compares maps, registrations and methods on a take without ground truth.")
+    p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
+    p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
+    p.add_argument("--map", required=True, metavar="MAP", help="marker map (JSON or CSV), e.g. from facedrive register")
+    p.add_argument("--methods", default="sslpa-ltsa", metavar="A,B|all",
+                   help="make_driver names, comma-separated, or all (default sslpa-ltsa)")
+    p.add_argument("--frame-step", type=int, default=10, help="use every N-th frame (default 10)")
+    p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B", help="as for animate (default auto)")
+    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
+    p.add_argument("--no-stabilise", action="store_true", help="as for animate")
+    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
+    p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
+    g = p.add_argument_group("motion file")
+    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
+    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
+    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
+    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
+    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("batch", help="drive many takes on Dask distributed (a manifest of takes)",
                        description="Drive every take of MANIFEST (JSON {\"takes\": [...]} or CSV: take, mesh, map, "

@@ -1,0 +1,122 @@
+"""Leave-one-marker-out accuracy: how well a driver predicts a marker it was not given.
+
+A real take has no ground truth for the mesh, but every marker is a measurement of one
+point of it. Drive the mesh with all markers but one, and compare the left-out marker's
+point on the driven mesh with the position the take (stabilised and retargeted, exactly as
+:func:`facedrive.animate.animate_take` prepares it) gives that marker. Repeated for every
+marker, the RMS of those errors compares layouts, registrations and methods on the take
+itself; it is what ``facedrive evaluate`` prints.
+
+The driver is set up once per left-out marker (m set-ups) and drives a sample of the
+take's frames (the neutral and the other automatic choices are made on the whole take);
+frames where the left-out marker is missing do not count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .animate import _driver_name, animate_take, build_driver as _build_driver
+from .errors import FaceDriveError, positive_int
+from .mesh import as_mesh
+
+__all__ = ["CrossValidation", "leave_one_out"]
+
+
+@dataclass(frozen=True)
+class CrossValidation:
+    """Leave-one-marker-out errors of one method on one take.
+
+    Attributes
+    ----------
+    method : str
+    names : list of str
+    errors : (m,) float64
+        RMS over the sampled frames of each left-out marker's error, mesh units.
+    frames : (k,) int64
+        The frames used.
+    """
+
+    method: str
+    names: list
+    errors: np.ndarray
+    frames: np.ndarray
+
+    @property
+    def rms(self) -> float:
+        """RMS over markers and frames."""
+        return float(np.sqrt(np.mean(self.errors**2)))
+
+    def __str__(self) -> str:
+        worst = int(np.argmax(self.errors))
+        return (f"{self.method}: leave-one-marker-out RMS {self.rms:.4f} over {len(self.names)} markers and "
+                f"{len(self.frames)} frames (worst {self.names[worst]} {self.errors[worst]:.4f})")
+
+
+def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_step: int = 10, report=None,
+                  **animate_options) -> CrossValidation:
+    """Leave-one-marker-out accuracy of a driver on a take.
+
+    Parameters
+    ----------
+    mesh, take, marker_map
+        As for :func:`facedrive.animate.animate_take`.
+    method : str
+        Any :func:`facedrive.make_driver` name.
+    frame_step : int
+        Use every ``frame_step``-th frame of the take.
+    report : callable, optional
+        Receives the automatic choices, as in ``animate_take``.
+    **animate_options
+        Passed to :func:`animate_take` (stabilisation, retargeting, anchors, driver
+        parameters); they prepare the positions and the anchors exactly as animating does.
+
+    Returns
+    -------
+    CrossValidation
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> from facedrive.motion import load_bundled_take
+    >>> synthetic = load_bundled_take()
+    >>> mesh = load_face_model().mesh(synthetic.target_neutral())
+    >>> cv = leave_one_out(mesh, synthetic.take.select(frames=slice(0, 40)), synthetic.marker_map,
+    ...                    method="rbf", frame_step=10, neutral_frames="0:30", anchors="none")
+    >>> cv.errors.shape == (len(synthetic.marker_map),) and cv.rms > 0
+    True
+    """
+    frame_step = positive_int(frame_step, "frame_step")
+    frames = np.arange(0, take.n_frames, frame_step)
+    method = _driver_name(method)
+    driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "operator", "memory_budget",
+                   "dtype", "solver"}
+    driver_params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
+    # the pipeline of animate_take up to the driver: positions, binding and anchors as animating
+    prepared = animate_take(mesh, take, marker_map, method=method, report=report, prepare_only=True,
+                            **animate_options)
+    binding, positions = prepared.binding, prepared.driving_positions[frames]
+    mesh = as_mesh(mesh)
+    if binding.n_markers < 4:
+        raise FaceDriveError(f"marker map: leave-one-out needs at least 4 markers, got {binding.n_markers}")
+    errors = np.full(binding.n_markers, np.nan)
+    for j in range(binding.n_markers):  # one set-up per left-out marker: the point of the measure
+        others = np.arange(binding.n_markers) != j
+        seen = np.isfinite(positions[:, j]).all(axis=1) & np.isfinite(positions[:, others]).all(axis=(1, 2))
+        if not seen.any():
+            continue
+        reduced = binding.subset(others)
+        anchors = np.setdiff1d(prepared.anchors, reduced.vertices)
+        driver = _build_driver(method, mesh, reduced, anchors, driver_params)
+        batch = positions[seen][:, others]
+        if len(anchors) and not method.startswith("sslpa-"):
+            rest = np.broadcast_to(mesh.vertices[anchors], (len(batch), len(anchors), 3))
+            batch = np.concatenate([batch, rest], axis=1)
+        driven = driver.drive(batch)
+        predicted = binding.points(driven)[:, j]  # the left-out marker's point: its vertex or surface point
+        errors[j] = float(np.sqrt(np.mean(np.sum((predicted - positions[seen, j]) ** 2, axis=1))))
+    return CrossValidation(method, list(binding.names), errors, frames)
+
+
