@@ -101,15 +101,15 @@ def missing_cost(model, n_frames: int) -> dict:
         for f in range(n_frames):  # a different pattern in every frame
             holed[f, rng.choice(len(markers), n_miss, replace=False)] = np.nan
         drv.drive(holed[:1], missing="solve")  # the m x m blocks are computed once, at first need
-        t_full = best_time(lambda: drv.drive(y))
-        t_holed = best_time(lambda: drv.drive(holed, missing="solve"))
+        t_full = best_time(lambda drv=drv, y=y: drv.drive(y))
+        t_holed = best_time(lambda drv=drv, holed=holed: drv.drive(holed, missing="solve"))
 
-        def one_by_one(batch, missing):
+        def one_by_one(batch, missing, drv=drv):
             for f in range(50):
                 drv.drive(batch[f], missing=missing)
 
-        t_one_full = best_time(lambda: one_by_one(y, "error")) / 50
-        t_one_holed = best_time(lambda: one_by_one(holed, "solve")) / 50
+        t_one_full = best_time(lambda y=y: one_by_one(y, "error")) / 50
+        t_one_holed = best_time(lambda holed=holed: one_by_one(holed, "solve")) / 50
         out[label] = {"batch_complete_s": t_full, "batch_missing_s": t_holed, "batch_ratio": t_holed / t_full,
                       "frame_complete_ms": 1e3 * t_one_full, "frame_missing_ms": 1e3 * t_one_holed,
                       "frame_ratio": t_one_holed / t_one_full, "n_missing": n_miss, "n_markers": int(len(markers))}

@@ -64,7 +64,7 @@ def accuracy_grid(model, n_pairs: int, quick: bool) -> list[dict]:
             for form in FORMULATIONS:
                 errs = []
                 try:
-                    for pair, mk in zip(pairs, markers):
+                    for pair, mk in zip(pairs, markers, strict=True):
                         kw = dict(patch_kw, method=method, formulation=form)
                         if dim is not None:
                             kw["dim"] = dim
@@ -155,10 +155,10 @@ def speed(model, n_frames: int, repeats: int) -> dict:
     one = frames[0]
     out["setup"] = {}
     for solver in available_solvers():  # every installed backend, fastest first
-        t_setup = best_time(lambda: fd.FaceDriver(mesh, mk, solver=solver), max(1, repeats // 2))
-        t_setup_nop = best_time(lambda: fd.FaceDriver(mesh, mk, solver=solver, operator=False), max(1, repeats // 2))
+        t_setup = best_time(lambda solver=solver: fd.FaceDriver(mesh, mk, solver=solver), max(1, repeats // 2))
+        t_setup_nop = best_time(lambda solver=solver: fd.FaceDriver(mesh, mk, solver=solver, operator=False), max(1, repeats // 2))
         drv_nop = fd.FaceDriver(mesh, mk, solver=solver, operator=False)
-        t_frame_solve = best_time(lambda: drv_nop.drive(one), repeats)
+        t_frame_solve = best_time(lambda drv_nop=drv_nop: drv_nop.drive(one), repeats)
         out["setup"][solver] = {"setup_with_operator_s": t_setup, "setup_factor_only_s": t_setup_nop,
                                 "frame_by_triangular_solves_s": t_frame_solve}
     drv = fd.FaceDriver(mesh, mk)

@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     print(f"{'vertices':>9} " + " ".join(f"{b + ' s':>12}" for b in backends) + "   ratio to cholespy")
     for level in args.levels:
         A = _system(level)
-        times = {b: best_time(lambda b=b: Factor(A, b), args.repeats) for b in backends
+        times = {b: best_time(lambda b=b, A=A: Factor(A, b), args.repeats) for b in backends
                  if not (b == "scipy" and A.shape[0] > 50_000)}  # SuperLU takes minutes above that
         ref = times.get("cholespy")
         ratios = "  ".join(f"{b} {t / ref:.2f}" for b, t in times.items()) if ref else ""

@@ -88,7 +88,7 @@ def main() -> None:
     save(fig, ROOT / "docs" / "img" / "manual_features.png", dpi=110)
 
     fig, axes = plt.subplots(1, 3, figsize=(18, 7.5))
-    for ax, name in zip(axes, ("sparse", "mediate", "dense")):
+    for ax, name in zip(axes, ("sparse", "mediate", "dense"), strict=True):
         low = load_resolution(name, cache_dir=args.cache_dir)
         feat, feat_names = manual_features(name, model=low)
         draw_face(ax, low.neutral, low.faces, edges=True)

@@ -209,7 +209,7 @@ def test_animate_fits_a_rig_into_named_targets_and_a_weights_csv(files, capsys, 
         assert "rig fit: 53 shapes" in err and "error against the driven frames" in err
     animation = read_glb(glb)
     assert animation.target_names == tuple(face_model.expression_names)
-    assert animation.weights.shape == (60, 53) and 0 <= animation.weights.min() and animation.weights.max() <= 1
+    assert animation.weights.shape == (60, 53) and animation.weights.min() >= 0 and animation.weights.max() <= 1
     table = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert csv.read_text().splitlines()[0] == ",".join(["frame", "time_s", *face_model.expression_names])
     np.testing.assert_allclose(table[:, 2:], animation.weights, atol=1e-5)
@@ -272,7 +272,7 @@ def test_stabilise_then_repose_recovers_a_known_head_motion(face_model):
     t[0] = 0
     moved = np.einsum("fij,fnj->fni", R, truth) + t[:, None]
     take = Take(moved[:, markers], names, frame_rate=30.0, units="cm")
-    mapping = {n: int(v) for n, v in zip(names, markers)}
+    mapping = {n: int(v) for n, v in zip(names, markers, strict=True)}
     common = dict(stable_markers=[f"head_{i}" for i in stable], retarget=None, dtype="float64", anchors="none")
     still = animate_take(face_model.mesh(), take, mapping, **common)
     posed = animate_take(face_model.mesh(), take, mapping, repose_head=True, **common)

@@ -122,7 +122,7 @@ def positive_number(value, name: str, *, allow_inf: bool = False) -> float:
     >>> positive_number(float("inf"), "beta", allow_inf=True)
     inf
     """
-    if isinstance(value, (bool, np.bool_)) or isinstance(value, complex):
+    if isinstance(value, (bool, np.bool_, complex)):
         raise FaceDriveError(f"{name} must be a number, got {value!r}")
     try:
         number = float(value)
@@ -169,9 +169,11 @@ def vertex_indices(indices, n_vertices: int, name: str, *, allow_empty: bool = F
         raise FaceDriveError(f"{name}: expected a non-empty 1-D array of vertex indices, got shape {arr.shape}")
     if arr.size == 0:
         return arr.astype(np.int64)
-    if arr.dtype == bool or not np.issubdtype(arr.dtype, np.integer):
-        if not (np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))):
-            raise FaceDriveError(f"{name}: vertex indices must be integers")
+    integral = np.issubdtype(arr.dtype, np.integer) and arr.dtype != bool
+    # integral floats are accepted: index lists read from text or JSON tools often come as floats
+    if not integral and not (np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr))
+                             and np.all(arr == np.round(arr))):
+        raise FaceDriveError(f"{name}: vertex indices must be integers")
     arr = arr.astype(np.int64)
     bad = (arr < 0) | (arr >= n_vertices)
     if bad.any():

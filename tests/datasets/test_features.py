@@ -42,7 +42,7 @@ def test_manual_sets_have_the_right_size_unique_and_in_range(size, full_model):
 
 def test_sets_are_nested_and_defaults_follow_the_paper():
     names = [manual_points(size)[1] for size in SIZES]
-    for small, large in zip(names, names[1:]):
+    for small, large in zip(names, names[1:], strict=False):
         assert large[: len(small)] == small
     assert MANUAL_COUNTS == {"sparse": 30, "mediate": 60, "dense": 120, "full": 201}
     assert len(manual_points()[0]) == 201
@@ -232,7 +232,7 @@ def test_load_json_list_and_object(tmp_path):
 def test_the_manual_data_file_round_trips_through_the_loader(tmp_path):
     idx, names = manual_points(120)
     p = tmp_path / "set.json"
-    p.write_text(json.dumps(dict(zip(names, idx.tolist()))))
+    p.write_text(json.dumps(dict(zip(names, idx.tolist(), strict=True))))
     got, got_names = load_feature_file(p, 11248)
     np.testing.assert_array_equal(got, idx)
     assert got_names == names

@@ -88,7 +88,9 @@ def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str)
     take = read_take(take_path)
     mapping = read_marker_map(map_path)
     frames = animation.file_frames
-    columns, vertices = resolve_marker_map(take, mapping, frames.shape[1])
+    # a vertex count is enough for a map of vertices; surface points need the mesh's polygons,
+    # which the GLB (triangulated, split at UV seams) does not keep: resolve_marker_map says so
+    columns, binding = resolve_marker_map(take, mapping, frames.shape[1])
     take = take.to_units(units).to_up_axis("y")
     if take.n_frames != len(frames):
         raise FaceDriveError(f"--take {take_path}: has {take.n_frames} frames, the GLB {len(frames)}")
@@ -98,8 +100,8 @@ def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str)
     names = [take.marker_names[c] for c in columns]
     actor_neutral = neutral_pose(positions, parse_frame_range(neutral_frames, take.n_frames))
     base = animation.positions[: animation.n_file_vertices or len(animation.positions)]
-    retargeter = Retargeter(actor_neutral, base[vertices], marker_names=names)
-    return retargeter.apply(positions), frames[:, vertices]
+    retargeter = Retargeter(actor_neutral, binding.points(base), marker_names=names)
+    return retargeter.apply(positions), binding.points(frames)
 
 
 def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="0:1", title: str | None = None,
