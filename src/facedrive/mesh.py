@@ -33,6 +33,7 @@ __all__ = [
     "triangulate",
     "edges",
     "connected_components",
+    "vertex_normals",
     "MESH_SUFFIXES",
 ]
 
@@ -207,6 +208,42 @@ def edges(faces: np.ndarray) -> np.ndarray:
     e = e[(e >= 0).all(axis=1) & (e[:, 0] != e[:, 1])]
     e.sort(axis=1)
     return np.unique(e, axis=0)
+
+
+def vertex_normals(shapes, triangles) -> np.ndarray:
+    """Area-weighted unit vertex normals of one or many shapes of one triangle mesh.
+
+    Parameters
+    ----------
+    shapes : (N, 3) or (S, N, 3) array
+    triangles : (T, 3) int array
+
+    Returns
+    -------
+    (N, 3) or (S, N, 3) float64
+        Unit normals; (0, 0, 1) where a vertex has no face of non-zero area.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.mesh import vertex_normals
+    >>> vertex_normals(np.eye(3), np.array([[0, 1, 2]])).round(3)[0]
+    array([0.577, 0.577, 0.577])
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    single = shapes.ndim == 2
+    shapes = shapes[None] if single else shapes
+    triangles = np.asarray(triangles, dtype=np.int64)
+    s, n, _ = shapes.shape
+    a, b, c = (shapes[:, triangles[:, i]] for i in range(3))
+    face_normals = np.cross(b - a, c - a)  # (S, T, 3), length = twice the area
+    t = len(triangles)
+    incidence = sp.csr_matrix((np.ones(3 * t), (triangles.ravel(), np.repeat(np.arange(t), 3))), shape=(n, t))
+    summed = (incidence @ face_normals.transpose(1, 0, 2).reshape(t, 3 * s)).reshape(n, s, 3).transpose(1, 0, 2)
+    length = np.linalg.norm(summed, axis=2, keepdims=True)
+    fallback = np.broadcast_to(np.array([0.0, 0.0, 1.0]), summed.shape)
+    normals = np.where(length > 1e-12, summed / np.where(length > 1e-12, length, 1.0), fallback)
+    return normals[0] if single else normals
 
 
 def connected_components(n_vertices: int, faces: np.ndarray) -> tuple[int, np.ndarray]:

@@ -13,10 +13,9 @@ from facedrive.datasets import (
     load_face_model,
     load_resolution,
 )
-from facedrive.datasets import decimation
 from facedrive.datasets import resolutions as res
 from facedrive.errors import FaceDriveError
-from facedrive.mesh import triangulate
+from facedrive.mesh import triangulate, vertex_normals
 
 LEVELS = ("sparse", "mediate", "dense")
 
@@ -95,7 +94,7 @@ def test_decimated_surface_stays_close_and_unflipped(decimations, full_model, na
     d = decimations[name]
     sq, _, _ = igl.point_mesh_squared_distance(full_model.neutral, d.model.neutral, d.model.faces)
     assert np.sqrt(sq.max()) < max_dev
-    normals = decimation._vertex_normals(full_model.neutral, triangulate(full_model.faces))
+    normals = vertex_normals(full_model.neutral, triangulate(full_model.faces))
     v, f = d.model.neutral, d.model.faces
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     along = (n * normals[d.full_vertices][f].sum(axis=1)).sum(axis=1)

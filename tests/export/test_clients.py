@@ -142,8 +142,9 @@ def test_review_page_plays_in_headless_chromium(tmp_path, capsys):
     face = slice(40, 480)
     for a, b in ((0.5, 4.0), (4.0, 8.5), (0.5, 8.5)):
         assert (np.abs(shots[a][face] - shots[b][face]).max(axis=2) > 30).sum() > 200, (a, b)
-    # playing moves the clock forward on its own (3 s of virtual time: less than the 10 s take)
-    state = _page_report(_chromium(page, tmp_path / "dom-play", "--dump-dom", f"{page.as_uri()}#play", budget_ms=2000))
+    # playing moves the clock forward on its own (1 s of virtual time: less than the 10 s take; every
+    # frame drawn in software WebGL costs real seconds on a loaded machine)
+    state = _page_report(_chromium(page, tmp_path / "dom-play", "--dump-dom", f"{page.as_uri()}#play", budget_ms=1000))
     assert state["ready"] and state["errors"] == [] and 0.3 < state["time"] < 9.9
 
 

@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FaceDriveError
-from ..mesh import triangulate
+from ..mesh import triangulate, vertex_normals
 from .ict import FaceModel
 
 __all__ = ["collapse_edges", "triangle_frames"]
@@ -65,7 +65,7 @@ def collapse_edges(model: FaceModel, targets, params: dict) -> list[tuple[np.nda
     importance = 1.0 + params["motion_gain"] * _motion(model.expressions)
 
     quadric, quadric_weight = _initial_quadrics(points, tris, params["boundary_weight"])
-    normals0 = _vertex_normals(points, tris)
+    normals0 = vertex_normals(points, tris)
     alive = np.zeros(n, dtype=bool)
     alive[tris.ravel()] = True
     cos_turn = np.cos(np.radians(params["max_normal_turn_deg"]))
@@ -179,15 +179,6 @@ def triangle_frames(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         denom = np.maximum(lengths[i] * lengths[i - 1], 1e-300)
         angles.append(np.arccos(np.clip((u * v).sum(axis=1) / denom, -1.0, 1.0)))
     return cross, np.min(angles, axis=0)
-
-
-def _vertex_normals(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    cross, _ = triangle_frames(points[tris])
-    normals = np.zeros_like(points)
-    for j in range(3):
-        np.add.at(normals, tris[:, j], cross)  # area-weighted
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    return normals / np.maximum(length, 1e-300)
 
 
 def _initial_quadrics(points: np.ndarray, tris: np.ndarray, boundary_weight: float):

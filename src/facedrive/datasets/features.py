@@ -44,9 +44,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import FaceDriveError
 from ..mesh import edges as mesh_edges
-from ..mesh import triangulate
+from ..mesh import triangulate, vertex_normals
 from .ict import FaceModel, load_face_model
-from .decimation import _vertex_normals
 from .resolutions import RESOLUTIONS, load_resolution
 from .sampling import farthest_point_sample
 
@@ -226,7 +225,7 @@ def _fill_regions(vertices: np.ndarray, faces: np.ndarray, lm: np.ndarray) -> di
     eye_y = p[36:48, 1].mean()
     forehead_top = brow_top + 1.5 * (p[17:27, 1].mean() - eye_y)
     outline = np.concatenate([p[0:17, :2], [[p[16, 0], forehead_top], [p[0, 0], forehead_top]]])
-    normals = _vertex_normals(vertices, triangulate(faces))
+    normals = vertex_normals(vertices, triangulate(faces))
     x, y = vertices[:, 0], vertices[:, 1]
     right = _inside_polygon(vertices[:, :2], outline) & (normals[:, 2] > 0.3) & (x < 0)
     forehead = right & (y > brow_top) & (x > p[17, 0])
