@@ -307,6 +307,7 @@ def test_sigkill_at_random_moments_of_real_glb_writes(tmp_path):
         child.kill()
         child.wait()
         back = read_glb(target)  # never a truncated file: a complete GLB that decodes to the same frames
-        np.testing.assert_allclose(back.frames, expected.frames)
+        # (to rounding: the child's single-threaded eigensolver may differ from this process's in the last bits)
+        np.testing.assert_allclose(back.frames, expected.frames, rtol=0, atol=1e-6)
     write_glb(target, mesh, frames, 30.0)  # the next write deletes what the killed writers left
     assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]

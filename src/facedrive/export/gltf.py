@@ -289,7 +289,11 @@ def _target_basis(displacements: np.ndarray, n_modes: int | None, error_scale: f
         # RMS per-vertex error after k modes, from the discarded energy (Eckart-Young)
         discarded = np.concatenate([np.cumsum(eigenvalues[::-1])[::-1], [0.0]])
         rms_after = np.sqrt(discarded / (f * n))
-        n_modes = int(np.argmax(rms_after <= error_scale)) if (rms_after <= error_scale).any() else rank
+        # when every discarded mode is white, the discarded and the white energy are the same sum
+        # added in another order: compare with a rounding margin, or the count would depend on the
+        # thread count of the eigensolver
+        reached = rms_after <= error_scale * (1.0 + 1e-9)
+        n_modes = int(np.argmax(reached)) if reached.any() else rank
         n_modes = min(n_modes, rank, max_modes)
     else:
         n_modes = min(n_modes, rank)
