@@ -112,6 +112,19 @@ def _is_number(tok: str) -> bool:
         return False
 
 
+def _motion_file_options(p: argparse.ArgumentParser):
+    """The "motion file" option group that animate, register and evaluate share; returns the group."""
+    from .motion.io import UNITS
+
+    g = p.add_argument_group("motion file")
+    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
+    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
+    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
+    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
+    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    return g
+
+
 def _driver_options(p: argparse.ArgumentParser, methods=None) -> None:
     g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
     if methods is None:
@@ -721,12 +734,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"needs pip install meshopt) (default {GLB_ENCODINGS[0]})")
     g.add_argument("--rig", metavar="RIG.npz", help="fit the user's blendshape rig (names (K,), deltas (K, N, 3)) with "
                    "weights in [0, 1]: OUT.glb gets the rig's named targets and weight curves, OUT.csv the weights")
-    g = p.add_argument_group("motion file")
-    g.add_argument("--units", choices=["mm", "cm", "m"], help="units of the motion file (when it does not say)")
-    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
-    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
-    g.add_argument("--mesh-units", choices=["mm", "cm", "m"], default="cm", help="units of MESH (default cm)")
-    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    g = _motion_file_options(p)
     g.add_argument("--max-gap", type=int, default=15, help="report gaps of a marker longer than this many frames (default 15)")
     g.add_argument("--empty-frames", choices=["hold", "error"], default="hold",
                    help="frames that cannot be solved: hold the nearest solved frame and report them, or refuse (default hold)")
@@ -750,7 +758,6 @@ def build_parser() -> argparse.ArgumentParser:
     _driver_options(p, methods=[*solve.METHODS, *driver_names()])
     p.set_defaults(func=cmd_animate)
 
-    from .motion.io import UNITS
     from .register import SNAPS
 
     p = sub.add_parser("register", help="register a take's markers on a mesh: write the marker map",
@@ -770,12 +777,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"bind markers to surface points or to vertices (default {SNAPS[0]})")
     p.add_argument("--rigid", action="store_true", help="skip the non-rigid refinement after the similarity ICP")
     p.add_argument("--preview", metavar="PNG", help="render the markers over the mesh, front and side, with names")
-    g = p.add_argument_group("motion file")
-    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
-    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
-    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
-    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
-    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    _motion_file_options(p)
     p.set_defaults(func=cmd_register)
 
     p = sub.add_parser("evaluate", help="leave-one-marker-out accuracy of drivers on a take",
@@ -793,12 +795,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-stabilise", action="store_true", help="as for animate")
     p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
     p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
-    g = p.add_argument_group("motion file")
-    g.add_argument("--units", choices=list(UNITS), help="units of the motion file (when it does not say)")
-    g.add_argument("--up-axis", choices=["y", "z"], help="up axis of the motion file (when it does not say)")
-    g.add_argument("--frame-rate", type=float, help="frames per second (when the file does not say)")
-    g.add_argument("--mesh-units", choices=list(UNITS), default="cm", help="units of MESH (default cm)")
-    g.add_argument("--mesh-up-axis", choices=["y", "z"], default="y", help="up axis of MESH (default y)")
+    _motion_file_options(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("batch", help="drive many takes on Dask distributed (a manifest of takes)",
