@@ -165,18 +165,23 @@ def _driver_options(p: argparse.ArgumentParser, methods=None) -> None:
                         "--training; a --rig file works too): fitted once, one extra fixed product per frame")
 
 
-def _driver_kwargs(args, mesh) -> dict:
+def _anchors_option(args, mesh):
+    """``--anchors`` as animate_take takes it: "auto", "none" or the file's vertex indices."""
     from .animate import ANCHORS_AUTO, ANCHORS_NONE
 
+    if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE):
+        return args.anchors
+    from .datasets.features import load_feature_file
+
+    return load_feature_file(args.anchors, mesh.n_vertices)[0]
+
+
+def _driver_kwargs(args, mesh) -> dict:
     kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k, dim=args.dim,
               formulation=args.formulation, solver=args.solver,
               unlabelled="keep" if args.keep_unlabelled else solve.DEFAULT_UNLABELLED)
-    if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE):
-        kw["anchors"] = args.anchors
-    elif args.anchors:
-        from .datasets.features import load_feature_file
-
-        kw["anchors"] = load_feature_file(args.anchors, mesh.n_vertices)[0]
+    if args.anchors:
+        kw["anchors"] = _anchors_option(args, mesh)
     if args.prior:
         from .prior import load_training
 
@@ -385,7 +390,7 @@ def animate_take_options(args, mesh, take, mapping, *, driver=None) -> dict:
     """``animate_take``'s keyword arguments from parsed ``animate`` options (stabilisation,
     retargeting, anchors and the driver's own options), so that ``facedrive batch`` prepares
     and builds each shared driver exactly as ``animate`` does."""
-    from .animate import ANCHORS_AUTO, ANCHORS_NONE, REGIONS_AUTO, STABLE_AUTO
+    from .animate import REGIONS_AUTO, STABLE_AUTO
 
     stable = args.stable_markers
     if stable and stable != STABLE_AUTO:
@@ -396,9 +401,8 @@ def animate_take_options(args, mesh, take, mapping, *, driver=None) -> dict:
         params = _driver_kwargs(args, mesh)
         if not args.method.startswith(("sslpa", "ltsa", "lle")):  # a baseline: the SSLPA options do not apply
             params = {"method": args.method, "anchors": params.get("anchors")}
-    else:  # a prebuilt driver: only what animate_take itself needs to check it
-        params = {"method": args.method, "anchors": args.anchors if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE)
-                  else _driver_kwargs(args, mesh).get("anchors")}
+    else:  # a prebuilt driver: only what animate_take itself needs to check it (no prior loaded again)
+        params = {"method": args.method, "anchors": _anchors_option(args, mesh) if args.anchors else None}
     return dict(mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise,
                 stable_markers=stable, neutral_frames=args.neutral_frames,
                 retarget=None if args.scaling == SCALING_OFF else args.scaling, regions=regions,
