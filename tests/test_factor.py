@@ -65,15 +65,49 @@ def test_bad_arguments():
         Factor(_spd()).solve(np.ones(5))
 
 
-@pytest.mark.skipif("cholmod" not in available_solvers(), reason="scikit-sparse (CHOLMOD) is not installed")
-def test_cholmod_orders_large_systems_with_metis_and_small_ones_with_amd(monkeypatch):
-    import facedrive.factor as factor
-
+@pytest.mark.parametrize("solver", available_solvers())
+def test_inverse_rows_are_the_rows_of_the_inverse_at_last(solver):
     A = _spd()
-    small = Factor(A, "cholmod")
-    monkeypatch.setattr(factor, "_METIS_FROM", A.shape[0])  # as if this system were film-sized
-    large = Factor(A, "cholmod")
-    assert (small.ordering, large.ordering) == ("amd", "metis") and "metis" in repr(large)
-    b = np.arange(A.shape[0] * 2.0).reshape(-1, 2)
-    np.testing.assert_allclose(large.solve(b), small.solve(b), rtol=1e-10, atol=1e-12)
+    n = A.shape[0]
+    last = np.array([n - 1, 3, 7, 0, 12])  # out of order, first and last unknowns included
+    f = Factor(A, solver, last=last)
+    dense = np.linalg.inv(A.toarray())
+    np.testing.assert_allclose(f.inverse_rows(scale=2.5), 2.5 * dense[last], rtol=1e-9, atol=1e-12)
+    single = f.inverse_rows(np.empty((len(last), n), dtype=np.float32), block_rows=2)
+    assert single.dtype == np.float32
+    np.testing.assert_allclose(single, dense[last], rtol=1e-6, atol=1e-7)
+    b = np.arange(n * 2.0).reshape(-1, 2)  # ordinary solves still work on the reordered factor
+    np.testing.assert_allclose(f.solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-9, atol=1e-9)
+    if solver == "cholmod":
+        assert f.ordering == "amd+last" and f._trailing  # the backward-solve path ran, not the fallback
+
+
+@pytest.mark.skipif("cholmod" not in available_solvers(), reason="scikit-sparse (CHOLMOD) is not installed")
+def test_inverse_rows_fall_back_to_full_solves_when_last_is_not_the_trailing_block():
+    # a postorder of the elimination tree that moved `last` out of the trailing block (a forest of disconnected
+    # blocks could) must not give wrong rows; force that case and compare with the backward-solve path
+    block = _spd()
+    A = sp.block_diag([block, block]).tocsc()
+    last = np.array([2, block.shape[0] + 5])
+    fast = Factor(A, "cholmod", last=last)
+    slow = Factor(A, "cholmod", last=last)
+    slow._trailing = False
+    dense = np.linalg.inv(A.toarray())[last]
+    np.testing.assert_allclose(fast.inverse_rows(), dense, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(slow.inverse_rows(), dense, rtol=1e-9, atol=1e-12)
+
+
+def test_inverse_rows_needs_last_and_a_right_sized_out():
+    with pytest.raises(fd.FaceDriveError, match="without last"):
+        Factor(_spd()).inverse_rows()
+    with pytest.raises(fd.FaceDriveError, match="out must have shape"):
+        Factor(_spd(), last=[1]).inverse_rows(np.empty((2, 3)))
+    with pytest.raises(fd.FaceDriveError, match="distinct indices"):
+        Factor(_spd(), last=[1, 1])
+
+
+@pytest.mark.skipif("cholmod" not in available_solvers(), reason="scikit-sparse (CHOLMOD) is not installed")
+def test_cholmod_orders_with_amd_and_reports_it():
+    A = _spd()
+    assert Factor(A, "cholmod").ordering == "amd" and "amd" in repr(Factor(A, "cholmod"))
     assert Factor(A, "scipy").ordering == ""

@@ -5,24 +5,31 @@ eq. 19-20, and the Laplacian-editing baseline's normal equations) goes through
 :class:`Factor`. Backends, tried in this order by ``solver="auto"``:
 
 ``"cholmod"``
-    CHOLMOD's supernodal Cholesky with a fill-reducing ordering (AMD, METIS from 400k
-    unknowns), through
-    scikit-sparse (``pip install "facedrive[fast]"``, which needs Debian's
-    ``libsuitesparse-dev``). It uses BLAS on dense supernodes: on SSLPA's system it
-    factored in 0.67x, 0.38x and 0.32x cholespy's time at 11k, 45k and 179k vertices
-    (benchmarks/bench_factor.py). AMD was measured against METIS, NESDIS and CHOLMOD's
-    default choice at 45k and 179k: METIS/NESDIS give ~25 % less fill but their ordering
-    costs more than it saves (AMD 1.2 s / 6.3 s, METIS 2.0 s / 9.4 s, NESDIS 1.7 s / 8.3 s).
-    Counting the 268 operator solves too, at 714k the fill decides: METIS left 121M entries
-    in the factor against AMD's 183M, and factorisation plus operator took 40.2 against
-    43.4 CPU-s (one frame by solves 0.57 against 0.99 s), while at 179k AMD still won, 7.1
-    against 8.1 CPU-s (one run each, in the same process). So systems of at least
-    ``_METIS_FROM`` unknowns are ordered with METIS, smaller ones with AMD.
+    CHOLMOD's supernodal Cholesky with AMD ordering, through scikit-sparse
+    (``pip install "facedrive[fast]"``, which needs Debian's ``libsuitesparse-dev``). It
+    uses BLAS on dense supernodes: on SSLPA's system it factored in 0.67x, 0.38x and 0.32x
+    cholespy's time at 11k, 45k and 179k vertices (benchmarks/bench_factor.py). AMD was
+    measured against METIS and NESDIS: at 45k and 179k METIS/NESDIS give ~25 % less fill
+    but their ordering costs more than it saves (AMD 1.2 s / 6.3 s, METIS 2.0 s / 9.4 s,
+    NESDIS 1.7 s / 8.3 s). At 714k METIS leaves 121M entries in the factor against AMD's
+    183M, but ordering, factorisation and the 268 operator rows (:meth:`Factor.inverse_rows`)
+    took 19.0 s with AMD against 24 s with METIS, whose ordering alone took 8.0 s (quiet
+    machine, two threads, one run each in one process), so AMD is used at every size.
 ``"cholespy"``
     CHOLMOD again, but its *simplicial* (row-by-row, no BLAS) factorisation, shipped as
     a wheel, so it is always installed.
 ``"scipy"``
     SuperLU in symmetric mode: slower, for checking the others.
+
+Rows of the inverse
+    SSLPA's operator is ``beta`` times the rows of ``A^-1`` at the labelled vertices.
+    ``Factor(A, last=idx)`` orders those unknowns last (after AMD has ordered the rest), so
+    ``P A P^T = L L^T`` with ``idx`` in the trailing block. Then
+    ``L^-1 P e_i`` vanishes outside that block, and
+    ``A^-1[idx, :] = U (L^-T E)^T`` with ``E = [0; I]`` and ``U = L_tt^-T``, the
+    trailing rows of ``L^-T E`` itself: one backward solve per row instead of a forward and
+    a backward one. At 714k vertices and 268 labels this took 9.7 s (solve and product)
+    against 15.7 s for full solves of the same columns.
 
 A singular or indefinite matrix is refused with one :class:`FaceDriveError`, whichever
 backend ran: CHOLMOD's own "not positive definite" report is caught (its C-level message
@@ -51,9 +58,7 @@ SOLVERS = ("auto", "cholmod", "cholespy", "scipy")
 _CHECK_TOLERANCE = 1e-6
 _SOLVE_BLOCK_COLUMNS = 256  # right-hand sides per solve: bounds temporary memory
 SINGULAR_MESSAGE = "the matrix is singular or not positive definite"
-# CHOLMOD orders systems this large with METIS (less fill), smaller ones with AMD (cheaper to compute):
-# the crossover lies between the measured 179k (AMD faster) and 714k (METIS faster); see the module docstring
-_METIS_FROM = 400_000
+_INVERSE_BLOCK_ROWS = 32  # rows of the inverse per backward solve: 32 measured fastest of 32..268 at 714k
 
 
 def available_solvers() -> tuple[str, ...]:
@@ -110,6 +115,10 @@ class Factor:
     singular_message : str
         The message of the :class:`FaceDriveError` raised when ``A`` is singular or
         indefinite (callers say what that means for their system).
+    last : (k,) int array, optional
+        Unknowns to eliminate last, whose rows of ``A^-1`` :meth:`inverse_rows` then
+        computes at the cost of one backward solve each (CHOLMOD only; the other
+        backends accept it and solve in full).
 
     Attributes
     ----------
@@ -117,7 +126,8 @@ class Factor:
     backend : str
         The backend that factored ``A``: ``"cholmod"``, ``"cholespy"`` or ``"scipy"``.
     ordering : str
-        CHOLMOD's fill-reducing ordering (``"amd"`` or ``"metis"``); ``""`` for the others.
+        CHOLMOD's fill-reducing ordering (``"amd"``, with ``"+last"`` when ``last`` was
+        ordered after it); ``""`` for the others.
 
     Examples
     --------
@@ -134,7 +144,7 @@ class Factor:
     facedrive.errors.FaceDriveError: no
     """
 
-    def __init__(self, A, solver: str = "auto", *, singular_message: str = SINGULAR_MESSAGE):
+    def __init__(self, A, solver: str = "auto", *, singular_message: str = SINGULAR_MESSAGE, last=None):
         one_of(solver, SOLVERS, "solver")
         A = sp.csc_matrix(A, dtype=np.float64)
         if A.shape[0] != A.shape[1] or A.shape[0] == 0:
@@ -143,6 +153,12 @@ class Factor:
             raise FaceDriveError(singular_message + " (the matrix holds NaN or infinite entries)")
         self.n = A.shape[0]
         self._message = singular_message
+        self._last = None if last is None else np.asarray(last, dtype=np.int64)
+        if self._last is not None and (self._last.ndim != 1 or len(np.unique(self._last)) != len(self._last)
+                                       or (len(self._last) and not 0 <= self._last.min() <= self._last.max() < self.n)):
+            raise FaceDriveError(f"Factor: last must be distinct indices in [0, {self.n})")
+        self._perm = None  # CHOLMOD with last: the symmetric permutation applied before factoring
+        self._trailing = False  # ... and whether `last` really is the factor's trailing block
         available = available_solvers()
         if solver == "auto":
             solver = available[0]
@@ -159,14 +175,30 @@ class Factor:
     def _factor_cholmod(self, A) -> None:
         from sksparse.cholmod import CholmodError, cholesky
 
-        self.ordering = "metis" if self.n >= _METIS_FROM else "amd"
+        from sksparse.cholmod import analyze
 
+        self.ordering = "amd"
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # CHOLMOD's not-positive-definite warning becomes the error below
             try:
-                self._cholmod = cholesky(A, ordering_method=self.ordering, mode="supernodal")
+                if self._last is None or not len(self._last):
+                    self._cholmod = cholesky(A, ordering_method="amd", mode="supernodal")
+                    return
+                # AMD orders the rest; `last` goes after it, so it forms the factor's trailing block
+                fill = analyze(A, ordering_method="amd", mode="simplicial").P()  # its cheaper symbolic pass
+                is_last = np.zeros(self.n, dtype=bool)
+                is_last[self._last] = True
+                perm = np.concatenate([fill[~is_last[fill]], self._last])
+                self._cholmod = cholesky(A[perm][:, perm].tocsc(), ordering_method="natural", mode="supernodal")
             except (CholmodError, Warning) as exc:
                 raise FaceDriveError(self._message) from exc
+        # CHOLMOD still postorders the elimination tree; that keeps a trailing block connected through the rest
+        # in place, but check rather than assume
+        post = self._cholmod.P()
+        self._perm = perm[post]
+        k = len(self._last)
+        self._trailing = bool(np.array_equal(post[self.n - k:], np.arange(self.n - k, self.n)))
+        self.ordering = "amd+last"
 
     def _factor_cholespy(self, A) -> None:
         import cholespy
@@ -191,6 +223,10 @@ class Factor:
             raise FaceDriveError(self._message)
 
     def _solve_block(self, B: np.ndarray) -> np.ndarray:
+        if self.backend == "cholmod" and self._perm is not None:
+            out = np.empty_like(B)
+            out[self._perm] = self._cholmod(B[self._perm])
+            return out
         if self.backend == "cholmod":
             return self._cholmod(B)
         if self.backend == "cholespy":
@@ -235,6 +271,72 @@ class Factor:
             stop = min(start + block_columns, B.shape[1])
             out[:, start:stop] = self._solve_block(np.ascontiguousarray(B[:, start:stop]))
         return out
+
+    def inverse_rows(self, out=None, *, scale: float = 1.0, block_rows: int = _INVERSE_BLOCK_ROWS) -> np.ndarray:
+        """``scale`` times the rows of ``A^-1`` at ``last``, in ``last``'s order.
+
+        Parameters
+        ----------
+        out : (k, n) float array, optional
+            Where to write them (float32 halves the result; the solves run in float64 either
+            way, in a (k, n) float64 workspace: :meth:`inverse_rows_scratch_bytes`).
+        scale : float
+        block_rows : int
+            Rows solved at once.
+
+        Returns
+        -------
+        (k, n) array
+            ``out``, or a new float64 array. ``A`` is symmetric, so these are also its columns.
+
+        Examples
+        --------
+        >>> import numpy as np, scipy.sparse as sp
+        >>> from facedrive.factor import Factor
+        >>> A = sp.diags([[-1.0] * 4, [2.5] * 5, [-1.0] * 4], [-1, 0, 1]).tocsc()
+        >>> rows = Factor(A, last=[3, 0]).inverse_rows()
+        >>> bool(np.allclose(rows, np.linalg.inv(A.toarray())[[3, 0]]))
+        True
+        """
+        if self._last is None:
+            raise FaceDriveError("Factor.inverse_rows: the factor was made without last=")
+        k = len(self._last)
+        if out is None:
+            out = np.empty((k, self.n))
+        if out.shape != (k, self.n):
+            raise FaceDriveError(f"Factor.inverse_rows: out must have shape {(k, self.n)}, got {out.shape}")
+        if not self._trailing:  # other backends, or a postorder that moved the block: full solves
+            for start in range(0, k, block_rows):
+                stop = min(k, start + block_rows)
+                unit = np.zeros((self.n, stop - start))
+                unit[self._last[start:stop], np.arange(stop - start)] = 1.0
+                out[start:stop] = scale * self.solve(unit).T
+            return out
+        # Z = L^-T E with E = [0; I], solved block by block; Z's trailing k x k block is U = L_tt^-T, row i of
+        # Z^T vanishes past column n - k + i, and (A^-1)[last, :] = U Z^T: row block i needs Z^T's rows >= i.
+        # Z^T is stored with its columns back in A's order, gathered one contiguous solved column at a time
+        # (a 2-D fancy gather is 4x slower), so the product lands in A's order.
+        inverse_order = np.empty(self.n, dtype=np.int64)
+        inverse_order[self._perm] = np.arange(self.n)
+        Zt = np.empty((k, self.n))
+        for start in range(0, k, block_rows):
+            stop = min(k, start + block_rows)
+            unit = np.zeros((self.n, stop - start), order="F")
+            unit[self.n - k + np.arange(start, stop), np.arange(stop - start)] = 1.0
+            solved = self._cholmod.solve_Lt(unit, use_LDLt_decomposition=False)
+            for row, column in zip(range(start, stop), solved.T, strict=True):
+                np.take(column, inverse_order, out=Zt[row])
+        del unit, solved
+        U = scale * Zt[:, self._perm[self.n - k:]].T
+        for start in range(0, k, block_rows):
+            stop = min(k, start + block_rows)
+            out[start:stop] = U[start:stop, start:] @ Zt[start:]
+        return out
+
+    def inverse_rows_scratch_bytes(self, *, block_rows: int = _INVERSE_BLOCK_ROWS) -> int:
+        """Bytes :meth:`inverse_rows` allocates besides its ``out``."""
+        k = 0 if self._last is None else len(self._last)
+        return k * self.n * 8 + 3 * min(k, block_rows) * self.n * 8  # Z, unit columns, their solve, a product
 
     def __repr__(self) -> str:
         ordering = f", ordering={self.ordering!r}" if self.ordering else ""

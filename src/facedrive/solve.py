@@ -83,10 +83,11 @@ DEFAULT_K = 2
 DEFAULT_REG = 1e-3
 DEFAULT_FORMULATION = "displacement"
 DEFAULT_UNLABELLED = "error"
-# Bytes the operator may take, its build's temporaries counted: 268 markers need 0.2 GB at 179k vertices and
-# 1.8 GB at 714k in float32 (benchmarks/bench_scale.py), where frames by triangular solves cost several times
-# the 0.2 s of a frame through the operator; 2 GiB admits float32 up to about 800k vertices at 268 markers.
-DEFAULT_MEMORY_BUDGET = 2 * 2**30
+# Bytes the operator may take, its build's temporaries counted. With vertex markers the float32 operator is
+# built from float64 rows of A^-1 (Factor.inverse_rows): 268 markers need 0.7 GB at 179k vertices and 2.85 GB at
+# 714k, where a frame by triangular solves costs several times the 0.06 s of a frame through the operator
+# (benchmarks/bench_scale.py); 3 GiB admits float32 up to about 800k vertices at 268 markers.
+DEFAULT_MEMORY_BUDGET = 3 * 2**30
 
 _IMPUTATION_CHUNK = 2_000_000  # entries of the per-frame gain matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the reduced system is singular
@@ -162,15 +163,38 @@ def validate_markers(markers, n_vertices: int, *, name: str = "markers") -> np.n
 # ``A_MM z_M = B_Mk z_k`` (see FaceDriver._imputation_gains).
 
 
-class _SoftSystem:
+def _symmetric_csc(A) -> sp.csc_matrix:
+    """A symmetric CSR matrix as CSC without converting: its CSR arrays are its transpose's CSC arrays."""
+    A = A.tocsr()
+    return sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape)
+
+
+class _System:
+    """What every constraint mode offers besides ``solve``/``factor``/``imputation_blocks``."""
+
+    def operator_scratch_bytes(self, dtype):
+        """Bytes :meth:`operator_rows` needs besides its output; None where it cannot build the rows."""
+        return None
+
+    def operator_rows(self, out) -> bool:
+        """Write the operator's rows (labels, N) into ``out`` by a route cheaper than solving per label.
+
+        False where there is none: the caller then solves for unit labels, block by block.
+        """
+        return False
+
+
+class _SoftSystem(_System):
     """``(L + beta S^T S) X = beta S^T Z`` on the active vertices (eq. 19-20)."""
 
     def __init__(self, L, S, active, beta, solver):
         self._active, self._beta = active, beta
         self._S = S[:, active].tocsr()
         self._St = self._S.T.tocsr()
-        A = (L[active][:, active] + beta * (self._St @ self._S)).tocsc()
-        self.factor = Factor(A, solver, singular_message=_SINGULAR)
+        A = _symmetric_csc((L if len(active) == L.shape[0] else L[active][:, active]) + beta * (self._St @ self._S))
+        # vertex labels (S a selection): K's rows are beta times rows of A^-1, one backward solve each
+        self._selection = bool((np.diff(self._S.indptr) == 1).all() and (self._S.data == 1.0).all())
+        self.factor = Factor(A, solver, singular_message=_SINGULAR, last=self._S.indices if self._selection else None)
         self._n = L.shape[0]
 
     def solve(self, z):
@@ -178,13 +202,30 @@ class _SoftSystem:
         out[self._active] = self.factor.solve(self._beta * (self._St @ z))
         return out
 
+    def operator_scratch_bytes(self, dtype):
+        if not self._selection:
+            return None
+        return self.factor.inverse_rows_scratch_bytes() + (0 if len(self._active) == self._n else
+                                                                 self._St.shape[0] * self._S.shape[0] * 8)
+
+    def operator_rows(self, out) -> bool:
+        """``K^T = beta S A^-1`` into ``out`` (labels, N); False where S is not a selection."""
+        if not self._selection:
+            return False
+        if len(self._active) == self._n:
+            self.factor.inverse_rows(out, scale=self._beta)
+        else:
+            out[:] = 0.0
+            out[:, self._active] = self.factor.inverse_rows(scale=self._beta)
+        return True
+
     def imputation_blocks(self, columns, S):
         # Woodbury: the imputed labels equal their own driven values, z_M = (S K)_M z
         driven = np.asarray(S @ columns)  # (labels, labels)
         return np.eye(len(driven)) - driven, driven
 
 
-class _EliminatedSystem:
+class _EliminatedSystem(_System):
     """Hard vertex labels: their rows are eliminated, ``L_uu X_u = -L_ul Z``."""
 
     def __init__(self, L, label_vertices, active, solver):
@@ -213,7 +254,7 @@ class _EliminatedSystem:
         return schur, -schur
 
 
-class _SaddleSystem:
+class _SaddleSystem(_System):
     """Hard surface-point labels ``S X = Z`` through the KKT system's m x m Schur complement."""
 
     def __init__(self, L, S, active, solver):
@@ -221,7 +262,8 @@ class _SaddleSystem:
         self._S = S[:, active].tocsr()
         self._St = self._S.T.tocsr()
         # L + rho S^T S equals L on the constraint set, and is positive definite where S pins L's null space
-        self.factor = Factor((L[active][:, active] + _SADDLE_RHO * (self._St @ self._S)).tocsc(), solver,
+        self.factor = Factor(_symmetric_csc((L if len(active) == L.shape[0] else L[active][:, active])
+                                            + _SADDLE_RHO * (self._St @ self._S)), solver,
                              singular_message=_SINGULAR)
         m = S.shape[0]
         schur = np.empty((m, m))
@@ -396,8 +438,10 @@ class FaceDriver:
         self._x_n = x_n
         # the budget counts what is resident while the operator is built: the operator itself and one block of
         # float64 columns in its few copies, not only the final (m + 3) x N array
-        bytes_needed = (n * (self._n_labels + 3) * self.dtype.itemsize
-                        + _OPERATOR_BLOCK_COPIES * n * self._operator_block() * 8)
+        scratch = self._system.operator_scratch_bytes(self.dtype)
+        if scratch is None:  # unit labels solved block by block
+            scratch = _OPERATOR_BLOCK_COPIES * n * self._operator_block() * 8
+        bytes_needed = n * (self._n_labels + 3) * self.dtype.itemsize + scratch
         self.operator_note = ""
         if operator == "auto":
             operator = bytes_needed <= memory_budget
@@ -474,10 +518,11 @@ class FaceDriver:
     def _build_operator(self) -> np.ndarray:
         n, m = self.mesh.n_vertices, self._n_labels
         rows = np.empty((m + 3, n), dtype=self.dtype)
-        block = self._operator_block()
-        for start in range(0, m, block):  # solved in float64, kept in the operator's dtype
-            cols = np.arange(start, min(m, start + block))
-            rows[cols] = self._columns(cols).T
+        if not self._system.operator_rows(rows[:m]):
+            block = self._operator_block()
+            for start in range(0, m, block):  # solved in float64, kept in the operator's dtype
+                cols = np.arange(start, min(m, start + block))
+                rows[cols] = self._columns(cols).T
         rows[m:] = self._base.T
         return rows
 
