@@ -131,16 +131,25 @@ def test_animate_writes_a_valid_glb_and_a_preview(files, capsys):
     assert report["issues"]["numErrors"] == 0
 
 
-@pytest.mark.parametrize("form", ["npz", "folder"])
+@pytest.mark.parametrize("form", ["npz", "raw", "raw+preview", "folder"])
 def test_animate_writes_point_caches_and_frame_folders(files, capsys, form):
-    out = files["dir"] / ("anim.npz" if form == "npz" else "frames")
-    fmt = [] if form == "npz" else ["--frame-format", "ply"]
+    from facedrive.export import read_point_cache
+
+    out = files["dir"] / ({"npz": "anim.npz", "folder": "frames"}.get(form) or f"{form.replace('+', '_')}.raw")
+    fmt = ["--frame-format", "ply"] if form == "folder" else []
+    if form == "raw+preview":  # the preview needs every frame: the take is held, then written at once
+        fmt = ["--preview", str(files["dir"] / "sheet.png")]
     code, _, err = _run(capsys, "animate", files["mesh"], files["take"], "--map", files["map"], "-o", out,
                         "--neutral-frames", "0:30", *fmt)
     assert code == 0, err
     if form == "npz":
         cache = np.load(out)
         assert cache["vertices"].shape == (60, 11248, 3) and float(cache["frame_rate"]) == 30.0
+    elif form.startswith("raw"):
+        frames, faces, rate = read_point_cache(out)
+        assert frames.shape == (60, 11248, 3) and rate == 30.0 and faces.shape[0] > 0
+        if (files["dir"] / "anim.npz").exists():  # the same frames as the NPZ written by the first case
+            np.testing.assert_array_equal(frames, np.load(files["dir"] / "anim.npz")["vertices"])
     else:
         assert len(list(out.glob("frame_*.ply"))) == 60
 

@@ -52,7 +52,8 @@ IN_MEMORY_LIMIT = 4 * 2**30
 #: CLI's checks and help are made from this one table.
 OUTPUT_KINDS = {".glb": "glTF 2.0 binary with morph targets (the rig's with --rig)",
                 ".usdc": "USD point cache (binary)", ".usda": "USD point cache (text)",
-                ".npz": "NPZ point cache", ".csv": "rig weight curves (needs --rig)",
+                ".npz": "NPZ point cache", ".raw": "raw float32 point cache with a JSON header (memory-mappable)",
+                ".csv": "rig weight curves (needs --rig)",
                 "folder": "one OBJ or PLY file per frame"}
 
 
@@ -238,7 +239,8 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         raise FaceDriveError(
             f"{take.source}: {take.n_frames} frames of {mesh.n_vertices} vertices are {held_bytes / 2**30:.1f} GiB, "
             f"more than the {IN_MEMORY_LIMIT / 2**30:.0f} GiB a take may hold in memory (a GLB's morph basis or "
-            f"a preview needs every frame); stream it to OUT.npz or a folder of frames, or drive a shorter range"
+            f"a preview needs every frame); stream it to OUT.npz, OUT.raw, OUT.usdc or a folder of frames, or drive a "
+            f"shorter range"
         )
     choices: list[str] = []
 

@@ -338,13 +338,14 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     take_options = animate_take_options(args, mesh, take, mapping, driver=driver)
-    # NPZ and frame folders are written as the frames come; a GLB (morph basis), a rig fit or a
+    # NPZ, raw and USD caches and frame folders are written as the frames come; a GLB (morph basis), a rig fit or a
     # preview needs them all
     writer = None
     if kind in STREAM_KINDS and not args.preview and rig is None:
         from .export.stream import open_frame_writer
 
-        writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj")
+        writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj",
+                                   meters_per_unit=_METERS_PER_UNIT[args.mesh_units], up_axis=args.mesh_up_axis)
     try:
         with stderr_progress(disable=quiet) as bar:
             task = bar.add_task(f"driving {take.n_frames} frames", total=take.n_frames)
@@ -479,6 +480,11 @@ def _write_animation(out: Path, kind: str, mesh, result, args, rig, progress, sa
         say(f"USD: {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s (every frame exact)")
     elif kind == ".npz":
         write_point_cache(out, mesh, result.frames, result.frame_rate)
+    elif kind == ".raw":
+        from .export.stream import RawFrameWriter
+
+        with RawFrameWriter(out, mesh, len(result.frames), result.frame_rate) as writer:
+            writer.write(result.frames)
     else:
         write_obj_sequence(out, mesh, result.frames, suffix="." + (args.frame_format or "obj"))
 

@@ -1,6 +1,6 @@
 """Export: animations to glTF 2.0, USD, mesh sequences and point caches; rig fits; previews; validation."""
 
-from .cache import SEQUENCE_SUFFIXES, read_point_cache, write_obj_sequence, write_point_cache
+from .cache import RAW_HEADER_BYTES, SEQUENCE_SUFFIXES, read_point_cache, write_obj_sequence, write_point_cache
 from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, noise_scale, read_glb, vertex_normals,
                    write_glb, write_morph_glb)
 from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
@@ -20,6 +20,7 @@ __all__ = [
     "vertex_normals",
     "write_glb",
     "write_morph_glb",
+    "RAW_HEADER_BYTES",
     "SEQUENCE_SUFFIXES",
     "read_point_cache",
     "write_obj_sequence",

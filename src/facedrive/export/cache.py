@@ -17,7 +17,11 @@ from ..files import atomic_folder, atomic_write
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
 from ._frames import _checked_frames, _checked_suffix
 
-__all__ = ["write_obj_sequence", "write_point_cache", "read_point_cache", "SEQUENCE_SUFFIXES"]
+__all__ = ["write_obj_sequence", "write_point_cache", "read_point_cache", "SEQUENCE_SUFFIXES", "RAW_HEADER_BYTES"]
+
+#: Bytes of the JSON header of a ``.raw`` point cache (:class:`~facedrive.export.stream.RawFrameWriter`).
+RAW_HEADER_BYTES = 4096
+RAW_FORMAT = "facedrive-raw-point-cache"
 
 #: Per-frame file formats that :func:`write_obj_sequence` writes.
 SEQUENCE_SUFFIXES = (".obj", ".ply")
@@ -149,23 +153,27 @@ def write_point_cache(path, mesh: Mesh, frames, frame_rate: float) -> Path:
     return path
 
 
-def read_point_cache(path):
-    """Read an NPZ point cache written by :func:`write_point_cache`.
+def read_point_cache(path, *, mmap: bool = True):
+    """Read a point cache: an NPZ from :func:`write_point_cache`, or a ``.raw`` cache.
 
     Parameters
     ----------
     path : str or Path
+        ``.npz``, or ``.raw`` (:class:`~facedrive.export.stream.RawFrameWriter`).
+    mmap : bool
+        Map a ``.raw`` cache's frames read-only instead of reading them (a take larger
+        than memory can then be read frame by frame).
 
     Returns
     -------
-    frames : (F, N, 3) float32
+    frames : (F, N, 3) float32 (a read-only ``numpy.memmap`` for a mapped ``.raw``)
     faces : (F', K) int64
     frame_rate : float
 
     Raises
     ------
     FaceDriveError
-        If the file is missing or lacks the three arrays.
+        If the file is missing, is not a point cache, or is shorter than its header says.
 
     Examples
     --------
@@ -180,8 +188,44 @@ def read_point_cache(path):
     path = Path(path)
     if not path.is_file():
         raise FaceDriveError(f"{path}: no such file")
+    if path.suffix.lower() == ".raw":
+        return _read_raw_cache(path, mmap)
     try:
         with np.load(path, allow_pickle=False) as data:
             return data["vertices"], data["faces"], float(data["frame_rate"])
     except (KeyError, ValueError, OSError) as exc:
         raise FaceDriveError(f"{path}: not a facedrive NPZ point cache ({exc})") from None
+
+
+def _read_raw_cache(path: Path, mmap: bool):
+    import json
+
+    with open(path, "rb") as handle:
+        head = handle.read(RAW_HEADER_BYTES)
+    try:
+        header = json.loads(head.decode())
+        if header.get("format") != RAW_FORMAT or header.get("version") != 1:
+            raise ValueError("not this format or version")
+        blocks = {}
+        for name in ("vertices", "faces"):
+            block = header[name]
+            shape = tuple(int(d) for d in block["shape"])
+            dtype = np.dtype(block["dtype"])
+            if dtype not in (np.dtype("<f4"), np.dtype("<i8")) or min(shape, default=0) < 0:
+                raise ValueError(f"unexpected {name} layout")
+            blocks[name] = (int(block["offset"]), dtype, shape)
+        rate = float(header["frame_rate"])
+    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise FaceDriveError(f"{path}: not a facedrive raw point cache ({exc})") from None
+    size = path.stat().st_size
+    for name, (offset, dtype, shape) in blocks.items():
+        if offset < RAW_HEADER_BYTES or offset + dtype.itemsize * int(np.prod(shape)) > size:
+            raise FaceDriveError(f"{path}: truncated raw point cache ({name} ends past the file's {size} bytes)")
+    offset, dtype, shape = blocks["faces"]
+    faces = np.fromfile(path, dtype=dtype, count=int(np.prod(shape)), offset=offset).reshape(shape).astype(np.int64)
+    offset, dtype, shape = blocks["vertices"]
+    if mmap and np.prod(shape) > 0:
+        frames = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
+    else:
+        frames = np.fromfile(path, dtype=dtype, count=int(np.prod(shape)), offset=offset).reshape(shape)
+    return frames, faces, rate

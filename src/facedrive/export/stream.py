@@ -18,14 +18,24 @@ take leaves no half-written file and never clobbers an old one.
     float32, ``faces``, ``frame_rate``), written as an uncompressed zip whose ``vertices``
     member is streamed: the .npy header is written first (F is known), then the chunks.
     ``numpy.load`` reads it as usual.
+``.raw``
+    A raw point cache: a JSON header padded to ``RAW_HEADER_BYTES``, then the frames as
+    little-endian float32 (F, N, 3), then the polygons. Any language reads it with the
+    offsets in the header; numpy maps it without reading (:func:`~facedrive.export.read_point_cache`,
+    or ``numpy.memmap(path, "<f4", "r", offset=4096, shape=(F, N, 3))``).
 folder
     One OBJ or PLY file per frame, as :func:`~facedrive.export.write_obj_sequence`.
 
-Another format (USD time samples, for example) joins by subclassing :class:`FrameWriter`.
+``.usdc`` / ``.usda``
+    :class:`~facedrive.export.usd.UsdFrameWriter`: time samples appended as the frames
+    come, in value clips once the take outgrows one layer's memory.
+
+Another format joins by subclassing :class:`FrameWriter`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import zipfile
@@ -36,12 +46,14 @@ import numpy as np
 from ..errors import FaceDriveError, positive_int, positive_number
 from ..files import atomic_folder
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
-from .cache import _FRAME_NAME, SEQUENCE_SUFFIXES
+from .cache import _FRAME_NAME, RAW_FORMAT, RAW_HEADER_BYTES, SEQUENCE_SUFFIXES
 
-__all__ = ["FrameWriter", "NpzFrameWriter", "FrameFolderWriter", "open_frame_writer", "STREAM_KINDS"]
+__all__ = ["FrameWriter", "NpzFrameWriter", "RawFrameWriter", "FrameFolderWriter", "open_frame_writer",
+           "STREAM_KINDS"]
 
 #: What :func:`open_frame_writer` writes, by the output's form.
-STREAM_KINDS = (".npz", "folder")
+STREAM_KINDS = (".npz", ".raw", ".usdc", ".usda", "folder")
+_RAW_ALIGN = 64  # the polygons start on a cache-line boundary after the frames
 
 
 class FrameWriter:
@@ -109,7 +121,28 @@ class FrameWriter:
             self.abort()
 
 
-class NpzFrameWriter(FrameWriter):
+class _TemporaryFileWriter(FrameWriter):
+    """A writer into one temporary sibling file, renamed over the output by ``close``."""
+
+    def _open_temporary(self, suffix: str):
+        # named like atomic_write's temporaries, so that a stream killed midway is cleaned up by the next writer
+        handle, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.partial.", suffix=suffix, dir=self._parent)
+        self._tmp = Path(tmp)
+        return os.fdopen(handle, "wb")
+
+    def _publish(self) -> None:
+        from ..files import _umask
+
+        self._tmp.chmod(0o666 & ~_umask())
+        self._tmp.replace(self.path)
+
+    def abort(self) -> None:
+        with contextlib.suppress(OSError, ValueError):  # a full disk fails the close too: the file goes anyway
+            self._file.close()
+        self._tmp.unlink(missing_ok=True)
+
+
+class NpzFrameWriter(_TemporaryFileWriter):
     """Stream frames into an NPZ point cache (the layout of :func:`write_point_cache`).
 
     Examples
@@ -129,36 +162,31 @@ class NpzFrameWriter(FrameWriter):
         super().__init__(path, mesh, n_frames, frame_rate)
         if self.path.suffix.lower() != ".npz":
             raise FaceDriveError(f"{self.path}: a point cache must end in .npz")
-        # named like atomic_write's temporaries, so that a stream killed midway is cleaned up by the next writer
-        handle, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.partial.", suffix=".npz", dir=self._parent)
-        os.close(handle)
-        self._tmp = Path(tmp)
+        self._file = self._open_temporary(".npz")
         self._zip = None
         try:
             # stored, not deflated: float noise hardly compresses and deflate would cost more than driving
-            self._zip = zipfile.ZipFile(self._tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
+            self._zip = zipfile.ZipFile(self._file, "w", compression=zipfile.ZIP_STORED, allowZip64=True)
             self._member = self._zip.open("vertices.npy", "w", force_zip64=True)
             header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float32)), "fortran_order": False,
                       "shape": (self.n_frames, self.mesh.n_vertices, 3)}
             np.lib.format.write_array_header_1_0(self._member, header)
         except BaseException:
-            self._tmp.unlink(missing_ok=True)
+            self.abort()
             raise
 
     def _write(self, frames: np.ndarray) -> None:
         self._member.write(np.ascontiguousarray(frames, dtype=np.float32).tobytes())
 
     def _close(self) -> None:
-        from ..files import _umask
-
         try:
             self._member.close()
             for name, array in (("faces", self.mesh.faces), ("frame_rate", np.float64(self.frame_rate))):
                 with self._zip.open(f"{name}.npy", "w") as member:
                     np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
             self._zip.close()
-            self._tmp.chmod(0o666 & ~_umask())
-            self._tmp.replace(self.path)
+            self._file.close()
+            self._publish()
         except BaseException:
             self.abort()
             raise
@@ -172,7 +200,69 @@ class NpzFrameWriter(FrameWriter):
                 self._zip.close()
         except (OSError, ValueError):
             pass  # already closed or broken: the temporary file goes anyway
-        self._tmp.unlink(missing_ok=True)
+        super().abort()
+
+
+class RawFrameWriter(_TemporaryFileWriter):
+    """Stream frames into a raw float32 point cache with a JSON header (memory-mappable).
+
+    Layout: ``RAW_HEADER_BYTES`` of UTF-8 JSON padded with spaces and ending in a newline,
+    which gives ``format``, ``version``, ``frame_rate`` and, for ``vertices`` and ``faces``,
+    the byte ``offset``, numpy ``dtype`` and ``shape``; the frames (F, N, 3) as ``<f4``
+    right after it; then the polygons (F', K) as ``<i8``, padded with -1 like
+    :class:`~facedrive.Mesh`.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from facedrive import Mesh
+    >>> from facedrive.export import read_point_cache
+    >>> tri = Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "take.raw"
+    >>> with RawFrameWriter(path, tri, n_frames=3, frame_rate=60.0) as out:
+    ...     out.write(np.zeros((2, 3, 3)))
+    ...     out.write(np.ones((3, 3)))
+    >>> frames, faces, rate = read_point_cache(path)
+    >>> frames[:, 0, 0].tolist(), faces.tolist(), rate
+    ([0.0, 0.0, 1.0], [[0, 1, 2]], 60.0)
+    >>> np.memmap(path, "<f4", "r", offset=4096, shape=(3, 3, 3))[2, 0, 0]
+    np.float32(1.0)
+    """
+
+    def __init__(self, path, mesh: Mesh, n_frames: int, frame_rate: float):
+        import json
+
+        super().__init__(path, mesh, n_frames, frame_rate)
+        if self.path.suffix.lower() != ".raw":
+            raise FaceDriveError(f"{self.path}: a raw point cache must end in .raw")
+        frame_bytes = self.n_frames * self.mesh.n_vertices * 3 * 4
+        faces_offset = -(-(RAW_HEADER_BYTES + frame_bytes) // _RAW_ALIGN) * _RAW_ALIGN
+        self._padding = faces_offset - RAW_HEADER_BYTES - frame_bytes
+        header = json.dumps({
+            "format": RAW_FORMAT, "version": 1, "frame_rate": self.frame_rate,
+            "vertices": {"offset": RAW_HEADER_BYTES, "dtype": "<f4", "shape": [self.n_frames, self.mesh.n_vertices, 3]},
+            "faces": {"offset": faces_offset, "dtype": "<i8", "shape": list(self.mesh.faces.shape)},
+        }).encode()
+        self._file = self._open_temporary(".raw")
+        try:
+            self._file.write(header.ljust(RAW_HEADER_BYTES - 1) + b"\n")
+        except BaseException:
+            self.abort()
+            raise
+
+    def _write(self, frames: np.ndarray) -> None:
+        self._file.write(np.ascontiguousarray(frames, dtype="<f4").tobytes())
+
+    def _close(self) -> None:
+        try:
+            self._file.write(b"\0" * self._padding)
+            self._file.write(np.ascontiguousarray(self.mesh.faces, dtype="<i8").tobytes())
+            self._file.close()
+            self._publish()
+        except BaseException:
+            self.abort()
+            raise
+
 
 
 class FrameFolderWriter(FrameWriter):
@@ -235,8 +325,9 @@ class FrameFolderWriter(FrameWriter):
             folder.__exit__(RuntimeError, reason, None)  # staging deleted, the old folder left as it was
 
 
-def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, frame_format: str = "obj") -> FrameWriter:
-    """The frame writer for an output path: ``.npz`` streams a point cache, anything else is a folder.
+def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, frame_format: str = "obj",
+                      meters_per_unit: float = 0.01, up_axis: str = "y") -> FrameWriter:
+    """The frame writer for an output path: ``.npz``, ``.raw`` and USD stream point caches, anything else a folder.
 
     Parameters
     ----------
@@ -246,6 +337,8 @@ def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, fra
     frame_rate : float
     frame_format : {"obj", "ply"}
         Per-frame file format in a folder.
+    meters_per_unit, up_axis
+        The USD stage's units and up axis (see :func:`~facedrive.export.write_usd`).
 
     Returns
     -------
@@ -264,6 +357,13 @@ def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, fra
     path = Path(path)
     if path.suffix.lower() == ".npz":
         return NpzFrameWriter(path, mesh, n_frames, frame_rate)
+    if path.suffix.lower() == ".raw":
+        return RawFrameWriter(path, mesh, n_frames, frame_rate)
+    if path.suffix.lower() in (".usdc", ".usda"):
+        from .usd import UsdFrameWriter
+
+        return UsdFrameWriter(path, mesh, n_frames, frame_rate, meters_per_unit=meters_per_unit, up_axis=up_axis)
     if path.suffix and not path.is_dir():
-        raise FaceDriveError(f"{path}: cannot stream frames to '{path.suffix}'; use OUT.npz or a folder")
+        raise FaceDriveError(f"{path}: cannot stream frames to '{path.suffix}'; use OUT.npz, OUT.raw, OUT.usdc, "
+                             f"OUT.usda or a folder")
     return FrameFolderWriter(path, mesh, n_frames, frame_rate, suffix="." + frame_format)
