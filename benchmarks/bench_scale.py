@@ -18,7 +18,8 @@ a run cut short still reports what it measured.
    call (k = 2, the same markers, one frame) in the same run; every baseline's set-up,
    frame and RMS; the growth exponent of each set-up time, fitted over the sizes;
 2. the float32 operator against float64 (largest difference, relative to the head's size);
-3. a streamed take (default 3,000 frames) on the largest head: peak memory and frames/s;
+3. streamed takes on the largest head (default 3,000 frames to NPZ, 300 to USD value clips): peak
+   memory and frames/s;
 4. ``facedrive batch``: throughput with 1 and 2 workers and the time spent shipping the
    driver against driving;
 5. a 3,000-frame batch against the same-shape float32 product at 100 and 268 markers,
@@ -187,11 +188,11 @@ def _child_precision(level: int) -> dict:
             "rms_float32": fd.rms(single, target), "rms_float64": fd.rms(double, target)}
 
 
-def _child_stream(level: int, n_frames: int, folder: str) -> dict:
+def _child_stream(level: int, n_frames: int, folder: str, suffix: str = ".npz") -> dict:
     from dataclasses import replace
 
     from facedrive.animate import animate_take
-    from facedrive.export.stream import NpzFrameWriter
+    from facedrive.export.stream import open_frame_writer
     from facedrive.motion import load_bundled_take
 
     head, source, target, markers = _case(level)
@@ -201,15 +202,17 @@ def _child_stream(level: int, n_frames: int, folder: str) -> dict:
     positions = np.concatenate([take.positions] * reps)[:n_frames]  # the bundled 10 s take, looped
     take = replace(take, positions=positions)
     mesh = head.mesh(synthetic.target_neutral(head.model))  # its markers sit on original vertices of every head
-    path = Path(folder) / "streamed.npz"
+    path = Path(folder) / f"streamed{suffix}"
     t0, c0 = _clock()
-    with NpzFrameWriter(path, mesh, n_frames, take.frame_rate) as out:
+    with open_frame_writer(path, mesh, n_frames, take.frame_rate) as out:
         result = animate_take(mesh, take, synthetic.marker_map, neutral_frames="0:30", writer=out,
                               memory_budget=_operator_budget())
     t1, c1 = _clock()
-    size = path.stat().st_size
-    path.unlink()
-    return {"n": int(mesh.n_vertices), "frames": n_frames, "total_s": t1 - t0, "cpu_s": c1 - c0,
+    written = [path, *Path(folder).glob(f"{path.name}.clips-*/*")]  # USD value clips beside the output
+    size = sum(p.stat().st_size for p in written)
+    clips = sum(1 for p in written if p.name.startswith("clip_"))
+    return {"n": int(mesh.n_vertices), "frames": n_frames, "format": suffix, "clips": clips,
+            "total_s": t1 - t0, "cpu_s": c1 - c0,
             "setup_s": result.timings["setup"], "drive_s": result.timings["drive"],
             "frames_per_second": result.timings["frames_per_second"], "file_gb": size / 1e9,
             "frames_in_memory_gb": n_frames * mesh.n_vertices * 12 / 1e9, "peak_gb": _peak_gb(),
@@ -254,7 +257,7 @@ def _child(argv) -> None:
     elif kind == "product-rate":
         out = _child_product_rate(level)
     elif kind == "stream":
-        out = _child_stream(level, int(argv[2]), argv[3])
+        out = _child_stream(level, int(argv[2]), argv[3], argv[4])
     else:
         raise SystemExit(f"unknown child {kind}")
     print("RESULT " + json.dumps(out))
@@ -271,7 +274,8 @@ def _run_child(args, cap: float | None) -> dict:
     """
     import signal
 
-    env = dict(os.environ, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+    threads = os.environ.get("OMP_NUM_THREADS", "1")
+    env = dict(os.environ, OMP_NUM_THREADS=threads, OPENBLAS_NUM_THREADS=threads)
 
     def limit() -> None:
         if cap:
@@ -399,18 +403,25 @@ def report(results: dict) -> str:
         for p in results["precision"]:
             lines.append(f"| {p['n']:,} | {p['max_diff']:.2e} cm | {p['relative_to_head']:.1e} "
                          f"| {p['rms_float32']:.6f} | {p['rms_float64']:.6f} |")
-    st = results.get("stream")
-    if st:
-        lines += ["", "## A streamed take", ""]
-        if "frames" in st:
-            lines += [f"{st['frames']:,} frames on the {st['n']:,}-vertex head, streamed to an NPZ point cache "
+    streams = [st for st in (results.get("stream"), results.get("stream_usd")) if st]
+    if streams:
+        lines += ["", "## Streamed takes", ""]
+    for st in streams:
+        if "frames" in st and st.get("format") in (".usdc", ".usda"):
+            lines += [f"- {st['frames']:,} frames on the {st['n']:,}-vertex head, streamed to USD ({st['format']}, "
+                      f"{st['clips']} value clips; {st['file_gb']:.1f} GB written, holding the frames would take "
+                      f"{st['frames_in_memory_gb']:.1f} GB): peak memory **{st['peak_gb']:.2f} GB**, set-up "
+                      f"{st['setup_s']:.1f} s, driving {st['drive_s']:.1f} s ({st['frames_per_second']:.1f} frames/s, "
+                      f"writing included), {st['total_s']:.0f} s in all ({st['cpu_s']:.0f} CPU-s)."]
+        elif "frames" in st:
+            lines += [f"- {st['frames']:,} frames on the {st['n']:,}-vertex head, streamed to an NPZ point cache "
                       f"({st['file_gb']:.1f} GB written; holding the frames would take {st['frames_in_memory_gb']:.1f} "
                       f"GB): peak memory **{st['peak_gb']:.2f} GB**, set-up {st['setup_s']:.1f} s, driving "
                       f"{st['drive_s']:.1f} s ({st['frames_per_second']:.1f} frames/s, writing included), "
                       f"{st['total_s']:.0f} s in all ({st['cpu_s']:.0f} CPU-s); backend {st['backend']}, operator "
                       f"{'yes' if st['operator'] else 'no'}."]
         else:
-            lines += [f"not measured: {st}"]
+            lines += [f"- not measured: {st}"]
     b = results.get("batch")
     if b:
         w1, w2 = b["workers_1"], b["workers_2"]
@@ -469,7 +480,10 @@ def main() -> None:
     ap.add_argument("--cap", type=float, default=600.0,
                     help="CPU seconds after which a baseline is stopped and reported as capped (default 600)")
     ap.add_argument("--precision-levels", type=int, nargs="*", default=[0, 1, 2])
-    ap.add_argument("--stream-frames", type=int, default=3000, help="frames of the streamed take (0: skip)")
+    ap.add_argument("--stream-frames", type=int, default=3000, help="frames of the streamed NPZ take (0: skip)")
+    ap.add_argument("--stream-usd-frames", type=int, default=300, help="frames of the streamed USD take (0: skip)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count(),
+                    help="BLAS / OpenMP threads of every measurement (default: every core)")
     ap.add_argument("--batch-takes", type=int, default=6, help="takes in the batch benchmark (0: skip)")
     ap.add_argument("--batch-level", type=int, default=1)
     ap.add_argument("--batch-frames", type=int, default=300)
@@ -479,7 +493,9 @@ def main() -> None:
     from facedrive.baselines import BASELINES
 
     names = list(BASELINES) if args.baselines is None else args.baselines
-    results = {"argv": sys.argv[1:], "machine": f"{os.cpu_count()} cores, {os.uname().machine}", "sizes": [],
+    os.environ["OMP_NUM_THREADS"] = str(args.threads)  # inherited by every child (_run_child)
+    results = {"argv": sys.argv[1:], "sizes": [],
+               "machine": f"{os.cpu_count()} cores, {os.uname().machine}, {args.threads} BLAS/OpenMP threads",
                "baselines": names, "growth": {}, "precision": []}
 
     def save() -> None:  # after every phase: a run cut short keeps what it measured
@@ -499,8 +515,14 @@ def main() -> None:
         save()
     if args.stream_frames:
         with tempfile.TemporaryDirectory() as folder:
-            results["stream"] = _run_child(["stream", max(args.levels), args.stream_frames, folder], None)
+            results["stream"] = _run_child(["stream", max(args.levels), args.stream_frames, folder, ".npz"], None)
         print(f"stream {results['stream']}", file=sys.stderr, flush=True)
+        save()
+    if args.stream_usd_frames:
+        with tempfile.TemporaryDirectory() as folder:
+            results["stream_usd"] = _run_child(["stream", max(args.levels), args.stream_usd_frames, folder, ".usdc"],
+                                               None)
+        print(f"stream USD {results['stream_usd']}", file=sys.stderr, flush=True)
         save()
     if args.batch_takes:
         with tempfile.TemporaryDirectory() as folder:

@@ -164,6 +164,25 @@ def test_component_without_markers_is_refused_or_kept():
     np.testing.assert_allclose(X[:25], verts[:25] + 1.0, atol=1e-9)
 
 
+@pytest.mark.parametrize("solver", fd.factor.available_solvers())
+def test_operator_rows_by_inverse_rows_match_solves_with_anchors_and_a_kept_component(solver):
+    # vertex markers take Factor.inverse_rows (markers and anchors ordered last); an unlabelled component makes
+    # the system smaller than the mesh, so the rows are scattered into the active columns
+    a, b = quad_grid(6, 6), quad_grid(4, 4, seed=1)
+    mesh = fd.Mesh(np.concatenate([a.vertices, b.vertices + 3.0]), np.concatenate([a.faces, b.faces + a.n_vertices]))
+    mk, anchors = np.array([0, 5, 14, 21, 30, 35]), np.array([2, 33])
+    y = mesh.vertices[mk] + np.random.default_rng(0).normal(scale=0.1, size=(len(mk), 3))
+    for dtype, atol in (("float64", 1e-11), ("float32", 1e-5)):
+        kwargs = dict(anchors=anchors, unlabelled="keep", solver=solver, dtype=dtype)
+        fast = fd.FaceDriver(mesh, mk, operator=True, **kwargs)
+        slow = fd.FaceDriver(mesh, mk, operator=False, **kwargs)
+        np.testing.assert_allclose(fast.drive(y), slow.drive(y), atol=atol)
+        K, base = fast.affine_operator()
+        np.testing.assert_allclose(K[36:], 0.0)  # the kept component does not follow the markers
+    if solver == "cholmod":
+        assert fast.ordering == "amd+last"
+
+
 def test_isolated_vertex_is_left_alone_without_nan():
     grid = quad_grid(4, 4)
     verts = np.concatenate([grid.vertices, [[9.0, 9.0, 9.0]]])
