@@ -194,3 +194,20 @@ def test_usd_without_usd_core_is_a_clear_error(monkeypatch, tmp_path, grid):
 
 if os.environ.get("CI") and (BLENDER is None or CHROMIUM is None):  # pragma: no cover - a CI without its clients
     print("facedrive: Blender or Chromium missing on CI; .ci/run installs them with apt-get")
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+def test_float_glb_loads_and_plays_in_three_js(tmp_path, capsys):
+    # a float GLB once failed in three.js: the page's data lost its "NaN" letters (see test_review.py)
+    from facedrive.sampledata import write_sample_data
+
+    sample = write_sample_data(tmp_path / "sample")
+    glb, page = tmp_path / "take.glb", tmp_path / "review.html"
+    assert main(["animate", str(sample["neutral.obj"]), str(sample["take.c3d"]), "--map", str(sample["marker-map.json"]),
+                 "--neutral-frames", "0:30", "-o", str(glb), "--glb-encoding", "float", "--quiet"]) == 0
+    assert main(["view", str(glb), "-o", str(page), "--quiet"]) == 0
+    capsys.readouterr()
+    state = _page_report(_chromium(page, tmp_path / "dom", "--dump-dom", f"{page.as_uri()}#t=4.0"))
+    assert state["ready"] and state["errors"] == [] and state["frame"] == 120
+    assert state["morphTargets"] == len(read_glb(glb).target_names) > 0
+    assert state["duration"] == pytest.approx(299 / 30, abs=1e-3)

@@ -41,3 +41,28 @@ def test_page_refuses_half_a_take_and_other_suffixes(grid, tmp_path):
         write_review_page(tmp_path / "a.txt", tmp_path / "a.glb")
     with pytest.raises(FaceDriveError, match="no such file"):
         write_review_page(tmp_path / "b.html", tmp_path / "missing.glb")
+
+
+def test_glb_whose_base64_spells_nan_and_missing_markers_survive_the_page(grid, tmp_path):
+    # the page once wrote NaN markers as JSON by replacing "NaN" in its text, which also rewrote any "NaN" in the
+    # GLB's base64 (a float GLB failed to load in three.js that way): find a GLB that spells it, check it survives
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        frames = grid.vertices + rng.normal(scale=0.05, size=(12, *grid.vertices.shape))
+        write_glb(tmp_path / "a.glb", grid, frames, 24.0, encoding="float")
+        if "NaN" in base64.b64encode((tmp_path / "a.glb").read_bytes()).decode():
+            break
+    else:
+        pytest.fail("no test GLB spells NaN in base64")
+    page = write_review_page(tmp_path / "a.html", tmp_path / "a.glb")
+    text = page.path.read_text()
+    data = json.loads(re.search(r'<script type="application/json" id="facedrive-data">(.*?)</script>', text,
+                                re.S).group(1))
+    assert base64.b64decode(data["glb"]) == (tmp_path / "a.glb").read_bytes()
+
+
+def test_json_arrays_carry_missing_values_as_null():
+    from facedrive.export.review import _json_array
+
+    values = np.array([[1.23456789, np.nan], [np.inf, -2.0]])
+    assert json.loads(json.dumps(_json_array(values), allow_nan=False)) == [[1.234568, None], [None, -2.0]]

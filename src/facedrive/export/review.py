@@ -164,12 +164,14 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         residual = np.sqrt(np.where(finite, distance**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))
         n_markers = markers.shape[1]
         # scene coordinates are metres (the GLB node's scale); missing markers are NaN -> null
-        payload["markers"] = np.round(np.where(np.isfinite(markers), markers * scale, np.nan), 6).tolist()
-        payload["surface"] = np.round(surface * scale, 6).tolist()
-        payload["residual"] = np.round(residual, 6).tolist()
+        payload["markers"] = _json_array(markers * scale)
+        payload["surface"] = _json_array(surface * scale)
+        payload["residual"] = _json_array(residual)
     if progress is not None:
         progress("review: page", 1, 2)
-    text = json.dumps(payload, allow_nan=True).replace("NaN", "null")
+    # NaN is not JSON: missing values are None (null) in the data, never patched into the text, where the
+    # GLB's base64 may itself contain the letters "NaN"
+    text = json.dumps(payload, allow_nan=False)
     licence = (resources.files("facedrive") / "export" / "three" / "LICENSE").read_text(encoding="utf-8")
     page = (resources.files("facedrive") / "export" / "review.html").read_text(encoding="utf-8")
     page = (page.replace("__IMPORT_MAP__", json.dumps(_import_map()))
@@ -180,6 +182,13 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
     if progress is not None:
         progress("review: page", 2, 2)
     return ReviewPage(path, int(len(animation.times)), n_markers, residual, path.stat().st_size)
+
+
+def _json_array(values: np.ndarray) -> list:
+    """Nested lists rounded to 6 decimals, with None (JSON null) where a value is missing or not finite."""
+    rounded = np.round(values, 6).astype(object)
+    rounded[~np.isfinite(values)] = None
+    return rounded.tolist()
 
 
 def _html_escape(text: str) -> str:
