@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import facedrive as fd
 from facedrive.cli import main
 from facedrive.errors import FaceDriveError
 from facedrive.motion import SurfacePoint, Take, read_marker_map, resolve_marker_map
@@ -108,3 +109,32 @@ def test_register_command_on_the_real_take(tmp_path, capsys):
                  "--landmarks", str(bad), "-o", str(tmp_path / "b.json")]) == 2
     assert not (tmp_path / "b.json").exists()
     assert "at least 3" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sources", ["landmarks", "one", "many"])
+def test_heat_distance_equals_libigls_heat_method(face_model, sources):
+    import igl
+
+    from facedrive.register import _heat_distance
+
+    mesh = face_model.mesh()
+    V, F = mesh.vertices, mesh.triangles()
+    src = {"landmarks": face_model.landmarks, "one": np.array([5]), "many": np.arange(0, mesh.n_vertices, 7)}[sources]
+    data = igl.HeatGeodesicsData()
+    igl.heat_geodesics_precompute(V, F, data)
+    np.testing.assert_allclose(_heat_distance(V, F, src), igl.heat_geodesics_solve(data, src.astype(np.int64)),
+                               rtol=0, atol=1e-9)
+
+
+def test_heat_distance_on_several_components_and_a_loose_vertex(face_model):
+    from facedrive.register import _heat_distance
+
+    mesh = face_model.mesh()
+    V, F, n = mesh.vertices, mesh.triangles(), mesh.n_vertices
+    both = fd.Mesh(np.concatenate([V, V + 100.0, [[0.0, 0.0, 500.0]]]), np.concatenate([F, F + n]))
+    alone = _heat_distance(V, F, face_model.landmarks)
+    one_side = _heat_distance(both.vertices, both.faces, face_model.landmarks)
+    np.testing.assert_allclose(one_side[:n], alone, atol=1e-9)
+    assert np.isinf(one_side[n:]).all()  # no source on the copy, and the loose vertex is on no surface
+    two_sides = _heat_distance(both.vertices, both.faces, np.concatenate([face_model.landmarks, face_model.landmarks + n]))
+    np.testing.assert_allclose(two_sides[n:2 * n], alone, atol=1e-9)
