@@ -293,6 +293,17 @@ def _run_child(args, cap: float | None) -> dict:
     return {"error": tail, "after_s": time.perf_counter() - t}
 
 
+def _facedrive_setup(level: int, repeats: int) -> dict:
+    """The facedrive child, run ``repeats`` times: the fastest set-up, with every run's time listed."""
+    runs = [_run_child(["facedrive", level, "float32"], None) for _ in range(max(1, repeats))]
+    timed = [r for r in runs if "setup_s" in r]
+    if not timed:
+        return runs[0]
+    best = dict(min(timed, key=lambda r: r["setup_s"]))
+    best["repeats_setup_s"] = [r["setup_s"] for r in timed]
+    return best
+
+
 def _growth(ns, times) -> float | None:
     pairs = [(n, t) for n, t in zip(ns, times, strict=True) if n and t]
     if len(pairs) < 2:
@@ -343,6 +354,11 @@ def _fmt(x, unit="s", digits=2):
     return f"{x:,.{digits}f} {unit}".strip()
 
 
+def _repeats(r: dict) -> str:
+    runs = r.get("repeats_setup_s", [])
+    return f", fastest of {len(runs)}: {', '.join(f'{t:.1f}' for t in runs)} s" if len(runs) > 1 else ""
+
+
 def _time_cell(r: dict, key: str, cpu_key: str) -> str:
     if "capped_cpu_s" in r:
         return f"capped at {r['capped_cpu_s']:.0f} CPU-s"
@@ -366,7 +382,7 @@ def report(results: dict) -> str:
         ratio = f["setup_s"] / h["call_s"] if "call_s" in h and "setup_s" in f else None
         cpu_ratio = f["setup_cpu_s"] / h["call_cpu_s"] if ratio is not None else None
         lines.append(
-            f"| {f.get('n', s['level']):,} | {_time_cell(f, 'setup_s', 'setup_cpu_s')} "
+            f"| {f.get('n', s['level']):,} | {_time_cell(f, 'setup_s', 'setup_cpu_s')}{_repeats(f)} "
             f"| {_fmt(f.get('peak_gb'), 'GB')} "
             f"| {_fmt(f.get('frame_s') and 1e3 * f['frame_s'], 'ms', 1)} | {_fmt(f.get('rms'), 'cm', 4)} "
             f"| {_time_cell(h, 'call_s', 'call_cpu_s')} (RMS {_fmt(h.get('rms'), 'cm', 4)}) "
@@ -487,6 +503,8 @@ def main() -> None:
     ap.add_argument("--batch-takes", type=int, default=6, help="takes in the batch benchmark (0: skip)")
     ap.add_argument("--batch-level", type=int, default=1)
     ap.add_argument("--batch-frames", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="facedrive set-ups per size; the fastest is reported, with every run's time (default 1)")
     ap.add_argument("--markdown", type=Path)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
@@ -507,7 +525,7 @@ def main() -> None:
             args.json.write_text(json.dumps(results, indent=1))
 
     for level in args.levels:  # facedrive and the one-call libigl reference first, in the same run
-        entry = {"level": level, "facedrive": _run_child(["facedrive", level, "float32"], None),
+        entry = {"level": level, "facedrive": _facedrive_setup(level, args.repeats),
                  "harmonic": _run_child(["harmonic", level], args.cap), "baselines": {}}
         print(f"level {level}: facedrive {entry['facedrive']}", file=sys.stderr, flush=True)
         print(f"level {level}: igl.harmonic {entry['harmonic']}", file=sys.stderr, flush=True)
