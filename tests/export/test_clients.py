@@ -142,10 +142,11 @@ def test_review_page_plays_in_headless_chromium(tmp_path, capsys):
     face = slice(40, 480)
     for a, b in ((0.5, 4.0), (4.0, 8.5), (0.5, 8.5)):
         assert (np.abs(shots[a][face] - shots[b][face]).max(axis=2) > 30).sum() > 200, (a, b)
-    # playing moves the clock forward on its own (1 s of virtual time: less than the 10 s take; every
-    # frame drawn in software WebGL costs real seconds on a loaded machine)
+    # playing moves the clock forward on its own (1 s of virtual time: less than the 10 s take). How far it
+    # gets depends on how fast software WebGL draws on this machine (0.23 s was seen on a busy one), so only
+    # the direction is checked, not the distance
     state = _page_report(_chromium(page, tmp_path / "dom-play", "--dump-dom", f"{page.as_uri()}#play", budget_ms=1000))
-    assert state["ready"] and state["errors"] == [] and 0.3 < state["time"] < 9.9
+    assert state["ready"] and state["errors"] == [] and 0.0 < state["time"] < 9.9
 
 
 def test_usd_core_reads_every_frame_exactly(take_outputs, tmp_path):
