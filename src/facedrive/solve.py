@@ -332,8 +332,9 @@ class FaceDriver:
         Precompute the N x m operator (one matrix product per batch). ``"auto"`` does so
         when it fits ``memory_budget``.
     memory_budget : float
-        Bytes the operator may take while it is built: the operator and one block of float64
-        columns in the copies a solve makes (default 2 GiB, :data:`DEFAULT_MEMORY_BUDGET`).
+        Bytes the operator may take while it is built: the operator and its build's float64
+        workspace (the (m, N) rows of the inverse with vertex markers, one block of columns
+        in the copies a solve makes otherwise; default 3 GiB, :data:`DEFAULT_MEMORY_BUDGET`).
         Over it, ``"auto"`` skips the operator with a ``RuntimeWarning`` (and
         ``operator_note`` says why).
     dtype : {"float64", "float32"}
