@@ -102,7 +102,7 @@ def test_inverse_rows_needs_last_and_a_right_sized_out():
         Factor(_spd()).inverse_rows()
     with pytest.raises(fd.FaceDriveError, match="out must have shape"):
         Factor(_spd(), last=[1]).inverse_rows(np.empty((2, 3)))
-    with pytest.raises(fd.FaceDriveError, match="distinct indices"):
+    with pytest.raises(fd.FaceDriveError, match="last: vertex 1 is listed more than once"):
         Factor(_spd(), last=[1, 1])
 
 

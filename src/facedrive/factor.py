@@ -48,7 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import FaceDriveError, one_of
+from .errors import FaceDriveError, one_of, vertex_indices
 
 __all__ = ["Factor", "SOLVERS", "available_solvers", "SINGULAR_MESSAGE"]
 
@@ -153,10 +153,7 @@ class Factor:
             raise FaceDriveError(singular_message + " (the matrix holds NaN or infinite entries)")
         self.n = A.shape[0]
         self._message = singular_message
-        self._last = None if last is None else np.asarray(last, dtype=np.int64)
-        if self._last is not None and (self._last.ndim != 1 or len(np.unique(self._last)) != len(self._last)
-                                       or (len(self._last) and not 0 <= self._last.min() <= self._last.max() < self.n)):
-            raise FaceDriveError(f"Factor: last must be distinct indices in [0, {self.n})")
+        self._last = None if last is None else vertex_indices(last, self.n, "Factor: last", allow_empty=True)
         self._perm = None  # CHOLMOD with last: the symmetric permutation applied before factoring
         self._trailing = False  # ... and whether `last` really is the factor's trailing block
         available = available_solvers()
@@ -173,9 +170,7 @@ class Factor:
     # ------------------------------------------------------------------ backends
 
     def _factor_cholmod(self, A) -> None:
-        from sksparse.cholmod import CholmodError, cholesky
-
-        from sksparse.cholmod import analyze
+        from sksparse.cholmod import CholmodError, analyze, cholesky
 
         self.ordering = "amd"
         with warnings.catch_warnings():

@@ -557,10 +557,8 @@ def _heat_distance_factored(vertices: np.ndarray, triangles: np.ndarray, sources
     n_comp, comp = sp.csgraph.connected_components(L, directed=False)
     has_source = np.zeros(n_comp, dtype=bool)
     has_source[comp[sources]] = True
-    pins = np.full(n_comp, -1)
-    pins[comp[sources[::-1]]] = sources[::-1]  # the first source of each component ...
-    missing = np.flatnonzero(pins < 0)
-    pins[missing] = [np.flatnonzero(comp == c)[0] for c in missing]  # ... or its first vertex
+    pins = np.unique(comp, return_index=True)[1]  # each component's first vertex ...
+    pins[comp[sources[::-1]]] = sources[::-1]  # ... or its first source, where it has one
     weight = np.zeros(n)
     weight[pins] = np.abs(L.diagonal()).max()
     phi = Factor((sp.diags(weight) - L).tocsc()).solve(divergence)

@@ -163,16 +163,19 @@ def validate_markers(markers, n_vertices: int, *, name: str = "markers") -> np.n
 # ``A_MM z_M = B_Mk z_k`` (see FaceDriver._imputation_gains).
 
 
-def _symmetric_csc(A) -> sp.csc_matrix:
-    """A symmetric CSR matrix as CSC without converting: its CSR arrays are its transpose's CSC arrays."""
-    A = A.tocsr()
+def _system_matrix(L, active, S, weight) -> sp.csc_matrix:
+    """``L + weight S^T S`` on the active vertices, as CSC (``S`` already restricted to them).
+
+    The sum is symmetric, so its CSR arrays are its CSC arrays: no conversion.
+    """
+    A = ((L if len(active) == L.shape[0] else L[active][:, active]) + weight * (S.T @ S)).tocsr()
     return sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape)
 
 
 class _System:
     """What every constraint mode offers besides ``solve``/``factor``/``imputation_blocks``."""
 
-    def operator_scratch_bytes(self, dtype):
+    def operator_scratch_bytes(self):
         """Bytes :meth:`operator_rows` needs besides its output; None where it cannot build the rows."""
         return None
 
@@ -191,7 +194,7 @@ class _SoftSystem(_System):
         self._active, self._beta = active, beta
         self._S = S[:, active].tocsr()
         self._St = self._S.T.tocsr()
-        A = _symmetric_csc((L if len(active) == L.shape[0] else L[active][:, active]) + beta * (self._St @ self._S))
+        A = _system_matrix(L, active, self._S, beta)
         # vertex labels (S a selection): K's rows are beta times rows of A^-1, one backward solve each
         self._selection = bool((np.diff(self._S.indptr) == 1).all() and (self._S.data == 1.0).all())
         self.factor = Factor(A, solver, singular_message=_SINGULAR, last=self._S.indices if self._selection else None)
@@ -202,7 +205,7 @@ class _SoftSystem(_System):
         out[self._active] = self.factor.solve(self._beta * (self._St @ z))
         return out
 
-    def operator_scratch_bytes(self, dtype):
+    def operator_scratch_bytes(self):
         if not self._selection:
             return None
         return self.factor.inverse_rows_scratch_bytes() + (0 if len(self._active) == self._n else
@@ -262,9 +265,7 @@ class _SaddleSystem(_System):
         self._S = S[:, active].tocsr()
         self._St = self._S.T.tocsr()
         # L + rho S^T S equals L on the constraint set, and is positive definite where S pins L's null space
-        self.factor = Factor(_symmetric_csc((L if len(active) == L.shape[0] else L[active][:, active])
-                                            + _SADDLE_RHO * (self._St @ self._S)), solver,
-                             singular_message=_SINGULAR)
+        self.factor = Factor(_system_matrix(L, active, self._S, _SADDLE_RHO), solver, singular_message=_SINGULAR)
         m = S.shape[0]
         schur = np.empty((m, m))
         for start in range(0, m, _OPERATOR_BLOCK_COLUMNS):
@@ -437,9 +438,9 @@ class FaceDriver:
         base[~self._active] = x_n[~self._active]  # components left unchanged
         self._base = base
         self._x_n = x_n
-        # the budget counts what is resident while the operator is built: the operator itself and one block of
-        # float64 columns in its few copies, not only the final (m + 3) x N array
-        scratch = self._system.operator_scratch_bytes(self.dtype)
+        # the budget counts what is resident while the operator is built: the operator itself and its build's
+        # float64 workspace, not only the final (m + 3) x N array
+        scratch = self._system.operator_scratch_bytes()
         if scratch is None:  # unit labels solved block by block
             scratch = _OPERATOR_BLOCK_COPIES * n * self._operator_block() * 8
         bytes_needed = n * (self._n_labels + 3) * self.dtype.itemsize + scratch

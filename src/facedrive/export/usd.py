@@ -156,7 +156,7 @@ class UsdFrameWriter(FrameWriter):
         scale = positive_number(meters_per_unit, "meters_per_unit")
         axis = one_of(up_axis, _UP_AXES, "up_axis")
         clip_bytes = positive_int(clip_bytes, "clip_bytes")
-        Gf, Sdf, Usd, UsdGeom, Vt = self._pxr = _pxr()
+        _, Sdf, Usd, UsdGeom, Vt = self._pxr = _pxr()
         self._progress = progress
         root = "".join(c if c.isalnum() or c == "_" else "_" for c in str(name)) or "facedrive"
         root = "_" + root if root[0].isdigit() else root
@@ -197,7 +197,7 @@ class UsdFrameWriter(FrameWriter):
     # ------------------------------------------------------------------ frames
 
     def _write(self, frames: np.ndarray) -> None:
-        _, Sdf, _, _, Vt = self._pxr
+        Vt = self._pxr[4]
         frames = np.ascontiguousarray(frames, dtype=np.float32)
         lows, highs = frames.min(axis=1), frames.max(axis=1)
         step = max(1, self.n_frames // 20)
