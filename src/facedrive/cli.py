@@ -507,13 +507,22 @@ def cmd_view(args) -> int:
 
     glb = Path(args.glb)
     out = Path(args.output) if args.output else glb.with_suffix(".html")
-    inputs = [glb, Path(args.take) if args.take else None, Path(args.map) if args.map else None]
+    inputs = [glb, Path(args.take) if args.take else None, Path(args.map) if args.map else None,
+              Path(args.mesh) if args.mesh else None]
     _check_output(out, inputs, (".html",))
     if (args.take is None) != (args.map is None):
         raise FaceDriveError("--take and --map: give both (the markers need the take and its map) or neither")
+    if args.mesh and args.map is None:
+        raise FaceDriveError("--mesh: places the markers of --take and --map; give those too")
+    mesh = None
+    if args.mesh:
+        from .mesh import load_mesh
+
+        mesh = load_mesh(args.mesh)
     with stderr_progress(disable=args.quiet) as bar:
         task = bar.add_task("review page", total=2)
         page = write_review_page(out, glb, take=args.take, marker_map=args.map, neutral_frames=args.neutral_frames,
+                                 mesh=mesh,
                                  progress=lambda label, done, total: bar.update(task, description=label,
                                                                                completed=done, total=total))
     if page.residual_rms is not None and not args.quiet:
@@ -834,9 +843,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "markers and the driven surface points and plots the per-frame residual.")
     p.add_argument("glb", metavar="GLB", help="an animated GLB from facedrive animate")
     p.add_argument("--take", metavar="MOTION", help="the take the GLB was driven from")
-    p.add_argument("--map", metavar="MAP", help="its marker map (marker name -> mesh vertex)")
-    p.add_argument("--neutral-frames", default="0:1", metavar="A:B",
-                   help="the actor's neutral frames, as given to animate (default 0:1)")
+    p.add_argument("--map", metavar="MAP", help="its marker map (marker name -> mesh vertex or surface point)")
+    p.add_argument("--mesh", metavar="MESH", help="the mesh the take was animated on: needed for a map of surface "
+                                                  "points, as facedrive register writes")
+    p.add_argument("--neutral-frames", default="auto", metavar="A:B|auto",
+                   help="the actor's neutral frames, as given to animate (default auto, as animate's)")
     p.add_argument("-o", "--output", metavar="PAGE.html", help="output page (default: GLB with .html)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_view)

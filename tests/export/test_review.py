@@ -9,6 +9,7 @@ import re
 import numpy as np
 import pytest
 
+import facedrive as fd
 from facedrive.errors import FaceDriveError
 from facedrive.export import write_glb, write_review_page
 
@@ -66,3 +67,36 @@ def test_json_arrays_carry_missing_values_as_null():
 
     values = np.array([[1.23456789, np.nan], [np.inf, -2.0]])
     assert json.loads(json.dumps(_json_array(values), allow_nan=False)) == [[1.234568, None], [None, -2.0]]
+
+
+def test_a_surface_point_map_needs_the_mesh_and_then_matches_the_vertex_map(tmp_path):
+    # facedrive register writes maps of surface points, whose polygons the GLB does not keep
+    from facedrive.cli import main
+    from facedrive.mesh import load_mesh
+    from facedrive.sampledata import write_sample_data
+
+    sample = write_sample_data(tmp_path / "sample")
+    glb = tmp_path / "take.glb"
+    assert main(["animate", str(sample["neutral.obj"]), str(sample["take.c3d"]), "--map", str(sample["marker-map.json"]),
+                 "--neutral-frames", "0:30", "-o", str(glb), "--quiet"]) == 0
+    mesh = load_mesh(sample["neutral.obj"])
+    vertex_map = json.loads(sample["marker-map.json"].read_text())
+    points = {}
+    for name, vertex in vertex_map.items():  # each marker as a one-hot point on a polygon around its vertex
+        face = int(np.flatnonzero((mesh.faces == vertex).any(axis=1))[0])
+        weights = (mesh.faces[face][mesh.faces[face] >= 0] == vertex).astype(float)
+        points[name] = {"face": face, "weights": weights.tolist()}
+    (tmp_path / "points.json").write_text(json.dumps(points))
+    options = dict(take=sample["take.c3d"], neutral_frames="0:30")
+    with pytest.raises(FaceDriveError, match="surface points.*give --mesh"):
+        write_review_page(tmp_path / "p.html", glb, marker_map=tmp_path / "points.json", **options)
+    with pytest.raises(FaceDriveError, match="--mesh: has 3 vertices"):
+        write_review_page(tmp_path / "p.html", glb, marker_map=tmp_path / "points.json",
+                          mesh=fd.Mesh(np.eye(3), np.array([[0, 1, 2]])), **options)
+    by_points = write_review_page(tmp_path / "p.html", glb, marker_map=tmp_path / "points.json", mesh=mesh, **options)
+    by_vertices = write_review_page(tmp_path / "v.html", glb, marker_map=sample["marker-map.json"], mesh=mesh, **options)
+    assert by_points.n_markers == by_vertices.n_markers == len(vertex_map)
+    np.testing.assert_allclose(by_points.residual_rms, by_vertices.residual_rms, atol=1e-9)
+    # without --mesh a vertex map is placed on the GLB's own (quantized) neutral: the same to the file's precision
+    from_glb = write_review_page(tmp_path / "g.html", glb, marker_map=sample["marker-map.json"], **options)
+    np.testing.assert_allclose(from_glb.residual_rms, by_vertices.residual_rms, atol=1e-3)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import FaceDriveError
 from ..files import atomic_write
+from ..mesh import as_mesh
 from .gltf import read_glb
 
 __all__ = ["ReviewPage", "write_review_page", "THREE_VERSION"]
@@ -79,33 +80,43 @@ def _import_map() -> dict:
     return {"imports": imports}
 
 
-def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str):
-    """Retargeted take markers and driven surface points per frame, (F, m, 3) each, mesh units."""
-    from ..animate import parse_frame_range
-    from ..motion import Retargeter, neutral_pose, read_marker_map, read_take, resolve_marker_map
-    from ..motion import stabilise as stabilise_take
+def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str, mesh=None):
+    """Retargeted take markers and driven surface points per frame, (F, m, 3) each, mesh units.
+
+    The markers are prepared exactly as ``facedrive animate`` prepares them with its defaults
+    (:func:`~facedrive.animate.animate_take` with ``prepare_only=True``: stabilised on the
+    automatic stable markers where the default ones are absent, neutral frames, retargeted).
+    """
+    from ..animate import ANCHORS_NONE, animate_take
+    from ..mesh import Mesh
+    from ..motion import SurfacePoint, read_marker_map, read_take
 
     take = read_take(take_path)
     mapping = read_marker_map(map_path)
     frames = animation.file_frames
-    # a vertex count is enough for a map of vertices; surface points need the mesh's polygons,
-    # which the GLB (triangulated, split at UV seams) does not keep: resolve_marker_map says so
-    columns, binding = resolve_marker_map(take, mapping, frames.shape[1])
-    take = take.to_units(units).to_up_axis("y")
+    n = frames.shape[1]
     if take.n_frames != len(frames):
         raise FaceDriveError(f"--take {take_path}: has {take.n_frames} frames, the GLB {len(frames)}")
-    # the preparation facedrive animate does with its defaults: stabilise, then retarget
-    stabilisation = stabilise_take(take)
-    positions = stabilisation.positions[:, columns]
-    names = [take.marker_names[c] for c in columns]
-    actor_neutral = neutral_pose(positions, parse_frame_range(neutral_frames, take.n_frames))
-    base = animation.positions[: animation.n_file_vertices or len(animation.positions)]
-    retargeter = Retargeter(actor_neutral, binding.points(base), marker_names=names)
-    return retargeter.apply(positions), binding.points(frames)
+    if mesh is None:
+        # surface points name the mesh's own polygons, which the GLB (triangulated, split at UV seams) does not keep
+        if any(isinstance(v, SurfacePoint) for v in mapping.values()):
+            raise FaceDriveError(f"--map {map_path}: binds markers to surface points (as facedrive register writes "
+                                 f"maps); give --mesh with the mesh the take was animated on")
+        # for a map of vertices the GLB's own triangles serve, seam copies folded back onto their file vertex
+        file_vertex = np.arange(len(animation.positions))
+        if animation.seam_vertices is not None and len(animation.seam_vertices):
+            file_vertex[n:] = animation.seam_vertices
+        mesh = Mesh(animation.positions[:n], file_vertex[animation.triangles])
+    elif mesh.n_vertices != n:
+        raise FaceDriveError(f"--mesh: has {mesh.n_vertices} vertices, the GLB's frames {n}; give the mesh the take "
+                             f"was animated on")
+    prepared = animate_take(mesh, take, mapping, mesh_units=units, neutral_frames=neutral_frames,
+                            anchors=ANCHORS_NONE, prepare_only=True)
+    return prepared.driving_positions, prepared.binding.points(frames)
 
 
-def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="0:1", title: str | None = None,
-                      progress=None) -> ReviewPage:
+def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="auto", mesh=None,
+                      title: str | None = None, progress=None) -> ReviewPage:
     """Write one self-contained HTML page that plays a GLB animation.
 
     Parameters
@@ -118,7 +129,11 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         The take the GLB was driven from and its marker map: the page then shows markers,
         driven surface points and the per-frame residual.
     neutral_frames : str
-        The actor's neutral frames, as given to ``facedrive animate --neutral-frames``.
+        The actor's neutral frames, as given to ``facedrive animate --neutral-frames``
+        (default ``"auto"``, animate's default).
+    mesh : Mesh, optional
+        The mesh the take was animated on; needed when the map binds markers to surface
+        points (``facedrive register`` maps), whose polygons the GLB does not keep.
     title : str, optional
         Page title; default the GLB's file name.
     progress : callable, optional
@@ -158,7 +173,8 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
     if take is not None:
         if progress is not None:
             progress("review: markers", 0, 2)
-        markers, surface = _markers_on_mesh(animation, take, marker_map, neutral_frames, units)
+        markers, surface = _markers_on_mesh(animation, take, marker_map, neutral_frames, units,
+                                           None if mesh is None else as_mesh(mesh, name="mesh"))
         distance = np.linalg.norm(markers - surface, axis=2)
         finite = np.isfinite(distance)
         residual = np.sqrt(np.where(finite, distance**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))
