@@ -109,7 +109,9 @@ BAD = [
     ("output suffix", ["drive", "{src}", "--markers", "{mk}", "--positions", "{pos}", "-o", "{d}/o.docx"], "unknown output format"),
     ("output folder", ["drive", "{src}", "--markers", "{mk}", "--positions", "{pos}", "-o", "{d}/no/o.obj"], "does not exist"),
     ("missing markers file", ["drive", "{src}", "--markers", "{d}/none.json", "--positions", "{pos}", "-o", "{d}/o.obj"], "none.json"),
-    ("unlabelled component", ["drive", "{d}/two.obj", "--markers", "{mk}", "--positions", "{d}/pos.npy", "-o", "{d}/o.obj"],
+    # without anchors (the automatic ones would hold the unmarked component at rest)
+    ("unlabelled component", ["drive", "{d}/two.obj", "--markers", "{mk}", "--positions", "{d}/pos.npy", "-o", "{d}/o.obj",
+                              "--anchors", "none"],
      r"component 1 \(16 vertices"),
 ]
 

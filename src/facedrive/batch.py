@@ -1,14 +1,17 @@
 """Many takes at once: ``facedrive batch MANIFEST -o OUTDIR`` on Dask distributed.
 
-A manifest lists takes, each with its mesh, marker map, output and any ``facedrive
-animate`` option by its long name. JSON::
+A manifest lists takes, each with its mesh, marker map, output and any option of the take's
+job by its field name (:mod:`facedrive.pipeline`: the fields of ``TakeInputs``,
+``TakePreparation``, ``DriverConfig`` and ``OutputConfig``, or a driver parameter of the
+registry such as ``beta``; dashes read as underscores). JSON::
 
     {"takes": [{"take": "day1/t001.c3d", "mesh": "head.obj", "map": "map.json",
-                "output": "t001.npz", "neutral-frames": "0:10", "beta": 10}, ...]}
+                "output": "t001.npz", "neutral_frames": "0:10", "beta": 10}, ...]}
 
-or CSV with a header row ``take,mesh,map,output,<option>,...`` (an empty cell leaves an
-option unset). Input paths are absolute or relative to the manifest; outputs are relative
-to OUTDIR. A flag (``no-stabilise``, ``repose``, ...) is on when its value is true.
+or CSV with a header row ``take,mesh,map,output,<field>,...`` (an empty cell leaves a field
+at its default). Input paths are absolute or relative to the manifest; outputs are relative
+to OUTDIR. A true/false field (``stabilise``, ``repose_head``, ...) reads true, false, yes,
+no, 1 or 0; numbers are read as numbers.
 
 How it runs
     Takes that share a mesh, map, options and the set of markers they carry share one
@@ -28,6 +31,7 @@ Where
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -36,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceDriveError, positive_int
+from .pipeline import job_from_fields
 
 __all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "MANIFEST_SUFFIXES"]
 
@@ -43,9 +48,6 @@ MANIFEST_SUFFIXES = (".json", ".csv")
 #: Workers of the default LocalCluster: this machine's two cores.
 DEFAULT_WORKERS = 2
 _REQUIRED = ("take", "mesh", "map", "output")
-# animate_take's own keywords: the rest of animate_take_options is the driver's options
-_TAKE_KEYWORDS = ("mesh_units", "mesh_up_axis", "stabilise", "stable_markers", "neutral_frames", "retarget",
-                  "regions", "align", "repose_head", "max_gap_frames", "empty_frames")
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,10 @@ class BatchTake:
         Inputs, resolved against the manifest's folder.
     output : Path
         Resolved against OUTDIR.
-    options : tuple of (str, str or None)
-        ``animate`` options by long name; ``None`` for a flag that is on.
+    options : tuple of (str, object)
+        The row's other fields (field name, value), as in the manifest.
+    job : TakeJob
+        The take's whole configuration (:mod:`facedrive.pipeline`).
     """
 
     index: int
@@ -70,17 +74,11 @@ class BatchTake:
     map: Path
     output: Path
     options: tuple = ()
+    job: object = None
 
     @property
     def name(self) -> str:
         return self.take.name
-
-    def argv(self) -> list[str]:
-        """The ``facedrive animate`` command line of this take."""
-        args = [str(self.mesh), str(self.take), "--map", str(self.map), "-o", str(self.output)]
-        for key, value in self.options:
-            args += [f"--{key}"] if value is None else [f"--{key}", value]
-        return args
 
 
 @dataclass
@@ -132,8 +130,8 @@ def read_manifest(path, outdir) -> list[BatchTake]:
     >>> _ = (folder / "m.json").write_text(json.dumps({"takes": [
     ...     {"take": "a.c3d", "mesh": "head.obj", "map": "map.json", "output": "a.npz", "beta": 5}]}))
     >>> [t] = read_manifest(folder / "m.json", folder / "out")
-    >>> t.output.name, t.options
-    ('a.npz', (('beta', '5'),))
+    >>> t.output.name, t.job.driver.params
+    ('a.npz', {'beta': 5.0})
     """
     path = Path(path)
     if path.suffix.lower() not in MANIFEST_SUFFIXES:
@@ -154,7 +152,6 @@ def read_manifest(path, outdir) -> list[BatchTake]:
         raise FaceDriveError(f"{path}: cannot read the manifest ({exc})") from None
     if not rows:
         raise FaceDriveError(f"{path}: the manifest lists no take")
-    known = _animate_options()
     base, out = path.parent, Path(outdir)
     takes, seen = [], {}
     for i, row in enumerate(rows):
@@ -162,23 +159,16 @@ def read_manifest(path, outdir) -> list[BatchTake]:
         absent = [k for k in _REQUIRED if not row.get(k)]
         if absent:
             raise FaceDriveError(f"{where}: no {', '.join(absent)}")
-        options = []
-        for key, value in row.items():
-            if key in _REQUIRED:
-                continue
-            if key not in known:
-                raise FaceDriveError(f"{where}: unknown option '{key}'; use facedrive animate's long option names")
-            if known[key]:  # a flag
-                if _truthy(value, f"{where}: option '{key}'"):
-                    options.append((key, None))
-            elif value is not None:
-                options.append((key, str(value)))
         output = out / str(row["output"])
         if output.resolve() in seen:
             raise FaceDriveError(f"{where}: writes {output}, as take {seen[output.resolve()]} does")
         seen[output.resolve()] = i
-        takes.append(BatchTake(i, _resolve(base, row["take"]), _resolve(base, row["mesh"]), _resolve(base, row["map"]),
-                               output, tuple(sorted(options))))
+        values = {k.replace("-", "_"): v for k, v in row.items()}
+        fields = {k: _typed(k, v, base, where) for k, v in values.items() if k not in _REQUIRED}
+        job = job_from_fields({**fields, "take": _resolve(base, row["take"]), "mesh": _resolve(base, row["mesh"]),
+                               "map": _resolve(base, row["map"]), "output": output}, where=where)
+        takes.append(BatchTake(i, job.inputs.take, job.inputs.mesh, job.inputs.map, output,
+                               tuple(sorted((k, str(v)) for k, v in fields.items())), job))
     return takes
 
 
@@ -274,17 +264,16 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
 
 
 def _drive_one(take: BatchTake, driver) -> TakeOutcome:
-    """One task: ``facedrive animate`` on one take with the shared driver; errors are returned, not raised."""
+    """One task: the take's job with the shared driver; errors are returned, not raised."""
     import contextlib
     import io
 
-    from .cli import animate_file
+    from .pipeline import run_take
 
     t0 = time.perf_counter()
     try:
-        args = _parse(take)
         with contextlib.redirect_stdout(io.StringIO()):  # the batch prints its own summary
-            result = animate_file(args, driver=driver.driver, show_progress=False)
+            result = run_take(take.job, driver=driver.driver, quiet=True)
     except FaceDriveError as exc:
         return TakeOutcome(take, error=str(exc))
     except Exception as exc:  # noqa: BLE001 - isolate the take, report the cause
@@ -293,49 +282,28 @@ def _drive_one(take: BatchTake, driver) -> TakeOutcome:
                        timings=dict(result.timings))
 
 
-def _parse(take: BatchTake):
-    from .cli import command_parser
-
-    parser = command_parser("animate")
-    try:
-        args, extra = parser.parse_known_args(take.argv())
-    except SystemExit:  # argparse has printed why; say which take
-        raise FaceDriveError(f"take {take.index} ({take.take}): invalid animate options {take.options}") from None
-    if extra:
-        raise FaceDriveError(f"take {take.index} ({take.take}): unknown arguments {' '.join(extra)}")
-    return args
-
-
 def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake], tuple]]:
-    """Takes grouped by what their FaceDriver depends on, each group with (mesh, vertices, options).
+    """Takes grouped by what their driver depends on, each group with (mesh, prepared take, driver config).
 
     A take that cannot be read fails here, alone.
     """
     import hashlib
 
-    from .animate import _driver_name, animate_take
-    from .cli import animate_take_options
-    from .mesh import load_mesh
-    from .motion import read_marker_map, read_take
+    from .animate import prepare_take
+    from .pipeline import check_job, job_driver_config, read_job_inputs
 
     groups: dict[str, tuple[list[BatchTake], tuple]] = {}
     meshes: dict[Path, object] = {}
     for t in takes:
         try:
-            args = _parse(t)
+            job = t.job
+            check_job(job)
             mesh = meshes.get(t.mesh.resolve())
-            if mesh is None:
-                mesh = meshes[t.mesh.resolve()] = load_mesh(t.mesh)
-            take = read_take(t.take, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
-            mapping = read_marker_map(t.map)
-            # prepared exactly as animate prepares it: binding (vertices or surface points), anchors
-            kwargs = animate_take_options(args, mesh, take, mapping)
-            prepared = animate_take(mesh, take, mapping, prepare_only=True, **kwargs)
-            method = _driver_name(kwargs.pop("method", "sslpa-ltsa"))
-            kwargs.pop("anchors", None)
-            driver_params = {k: v for k, v in kwargs.items() if k not in _TAKE_KEYWORDS}
-            vertices = prepared.binding
-            options = (method, prepared.anchors, driver_params)
+            mesh, take, mapping = read_job_inputs(job, mesh=mesh)
+            meshes[t.mesh.resolve()] = mesh
+            # prepared exactly as the take's own run prepares it: binding (vertices or surface points), anchors
+            prepared = prepare_take(mesh, take, mapping, job.preparation)
+            config = job_driver_config(job, mesh)
             t.output.parent.mkdir(parents=True, exist_ok=True)
         except (FaceDriveError, OSError) as exc:
             outcomes[t.index] = TakeOutcome(t, error=str(exc))
@@ -344,30 +312,30 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
             continue
         digest = hashlib.sha256()
         digest.update(str(t.mesh.resolve()).encode())
-        markers = vertices.markers
+        markers = prepared.binding.markers
         if hasattr(markers, "faces"):  # surface points
             digest.update(markers.faces.tobytes())
             digest.update(markers.weights.tobytes())
         else:
             digest.update(np.asarray(markers).tobytes())
-        digest.update(method.encode())
+        digest.update(config.method.encode())
         digest.update(prepared.anchors.tobytes())
-        for key in sorted(driver_params):  # arrays (a prior) by their bytes: repr truncates large ones
-            value = driver_params[key]
+        params = config.driver_params()
+        for key in sorted(params):  # arrays (a prior) by their bytes: repr truncates large ones
+            value = params[key]
             digest.update(key.encode())
             digest.update(np.ascontiguousarray(value).tobytes() if isinstance(value, np.ndarray) else repr(value).encode())
-        members, _ = groups.setdefault(digest.hexdigest(), ([], (mesh, vertices, options)))
+        members, _ = groups.setdefault(digest.hexdigest(), ([], (mesh, prepared, config)))
         members.append(t)
     return groups
 
 
-def _build_driver(mesh, binding, options):
-    """The driver that ``animate`` would build for this binding and options, and its set-up seconds."""
-    from .animate import build_driver
+def _build_driver(mesh, prepared, config):
+    """The driver the take's own run would build for this prepared take, and its set-up seconds."""
+    from .animate import build_take_driver
 
-    method, anchors, params = options
     t0 = time.perf_counter()
-    driver = build_driver(method, mesh, binding, anchors, params)
+    driver = build_take_driver(config, prepared)
     return driver, time.perf_counter() - t0
 
 
@@ -384,7 +352,7 @@ class _SharedDriver:
         self.driver, self.recipe = driver, recipe
 
     def __reduce__(self):
-        if self.driver.has_operator:
+        if getattr(self.driver, "has_operator", True):  # a baseline travels as itself
             return _SharedDriver, (self.driver, None)
         return _rebuild_driver, (self.recipe,)
 
@@ -393,18 +361,36 @@ def _rebuild_driver(recipe) -> _SharedDriver:
     return _SharedDriver(_build_driver(*recipe)[0], recipe)
 
 
-def _animate_options() -> dict[str, bool]:
-    """``animate``'s long option names -> whether each is a flag (takes no value)."""
-    import argparse
+def _typed(key: str, value, base: Path, where: str):
+    """A manifest cell as its field wants it: true/false for a flag, a number for a number, paths resolved."""
+    from .animate import DriverConfig, TakePreparation
+    from .pipeline import OutputConfig, TakeInputs
 
-    from .cli import command_parser
+    defaults = {f.name: f.default for part in (TakeInputs, OutputConfig, TakePreparation, DriverConfig)
+                for f in dataclasses.fields(part)}
+    if not isinstance(value, str):
+        return value
+    text = value.strip()
+    if isinstance(defaults.get(key), bool):
+        return _truthy(text, f"{where}: option '{key}'")
+    if key in ("rig", "prior", "preview") or (key == "anchors" and text not in ("auto", "none")):
+        return _resolve(base, text)
+    if key == "regions" and text != "auto":
+        from .pipeline import read_regions
 
-    known = {}
-    for action in command_parser("animate")._actions:
-        for option in action.option_strings:
-            if option.startswith("--") and option not in ("--help", "--map", "--output"):
-                known[option[2:]] = isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction))
-    return known
+        return read_regions(_resolve(base, text))
+    if key == "neutral_frames":
+        return text
+    if key == "stable_markers" and text != "auto":
+        return tuple(s.strip() for s in text.split(","))
+    if key == "retarget" and text in ("off", "null"):
+        return None
+    for kind in (int, float):  # numbers stay numbers: the fields' own checks refuse 2.5 for an integer
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _truthy(value, where: str) -> bool:

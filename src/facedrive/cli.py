@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import solve
+from .cli_options import anchors_argument as _anchors_argument, driver_options as _driver_options
+from .cli_options import driver_params as _driver_params, method_option as _method_option
+from .cli_options import methods_option as _methods_option
 from .errors import FaceDriveError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
@@ -32,33 +34,11 @@ def _info(msg: str) -> None:
 # ----------------------------------------------------------------------------- shared checks
 
 
-def _check_output(out: Path, inputs: list[Path], suffixes: tuple[str, ...] | None = None, *,
-                  option: str = "-o", folder: bool = False) -> None:
-    """Refuse an output that would overwrite an input, is of the wrong kind, has a wrong suffix or no writable folder.
+def _check_output(out: Path, inputs: list, suffixes: tuple[str, ...] | None = None, *, option: str = "-o",
+                  folder: bool = False) -> None:
+    from .pipeline import check_output
 
-    ``folder`` says whether ``out`` is meant to be a folder (of frame files) or a file.
-    """
-    for p in inputs:
-        if p is None:
-            continue
-        # samefile also catches a hard link or a second path to the same file
-        if out.resolve() == p.resolve() or (out.exists() and p.exists() and os.path.samefile(out, p)):
-            raise FaceDriveError(
-                f"{option} {out}: the output path is the same file as the input {p}; refusing to overwrite it"
-            )
-    if folder and out.exists() and not out.is_dir():
-        raise FaceDriveError(f"{option} {out}: is an existing file, not a folder; give a folder for the frame files")
-    if not folder and out.is_dir():
-        raise FaceDriveError(f"{option} {out}: is a folder; give a file name")
-    if suffixes is not None and out.suffix.lower() not in suffixes:
-        raise FaceDriveError(
-            f"{option} {out}: unknown output format '{out.suffix or '(none)'}'; use one of {', '.join(suffixes)}"
-        )
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise FaceDriveError(f"{option} {out}: the folder {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise FaceDriveError(f"{option} {out}: the folder {parent} is not writable")
+    check_output(out, inputs, suffixes, option=option, folder=folder)
 
 
 def load_positions(path: Path, n_markers: int) -> np.ndarray:
@@ -125,83 +105,22 @@ def _motion_file_options(p: argparse.ArgumentParser):
     return g
 
 
-def _driver_options(p: argparse.ArgumentParser, methods=None) -> None:
-    g = p.add_argument_group("SSLPA options (defaults chosen from benchmarks/bench_core.py; see docs/method-choices.md)")
-    if methods is None:
-        g.add_argument("--method", choices=solve.METHODS, default=solve.DEFAULT_METHOD,
-                       help=f"local patch model (default: {solve.DEFAULT_METHOD})")
-    else:
-        g.add_argument("--method", choices=methods, default=methods[0],
-                       help=f"driver: SSLPA with LTSA / LLE patches or any make_driver name (default: {methods[0]})")
-    g.add_argument("--dim", type=int, choices=solve.DIMS, default=solve.DEFAULT_DIM,
-                   help=f"LTSA intrinsic dimension (default: {solve.DEFAULT_DIM})")
-    g.add_argument("--beta", type=float, default=solve.DEFAULT_BETA,
-                   help=f"weight of the motion data, 'inf' pins the markers (default: {solve.DEFAULT_BETA:g})")
-    g.add_argument("--patches", choices=solve.PATCH_KINDS, default=solve.DEFAULT_PATCHES,
-                   help=f"patch neighbourhood from the mesh connectivity (default: {solve.DEFAULT_PATCHES})")
-    g.add_argument("--k", type=int, default=solve.DEFAULT_K,
-                   help=f"ring radius for --patches k-ring (default: {solve.DEFAULT_K})")
-    g.add_argument("--formulation", choices=solve.FORMULATIONS, default=solve.DEFAULT_FORMULATION,
-                   help=f"solve for X - X_s or for X (eq. 16 exactly) (default: {solve.DEFAULT_FORMULATION})")
-    g.add_argument("--solver", choices=solve.SOLVERS, default="auto",
-                   help="sparse Cholesky backend (default: auto, the fastest installed)")
-    g.add_argument("--keep-unlabelled", action="store_true",
-                   help="leave connected components without any marker unchanged instead of refusing")
-    if methods is None:
-        g.add_argument("--anchors", metavar="FILE",
-                       help="vertices held at their source positions (same formats as --markers): regions no marker "
-                            "reaches that must not move, such as the back of the head")
-    else:
-        from .animate import ANCHORS_AUTO, ANCHORS_NONE
-
-        g.add_argument("--anchors", metavar=f"{ANCHORS_AUTO}|{ANCHORS_NONE}|FILE", default=ANCHORS_AUTO,
-                       help=f"vertices held at rest: {ANCHORS_AUTO} (default: vertices geodesically far from every "
-                            f"marker, none when the markers cover the mesh), {ANCHORS_NONE}, or a file (same formats "
-                            f"as --markers)")
-
-
-    g.add_argument("--prior", metavar="FILE.npz|DIR",
-                   help="a learned prior from example displacements of the mesh (same formats as plan-markers "
-                        "--training; a --rig file works too): fitted once, one extra fixed product per frame")
-
-
-def _anchors_option(args, mesh):
-    """``--anchors`` as animate_take takes it: "auto", "none" or the file's vertex indices."""
-    from .animate import ANCHORS_AUTO, ANCHORS_NONE
-
-    if args.anchors in (ANCHORS_AUTO, ANCHORS_NONE):
-        return args.anchors
-    from .datasets.features import load_feature_file
-
-    return load_feature_file(args.anchors, mesh.n_vertices)[0]
-
-
-def _driver_kwargs(args, mesh) -> dict:
-    kw = dict(method=args.method, beta=args.beta, patches=args.patches, k=args.k, dim=args.dim,
-              formulation=args.formulation, solver=args.solver,
-              unlabelled="keep" if args.keep_unlabelled else solve.DEFAULT_UNLABELLED)
-    if args.anchors:
-        kw["anchors"] = _anchors_option(args, mesh)
-    if args.prior:
-        from .prior import load_training
-
-        kw["prior"] = load_training(args.prior, mesh)
-    return kw
-
-
 # ----------------------------------------------------------------------------- commands
 
 
 def cmd_drive(args) -> int:
+    from .anchors import resolve_anchors
     from .datasets.features import load_feature_file
+    from .drivers import make_driver
     from .mesh import MESH_SUFFIXES, load_mesh, save_mesh
-    from .solve import FaceDriver, rms
+    from .progress import stderr_progress
+    from .solve import rms
 
     source_path = Path(args.source)
     out = Path(args.output)
+    anchors_file = _anchors_file(args)
     inputs = [source_path, Path(args.markers), Path(args.positions) if args.positions else None,
-              Path(args.target) if args.target else None, Path(args.anchors) if args.anchors else None,
-              Path(args.prior) if args.prior else None]
+              Path(args.target) if args.target else None, anchors_file, Path(args.prior) if args.prior else None]
     _check_output(out, inputs, MESH_SUFFIXES)
     source = load_mesh(source_path)
     markers, _names = load_feature_file(args.markers, source.n_vertices)
@@ -217,7 +136,10 @@ def cmd_drive(args) -> int:
     else:
         positions = load_positions(Path(args.positions), len(markers))
     t0 = time.perf_counter()
-    driver = FaceDriver(source, markers, **_driver_kwargs(args, source))
+    with stderr_progress("{task.description}") as bar:  # the set-up of a large head takes seconds
+        bar.add_task(f"setting up {args.method} ({source.n_vertices} vertices)", total=None)
+        anchors = resolve_anchors(source, anchors_file or args.anchors, markers, _info)
+        driver = make_driver(args.method, source, markers, anchors=anchors, **_driver_params(args, source))
     t1 = time.perf_counter()
     result = driver.drive(positions)
     t2 = time.perf_counter()
@@ -226,279 +148,94 @@ def cmd_drive(args) -> int:
     print(f"wrote {out}")
     if truth is not None:
         err = np.linalg.norm(result - truth, axis=1)
-        print(f"rms {rms(result, truth):.6g}  max {err.max():.6g}  (vertex {int(err.argmax())})")
+        units = args.mesh_units
+        print(f"rms {rms(result, truth):.4g} {units}  max {err.max():.4g} {units}  (vertex {int(err.argmax())})")
     return EXIT_OK
 
 
-def _output_kind(out: Path) -> str:
-    from .animate import OUTPUT_KINDS
+def _anchors_file(args) -> Path | None:
+    from .anchors import ANCHORS_AUTO, ANCHORS_NONE
 
-    suffix = out.suffix.lower()
-    if suffix in OUTPUT_KINDS:
-        return suffix
-    if suffix == "" or out.is_dir():
-        return "folder"
-    kinds = ", ".join(f"OUT{k}" for k in OUTPUT_KINDS if k != "folder")
-    raise FaceDriveError(f"-o {out}: unknown output '{suffix}'; use {kinds} or a folder for per-frame files")
-
-
-def _checked_animate_options(args, kind: str) -> None:
-    """Every output option checked before any file is read, each error naming its flag."""
-    from .errors import positive_int, positive_number
-
-    glb_only = {"--glb-targets": args.glb_targets, "--glb-error-scale": args.glb_error_scale,
-                "--glb-encoding": args.glb_encoding}
-    if kind != ".glb":
-        given = [flag for flag, value in glb_only.items() if value is not None]
-        if given:
-            raise FaceDriveError(f"{given[0]}: applies to GLB output only, not -o {args.output}")
-    positive_int(args.glb_max_targets, "--glb-max-targets")
-    if args.glb_targets is not None:
-        from .errors import non_negative_int
-
-        non_negative_int(args.glb_targets, "--glb-targets")
-        if args.glb_targets + 1 > args.glb_max_targets:
-            raise FaceDriveError(f"--glb-targets: {args.glb_targets} motion targets plus the offset exceed "
-                                 f"--glb-max-targets {args.glb_max_targets}")
-        if args.rig:
-            raise FaceDriveError("--glb-targets: a rig fit writes the rig's own targets; leave one of them out")
-    if args.glb_error_scale is not None:
-        positive_number(args.glb_error_scale, "--glb-error-scale")
-    if kind == ".csv" and not args.rig:
-        raise FaceDriveError(f"-o {args.output}: a weights table needs --rig RIG.npz")
-    if args.rig and kind not in (".glb", ".csv"):
-        raise FaceDriveError(f"--rig: writes GLB morph targets or a weights CSV, not -o {args.output}")
-    if args.frame_format and kind != "folder":
-        raise FaceDriveError(f"--frame-format: applies to a folder of frames only, not -o {args.output}")
+    return None if args.anchors in (None, ANCHORS_AUTO, ANCHORS_NONE) else Path(args.anchors)
 
 
 #: ``--scaling`` value that feeds the marker positions to the driver as they are (no retargeting).
 SCALING_OFF = "off"
 
 
-def _read_regions(path: Path) -> dict:
-    """A regions file: a JSON object region name -> list of marker names."""
-    import json
+def _preparation(args):
+    """The TakePreparation of parsed ``animate`` / ``evaluate`` / ``view`` options (each command has a subset)."""
+    from .animate import REGIONS_AUTO, STABLE_AUTO, TakePreparation
 
-    if not path.is_file():
-        raise FaceDriveError(f"--regions {path}: no such file")
+    stable = getattr(args, "stable_markers", None)
+    if stable and stable != STABLE_AUTO:
+        stable = tuple(s.strip() for s in stable.split(","))
+    regions = getattr(args, "regions", None)
+    scaling = getattr(args, "scaling", TakePreparation.retarget)
+    if regions is not None and scaling != "region":
+        raise FaceDriveError(f"--regions: only used with --scaling region, not {scaling}")
+    if regions not in (None, REGIONS_AUTO):
+        from .pipeline import read_regions
+
+        regions = read_regions(regions)
+    values = dict(mesh_units=getattr(args, "mesh_units", TakePreparation.mesh_units),
+                  mesh_up_axis=getattr(args, "mesh_up_axis", TakePreparation.mesh_up_axis),
+                  stabilise=not getattr(args, "no_stabilise", False), stable_markers=stable or None,
+                  neutral_frames=args.neutral_frames, retarget=None if scaling == SCALING_OFF else scaling,
+                  regions=regions, anchors=_anchors_file(args) or getattr(args, "anchors", TakePreparation.anchors))
+    for flag, name, negate in (("no_align", "align", True), ("repose", "repose_head", False),
+                               ("max_gap", "max_gap_frames", False), ("empty_frames", "empty_frames", False)):
+        if hasattr(args, flag):
+            values[name] = (not getattr(args, flag)) if negate else getattr(args, flag)
+    return TakePreparation(**values)
+
+
+#: Job fields whose command-line option is not ``--field-name``.
+_FIELD_FLAGS = {"max_gap_frames": "--max-gap", "retarget": "--scaling", "repose_head": "--repose",
+                "stabilise": "--no-stabilise", "align": "--no-align", "take": "MOTION", "mesh": "MESH", "map": "--map",
+                "output": "-o"}
+
+
+def _named_as_flags(exc: FaceDriveError) -> FaceDriveError:
+    """A job field's error, with the field called by its command-line option."""
+    text = str(exc)
+    head, _, rest = text.partition(" ")
+    name = head.rstrip(":")
+    if name.isidentifier() and name == name.lower():
+        flag = _FIELD_FLAGS.get(name, "--" + name.replace("_", "-"))
+        return FaceDriveError(flag + head[len(name):] + " " + rest)
+    return exc
+
+
+def animate_job(args):
+    """The TakeJob of parsed ``facedrive animate`` arguments: the CLI maps, the pipeline runs."""
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FaceDriveError(f"--regions {path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or not all(isinstance(v, list) and all(isinstance(n, str) for n in v)
-                                            for v in data.values()):
-        raise FaceDriveError(f"--regions {path}: expected a JSON object region name -> list of marker names")
-    return data
+        return _animate_job(args)
+    except FaceDriveError as exc:
+        raise _named_as_flags(exc) from None
+
+
+def _animate_job(args):
+    from .animate import DriverConfig
+    from .drivers import driver_spec
+    from .pipeline import OutputConfig, TakeInputs, TakeJob
+
+    output = OutputConfig(Path(args.output), frame_format=args.frame_format,
+                          preview=Path(args.preview) if args.preview else None, glb_targets=args.glb_targets,
+                          glb_max_targets=args.glb_max_targets, glb_error_scale=args.glb_error_scale,
+                          glb_encoding=args.glb_encoding, rig=Path(args.rig) if args.rig else None)
+    params = {param.name: getattr(args, param.name) for param in driver_spec(args.method).parameters}
+    return TakeJob(TakeInputs(Path(args.mesh), Path(args.motion), Path(args.map), units=args.units,
+                              up_axis=args.up_axis, frame_rate=args.frame_rate),
+                   output, _preparation(args), DriverConfig(args.method, params),
+                   prior=Path(args.prior) if args.prior and params else None)
 
 
 def cmd_animate(args) -> int:
-    animate_file(args)
+    from .pipeline import run_take
+
+    run_take(animate_job(args), quiet=args.quiet)
     return EXIT_OK
-
-
-def animate_file(args, *, driver=None, show_progress: bool = True):
-    """``facedrive animate`` on parsed arguments: read, drive, write; returns the AnimationResult.
-
-    ``driver`` is a FaceDriver already built for this mesh, map and options (``facedrive
-    batch`` shares one among takes); diagnostics go to stderr, "wrote" lines to stdout in the
-    order the files are written.
-    """
-    from .animate import ANCHORS_AUTO, ANCHORS_NONE, animate_take
-    from .export.preview import PREVIEW_SUFFIXES
-    from .export.stream import STREAM_KINDS
-    from .mesh import load_mesh
-    from .motion import read_marker_map, read_take
-    from .progress import stderr_progress
-
-    quiet = args.quiet or not show_progress
-    mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
-    anchors_file = Path(args.anchors) if args.anchors not in (None, ANCHORS_AUTO, ANCHORS_NONE) else None
-    inputs = [mesh_path, motion_path, map_path, anchors_file,
-              Path(args.rig) if args.rig else None, Path(args.prior) if args.prior else None]
-    kind = _output_kind(out)
-    _checked_animate_options(args, kind)  # every option before the take is read
-    if args.regions is not None and args.scaling != "region":
-        raise FaceDriveError(f"--regions: only used with --scaling region, not {args.scaling}")
-    _check_output(out, inputs, folder=kind == "folder")
-    if kind == "folder" and out.is_dir() and not all(p.name.startswith("frame_") for p in out.iterdir()):
-        raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
-    if args.preview:
-        _check_output(Path(args.preview), inputs + [out], PREVIEW_SUFFIXES + (".png",), option="--preview")
-    if motion_path.suffix.lower() == ".c3d":
-        from .motion._c3d_sandbox import prestart
-
-        prestart()  # the C3D parser's process starts while the mesh loads
-    mesh = driver.mesh if driver is not None else load_mesh(mesh_path)
-    rig = None
-    if args.rig:
-        from .export.rig import load_rig
-
-        rig = load_rig(args.rig, mesh.n_vertices)
-    take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
-    mapping = read_marker_map(map_path)
-    take_options = animate_take_options(args, mesh, take, mapping, driver=driver)
-    # NPZ, raw and USD caches and frame folders are written as the frames come; a GLB (morph basis), a rig fit or a
-    # preview needs them all
-    writer = None
-    if kind in STREAM_KINDS and not args.preview and rig is None:
-        from .export.stream import open_frame_writer
-
-        writer = open_frame_writer(out, mesh, take.n_frames, take.frame_rate, frame_format=args.frame_format or "obj",
-                                   meters_per_unit=_METERS_PER_UNIT[args.mesh_units], up_axis=args.mesh_up_axis)
-    try:
-        with stderr_progress(disable=quiet) as bar:
-            task = bar.add_task(f"driving {take.n_frames} frames", total=take.n_frames)
-            result = animate_take(
-                mesh, take, mapping, progress=lambda done, total: bar.update(task, completed=done, total=total),
-                report=None if quiet else _info, writer=writer, driver=driver, **take_options)
-        if writer is not None:
-            writer.close()
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
-    t = result.timings
-    t["n_frames"] = take.n_frames
-    say = (lambda msg: None) if quiet else _info
-    if not result.gaps.ok:
-        _info(f"gaps in {motion_path}: {result.gaps}")
-    if len(result.held_frames):
-        _info(f"{len(result.held_frames)} frames could not be solved and hold the nearest solved frame: "
-              f"{_frame_list(result.held_frames)}")
-    say(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
-    if writer is None:
-        with stderr_progress(disable=quiet) as bar:
-            task = bar.add_task("writing", total=1)
-
-            def progress(label, done, total):
-                bar.update(task, description=label, completed=done, total=total)
-
-            _write_animation(out, kind, mesh, result, args, rig, progress, say)
-    print(f"wrote {out} ({take.n_frames} frames at {result.frame_rate:g} fps, {len(result.markers)} markers)")
-    if args.preview:
-        with stderr_progress(disable=quiet) as bar:
-            task = bar.add_task("preview", total=take.n_frames)
-            started = time.perf_counter()
-            _write_preview(Path(args.preview), mesh, result,
-                           lambda label, done, total: bar.update(task, description=label, completed=done, total=total))
-        say(f"preview {time.perf_counter() - started:.1f} s")
-        print(f"wrote {args.preview}")
-    return result
-
-
-def animate_take_options(args, mesh, take, mapping, *, driver=None) -> dict:
-    """``animate_take``'s keyword arguments from parsed ``animate`` options (stabilisation,
-    retargeting, anchors and the driver's own options), so that ``facedrive batch`` prepares
-    and builds each shared driver exactly as ``animate`` does."""
-    from .animate import REGIONS_AUTO, STABLE_AUTO
-
-    stable = args.stable_markers
-    if stable and stable != STABLE_AUTO:
-        stable = [s.strip() for s in stable.split(",")]
-    _check_markers_seen(take, mapping, stable if stable != STABLE_AUTO else None, stabilise=not args.no_stabilise)
-    regions = args.regions if args.regions in (None, REGIONS_AUTO) else _read_regions(Path(args.regions))
-    if driver is None:
-        params = _driver_kwargs(args, mesh)
-        if not args.method.startswith(("sslpa", "ltsa", "lle")):  # a baseline: the SSLPA options do not apply
-            params = {"method": args.method, "anchors": params.get("anchors")}
-    else:  # a prebuilt driver: only what animate_take itself needs to check it (no prior loaded again)
-        params = {"method": args.method, "anchors": _anchors_option(args, mesh) if args.anchors else None}
-    return dict(mesh_units=args.mesh_units, mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise,
-                stable_markers=stable, neutral_frames=args.neutral_frames,
-                retarget=None if args.scaling == SCALING_OFF else args.scaling, regions=regions,
-                align=not args.no_align, repose_head=args.repose, max_gap_frames=args.max_gap,
-                empty_frames=args.empty_frames, **params)
-
-
-def _check_markers_seen(take, mapping: dict, stable, *, stabilise: bool) -> None:
-    """Name the markers missing in every frame: refuse if stabilisation needs them, else warn."""
-    from .motion.stabilise import DEFAULT_STABLE_MARKERS
-
-    never = [take.marker_names[j] for j in np.flatnonzero(~take.present.any(axis=0))]
-    if not never:
-        return
-    rigid = stable if stable is not None else [m for m in DEFAULT_STABLE_MARKERS if m in take.marker_names]
-    lost = [m for m in never if m in rigid] if stabilise else []
-    if lost:
-        raise FaceDriveError(
-            f"{take.source}: stable marker {_quoted(lost)} is missing in every frame; choose others with "
-            "--stable-markers or pass --no-stabilise"
-        )
-    unused = [m for m in never if m in mapping]
-    if unused:
-        _info(f"warning: {take.source}: marker {_quoted(unused)} is missing in every frame; "
-              f"its vertex is not driven")
-
-
-def _quoted(names, limit: int = 5) -> str:
-    shown = ", ".join(f"'{n}'" for n in names[:limit])
-    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
-
-
-def _frame_list(frames, limit: int = 10) -> str:
-    shown = ", ".join(str(int(f)) for f in frames[:limit])
-    return shown + (f" and {len(frames) - limit} more" if len(frames) > limit else "")
-
-
-_METERS_PER_UNIT = {"mm": 0.001, "cm": 0.01, "m": 1.0}
-
-
-def _write_animation(out: Path, kind: str, mesh, result, args, rig, progress, say) -> None:
-    from .export import write_glb, write_obj_sequence, write_point_cache
-
-    units = args.mesh_units
-    scale = _METERS_PER_UNIT[units]
-    if rig is not None:
-        from .export.gltf import write_morph_glb
-        from .export.rig import fit_rig, write_weights_csv
-
-        fit = fit_rig(rig, mesh, result.frames)
-        say(f"rig fit: {len(rig.names)} shapes, {fit.iterations} iterations in {fit.seconds:.2f} s; error against "
-            f"the driven frames: RMS {fit.rms_error:.4g} {units}, largest {fit.max_error:.4g} {units}")
-        if kind == ".csv":
-            write_weights_csv(out, fit, result.frame_rate)
-        else:
-            report = write_morph_glb(out, mesh, rig.deltas, fit.weights, result.frame_rate, target_names=rig.names,
-                                     encoding=args.glb_encoding or "quantized", meters_per_unit=scale,
-                                     progress=progress)
-            say(f"GLB: {report.n_targets} rig targets, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s")
-    elif kind == ".glb":
-        report = write_glb(out, mesh, result.frames, result.frame_rate, targets=args.glb_targets,
-                           max_targets=args.glb_max_targets, error_scale=args.glb_error_scale,
-                           encoding=args.glb_encoding or "quantized", meters_per_unit=scale, progress=progress)
-        chosen = (f"below the take's noise scale {report.error_scale:.4g} {units}" if report.error_scale is not None
-                  and args.glb_error_scale is None else "as asked")
-        say(f"GLB: {report.n_targets} morph targets ({chosen}), {report.encoding}, {report.file_bytes / 1e6:.2f} MB "
-            f"in {report.seconds:.2f} s; error against the exact frames: RMS {report.rms_error:.4g} {units}, "
-            f"largest {report.max_error:.4g} {units}")
-    elif kind in (".usdc", ".usda"):
-        from .export.usd import write_usd
-
-        report = write_usd(out, mesh, result.frames, result.frame_rate, meters_per_unit=scale,
-                           up_axis=args.mesh_up_axis, progress=progress)
-        say(f"USD: {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s (every frame exact)")
-    elif kind == ".npz":
-        write_point_cache(out, mesh, result.frames, result.frame_rate)
-    elif kind == ".raw":
-        from .export.stream import RawFrameWriter
-
-        with RawFrameWriter(out, mesh, len(result.frames), result.frame_rate) as writer:
-            writer.write(result.frames)
-    else:
-        write_obj_sequence(out, mesh, result.frames, suffix="." + (args.frame_format or "obj"))
-
-
-def _write_preview(path: Path, mesh, result, progress) -> None:
-    from .export import contact_sheet, preview_gif, preview_mp4
-
-    suffix = path.suffix.lower()
-    if suffix == ".gif":
-        preview_gif(path, result.frames, mesh.faces, result.frame_rate, progress=progress)
-    elif suffix == ".mp4":
-        preview_mp4(path, result.frames, mesh.faces, result.frame_rate, progress=progress)
-    else:
-        contact_sheet(path, result.frames, mesh.faces, frame_rate=result.frame_rate)
 
 
 def cmd_view(args) -> int:
@@ -521,13 +258,22 @@ def cmd_view(args) -> int:
         mesh = load_mesh(args.mesh)
     with stderr_progress(disable=args.quiet) as bar:
         task = bar.add_task("review page", total=2)
+        preparation = _preparation(args)
+
+        def prepare(mesh, take, mapping, units):  # as the take was animated, in the GLB's units
+            from dataclasses import replace
+
+            from .animate import prepare_take
+
+            return prepare_take(mesh, take, mapping, replace(preparation, mesh_units=units, anchors="none"))
+
         page = write_review_page(out, glb, take=args.take, marker_map=args.map, neutral_frames=args.neutral_frames,
-                                 mesh=mesh,
+                                 mesh=mesh, prepare=prepare,
                                  progress=lambda label, done, total: bar.update(task, description=label,
                                                                                completed=done, total=total))
     if page.residual_rms is not None and not args.quiet:
-        _info(f"residual, markers to driven surface points: mean RMS {np.nanmean(page.residual_rms):.4g}, "
-              f"largest {np.nanmax(page.residual_rms):.4g} (mesh units)")
+        _info(f"residual, markers to driven surface points: mean RMS {np.nanmean(page.residual_rms):.4g} "
+              f"mesh units, largest {np.nanmax(page.residual_rms):.4g} mesh units")
     print(f"wrote {out} ({page.n_frames} frames, {page.n_markers} markers, {page.file_bytes / 1e6:.1f} MB)")
     return EXIT_OK
 
@@ -625,37 +371,27 @@ def cmd_register(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .drivers import driver_names
     from .evaluate import leave_one_out
     from .mesh import load_mesh
     from .motion import read_marker_map, read_take
+    from .progress import stderr_progress
 
-    methods = driver_names() if args.methods == "all" else [m.strip() for m in args.methods.split(",")]
-    known = driver_names()
-    for method in methods:
-        if method not in known:
-            raise FaceDriveError(f"--methods: unknown driver '{method}'; choose from {', '.join(known)} or all")
+    methods = _methods_option(args.method)
     mesh = load_mesh(Path(args.mesh))
     take = read_take(Path(args.motion), units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(Path(args.map))
-    stable = args.stable_markers
-    if stable and stable != "auto":
-        stable = [s.strip() for s in stable.split(",")]
-    anchors = args.anchors
-    if anchors not in ("auto", "none"):
-        from .datasets.features import load_feature_file
-
-        anchors = load_feature_file(anchors, mesh.n_vertices)[0]
+    preparation = _preparation(args)  # the options the take was animated with
     print("| method | leave-one-marker-out RMS | worst marker |")
     print("|---|---|---|")
     for i, method in enumerate(methods):
-        cv = leave_one_out(mesh, take, mapping, method=method, frame_step=args.frame_step,
-                           report=_info if i == 0 else None, mesh_units=args.mesh_units,
-                           mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise, stable_markers=stable,
-                           neutral_frames=args.neutral_frames,
-                           retarget=None if args.scaling == SCALING_OFF else args.scaling, anchors=anchors)
+        with stderr_progress() as bar:
+            task = bar.add_task(f"{method}: leaving out each marker", total=len(mapping))
+            cv = leave_one_out(mesh, take, mapping, method=method, frame_step=args.frame_step,
+                               report=_info if i == 0 else None, preparation=preparation,
+                               progress=lambda done, total, task=task: bar.update(task, completed=done, total=total))
         worst = int(np.nanargmax(cv.errors))
-        print(f"| {method} | {cv.rms:.4f} {args.mesh_units} | {cv.names[worst]} {cv.errors[worst]:.4f} |", flush=True)
+        units = args.mesh_units
+        print(f"| {method} | {cv.rms:.4f} {units} | {cv.names[worst]} {cv.errors[worst]:.4f} {units} |", flush=True)
     return EXIT_OK
 
 
@@ -668,15 +404,6 @@ def cmd_demo(args) -> int:
 
 
 # ----------------------------------------------------------------------------- entry point
-
-
-def command_parser(name: str) -> argparse.ArgumentParser:
-    """The parser of one command (``facedrive batch`` reads a manifest's options with ``animate``'s)."""
-    parser = build_parser()
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return action.choices[name]
-    raise KeyError(name)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -701,6 +428,10 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--positions", metavar="FILE", help="new positions, CSV or NPY, one x y z row per marker")
     src.add_argument("--target", metavar="MESH", help="take positions from this mesh and report the error against it")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help=f"output mesh ({', '.join(MESH_SUFFIXES)})")
+    from .motion.io import UNITS
+
+    p.add_argument("--mesh-units", choices=list(UNITS), default="cm",
+                   help="units of SOURCE, for the printed errors (default cm)")
     _driver_options(p)
     p.set_defaults(func=cmd_drive)
 
@@ -717,11 +448,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the face pair and the random markers (default: 0)")
     p.set_defaults(func=cmd_demo)
 
-    from .animate import OUTPUT_KINDS
     from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
+    from .export.registry import FOLDER, OUTPUT_WRITERS
 
-    kinds = "; ".join(f"{'a folder' if k == 'folder' else 'OUT' + k}: {v}" for k, v in OUTPUT_KINDS.items())
-    from .animate import REGIONS_AUTO, STABLE_AUTO
+    kinds = "; ".join(f"{'a folder' if k == FOLDER else 'OUT' + k}: {w.help}" for k, w in OUTPUT_WRITERS.items())
+    from .animate import EMPTY_FRAMES, REGIONS_AUTO, STABLE_AUTO, TakePreparation
     from .motion import DEFAULT_STABLE_MARKERS, SCALINGS
     from .motion.auto import NEUTRAL_AUTO
 
@@ -754,17 +485,19 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--rig", metavar="RIG.npz", help="fit the user's blendshape rig (names (K,), deltas (K, N, 3)) with "
                    "weights in [0, 1]: OUT.glb gets the rig's named targets and weight curves, OUT.csv the weights")
     g = _motion_file_options(p)
-    g.add_argument("--max-gap", type=int, default=15, help="report gaps of a marker longer than this many frames (default 15)")
-    g.add_argument("--empty-frames", choices=["hold", "error"], default="hold",
-                   help="frames that cannot be solved: hold the nearest solved frame and report them, or refuse (default hold)")
+    g.add_argument("--max-gap", type=int, default=TakePreparation.max_gap_frames,
+                   help=f"report gaps of a marker longer than this many frames (default {TakePreparation.max_gap_frames})")
+    g.add_argument("--empty-frames", choices=EMPTY_FRAMES, default=TakePreparation.empty_frames,
+                   help="frames that cannot be solved: hold the nearest solved frame and report them, or refuse "
+                        f"(default {TakePreparation.empty_frames})")
     g = p.add_argument_group("processing")
     g.add_argument("--no-stabilise", action="store_true", help="do not remove the rigid head motion")
     g.add_argument("--stable-markers", metavar="auto|A,B,C",
                    help=f"markers on rigid parts of the head (default: {', '.join(DEFAULT_STABLE_MARKERS)} where "
                         f"present, else {STABLE_AUTO}: the most rigid subset of the take)")
-    g.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
+    g.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|A:B",
                    help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose)")
-    g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global",
+    g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
                    help=f"retarget displacements with global, per-region or no scaling; '{SCALING_OFF}' uses the "
                         "marker positions as they are (they must sit on the mesh) (default global)")
     g.add_argument("--regions", metavar=f"{REGIONS_AUTO}|FILE",
@@ -772,9 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "JSON object region -> marker names")
     g.add_argument("--no-align", action="store_true", help="assume the take and the mesh share their axes")
     g.add_argument("--repose", action="store_true", help="put the head motion back on the driven meshes")
-    from .drivers import driver_names
-
-    _driver_options(p, methods=[*solve.METHODS, *driver_names()])
+    _driver_options(p)
     p.set_defaults(func=cmd_animate)
 
     from .register import SNAPS
@@ -806,14 +537,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
     p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
     p.add_argument("--map", required=True, metavar="MAP", help="marker map (JSON or CSV), e.g. from facedrive register")
-    p.add_argument("--methods", default="sslpa-ltsa", metavar="A,B|all",
-                   help="make_driver names, comma-separated, or all (default sslpa-ltsa)")
+    _method_option(p, several=True, aliases=("--methods",))
     p.add_argument("--frame-step", type=int, default=10, help="use every N-th frame (default 10)")
     p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B", help="as for animate (default auto)")
     p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
     p.add_argument("--no-stabilise", action="store_true", help="as for animate")
     p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
-    p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
+    _anchors_argument(p)
     _motion_file_options(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -846,8 +576,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", metavar="MAP", help="its marker map (marker name -> mesh vertex or surface point)")
     p.add_argument("--mesh", metavar="MESH", help="the mesh the take was animated on: needed for a map of surface "
                                                   "points, as facedrive register writes")
-    p.add_argument("--neutral-frames", default="auto", metavar="A:B|auto",
+    p.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="A:B|auto",
                    help="the actor's neutral frames, as given to animate (default auto, as animate's)")
+    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as given to animate")
+    p.add_argument("--no-stabilise", action="store_true", help="as given to animate")
+    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
+                   help="as given to animate")
+    p.add_argument("--mesh-units", choices=list(UNITS), default=TakePreparation.mesh_units,
+                   help="as given to animate (the GLB's own units are used when it declares them)")
     p.add_argument("-o", "--output", metavar="PAGE.html", help="output page (default: GLB with .html)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_view)

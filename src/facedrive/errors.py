@@ -26,6 +26,11 @@ __all__ = [
     "positive_number",
     "vertex_indices",
     "real_array",
+    "constrained",
+    "check_fields",
+    "choice",
+    "integer",
+    "boolean",
 ]
 
 
@@ -213,3 +218,77 @@ def real_array(value, name: str) -> np.ndarray:
     if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise FaceDriveError(f"{name} must be real numeric values, got dtype {arr.dtype}")
     return arr.astype(np.float64, copy=False)
+
+
+# ----------------------------------------------------------------------------- declared constraints
+
+
+def constrained(default=None, *, check, help: str = "", default_factory=None):
+    """A dataclass field whose constraint is declared once, next to its default.
+
+    ``check(value, name)`` returns the value to store (converted) or raises
+    :class:`FaceDriveError`; :func:`check_fields` runs every field's check, so the API's
+    errors and the command line's help come from the same declaration.
+
+    Examples
+    --------
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class Options:
+    ...     units: str = constrained("cm", check=choice(("mm", "cm", "m")), help="mesh units")
+    ...     def __post_init__(self):
+    ...         check_fields(self)
+    >>> Options().units
+    'cm'
+    >>> Options(units="inch")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: units must be one of mm, cm, m, got 'inch'
+    """
+    import dataclasses
+
+    metadata = {"check": check, "help": help}
+    if default_factory is not None:
+        return dataclasses.field(default_factory=default_factory, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def check_fields(obj) -> None:
+    """Run the declared check of every :func:`constrained` field of a (frozen) dataclass instance."""
+    import dataclasses
+
+    for f in dataclasses.fields(obj):
+        check = f.metadata.get("check")
+        if check is not None:
+            object.__setattr__(obj, f.name, check(getattr(obj, f.name), f.name))
+
+
+def choice(options, *, allow_none: bool = False):
+    """A check for :func:`constrained`: one of ``options`` (or None)."""
+    options = tuple(options)
+
+    def check(value, name):
+        if value is None and allow_none:
+            return None
+        return one_of(value, options, name)
+
+    check.options = options
+    return check
+
+
+def integer(minimum: int = 1):
+    """A check for :func:`constrained`: an integer >= ``minimum`` (the one integer rule)."""
+    return lambda value, name: positive_int(value, name, minimum=minimum)
+
+
+def boolean(value, name: str) -> bool:
+    """A check for :func:`constrained`: a real ``bool`` (``0`` / ``"yes"`` are refused).
+
+    Examples
+    --------
+    >>> boolean(True, "stabilise")
+    True
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise FaceDriveError(f"{name} must be True or False, got {value!r}")
+    return bool(value)

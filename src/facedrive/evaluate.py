@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .animate import _driver_name, animate_take, build_driver as _build_driver
+from .animate import DriverConfig, TakePreparation, prepare_take
+from .drivers import DEFAULT_DRIVER, make_driver
 from .errors import FaceDriveError, positive_int
-from .mesh import as_mesh
 
 __all__ = ["CrossValidation", "leave_one_out"]
 
@@ -55,8 +55,8 @@ class CrossValidation:
                 f"{len(self.frames)} frames (worst {self.names[worst]} {self.errors[worst]:.4f})")
 
 
-def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_step: int = 10, report=None,
-                  **animate_options) -> CrossValidation:
+def leave_one_out(mesh, take, marker_map, *, method: str = DEFAULT_DRIVER, frame_step: int = 10, report=None,
+                  preparation: TakePreparation | None = None, progress=None, **options) -> CrossValidation:
     """Leave-one-marker-out accuracy of a driver on a take.
 
     Parameters
@@ -69,9 +69,14 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
         Use every ``frame_step``-th frame of the take.
     report : callable, optional
         Receives the automatic choices, as in ``animate_take``.
-    **animate_options
-        Passed to :func:`animate_take` (stabilisation, retargeting, anchors, driver
-        parameters); they prepare the positions and the anchors exactly as animating does.
+    preparation : TakePreparation, optional
+        How the take is prepared: pass the one it was animated with, so the positions and
+        anchors are exactly the animation's.
+    progress : callable, optional
+        ``progress(done, total)`` after each left-out marker.
+    **options
+        :class:`~facedrive.animate.TakePreparation` fields (when ``preparation`` is not
+        given) and the driver's own parameters, as for :func:`~facedrive.animate.animate_take`.
 
     Returns
     -------
@@ -90,33 +95,29 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
     """
     frame_step = positive_int(frame_step, "frame_step")
     frames = np.arange(0, take.n_frames, frame_step)
-    method = _driver_name(method)
-    driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "operator", "memory_budget",
-                   "dtype", "solver"}
-    driver_params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
-    # the pipeline of animate_take up to the driver: positions, binding and anchors as animating
-    prepared = animate_take(mesh, take, marker_map, method=method, report=report, prepare_only=True,
-                            **animate_options)
-    binding, positions = prepared.binding, prepared.driving_positions[frames]
-    mesh = as_mesh(mesh)
+    names = TakePreparation.field_names()
+    if preparation is None:
+        preparation = TakePreparation(**{k: v for k, v in options.items() if k in names})
+    config = DriverConfig(method, {k: v for k, v in options.items() if k not in names})
+    method = config.method
+    # the pipeline of animate up to the driver: positions, binding and anchors as animating
+    prepared = prepare_take(mesh, take, marker_map, preparation, report=report)
+    binding, positions, mesh = prepared.binding, prepared.positions[frames], prepared.mesh
     if binding.n_markers < 4:
         raise FaceDriveError(f"marker map: leave-one-out needs at least 4 markers, got {binding.n_markers}")
     errors = np.full(binding.n_markers, np.nan)
     for j in range(binding.n_markers):  # one set-up per left-out marker: the point of the measure
         others = np.arange(binding.n_markers) != j
         seen = np.isfinite(positions[:, j]).all(axis=1) & np.isfinite(positions[:, others]).all(axis=(1, 2))
-        if not seen.any():
-            continue
-        reduced = binding.subset(others)
-        anchors = np.setdiff1d(prepared.anchors, reduced.vertices)
-        driver = _build_driver(method, mesh, reduced, anchors, driver_params)
-        batch = positions[seen][:, others]
-        if len(anchors) and not method.startswith("sslpa-"):
-            rest = np.broadcast_to(mesh.vertices[anchors], (len(batch), len(anchors), 3))
-            batch = np.concatenate([batch, rest], axis=1)
-        driven = driver.drive(batch)
-        predicted = binding.points(driven)[:, j]  # the left-out marker's point: its vertex or surface point
-        errors[j] = float(np.sqrt(np.mean(np.sum((predicted - positions[seen, j]) ** 2, axis=1))))
+        if seen.any():
+            reduced = binding.subset(others)
+            anchors = np.setdiff1d(prepared.anchors, reduced.vertices)
+            driver = make_driver(method, mesh, reduced.markers, anchors=anchors, **config.driver_params())
+            driven = driver.drive(positions[seen][:, others])
+            predicted = binding.points(driven)[:, j]  # the left-out marker's point: its vertex or surface point
+            errors[j] = float(np.sqrt(np.mean(np.sum((predicted - positions[seen, j]) ** 2, axis=1))))
+        if progress is not None:
+            progress(j + 1, binding.n_markers)
     return CrossValidation(method, list(binding.names), errors, frames)
 
 

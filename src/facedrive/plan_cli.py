@@ -5,6 +5,7 @@ Kept free of heavy imports: :func:`register` runs whenever the ``facedrive`` par
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -28,9 +29,8 @@ def register(subparsers) -> None:
     >>> parser.parse_args(["plan-markers", "head.obj", "--count", "60", "-o", "layout.json"]).count
     60
     """
-    from .drivers import driver_names
+    from .cli_options import method_option
 
-    names = driver_names()
     p = subparsers.add_parser(
         "plan-markers", help="plan where the markers go on a face (from example deformations or geometry)",
         description="Choose --count marker vertices on MESH that minimise the driven reconstruction error over "
@@ -44,8 +44,7 @@ def register(subparsers) -> None:
     p.add_argument("--exclude", metavar="FILE", help="vertices never to choose (same formats as --markers)")
     p.add_argument("--keep", metavar="FILE", help="vertices that must be in the layout (same formats as --markers; "
                                                   "their names are kept)")
-    p.add_argument("--driver", choices=names, default=names[names.index("sslpa-ltsa")], metavar="NAME",
-                   help=f"driver whose error is minimised: {', '.join(names)} (default: sslpa-ltsa)")
+    method_option(p, aliases=("--driver",))  # the driver whose error is minimised
     p.add_argument("--seed", type=int, default=0, help="seed of the geometry-only plan's random fields (default: 0)")
     p.add_argument("-o", "--output", required=True, metavar="LAYOUT.json", help="the layout, a JSON marker map")
     p.add_argument("--preview", metavar="PNG", help="also render the layout on the head, front and side")
@@ -54,7 +53,7 @@ def register(subparsers) -> None:
 
 def cmd_plan_markers(args) -> int:
     """Plan the layout, write it, print the file(s) written to stdout."""
-    from .cli import _check_output, _info
+    from .pipeline import check_output as _check_output
     from .datasets.features import load_feature_file
     from .errors import FaceDriveError, positive_int
     from .mesh import load_mesh
@@ -77,7 +76,7 @@ def cmd_plan_markers(args) -> int:
     start = time.perf_counter()
     with stderr_progress() as bar:
         task = bar.add_task("planning markers", total=count)
-        plan = plan_markers(mesh, count, training=training, driver=args.driver, exclude=exclude, keep=keep,
+        plan = plan_markers(mesh, count, training=training, driver=args.method, exclude=exclude, keep=keep,
                             seed=args.seed, progress=lambda done, total: bar.update(task, completed=done))
     n_keep = 0 if keep is None else len(keep)
     names = list(keep_names) if keep_names else [f"keep_{i:03d}" for i in range(n_keep)]
@@ -85,8 +84,9 @@ def cmd_plan_markers(args) -> int:
     if len(set(names)) != len(names):
         raise FaceDriveError(f"--keep {args.keep}: a name of the form marker_NNN clashes with a planned marker")
     write_marker_map(out, dict(zip(names, (int(v) for v in plan), strict=True)))
-    _info(f"planned {len(plan)} markers ({n_keep} kept) for {args.driver} in {time.perf_counter() - start:.1f} s, "
-          + ("from {} training shapes".format(len(training)) if training is not None else "geometry only"))
+    print(f"planned {len(plan)} markers ({n_keep} kept) for {args.method} in {time.perf_counter() - start:.1f} s, "
+          + ("from {} training shapes".format(len(training)) if training is not None else "geometry only"),
+          file=sys.stderr)
     print(f"wrote {out}")
     if preview is not None:
         _write_preview(preview, mesh, plan)

@@ -31,8 +31,7 @@ The result reports each marker's distance to the surface and warns about markers
 it or on top of one another; a registration that does not converge raises
 :class:`FaceDriveError` with its residual instead of returning a poor map.
 
-:func:`auto_anchors` is the mesh-side partner for driving: vertices farther (geodesically,
-libigl's heat method) than a distance taken from the marker layout from every marker.
+The mesh-side partner for driving, the automatic anchors, is :mod:`facedrive.anchors`.
 """
 
 from __future__ import annotations
@@ -49,8 +48,7 @@ from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_mark
 from .motion.markers import SurfacePoint
 from .motion.stabilise import _procrustes
 
-__all__ = ["Registration", "register_markers", "render_registration", "front_skin", "auto_anchors", "AnchorChoice",
-           "SNAPS"]
+__all__ = ["Registration", "register_markers", "render_registration", "front_skin", "SNAPS"]
 
 #: How :func:`register_markers` binds a marker: to its closest surface point, or to a vertex.
 SNAPS = ("surface", "vertex")
@@ -233,7 +231,7 @@ def _tukey(distance: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _neutral(take: Take, neutral_frames, stable_markers):
-    from .animate import parse_frame_range
+    from .motion.frames import parse_frame_range
 
     stable = choose_stable_markers(take).names if stable_markers is None else list(stable_markers)
     stabilisation = stabilise(take, stable_markers=stable)
@@ -466,164 +464,6 @@ def _bind(mesh: Mesh, closest: np.ndarray, triangle: np.ndarray, names, snap: st
     return mapping, points
 
 
-# ----------------------------------------------------------------------------- anchors
-
-
-@dataclass(frozen=True)
-class AnchorChoice:
-    """What :func:`auto_anchors` chose.
-
-    Attributes
-    ----------
-    vertices : (a,) int64
-    radius : float
-        Geodesic distance from every marker beyond which vertices may be anchors.
-    far_fraction : float
-        Fraction of the mesh's vertices beyond ``radius`` (0 when the markers cover it).
-    """
-
-    vertices: np.ndarray
-    radius: float
-    far_fraction: float
-
-    def __str__(self) -> str:
-        return (f"anchors (auto): {len(self.vertices)} vertices farther than {self.radius:.3g} (geodesic) from "
-                f"every marker, {100 * self.far_fraction:.0f}% of the mesh lies there")
-
-
-def _heat_distance(vertices: np.ndarray, triangles: np.ndarray, sources: np.ndarray) -> np.ndarray:
-    """Geodesic distance from ``sources`` by the heat method (Crane et al. 2013), as libigl computes it.
-
-    libigl's ``heat_geodesics_precompute`` / ``_solve`` with its defaults (t = mean edge
-    length squared, Voronoi mass matrix, Neumann and Dirichlet heat averaged on a mesh with
-    a boundary), but the three sparse systems are factored by :class:`~facedrive.factor.Factor`
-    (CHOLMOD's supernodal Cholesky where installed): the same distances to 1e-12, in 0.43x
-    libigl's time at 179k vertices. Each connected component is offset so that its sources
-    average 0 (libigl offsets the whole mesh by the mean over all sources); a component
-    without a source is infinitely far. A mesh the cotangent operators cannot handle
-    (degenerate triangles) falls back to libigl itself.
-    """
-    import igl
-
-    try:
-        return _heat_distance_factored(vertices, triangles, sources)
-    except FaceDriveError:
-        data = igl.HeatGeodesicsData()
-        igl.heat_geodesics_precompute(vertices, triangles, data)
-        distance = igl.heat_geodesics_solve(data, np.asarray(sources, dtype=np.int64))
-        return np.where(np.isfinite(distance), distance, np.inf)
-
-
-def _heat_distance_factored(vertices: np.ndarray, triangles: np.ndarray, sources: np.ndarray) -> np.ndarray:
-    import igl
-    import scipy.sparse as sp
-
-    from .factor import Factor
-
-    used = np.unique(triangles)
-    if len(used) < len(vertices):  # vertices in no triangle are not on the surface: infinitely far
-        distance = np.full(len(vertices), np.inf)
-        index = np.full(len(vertices), -1)
-        index[used] = np.arange(len(used))
-        on_surface = index[np.asarray(sources, dtype=np.int64)]
-        if (on_surface >= 0).any():
-            distance[used] = _heat_distance_factored(vertices[used], index[triangles], on_surface[on_surface >= 0])
-        return distance
-    n = len(vertices)
-    sources = np.unique(np.asarray(sources, dtype=np.int64))
-    L = igl.cotmatrix(vertices, triangles).tocsr()
-    mass = igl.massmatrix(vertices, triangles, igl.MASSMATRIX_TYPE_VORONOI)
-    grad = igl.grad(vertices, triangles)
-    area = 0.5 * igl.doublearea(vertices, triangles)
-    edges = igl.edges(triangles)
-    t = float(np.mean(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1))) ** 2
-    heat = (mass - t * L).tocsr()  # one backward-Euler step of the heat flow from the sources
-    delta = np.zeros(n)
-    delta[sources] = 1.0
-    u = Factor(heat.tocsc()).solve(delta)
-    facets = igl.boundary_facets(triangles)
-    boundary = np.unique(facets[0] if isinstance(facets, tuple) else facets)
-    if len(boundary):  # with a boundary, the mean of the Neumann and the Dirichlet (zero on it) heat
-        inner = np.setdiff1d(np.arange(n), boundary)
-        dirichlet = np.zeros(n)
-        if len(inner):
-            dirichlet[inner] = Factor(heat[inner][:, inner].tocsc()).solve(delta[inner])
-        u = 0.5 * (u + dirichlet)
-    g = (grad @ u).reshape(3, -1).T  # per-face gradient
-    length = np.linalg.norm(g, axis=1)
-    field = -g / np.where(length > 0, length, 1.0)[:, None]
-    divergence = grad.T @ (np.tile(area, 3) * field.T.ravel())
-    # the Poisson system -L phi = div X is singular by a constant on each component: pin one vertex of each
-    n_comp, comp = sp.csgraph.connected_components(L, directed=False)
-    has_source = np.zeros(n_comp, dtype=bool)
-    has_source[comp[sources]] = True
-    pins = np.unique(comp, return_index=True)[1]  # each component's first vertex ...
-    pins[comp[sources[::-1]]] = sources[::-1]  # ... or its first source, where it has one
-    weight = np.zeros(n)
-    weight[pins] = np.abs(L.diagonal()).max()
-    phi = Factor((sp.diags(weight) - L).tocsc()).solve(divergence)
-    offset = np.bincount(comp[sources], weights=phi[sources], minlength=n_comp) / np.maximum(
-        np.bincount(comp[sources], minlength=n_comp), 1)
-    distance = phi - offset[comp]
-    distance[~has_source[comp]] = np.inf
-    return distance
-
-
-def auto_anchors(mesh, marker_vertices, *, radius_factor: float = 2.5, count: int | None = None,
-                 min_far_fraction: float = 0.05) -> AnchorChoice:
-    """Anchors for a mesh without a blendshape model: vertices far from every marker.
-
-    The radius is ``radius_factor`` times the markers' median nearest-neighbour spacing
-    (the marker layout's own scale): motion does not reach farther from the layout than a
-    couple of marker spacings in a real face, so vertices beyond it (the back of the head,
-    the neck, the ears) are held at rest. ``count`` of them are spread by farthest-point
-    sampling; the geodesic distance is libigl's heat method on the triangulated mesh.
-
-    Parameters
-    ----------
-    mesh : Mesh
-    marker_vertices : (m,) int
-        The markers' vertices (or the heaviest corners of their surface points).
-    radius_factor : float
-    count : int, optional
-        Anchors to keep (default: as many as markers, within 16..64: enough to pin a region,
-        few enough not to stiffen the system).
-    min_far_fraction : float
-        When less than this fraction of the vertices lies beyond the radius, the markers
-        cover the mesh and no anchor is chosen.
-
-    Returns
-    -------
-    AnchorChoice
-
-    Examples
-    --------
-    >>> from facedrive.datasets import load_face_model
-    >>> model = load_face_model()
-    >>> choice = auto_anchors(model.mesh(), model.landmarks)
-    >>> len(choice.vertices) >= 16 and choice.far_fraction > 0.2
-    True
-    """
-    from .datasets.sampling import farthest_point_sample
-
-    mesh = as_mesh(mesh)
-    markers = np.unique(np.asarray(marker_vertices, dtype=np.int64))
-    if markers.size < 2 or markers.min() < 0 or markers.max() >= mesh.n_vertices:
-        raise FaceDriveError(f"marker_vertices: expected at least two indices in 0..{mesh.n_vertices - 1}")
-    radius_factor = positive_number(radius_factor, "radius_factor")
-    vertices = mesh.vertices
-    spacing = float(np.median(cKDTree(vertices[markers]).query(vertices[markers], k=2)[0][:, 1]))
-    radius = radius_factor * spacing
-    distance = _heat_distance(vertices, mesh.triangles(), markers)
-    far = np.flatnonzero(distance > radius)
-    far_fraction = len(far) / mesh.n_vertices
-    if far_fraction < min_far_fraction or len(far) == 0:
-        return AnchorChoice(np.zeros(0, np.int64), radius, far_fraction)
-    count = int(np.clip(len(markers), 16, 64)) if count is None else positive_int(count, "count")
-    picked = farthest_point_sample(vertices, far, markers, min(count, len(far)))
-    return AnchorChoice(np.sort(picked), radius, far_fraction)
-
-
 # ----------------------------------------------------------------------------- preview
 
 
@@ -643,14 +483,12 @@ def render_registration(path, mesh, registration: Registration, *, dpi: float = 
     """
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .export.render import _camera, render_mesh  # the renderer's own camera, so markers line up
+    from .export.render import _camera, new_figure, render_mesh  # the renderer's own camera, so markers line up
     from .files import atomic_write
 
     mesh = as_mesh(mesh)
-    figure, axes = plt.subplots(1, 2, figsize=(12, 7), dpi=dpi)
+    figure = new_figure(12, 7, dpi)  # the one figure factory: Agg, no pyplot state
+    axes = [figure.add_subplot(1, 2, i + 1) for i in range(2)]
     # only the head around the markers: the marker box grown by half its size
     low, high = registration.points.min(axis=0), registration.points.max(axis=0)
     grow = 0.5 * (high - low).max()
@@ -663,7 +501,7 @@ def render_registration(path, mesh, registration: Registration, *, dpi: float = 
         shown = registration.points @ camera.T
         # markers behind the head (side view, far cheek) would be drawn over it: skip them
         front = np.ones(len(shown), bool) if view == "front" else shown[:, 2] >= np.percentile(shown[:, 2], 40)
-        colours = plt.cm.viridis(np.clip(registration.distance / max(registration.distance.max(), 1e-9), 0, 1))
+        colours = matplotlib.colormaps["viridis"](np.clip(registration.distance / max(registration.distance.max(), 1e-9), 0, 1))
         ax.scatter(shown[front, 0], shown[front, 1], s=14, c=colours[front], edgecolors="k", linewidths=0.4, zorder=3)
         for j in np.flatnonzero(front):
             ax.annotate(registration.names[j], shown[j, :2], xytext=(3, 2), textcoords="offset points", fontsize=5.5,
@@ -672,4 +510,3 @@ def render_registration(path, mesh, registration: Registration, *, dpi: float = 
                      fontsize=9)
     figure.tight_layout()
     atomic_write(path, lambda tmp: figure.savefig(tmp, format=str(path).rsplit(".", 1)[-1]))
-    plt.close(figure)

@@ -369,6 +369,9 @@ class FaceDriver:
     True
     """
 
+    #: Every SSLPA driver solves frames with missing markers (``drive(..., missing="solve")``).
+    solves_missing = True
+
     def __init__(self, mesh, markers, *, faces=None, method: str = DEFAULT_METHOD, dim: int = DEFAULT_DIM,
                  beta: float = DEFAULT_BETA, patches=DEFAULT_PATCHES, k: int = DEFAULT_K, reg: float = DEFAULT_REG,
                  formulation: str = DEFAULT_FORMULATION, unlabelled: str = DEFAULT_UNLABELLED, operator="auto",

@@ -1,13 +1,15 @@
 """Export: animations to glTF 2.0, USD, mesh sequences and point caches; rig fits; previews; validation."""
 
-from .cache import RAW_HEADER_BYTES, SEQUENCE_SUFFIXES, read_point_cache, write_obj_sequence, write_point_cache
+from .cache import RAW_HEADER_BYTES, SEQUENCE_SUFFIXES, read_point_cache
 from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, noise_scale, read_glb, vertex_normals,
                    write_glb, write_morph_glb)
 from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
+from .registry import OUTPUT_WRITERS, OutputWriter, open_frame_writer, output_writer, write_animation
 from .review import ReviewPage, write_review_page
 from .rig import Rig, RigFit, fit_rig, load_rig, write_weights_csv
 from .render import VIEWS, Picture, contact_sheet, render_comparison, render_mesh
 from .usd import USD_SUFFIXES, UsdReport, read_usd, usd_available, write_usd
+from .stream import write_obj_sequence, write_point_cache
 from .validate import find_gltf_validator, gltf_validator_available, validate_glb
 
 __all__ = [
@@ -25,6 +27,11 @@ __all__ = [
     "read_point_cache",
     "write_obj_sequence",
     "write_point_cache",
+    "OUTPUT_WRITERS",
+    "OutputWriter",
+    "open_frame_writer",
+    "output_writer",
+    "write_animation",
     "ReviewPage",
     "write_review_page",
     "Rig",

@@ -80,14 +80,13 @@ def _import_map() -> dict:
     return {"imports": imports}
 
 
-def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str, mesh=None):
+def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str, mesh=None, prepare=None):
     """Retargeted take markers and driven surface points per frame, (F, m, 3) each, mesh units.
 
     The markers are prepared exactly as ``facedrive animate`` prepares them with its defaults
     (:func:`~facedrive.animate.animate_take` with ``prepare_only=True``: stabilised on the
     automatic stable markers where the default ones are absent, neutral frames, retargeted).
     """
-    from ..animate import ANCHORS_NONE, animate_take
     from ..mesh import Mesh
     from ..motion import SurfacePoint, read_marker_map, read_take
 
@@ -110,13 +109,18 @@ def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str,
     elif mesh.n_vertices != n:
         raise FaceDriveError(f"--mesh: has {mesh.n_vertices} vertices, the GLB's frames {n}; give the mesh the take "
                              f"was animated on")
-    prepared = animate_take(mesh, take, mapping, mesh_units=units, neutral_frames=neutral_frames,
-                            anchors=ANCHORS_NONE, prepare_only=True)
-    return prepared.driving_positions, prepared.binding.points(frames)
+    if prepare is None:  # animate's own preparation with its defaults, as the take was animated by default
+        from ..animate import TakePreparation, prepare_take
+
+        def prepare(mesh, take, mapping, units):
+            return prepare_take(mesh, take, mapping, TakePreparation(mesh_units=units, neutral_frames=neutral_frames,
+                                                                     anchors="none"))
+    prepared = prepare(mesh, take, mapping, units)
+    return prepared.positions, prepared.binding.points(frames)
 
 
 def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="auto", mesh=None,
-                      title: str | None = None, progress=None) -> ReviewPage:
+                      title: str | None = None, progress=None, prepare=None) -> ReviewPage:
     """Write one self-contained HTML page that plays a GLB animation.
 
     Parameters
@@ -138,6 +142,10 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         Page title; default the GLB's file name.
     progress : callable, optional
         ``progress(label, done, total)``.
+    prepare : callable, optional
+        ``prepare(mesh, take, mapping, units) -> PreparedTake`` (``units``: the GLB's): the preparation the take was animated
+        with (``facedrive view`` passes :func:`facedrive.animate.prepare_take` with the take's
+        options); default animate's defaults with ``neutral_frames``.
 
     Returns
     -------
@@ -174,7 +182,7 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         if progress is not None:
             progress("review: markers", 0, 2)
         markers, surface = _markers_on_mesh(animation, take, marker_map, neutral_frames, units,
-                                           None if mesh is None else as_mesh(mesh, name="mesh"))
+                                           None if mesh is None else as_mesh(mesh, name="mesh"), prepare)
         distance = np.linalg.norm(markers - surface, axis=2)
         finite = np.isfinite(distance)
         residual = np.sqrt(np.where(finite, distance**2, 0.0).sum(axis=1) / np.maximum(finite.sum(axis=1), 1))

@@ -4,7 +4,7 @@ A take of a film-resolution head does not fit in memory (3,000 frames of a 714k-
 head are 26 GB of float32), so ``animate`` drives it in chunks and hands each chunk to a
 *frame writer*, which writes it and forgets it. Every writer has the same small interface::
 
-    writer = open_frame_writer(path, mesh, n_frames, frame_rate)   # or a writer class
+    writer = open_frame_writer(path, mesh, n_frames, frame_rate)   # facedrive.export.registry, or a class
     writer.write(chunk)        # (f, N, 3) frames, in order, as many calls as needed
     writer.close()             # complete: the file or folder appears under its name
     writer.abort()             # on failure: the partial output is removed
@@ -46,13 +46,12 @@ import numpy as np
 from ..errors import FaceDriveError, positive_int, positive_number
 from ..files import atomic_folder
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
+from ._frames import _checked_frames, _checked_suffix
 from .cache import _FRAME_NAME, RAW_FORMAT, RAW_HEADER_BYTES, SEQUENCE_SUFFIXES
 
-__all__ = ["FrameWriter", "NpzFrameWriter", "RawFrameWriter", "FrameFolderWriter", "open_frame_writer",
-           "STREAM_KINDS"]
+__all__ = ["FrameWriter", "NpzFrameWriter", "RawFrameWriter", "FrameFolderWriter", "write_point_cache",
+           "write_obj_sequence"]
 
-#: What :func:`open_frame_writer` writes, by the output's form.
-STREAM_KINDS = (".npz", ".raw", ".usdc", ".usda", "folder")
 _RAW_ALIGN = 64  # the polygons start on a cache-line boundary after the frames
 
 
@@ -325,45 +324,100 @@ class FrameFolderWriter(FrameWriter):
             folder.__exit__(RuntimeError, reason, None)  # staging deleted, the old folder left as it was
 
 
-def open_frame_writer(path, mesh: Mesh, n_frames: int, frame_rate: float, *, frame_format: str = "obj",
-                      meters_per_unit: float = 0.01, up_axis: str = "y") -> FrameWriter:
-    """The frame writer for an output path: ``.npz``, ``.raw`` and USD stream point caches, anything else a folder.
+# ----------------------------------------------------------------------------- a whole take at once
+
+
+def write_obj_sequence(folder, mesh: Mesh, frames, suffix: str = ".obj") -> list[Path]:
+    """Write one mesh file per frame: ``folder/frame_00000.obj``, ``frame_00001.obj``, ...
+
+    The :class:`FrameFolderWriter` fed once: the files are written into a temporary sibling
+    folder renamed into place at the end, so a failure leaves no partial sequence. An
+    existing ``folder`` is replaced only if it is empty or holds nothing but frame files (a
+    previous sequence); anything else is refused rather than deleted.
 
     Parameters
     ----------
-    path : str or Path
+    folder : str or Path
+        Output folder; its parent must exist.
     mesh : Mesh
-    n_frames : int
-    frame_rate : float
-    frame_format : {"obj", "ply"}
-        Per-frame file format in a folder.
-    meters_per_unit, up_axis
-        The USD stage's units and up axis (see :func:`~facedrive.export.write_usd`).
+        Supplies polygons (quads stay quads) and, for OBJ, texture coordinates.
+    frames : (F, N, 3) array
+        Vertex positions of each frame.
+    suffix : {".obj", ".ply"}
+        File format. OBJ keeps UVs; its face block is formatted once and shared by all
+        frames. PLY is written through :func:`facedrive.mesh.save_mesh`.
 
     Returns
     -------
-    FrameWriter
+    list of Path
+        The frame files, in frame order.
+
+    Raises
+    ------
+    FaceDriveError
+        On an unknown suffix, frames of the wrong shape, a missing parent folder or an
+        existing folder that holds other files.
 
     Examples
     --------
     >>> import numpy as np, tempfile, pathlib
     >>> from facedrive import Mesh
     >>> tri = Mesh(np.eye(3), np.array([[0, 1, 2]]))
-    >>> writer = open_frame_writer(pathlib.Path(tempfile.mkdtemp()) / "a.npz", tri, 1, 30.0)
-    >>> type(writer).__name__
-    'NpzFrameWriter'
-    >>> writer.abort()   # nothing written: no file left behind
+    >>> files = write_obj_sequence(pathlib.Path(tempfile.mkdtemp()) / "seq", tri, np.zeros((2, 3, 3)))
+    >>> [f.name for f in files]
+    ['frame_00000.obj', 'frame_00001.obj']
+    """
+    suffix = suffix.lower() if isinstance(suffix, str) else suffix
+    if suffix not in SEQUENCE_SUFFIXES:
+        raise FaceDriveError(f"suffix: expected one of {', '.join(SEQUENCE_SUFFIXES)}, got {suffix!r}")
+    mesh = as_mesh(mesh, name="mesh")
+    frames = _checked_frames(mesh, frames)
+    with FrameFolderWriter(folder, mesh, len(frames), 1.0, suffix=suffix) as writer:
+        writer.write(frames)
+    width = writer._width
+    return [writer.path / f"frame_{i:0{width}d}{suffix}" for i in range(len(frames))]
+
+
+def write_point_cache(path, mesh: Mesh, frames, frame_rate: float) -> Path:
+    """Write an animation as an NPZ point cache: the :class:`NpzFrameWriter` fed once.
+
+    The archive holds ``vertices`` (F, N, 3) float32, ``faces`` (F', K) int64 (padded with
+    -1 like :class:`~facedrive.Mesh`) and ``frame_rate`` (a float64 scalar); read it with
+    ``numpy.load``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file ending in ``.npz``; written atomically.
+    mesh : Mesh
+        Supplies the polygons.
+    frames : (F, N, 3) array
+        Vertex positions of each frame.
+    frame_rate : float
+        Frames per second.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    FaceDriveError
+        On a wrong suffix, frames of the wrong shape or a non-positive frame rate.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> from facedrive import Mesh
+    >>> tri = Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> path = write_point_cache(pathlib.Path(tempfile.mkdtemp()) / "anim.npz", tri, np.zeros((4, 3, 3)), 30.0)
+    >>> np.load(path)["vertices"].shape
+    (4, 3, 3)
     """
     path = Path(path)
-    if path.suffix.lower() == ".npz":
-        return NpzFrameWriter(path, mesh, n_frames, frame_rate)
-    if path.suffix.lower() == ".raw":
-        return RawFrameWriter(path, mesh, n_frames, frame_rate)
-    if path.suffix.lower() in (".usdc", ".usda"):
-        from .usd import UsdFrameWriter
-
-        return UsdFrameWriter(path, mesh, n_frames, frame_rate, meters_per_unit=meters_per_unit, up_axis=up_axis)
-    if path.suffix and not path.is_dir():
-        raise FaceDriveError(f"{path}: cannot stream frames to '{path.suffix}'; use OUT.npz, OUT.raw, OUT.usdc, "
-                             f"OUT.usda or a folder")
-    return FrameFolderWriter(path, mesh, n_frames, frame_rate, suffix="." + frame_format)
+    _checked_suffix(path, (".npz",), "point cache")
+    mesh = as_mesh(mesh, name="mesh")
+    frames = _checked_frames(mesh, frames)
+    with NpzFrameWriter(path, mesh, len(frames), frame_rate) as writer:
+        writer.write(frames)
+    return path
