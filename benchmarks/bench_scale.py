@@ -192,7 +192,7 @@ def _child_stream(level: int, n_frames: int, folder: str, suffix: str = ".npz") 
     from dataclasses import replace
 
     from facedrive.animate import animate_take
-    from facedrive.export.stream import open_frame_writer
+    from facedrive.export.registry import open_frame_writer
     from facedrive.motion import load_bundled_take
 
     head, source, target, markers = _case(level)

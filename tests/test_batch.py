@@ -50,11 +50,11 @@ def _animate(capsys, folder, take, out, *extra):
 
 
 def test_a_batch_on_two_workers_matches_animate_and_isolates_a_broken_take(inputs, capsys):
-    rows = [_row("a.c3d", "a.npz"), _row("b.c3d", "sub/b.npz", **{"neutral-frames": "0:5"}),
-            _row("broken.c3d", "broken.npz"), _row("c.c3d", "c.npz", beta=5, repose=True)]
+    rows = [_row("a.c3d", "a.npz"), _row("b.c3d", "sub/b.npz", neutral_frames="0:5"),
+            _row("broken.c3d", "broken.npz"), _row("c.c3d", "c.npz", beta=5, repose_head=True)]
     takes = read_manifest(_manifest(inputs, rows), inputs / "out")
     outcomes = run_batch(takes, inputs / "out", workers=2, processes=False)
-    assert [o.ok for o in outcomes] == [True, True, False, True]
+    assert [o.ok for o in outcomes] == [True, True, False, True], [o.error for o in outcomes]
     assert "broken.c3d" in outcomes[2].error
     assert not (inputs / "out" / "broken.npz").exists()
     expected = {"a.npz": ("a.c3d",), "sub/b.npz": ("b.c3d", "--neutral-frames", "0:5"),
@@ -97,11 +97,12 @@ def test_a_batch_on_worker_processes(inputs):
 
 
 def test_csv_manifests_read_like_json(inputs):
-    (inputs / "m.csv").write_text("take,mesh,map,output,beta,no-stabilise\n"
-                                  "a.c3d,head.obj,map.json,a.npz,5,true\n"
-                                  "b.c3d,head.obj,map.json,b.npz,,false\n")
-    a, b = read_manifest(inputs / "m.csv", inputs / "out")
-    assert a.options == (("beta", "5"), ("no-stabilise", None)) and b.options == ()
+    (inputs / "m.csv").write_text("take,mesh,map,output,beta,stabilise\n"
+                                  "a.c3d,head.obj,map.json,a.npz,5,false\n"
+                                  "b.c3d,head.obj,map.json,b.npz,,true\n")
+    a, b = read_manifest(inputs / "m.csv", inputs / "out")  # columns are the job's field names
+    assert a.job.driver.params == {"beta": 5} and a.job.preparation.stabilise is False
+    assert b.job.driver.params == {} and b.job.preparation.stabilise is True
     assert a.take == inputs / "a.c3d" and a.output == inputs / "out" / "a.npz"
 
 
@@ -109,7 +110,8 @@ def test_csv_manifests_read_like_json(inputs):
     ([{"take": "a.c3d", "mesh": "head.obj", "output": "a.npz"}], "take 0: no map"),
     ([_row("a.c3d", "a.npz", colour="red")], "unknown option 'colour'"),
     ([_row("a.c3d", "x.npz"), _row("b.c3d", "x.npz")], "as take 0 does"),
-    ([_row("a.c3d", "a.npz", repose="perhaps")], "expected true or false"),
+    ([_row("a.c3d", "a.npz", repose_head="perhaps")], "expected true or false"),
+    ([_row("a.c3d", "a.npz", max_gap_frames=2.0)], "max_gap_frames must be an integer"),
     ([], "lists no take"),
 ])
 def test_bad_manifests_are_refused_naming_the_row(inputs, rows, message):

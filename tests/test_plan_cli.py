@@ -89,7 +89,7 @@ def test_drive_with_a_prior_file(tmp_path, capsys, face_model):
     fd.save_mesh(tmp_path / "target.obj", mesh, target)
     for name, extra in (("plain.obj", []), ("prior.obj", ["--prior", str(tmp_path / "prior.npz")])):
         code = main(["drive", str(tmp_path / "head.obj"), "--markers", str(tmp_path / "markers.txt"),
-                     "--target", str(tmp_path / "target.obj"), "-o", str(tmp_path / name)] + extra)
+                     "--target", str(tmp_path / "target.obj"), "-o", str(tmp_path / name), "--anchors", "none"] + extra)
         assert code == 0, capsys.readouterr().err
     loaded = fd.load_mesh(tmp_path / "target.obj").vertices
     plain = fd.rms(fd.load_mesh(tmp_path / "plain.obj").vertices, loaded)

@@ -1,4 +1,4 @@
-"""Registration of a take's markers on a mesh, front skin and auto anchors."""
+"""Registration of a take's markers on a mesh and its front skin."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import facedrive as fd
 from facedrive.cli import main
 from facedrive.errors import FaceDriveError
 from facedrive.motion import SurfacePoint, Take, read_marker_map, resolve_marker_map
-from facedrive.register import auto_anchors, front_skin, register_markers
+from facedrive.register import front_skin, register_markers
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 LANDMARKS = Path(__file__).resolve().parents[1] / "benchmarks" / "data"
@@ -83,18 +83,6 @@ def test_front_skin_excludes_the_back_and_the_inside(face_model):
     assert front[np.isin(mesh.triangles(), face_model.landmarks[30]).any(axis=1)].any()  # the nose tip
 
 
-def test_auto_anchors_lie_far_from_every_marker(face_model):
-    mesh = face_model.mesh()
-    choice = auto_anchors(mesh, face_model.landmarks)
-    assert len(choice.vertices) >= 16 and choice.radius > 0
-    gap = np.linalg.norm(mesh.vertices[choice.vertices][:, None] - mesh.vertices[face_model.landmarks][None], axis=-1)
-    assert gap.min() > 0.5 * choice.radius  # geodesic >= Euclidean: far on the surface is far in space, roughly
-    from facedrive.datasets.sampling import farthest_point_sample
-
-    everywhere = farthest_point_sample(mesh.vertices, np.arange(mesh.n_vertices), np.array([0]), 300)
-    assert len(auto_anchors(mesh, everywhere).vertices) == 0  # markers cover the mesh: no anchor
-
-
 @pytest.mark.skipif(not (SHARED / "animface" / "jaw.c3d").exists(), reason="../shared/data/animface is absent")
 def test_register_command_on_the_real_take(tmp_path, capsys):
     out = tmp_path / "map.json"
@@ -109,32 +97,3 @@ def test_register_command_on_the_real_take(tmp_path, capsys):
                  "--landmarks", str(bad), "-o", str(tmp_path / "b.json")]) == 2
     assert not (tmp_path / "b.json").exists()
     assert "at least 3" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize("sources", ["landmarks", "one", "many"])
-def test_heat_distance_equals_libigls_heat_method(face_model, sources):
-    import igl
-
-    from facedrive.register import _heat_distance
-
-    mesh = face_model.mesh()
-    V, F = mesh.vertices, mesh.triangles()
-    src = {"landmarks": face_model.landmarks, "one": np.array([5]), "many": np.arange(0, mesh.n_vertices, 7)}[sources]
-    data = igl.HeatGeodesicsData()
-    igl.heat_geodesics_precompute(V, F, data)
-    np.testing.assert_allclose(_heat_distance(V, F, src), igl.heat_geodesics_solve(data, src.astype(np.int64)),
-                               rtol=0, atol=1e-9)
-
-
-def test_heat_distance_on_several_components_and_a_loose_vertex(face_model):
-    from facedrive.register import _heat_distance
-
-    mesh = face_model.mesh()
-    V, F, n = mesh.vertices, mesh.triangles(), mesh.n_vertices
-    both = fd.Mesh(np.concatenate([V, V + 100.0, [[0.0, 0.0, 500.0]]]), np.concatenate([F, F + n]))
-    alone = _heat_distance(V, F, face_model.landmarks)
-    one_side = _heat_distance(both.vertices, both.faces, face_model.landmarks)
-    np.testing.assert_allclose(one_side[:n], alone, atol=1e-9)
-    assert np.isinf(one_side[n:]).all()  # no source on the copy, and the loose vertex is on no surface
-    two_sides = _heat_distance(both.vertices, both.faces, np.concatenate([face_model.landmarks, face_model.landmarks + n]))
-    np.testing.assert_allclose(two_sides[n:2 * n], alone, atol=1e-9)

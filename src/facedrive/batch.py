@@ -297,6 +297,7 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
     for t in takes:
         try:
             job = t.job
+            t.output.parent.mkdir(parents=True, exist_ok=True)
             check_job(job)
             mesh = meshes.get(t.mesh.resolve())
             mesh, take, mapping = read_job_inputs(job, mesh=mesh)
@@ -304,7 +305,6 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
             # prepared exactly as the take's own run prepares it: binding (vertices or surface points), anchors
             prepared = prepare_take(mesh, take, mapping, job.preparation)
             config = job_driver_config(job, mesh)
-            t.output.parent.mkdir(parents=True, exist_ok=True)
         except (FaceDriveError, OSError) as exc:
             outcomes[t.index] = TakeOutcome(t, error=str(exc))
             if progress is not None:

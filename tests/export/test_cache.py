@@ -41,7 +41,7 @@ def test_sequence_replaces_an_old_sequence_but_not_other_files(grid, tmp_path):
 
 
 def test_sequence_failure_leaves_no_partial_folder(grid, tmp_path, monkeypatch):
-    import facedrive.export.cache as cache
+    import facedrive.export.stream as cache  # the sequence writer is the frame-folder stream writer
 
     calls = []
 

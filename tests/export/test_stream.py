@@ -11,7 +11,8 @@ import pytest
 import facedrive as fd
 from facedrive.animate import animate_take
 from facedrive.export import read_point_cache, write_obj_sequence, write_point_cache
-from facedrive.export.stream import FrameFolderWriter, NpzFrameWriter, RawFrameWriter, open_frame_writer
+from facedrive.export.registry import open_frame_writer
+from facedrive.export.stream import FrameFolderWriter, NpzFrameWriter, RawFrameWriter
 from facedrive.motion import load_bundled_take
 
 

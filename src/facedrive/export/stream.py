@@ -317,6 +317,14 @@ class FrameFolderWriter(FrameWriter):
         if folder is not None:
             folder.__exit__(None, None, None)  # the swap: staging becomes the folder
 
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.close()
+            return
+        folder, self._folder = self._folder, None
+        if folder is not None:  # the staging folder goes; a failed write is named as atomic_folder names it
+            folder.__exit__(kind, value, traceback)
+
     def abort(self) -> None:
         folder, self._folder = self._folder, None
         if folder is not None:
