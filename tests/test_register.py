@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import facedrive as fd
 from facedrive.cli import main
 from facedrive.errors import FaceDriveError
 from facedrive.motion import SurfacePoint, Take, read_marker_map, resolve_marker_map

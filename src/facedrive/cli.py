@@ -156,7 +156,8 @@ def cmd_drive(args) -> int:
 def _anchors_file(args) -> Path | None:
     from .anchors import ANCHORS_AUTO, ANCHORS_NONE
 
-    return None if args.anchors in (None, ANCHORS_AUTO, ANCHORS_NONE) else Path(args.anchors)
+    anchors = getattr(args, "anchors", None)
+    return None if anchors in (None, ANCHORS_AUTO, ANCHORS_NONE) else Path(anchors)
 
 
 #: ``--scaling`` value that feeds the marker positions to the driver as they are (no retargeting).

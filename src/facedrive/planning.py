@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .drivers import driver_names, make_driver
+from .drivers import DEFAULT_DRIVER, driver_names, make_driver
 from .errors import FaceDriveError, non_negative_int, one_of, positive_int, vertex_indices
 from .mesh import Mesh, as_mesh
 
@@ -63,7 +63,7 @@ _RIDGE = 1e-10  # makes Q + beta S definite before any marker pins its null spac
 _SWAP_PASSES = 1
 
 
-def plan_markers(mesh, count, *, training=None, driver: str = "sslpa-ltsa", exclude=None, keep=None,
+def plan_markers(mesh, count, *, training=None, driver: str = DEFAULT_DRIVER, exclude=None, keep=None,
                  seed=0, driver_params: dict | None = None, progress=None) -> np.ndarray:
     """Choose ``count`` marker vertices that minimise the driven error over example deformations.
 
