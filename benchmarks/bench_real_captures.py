@@ -71,7 +71,8 @@ def main(argv=None) -> int:
     from facedrive.evaluate import leave_one_out
     from facedrive.export import contact_sheet
     from facedrive.motion import read_take
-    from facedrive.register import _heat_distance, register_markers, render_registration
+    from facedrive.geodesic import heat_distance
+    from facedrive.register import register_markers, render_registration
 
     methods = driver_names() if args.methods is None else [m for m in args.methods.split(",") if m]
     kinds = args.kinds.split(",")
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
         print(f"  {reg_rows[-1]}", file=sys.stderr, flush=True)
         marker_vertices = np.unique(list(vertex.mapping.values()))
         # the static region: farther (geodesically) than auto anchors' radius from every marker
-        distance = _heat_distance(mesh.vertices, mesh.triangles(), marker_vertices)
+        distance = heat_distance(mesh.vertices, mesh.triangles(), marker_vertices)
         for method in [m for m in args.drift_methods.split(",") if m]:
             for anchors in ("auto", "none"):
                 result = animate_take(mesh, take, vertex.mapping, anchors=anchors, method=method)

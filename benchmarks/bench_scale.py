@@ -326,7 +326,7 @@ def _batch(level: int, n_takes: int, frames: int, folder: Path) -> dict:
     for i in range(n_takes):
         write_c3d(folder / f"take{i}.c3d", synthetic.take.select(frames=slice(0, frames)))
         rows.append({"take": f"take{i}.c3d", "mesh": "head.obj", "map": "map.json", "output": f"take{i}.npz",
-                     "neutral-frames": "0:30"})
+                     "neutral_frames": "0:30"})
     (folder / "manifest.json").write_text(json.dumps({"takes": rows}))
     result = {"n": int(head.n_vertices), "takes": n_takes, "frames_per_take": frames}
     for workers in (1, 2):

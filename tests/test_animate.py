@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import facedrive as fd
-from facedrive.animate import animate_take, parse_frame_range
+from facedrive.animate import animate_take
+from facedrive.motion import parse_frame_range
 from facedrive.cli import main
 from facedrive.motion import Take, load_bundled_take, write_c3d, write_take
 

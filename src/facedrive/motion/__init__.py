@@ -16,6 +16,7 @@ The path from a mocap take to the face driver's input:
 """
 
 from .io import TAKE_SUFFIXES, UNITS, Take, read_take, write_c3d, write_csv, write_take, write_trc
+from .frames import parse_frame_range
 from .gaps import Gap, GapReport, gap_report
 from .markers import (MarkerBinding, SurfacePoint, read_index_file, read_marker_map, resolve_marker_map,
                       write_marker_map)
@@ -24,6 +25,7 @@ from .stabilise import DEFAULT_STABLE_MARKERS, Stabilisation, repose, rigid_fit,
 from .synthetic import MarkerSet, SyntheticTake, default_marker_set, load_bundled_take, synthesize_take
 
 __all__ = [
+    "parse_frame_range",
     "Take",
     "read_take",
     "write_take",
