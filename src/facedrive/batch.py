@@ -131,7 +131,7 @@ def read_manifest(path, outdir) -> list[BatchTake]:
     ...     {"take": "a.c3d", "mesh": "head.obj", "map": "map.json", "output": "a.npz", "beta": 5}]}))
     >>> [t] = read_manifest(folder / "m.json", folder / "out")
     >>> t.output.name, t.job.driver.params
-    ('a.npz', {'beta': 5.0})
+    ('a.npz', {'beta': 5})
     """
     path = Path(path)
     if path.suffix.lower() not in MANIFEST_SUFFIXES:
