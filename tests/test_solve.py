@@ -439,10 +439,10 @@ def test_public_choice_tuples_and_defaults_drive_the_cli():
     parsers = {name: p for g in build_parser()._subparsers._group_actions for name, p in g.choices.items()}
     actions = {a.dest: a for a in parsers["drive"]._actions
                if a.dest in ("method", "patches", "formulation", "beta", "k", "dim", "solver")}
-    assert tuple(actions["method"].choices) == solve.METHODS
-    # animate drives with any make_driver name (the bare patch models meaning SSLPA)
-    animate_method = next(a for a in parsers["animate"]._actions if a.dest == "method")
-    assert tuple(animate_method.choices) == (*solve.METHODS, *driver_names())
+    # every command drives with any registry name (the bare patch models meaning SSLPA), default first
+    for command in ("drive", "animate"):
+        method = next(a for a in parsers[command]._actions if a.dest == "method")
+        assert tuple(method.choices) == tuple(driver_names()) and method.default == driver_names()[0]
     assert tuple(actions["patches"].choices) == solve.PATCH_KINDS
     assert tuple(actions["formulation"].choices) == solve.FORMULATIONS
     assert tuple(actions["solver"].choices) == solve.SOLVERS

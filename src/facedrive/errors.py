@@ -6,7 +6,10 @@ exit code 2 without a traceback.
 
 The small validation vocabulary below (scikit-learn's parameter-constraints idea without
 its framework) is the one way facedrive checks a scalar or a choice: ``one_of``,
-``positive_int``, ``non_negative_int``, ``positive_number`` and ``vertex_indices``. Every
+``positive_int``, ``non_negative_int``, ``positive_number`` and ``vertex_indices``; and,
+for a dataclass of options, ``constrained`` (a field's check declared next to its default)
+with ``check_fields``. One integer rule holds everywhere: Python or numpy integers only,
+never booleans and never floats, not even ``2.0``. Every
 function takes the value and the name to put in the message (``"--beta"`` on the command
 line, ``"beta"`` in the API), so a message always names the thing the user typed.
 """
@@ -141,6 +144,9 @@ def positive_number(value, name: str, *, allow_inf: bool = False) -> float:
 def vertex_indices(indices, n_vertices: int, name: str, *, allow_empty: bool = False, unique: bool = True) -> np.ndarray:
     """Check vertex indices: a 1-D array of integers in ``0..n_vertices-1``, distinct.
 
+    Floats are refused, integral or not (``[2.0]`` like ``[2.5]``): the one integer rule of
+    :func:`positive_int` and of the index-file readers.
+
     Parameters
     ----------
     indices : (m,) array-like of int
@@ -174,11 +180,10 @@ def vertex_indices(indices, n_vertices: int, name: str, *, allow_empty: bool = F
         raise FaceDriveError(f"{name}: expected a non-empty 1-D array of vertex indices, got shape {arr.shape}")
     if arr.size == 0:
         return arr.astype(np.int64)
-    integral = np.issubdtype(arr.dtype, np.integer) and arr.dtype != bool
-    # integral floats are accepted: index lists read from text or JSON tools often come as floats
-    if not integral and not (np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr))
-                             and np.all(arr == np.round(arr))):
-        raise FaceDriveError(f"{name}: vertex indices must be integers")
+    # the one integer rule (as positive_int and the index-file readers): integers only, so [2.0] is refused like
+    # [2.5] and a float that arrived by mistake cannot silently become an index
+    if not np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool:
+        raise FaceDriveError(f"{name}: vertex indices must be integers, got dtype {arr.dtype}")
     arr = arr.astype(np.int64)
     bad = (arr < 0) | (arr >= n_vertices)
     if bad.any():

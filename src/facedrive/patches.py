@@ -165,8 +165,7 @@ def k_ring_patches(mesh: Mesh, k: int = 2) -> Patches:
     k : int, >= 1
         Ring radius; ``k=1`` is the one-ring.
     """
-    if not isinstance(k, (int, np.integer)) or k < 1:
-        raise FaceDriveError(f"k: the ring radius must be an integer >= 1, got {k!r}")
+    k = positive_int(k, "k (the ring radius)")  # True is refused, not read as a one-ring
     step = _edge_adjacency(mesh).astype(np.int8) + sp.identity(mesh.n_vertices, dtype=np.int8, format="csr")
     reach = step.copy()
     for _ in range(int(k) - 1):

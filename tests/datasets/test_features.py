@@ -142,11 +142,11 @@ def test_manual_features_on_the_full_skin():
 
 
 def test_manual_features_rejects_bad_arguments():
-    with pytest.raises(FaceDriveError, match="unknown name"):
+    with pytest.raises(FaceDriveError, match="resolution must be one of"):
         manual_features("coarse")
-    with pytest.raises(FaceDriveError, match="no manual set of 45"):
+    with pytest.raises(FaceDriveError, match="count \\(points of a manual set\\) must be one of .*got '45'"):
         manual_features("full", 45)
-    with pytest.raises(FaceDriveError, match="no manual set"):
+    with pytest.raises(FaceDriveError, match="count must be an integer"):
         manual_points(True)
 
 

@@ -175,7 +175,7 @@ def test_full_is_the_bundled_model():
 
 
 def test_bad_arguments_raise(full_model):
-    with pytest.raises(FaceDriveError, match="unknown name 'coarse'"):
+    with pytest.raises(FaceDriveError, match="resolution must be one of .*got 'coarse'"):
         load_resolution("coarse")
     with pytest.raises(FaceDriveError, match="n_vertices"):
         decimate_face_model(full_model, 3)

@@ -9,7 +9,7 @@ import importlib
 import time
 from pathlib import Path
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of
 from ..files import atomic_write
 from .config import EXPERIMENTS, BenchConfig, ExperimentResult
 from .report import experiment_markdown
@@ -19,8 +19,7 @@ __all__ = ["run_named", "run_experiments"]
 
 def run_named(name: str, config: BenchConfig) -> ExperimentResult:
     """Run one experiment, write its files and its ``<name>.md`` section; see :data:`EXPERIMENTS`."""
-    if name not in EXPERIMENTS:
-        raise FaceDriveError(f"experiment: unknown '{name}'; choose one of {', '.join(EXPERIMENTS)} or all")
+    one_of(name, EXPERIMENTS, "experiment")
     module = importlib.import_module(f".{EXPERIMENTS[name]}", __package__)
     _ensure_folder(config.out)
     start = time.perf_counter()

@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of
 from ..mesh import edges as mesh_edges
 from ..mesh import triangulate, vertex_normals
 from .ict import FaceModel, load_face_model
@@ -319,8 +319,9 @@ def manual_points(count: int | None = None) -> tuple[np.ndarray, list[str]]:
     data = _manual_data()
     count = MANUAL_COUNTS["full"] if count is None else count
     key = str(count)
-    if isinstance(count, bool) or key not in data["sets"]:
-        raise FaceDriveError(f"count: no manual set of {count!r} points; choose from {', '.join(data['sets'])}")
+    if isinstance(count, bool):
+        raise FaceDriveError(f"count must be an integer, got {count!r}")
+    one_of(key, tuple(data["sets"]), "count (points of a manual set)")
     names = list(data["sets"][key])
     return np.array([data["points"][n] for n in names], dtype=np.int64), names
 
@@ -399,8 +400,7 @@ def manual_features(resolution: str, count: int | None = None, model: FaceModel 
     >>> len(set(idx.tolist())), names[0]
     (120, 'jaw_04')
     """
-    if resolution not in RESOLUTIONS:
-        raise FaceDriveError(f"resolution: unknown name '{resolution}'; choose from {', '.join(RESOLUTIONS)}")
+    one_of(resolution, RESOLUTIONS, "resolution")
     full_idx, names = manual_points(MANUAL_COUNTS[resolution] if count is None else count)
     if resolution == "full" and model is None:
         return full_idx, names

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of
 from ..mesh import Mesh
 
 __all__ = [
@@ -217,8 +217,7 @@ def sample_pair(model: FaceModel, seed: int, *, preset: str | None = None,
     n_id = len(model.identities) if n_identity_modes is None else int(n_identity_modes)
     a = rng.standard_normal(n_id)
     if preset is not None:
-        if preset not in PRESETS:
-            raise FaceDriveError(f"preset: unknown expression '{preset}'; choose from {', '.join(PRESETS)}")
+        one_of(preset, PRESETS, "preset")
         b = model.expression_vector(PRESETS[preset])
     else:
         lo, hi = n_expressions

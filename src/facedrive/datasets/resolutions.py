@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of
 from ..files import atomic_write
 from ..mesh import connected_components
 from .decimation import collapse_edges, triangle_frames
@@ -174,8 +174,7 @@ def load_decimation(name: str, root=None, cache_dir=None) -> Decimation:
     >>> bool(abs(dense.transfer @ full.neutral - dense.model.neutral).max() == 0)  # doctest: +SKIP
     True
     """
-    if name not in RESOLUTIONS:
-        raise FaceDriveError(f"resolution: unknown name '{name}'; choose from {', '.join(RESOLUTIONS)}")
+    one_of(name, RESOLUTIONS, "resolution")
     full = load_face_model() if root is None else load_face_model(root)  # one lru_cache entry
     if name == "full":
         n = full.n_vertices

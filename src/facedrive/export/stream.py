@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError, positive_int, positive_number
+from ..errors import FaceDriveError, one_of, positive_int, positive_number
 from ..files import atomic_folder
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
 from ._frames import _checked_frames, _checked_suffix
@@ -282,8 +282,7 @@ class FrameFolderWriter(FrameWriter):
     def __init__(self, path, mesh: Mesh, n_frames: int, frame_rate: float, suffix: str = ".obj"):
         super().__init__(path, mesh, n_frames, frame_rate)
         self.suffix = suffix.lower() if isinstance(suffix, str) else suffix
-        if self.suffix not in SEQUENCE_SUFFIXES:
-            raise FaceDriveError(f"suffix: expected one of {', '.join(SEQUENCE_SUFFIXES)}, got {suffix!r}")
+        one_of(self.suffix, SEQUENCE_SUFFIXES, "suffix")
         if self.path.exists():
             if not self.path.is_dir():
                 raise FaceDriveError(f"{self.path}: exists and is not a folder")
@@ -376,8 +375,7 @@ def write_obj_sequence(folder, mesh: Mesh, frames, suffix: str = ".obj") -> list
     ['frame_00000.obj', 'frame_00001.obj']
     """
     suffix = suffix.lower() if isinstance(suffix, str) else suffix
-    if suffix not in SEQUENCE_SUFFIXES:
-        raise FaceDriveError(f"suffix: expected one of {', '.join(SEQUENCE_SUFFIXES)}, got {suffix!r}")
+    one_of(suffix, SEQUENCE_SUFFIXES, "suffix")
     mesh = as_mesh(mesh, name="mesh")
     frames = _checked_frames(mesh, frames)
     with FrameFolderWriter(folder, mesh, len(frames), 1.0, suffix=suffix) as writer:

@@ -87,8 +87,7 @@ def _normalised_units(units, where: str) -> str:
 
 def _normalised_up_axis(axis, where: str) -> str:
     key = str(axis).strip().lower().lstrip("+-")
-    if key not in ("y", "z"):
-        raise FaceDriveError(f"{where}: up axis must be 'y' or 'z', got '{axis}'")
+    one_of(key, ("y", "z"), f"{where}: up axis")
     return key
 
 

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, one_of
 from .io import Take, _name_list
 from .stabilise import _procrustes
 
@@ -166,8 +166,7 @@ class Retargeter:
             raise FaceDriveError("actor_neutral: every marker needs a finite neutral position")
         if not np.isfinite(mesh).all():
             raise FaceDriveError("mesh_feature_positions: holds NaN or infinite values")
-        if scaling not in SCALINGS:
-            raise FaceDriveError(f"scaling: expected one of {', '.join(SCALINGS)}, got '{scaling}'")
+        one_of(scaling, SCALINGS, "scaling")
         if len(actor) < 3:
             raise FaceDriveError(f"actor_neutral: at least 3 markers are needed, got {len(actor)}")
         self.actor_neutral = actor
