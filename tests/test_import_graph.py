@@ -89,3 +89,16 @@ def test_the_checker_finds_a_circle_and_a_function_level_import():
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert import_cycles(graph) == [["a", "b", "c"]]
     assert "facedrive.pipeline" in import_graph()["facedrive.cli"]  # imported inside a function
+
+
+#: The pipeline and the commands: the top of the package, imported by nothing below them.
+TOP = {"facedrive.animate", "facedrive.pipeline", "facedrive.cli", "facedrive.cli_options", "facedrive.batch",
+       "facedrive.evaluate", "facedrive.plan_cli", "facedrive.demo", "facedrive.register"}
+#: Packages below the pipeline: inputs, outputs, data sets, drivers.
+LOWER = ("facedrive.export", "facedrive.motion", "facedrive.datasets", "facedrive.baselines")
+
+
+def test_no_module_below_the_pipeline_imports_it():
+    graph = import_graph()
+    upward = {m: sorted(graph[m] & TOP) for m in graph if m.startswith(LOWER) and graph[m] & TOP}
+    assert not upward, f"modules importing upward: {upward}"

@@ -268,8 +268,7 @@ def cmd_view(args) -> int:
 
             return prepare_take(mesh, take, mapping, replace(preparation, mesh_units=units, anchors="none"))
 
-        page = write_review_page(out, glb, take=args.take, marker_map=args.map, neutral_frames=args.neutral_frames,
-                                 mesh=mesh, prepare=prepare,
+        page = write_review_page(out, glb, take=args.take, marker_map=args.map, mesh=mesh, prepare=prepare,
                                  progress=lambda label, done, total: bar.update(task, description=label,
                                                                                completed=done, total=total))
     if page.residual_rms is not None and not args.quiet:

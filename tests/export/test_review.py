@@ -87,7 +87,12 @@ def test_a_surface_point_map_needs_the_mesh_and_then_matches_the_vertex_map(tmp_
         weights = (mesh.faces[face][mesh.faces[face] >= 0] == vertex).astype(float)
         points[name] = {"face": face, "weights": weights.tolist()}
     (tmp_path / "points.json").write_text(json.dumps(points))
-    options = dict(take=sample["take.c3d"], neutral_frames="0:30")
+    from facedrive.animate import TakePreparation, prepare_take
+
+    def prepare(mesh, take, mapping, units):  # as the take was animated
+        return prepare_take(mesh, take, mapping, TakePreparation(mesh_units=units, neutral_frames="0:30"))
+
+    options = dict(take=sample["take.c3d"], prepare=prepare)
     with pytest.raises(FaceDriveError, match="surface points.*give --mesh"):
         write_review_page(tmp_path / "p.html", glb, marker_map=tmp_path / "points.json", **options)
     with pytest.raises(FaceDriveError, match="--mesh: has 3 vertices"):

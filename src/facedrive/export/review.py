@@ -80,12 +80,10 @@ def _import_map() -> dict:
     return {"imports": imports}
 
 
-def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str, mesh=None, prepare=None):
+def _markers_on_mesh(animation, take_path, map_path, units: str, mesh, prepare):
     """Retargeted take markers and driven surface points per frame, (F, m, 3) each, mesh units.
 
-    The markers are prepared exactly as ``facedrive animate`` prepares them with its defaults
-    (:func:`~facedrive.animate.animate_take` with ``prepare_only=True``: stabilised on the
-    automatic stable markers where the default ones are absent, neutral frames, retargeted).
+    The markers are prepared by ``prepare``: the preparation the take was animated with.
     """
     from ..mesh import Mesh
     from ..motion import SurfacePoint, read_marker_map, read_take
@@ -109,18 +107,12 @@ def _markers_on_mesh(animation, take_path, map_path, neutral_frames, units: str,
     elif mesh.n_vertices != n:
         raise FaceDriveError(f"--mesh: has {mesh.n_vertices} vertices, the GLB's frames {n}; give the mesh the take "
                              f"was animated on")
-    if prepare is None:  # animate's own preparation with its defaults, as the take was animated by default
-        from ..animate import TakePreparation, prepare_take
-
-        def prepare(mesh, take, mapping, units):
-            return prepare_take(mesh, take, mapping, TakePreparation(mesh_units=units, neutral_frames=neutral_frames,
-                                                                     anchors="none"))
     prepared = prepare(mesh, take, mapping, units)
     return prepared.positions, prepared.binding.points(frames)
 
 
-def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="auto", mesh=None,
-                      title: str | None = None, progress=None, prepare=None) -> ReviewPage:
+def write_review_page(path, glb, *, take=None, marker_map=None, prepare=None, mesh=None,
+                      title: str | None = None, progress=None) -> ReviewPage:
     """Write one self-contained HTML page that plays a GLB animation.
 
     Parameters
@@ -132,9 +124,11 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
     take, marker_map : str or Path, optional
         The take the GLB was driven from and its marker map: the page then shows markers,
         driven surface points and the per-frame residual.
-    neutral_frames : str
-        The actor's neutral frames, as given to ``facedrive animate --neutral-frames``
-        (default ``"auto"``, animate's default).
+    prepare : callable
+        With ``take``: ``prepare(mesh, take, mapping, units) -> PreparedTake`` (``units``:
+        the GLB's), the preparation the take was animated with; ``facedrive view`` passes
+        :func:`facedrive.animate.prepare_take` with the take's
+        :class:`~facedrive.animate.TakePreparation` (this module stays below the pipeline).
     mesh : Mesh, optional
         The mesh the take was animated on; needed when the map binds markers to surface
         points (``facedrive register`` maps), whose polygons the GLB does not keep.
@@ -142,10 +136,6 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         Page title; default the GLB's file name.
     progress : callable, optional
         ``progress(label, done, total)``.
-    prepare : callable, optional
-        ``prepare(mesh, take, mapping, units) -> PreparedTake`` (``units``: the GLB's): the preparation the take was animated
-        with (``facedrive view`` passes :func:`facedrive.animate.prepare_take` with the take's
-        options); default animate's defaults with ``neutral_frames``.
 
     Returns
     -------
@@ -167,6 +157,9 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         raise FaceDriveError(f"-o {path}: a review page must end in .html")
     if (take is None) != (marker_map is None):
         raise FaceDriveError("--take and --map: give both (the markers need the take and its map) or neither")
+    if take is not None and not callable(prepare):
+        raise FaceDriveError("prepare: the markers of a take need the preparation it was animated with, "
+                             "prepare(mesh, take, mapping, units) (facedrive.animate.prepare_take)")
     animation = read_glb(glb)
     data = glb.read_bytes()
     document = json.loads(data[20 : 20 + int.from_bytes(data[12:16], "little")])
@@ -181,7 +174,7 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
     if take is not None:
         if progress is not None:
             progress("review: markers", 0, 2)
-        markers, surface = _markers_on_mesh(animation, take, marker_map, neutral_frames, units,
+        markers, surface = _markers_on_mesh(animation, take, marker_map, units,
                                            None if mesh is None else as_mesh(mesh, name="mesh"), prepare)
         distance = np.linalg.norm(markers - surface, axis=2)
         finite = np.isfinite(distance)
