@@ -8,6 +8,7 @@ import inspect
 import pytest
 
 from facedrive import FaceDriver
+from facedrive.solve import Formulation, PatchModel, SolveOptions
 from facedrive.animate import DriverConfig, TakePreparation, animate_take
 from facedrive.cli import _preparation, animate_job, build_parser
 from facedrive.drivers import DEFAULT_DRIVER, SSLPA_PARAMETERS, driver_names, make_driver
@@ -41,11 +42,14 @@ def test_the_library_has_one_default_driver():
     assert _defaults(leave_one_out)["method"] == DEFAULT_DRIVER
     assert _defaults(plan_markers)["driver"] == DEFAULT_DRIVER
     assert DriverConfig().method == DEFAULT_DRIVER
-    assert _defaults(FaceDriver)["method"] == DEFAULT_DRIVER.removeprefix("sslpa-")
-    assert type(make_driver(DEFAULT_DRIVER, *_tiny())).__name__ == "FaceDriver"
-    sslpa = _defaults(FaceDriver)
+    assert PatchModel().method == DEFAULT_DRIVER.removeprefix("sslpa-")
+    driver = make_driver(DEFAULT_DRIVER, *_tiny())
+    assert isinstance(driver, FaceDriver) and driver.method == PatchModel().method
+    built = {"dim": driver.dim, "beta": driver.beta, "patches": driver.patches.kind, "k": PatchModel().k,
+             "formulation": driver.formulation, "solver": SolveOptions().solver,
+             "unlabelled": Formulation().unlabelled}
     for param in SSLPA_PARAMETERS:
-        assert sslpa[param.name] == param.default, param.name
+        assert built[param.name] == param.default, param.name
 
 
 def _tiny():

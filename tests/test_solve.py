@@ -477,3 +477,25 @@ def test_an_operator_over_the_budget_is_skipped_with_a_message(face_model):
         driver = fd.FaceDriver(face_model.mesh(), markers, dtype="float32", memory_budget=operator_only * 1.01)
     assert not driver.has_operator and "triangular solves" in driver.operator_note
     assert fd.FaceDriver(face_model.mesh(), markers, dtype="float32").has_operator  # the default admits it
+
+
+# ---------------------------------------------------------------------------- issue 16: grouped parameters
+
+
+def test_grouped_parameters_build_the_driver_the_flat_keywords_build(face_model):
+    from facedrive.solve import Formulation, PatchModel, SolveOptions
+
+    mesh, markers = face_model.mesh(), face_model.landmarks
+    grouped = fd.FaceDriver(mesh, markers, patch_model=PatchModel(method="lle"), formulation=Formulation(beta=5.0),
+                            solve_options=SolveOptions(dtype="float32"))
+    flat = fd.FaceDriver(mesh, markers, method="lle", beta=5.0, dtype="float32")
+    y = face_model.neutral[markers] + 0.05
+    np.testing.assert_array_equal(grouped.drive(y), flat.drive(y))
+    assert (grouped.method, grouped.beta, grouped.dtype.name) == ("lle", 5.0, "float32")
+    assert fd.FaceDriver(mesh, markers, formulation="absolute").formulation == "absolute"
+    with pytest.raises(fd.FaceDriveError, match="beta: given both"):
+        fd.FaceDriver(mesh, markers, formulation=Formulation(), beta=3.0)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'colour'"):
+        fd.FaceDriver(mesh, markers, colour="red")
+    with pytest.raises(fd.FaceDriveError, match="dim must be one of"):
+        PatchModel(dim=4)

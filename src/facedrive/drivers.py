@@ -27,8 +27,8 @@ import numpy as np
 
 from .errors import FaceDriveError, one_of
 from .mesh import Mesh, as_mesh
-from .solve import (DEFAULT_BETA, DEFAULT_DIM, DEFAULT_FORMULATION, DEFAULT_K, DEFAULT_PATCHES, DEFAULT_UNLABELLED,
-                    DIMS, FORMULATIONS, METHODS, PATCH_KINDS, SOLVERS, UNLABELLED, FaceDriver)
+from .solve import (DIMS, FORMULATIONS, METHODS, PATCH_KINDS, SOLVERS, UNLABELLED, FaceDriver, Formulation, PatchModel,
+                    SolveOptions)
 
 __all__ = ["make_driver", "driver_names", "canonical_driver_name", "driver_spec", "DriverSpec", "Parameter",
            "DEFAULT_DRIVER", "SSLPA_PARAMETERS", "AnchoredBaseline"]
@@ -75,17 +75,18 @@ class Parameter:
         return self.flag or "--" + self.name.replace("_", "-")
 
 
-#: The SSLPA parameters a command line may set; defaults are :mod:`facedrive.solve`'s, chosen
-#: from benchmarks/bench_core.py across the ICT pairs (docs/method-choices.md).
+#: The SSLPA parameters a command line may set; the defaults are FaceDriver's own (its
+#: PatchModel, Formulation and SolveOptions), chosen from benchmarks/bench_core.py across the
+#: ICT pairs (docs/method-choices.md).
 SSLPA_PARAMETERS = (
-    Parameter("dim", DEFAULT_DIM, "LTSA intrinsic dimension", choices=DIMS, type=int),
-    Parameter("beta", DEFAULT_BETA, "weight of the motion data, 'inf' pins the markers", type=float),
-    Parameter("patches", DEFAULT_PATCHES, "patch neighbourhood from the mesh connectivity", choices=PATCH_KINDS),
-    Parameter("k", DEFAULT_K, "ring radius for --patches k-ring", type=int),
-    Parameter("formulation", DEFAULT_FORMULATION, "solve for X - X_s or for X (eq. 16 exactly)",
+    Parameter("dim", PatchModel.dim, "LTSA intrinsic dimension", choices=DIMS, type=int),
+    Parameter("beta", Formulation.beta, "weight of the motion data, 'inf' pins the markers", type=float),
+    Parameter("patches", PatchModel.patches, "patch neighbourhood from the mesh connectivity", choices=PATCH_KINDS),
+    Parameter("k", PatchModel.k, "ring radius for --patches k-ring", type=int),
+    Parameter("formulation", Formulation.unknowns, "solve for X - X_s or for X (eq. 16 exactly)",
               choices=FORMULATIONS),
-    Parameter("solver", "auto", "sparse Cholesky backend (auto: the fastest installed)", choices=SOLVERS),
-    Parameter("unlabelled", DEFAULT_UNLABELLED, "leave connected components without any marker unchanged "
+    Parameter("solver", SolveOptions.solver, "sparse Cholesky backend (auto: the fastest installed)", choices=SOLVERS),
+    Parameter("unlabelled", Formulation.unlabelled, "leave connected components without any marker unchanged "
               "instead of refusing", choices=UNLABELLED, flag="--keep-unlabelled", flag_value="keep"),
 )
 

@@ -44,20 +44,22 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass, fields
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .alignment import METHODS, alignment_matrix
-from .errors import FaceDriveError, one_of, positive_int, positive_number, real_array, vertex_indices
+from .errors import (FaceDriveError, check_fields, choice, constrained, one_of, positive_int, positive_number,
+                     real_array, vertex_indices)
 from .factor import SOLVERS, Factor
 from .mesh import Mesh, as_mesh
 from .patches import PATCH_KINDS, Patches, as_patches, make_patches
 from .surface_points import constraint_matrix
 
 __all__ = [
-    "FaceDriver", "rms", "validate_markers",
+    "FaceDriver", "PatchModel", "Formulation", "SolveOptions", "rms", "validate_markers",
     "METHODS", "FORMULATIONS", "PATCH_KINDS", "UNLABELLED", "SOLVERS", "DTYPES", "MISSING", "DIMS",
     "DEFAULT_METHOD", "DEFAULT_DIM", "DEFAULT_BETA", "DEFAULT_PATCHES", "DEFAULT_K", "DEFAULT_REG",
     "DEFAULT_FORMULATION", "DEFAULT_UNLABELLED", "DEFAULT_MEMORY_BUDGET",
@@ -297,11 +299,150 @@ class _SaddleSystem(_System):
 # ---------------------------------------------------------------------------- the driver
 
 
+def _dim(value, name):
+    return one_of(positive_int(value, name), DIMS, name)
+
+
+def _patches(value, name):
+    return one_of(value, PATCH_KINDS, name) if isinstance(value, str) else value  # explicit patches: as_patches
+
+
+def _dtype(value, name):
+    return np.dtype(one_of(np.dtype(value).name if _is_dtype(value) else value, DTYPES, name)).name
+
+
+@dataclass(frozen=True, eq=False)
+class PatchModel:
+    """The local model: which patches (from the mesh's connectivity) and how each is modelled.
+
+    Attributes
+    ----------
+    method : {"ltsa", "lle"}
+        Local patch model (eq. 25-30 or eq. 21-24).
+    dim : {1, 2, 3}
+        LTSA intrinsic dimension d.
+    patches : {"face-ring", "one-ring", "k-ring"}, Patches or sequence of index arrays
+        Local patches (centre first).
+    k : int
+        Ring radius for ``patches="k-ring"`` (>= 2).
+    reg : float
+        LLE Gram regulariser relative to its trace.
+
+    Examples
+    --------
+    >>> PatchModel().method, PatchModel(method="lle").dim
+    ('ltsa', 2)
+    """
+
+    method: str = constrained(DEFAULT_METHOD, check=choice(METHODS), help="local patch model")
+    dim: int = constrained(DEFAULT_DIM, check=_dim, help="LTSA intrinsic dimension")
+    patches: object = constrained(DEFAULT_PATCHES, check=_patches, help="patch neighbourhood")
+    k: int = DEFAULT_K
+    reg: float = DEFAULT_REG
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if isinstance(self.patches, str) and self.patches == "k-ring":
+            object.__setattr__(self, "k", positive_int(self.k, "k", minimum=2))
+
+
+@dataclass(frozen=True, eq=False)
+class Formulation:
+    """The semi-supervised problem (eq. 16): the weight of the motion data and the unknowns.
+
+    Attributes
+    ----------
+    beta : float or inf
+        Weight of the motion-data term (paper: 10); ``inf`` pins the labels.
+    unknowns : {"displacement", "absolute"}
+        Solve for X - X_s, or for X (eq. 16 exactly); the ``formulation=`` keyword.
+    unlabelled : {"error", "keep"}
+        A connected component without a feature vertex (singular there): refuse, or keep it.
+
+    Examples
+    --------
+    >>> Formulation().unknowns, Formulation(beta=float("inf")).beta
+    ('displacement', inf)
+    """
+
+    beta: float = constrained(DEFAULT_BETA, check=lambda v, n: positive_number(v, n, allow_inf=True),
+                              help="weight of the motion data")
+    unknowns: str = constrained(DEFAULT_FORMULATION, check=lambda v, n: one_of(v, FORMULATIONS, "formulation"),
+                                help="solve for X - X_s or for X")
+    unlabelled: str = constrained(DEFAULT_UNLABELLED, check=choice(UNLABELLED), help="an unmarked component")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@dataclass(frozen=True, eq=False)
+class SolveOptions:
+    """How the factored system is solved and applied; none of it changes the result beyond round-off.
+
+    Attributes
+    ----------
+    operator : {"auto", True, False}
+        Precompute the N x m operator (one matrix product per batch); ``"auto"``: when it
+        fits ``memory_budget``.
+    memory_budget : float
+        Bytes the operator may take while it is built (default 3 GiB).
+    dtype : {"float64", "float32"}
+        Precision of the operator product.
+    solver : {"auto", "cholmod", "cholespy", "scipy"}
+        Sparse factorisation backend (:class:`facedrive.factor.Factor`).
+
+    Examples
+    --------
+    >>> SolveOptions(dtype="float32").dtype
+    'float32'
+    """
+
+    operator: object = constrained("auto", check=choice(("auto", True, False)), help="precompute the operator")
+    memory_budget: float = constrained(DEFAULT_MEMORY_BUDGET, check=lambda v, n: positive_number(v, n, allow_inf=True),
+                                       help="bytes the operator may take")
+    dtype: str = constrained("float64", check=_dtype, help="precision of the operator")
+    solver: str = constrained("auto", check=choice(SOLVERS), help="sparse Cholesky backend")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+#: The flat keywords of FaceDriver -> (group, field): the groups' fields under their old names.
+_FLAT_KEYWORDS = {**{f.name: (PatchModel, f.name) for f in fields(PatchModel)},
+                  "beta": (Formulation, "beta"), "formulation": (Formulation, "unknowns"),
+                  "unlabelled": (Formulation, "unlabelled"),
+                  **{f.name: (SolveOptions, f.name) for f in fields(SolveOptions)}}
+
+
+def _grouped(patch_model, formulation, solve_options, flat: dict):
+    """The three groups from group objects and/or the flat keywords (each setting given once)."""
+    given = {PatchModel: patch_model, Formulation: formulation, SolveOptions: solve_options}
+    values: dict = {PatchModel: {}, Formulation: {}, SolveOptions: {}}
+    for key, value in flat.items():
+        if key not in _FLAT_KEYWORDS:
+            raise TypeError(f"FaceDriver() got an unexpected keyword argument {key!r}")
+        group, name = _FLAT_KEYWORDS[key]
+        if given[group] is not None:
+            raise FaceDriveError(f"{key}: given both on its own and in {group.__name__}; give it once")
+        values[group][name] = value
+    out = []
+    for group, obj in given.items():
+        if obj is not None and not isinstance(obj, group):
+            raise FaceDriveError(f"{group.__name__.lower()}: expected a {group.__name__}, got {type(obj).__name__}")
+        out.append(obj if obj is not None else group(**values[group]))
+    return out
+
+
 class FaceDriver:
     """Drive a neutral face from the new positions of its markers (SSLPA).
 
     Set-up (patches, alignment matrix, factorisation, optional operator) happens once in
     the constructor; :meth:`drive` then maps motion data to meshes without refactoring.
+
+    The constructor reads as the method does: the local patch model (:class:`PatchModel`),
+    the semi-supervised problem (:class:`Formulation`) and how it is solved
+    (:class:`SolveOptions`); each group's fields may also be given as flat keywords
+    (``method=``, ``beta=``, ``formulation="absolute"``, ``dtype=``, ...).
 
     Parameters
     ----------
@@ -312,6 +453,13 @@ class FaceDriver:
         (a polygon and corner weights each), in the order of the motion data.
     faces : (F, K) int array, optional
         Polygons, when ``mesh`` is a vertex array.
+    patch_model : PatchModel, optional
+        ``method``, ``dim``, ``patches``, ``k``, ``reg`` in one object.
+    formulation : Formulation or str, optional
+        ``beta``, the unknowns and ``unlabelled`` in one object; a string is the flat
+        ``formulation=`` keyword below.
+    solve_options : SolveOptions, optional
+        ``operator``, ``memory_budget``, ``dtype``, ``solver`` in one object.
     method : {"ltsa", "lle"}
         Local patch model (eq. 25-30 or eq. 21-24).
     dim : {1, 2, 3}
@@ -372,26 +520,22 @@ class FaceDriver:
     #: Every SSLPA driver solves frames with missing markers (``drive(..., missing="solve")``).
     solves_missing = True
 
-    def __init__(self, mesh, markers, *, faces=None, method: str = DEFAULT_METHOD, dim: int = DEFAULT_DIM,
-                 beta: float = DEFAULT_BETA, patches=DEFAULT_PATCHES, k: int = DEFAULT_K, reg: float = DEFAULT_REG,
-                 formulation: str = DEFAULT_FORMULATION, unlabelled: str = DEFAULT_UNLABELLED, operator="auto",
-                 memory_budget: float = DEFAULT_MEMORY_BUDGET, dtype="float64", solver: str = "auto", anchors=None,
-                 prior=None):
+    def __init__(self, mesh, markers, *, faces=None, patch_model: PatchModel | None = None,
+                 formulation: Formulation | str | None = None, solve_options: SolveOptions | None = None,
+                 anchors=None, prior=None, **keywords):
         # ---- validation: everything before any work
         self.mesh: Mesh = as_mesh(mesh, faces, name="mesh")
         n = self.mesh.n_vertices
-        self.method = one_of(method, METHODS, "method")
-        self.dim = one_of(positive_int(dim, "dim"), DIMS, "dim")
-        self.beta = positive_number(beta, "beta", allow_inf=True)
-        self.formulation = one_of(formulation, FORMULATIONS, "formulation")
-        one_of(unlabelled, UNLABELLED, "unlabelled")
-        one_of(solver, SOLVERS, "solver")
-        one_of(operator, ("auto", True, False), "operator")
-        memory_budget = positive_number(memory_budget, "memory_budget", allow_inf=True)
-        self.dtype = np.dtype(one_of(np.dtype(dtype).name if _is_dtype(dtype) else dtype, DTYPES, "dtype"))
-        if isinstance(patches, str):
-            one_of(patches, PATCH_KINDS, "patches")
-            k = positive_int(k, "k", minimum=2) if patches == "k-ring" else k
+        if isinstance(formulation, str):  # the flat keyword formulation="absolute" / "displacement"
+            keywords["formulation"], formulation = formulation, None
+        self.patch_model, self.formulation_options, self.solve_options = _grouped(patch_model, formulation,
+                                                                                  solve_options, keywords)
+        model, problem, options = self.patch_model, self.formulation_options, self.solve_options
+        self.method, self.dim = model.method, model.dim
+        patches, k, reg = model.patches, model.k, model.reg
+        self.beta, self.formulation, unlabelled = problem.beta, problem.unknowns, problem.unlabelled
+        operator, memory_budget, solver = options.operator, options.memory_budget, options.solver
+        self.dtype = np.dtype(options.dtype)
         self.hard = math.isinf(self.beta)
         marker_matrix, marker_vertices = constraint_matrix(markers, self.mesh)
         if prior is not None:
