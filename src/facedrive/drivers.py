@@ -99,6 +99,8 @@ class DriverSpec:
     ----------
     name : str
     help : str
+    builder : callable
+        ``builder(mesh, markers, anchors=..., **params)`` -> a driver of the one protocol.
     parameters : tuple of Parameter
         What a command line may set for this driver.
     solves_missing : bool
@@ -110,28 +112,39 @@ class DriverSpec:
 
     name: str
     help: str
+    builder: object
     parameters: tuple = ()
     solves_missing: bool = False
     take_defaults: dict = field(default_factory=dict)
 
     def build(self, mesh: Mesh, markers, *, anchors=None, **params):
         """The driver for ``mesh`` and ``markers`` (see :func:`make_driver`)."""
-        if self.name.startswith("sslpa-"):
-            return FaceDriver(mesh, markers, method=self.name[len("sslpa-"):],
-                              anchors=anchors if anchors is not None and len(anchors) else None, **params)
-        from .baselines import BASELINES
+        return self.builder(mesh, markers, anchors=anchors, **params)
 
-        return AnchoredBaseline(BASELINES[self.name], mesh, markers, anchors=anchors, **params)
+
+def _sslpa(method: str):
+    def build(mesh, markers, *, anchors=None, **params):  # anchors are SSLPA labels
+        return FaceDriver(mesh, markers, method=method, anchors=anchors if anchors is not None and len(anchors) else None,
+                          **params)
+
+    return build
+
+
+def _baseline(cls):
+    def build(mesh, markers, *, anchors=None, **params):  # anchors become markers held at rest
+        return AnchoredBaseline(cls, mesh, markers, anchors=anchors, **params)
+
+    return build
 
 
 def _registry() -> dict[str, DriverSpec]:
     from .baselines import BASELINES
 
-    reg = {f"sslpa-{m}": DriverSpec(f"sslpa-{m}", f"SSLPA with {m.upper()} patches", SSLPA_PARAMETERS, True,
-                                       {"dtype": "float32"})
-           for m in ("ltsa", "lle")}
+    reg = {f"sslpa-{m}": DriverSpec(f"sslpa-{m}", f"SSLPA with {m.upper()} patches", _sslpa(m), SSLPA_PARAMETERS,
+                                    True, {"dtype": "float32"})
+           for m in METHODS}
     for name, cls in BASELINES.items():
-        reg[name] = DriverSpec(name, (cls.__doc__ or name).strip().splitlines()[0].rstrip("."))
+        reg[name] = DriverSpec(name, (cls.__doc__ or name).strip().splitlines()[0].rstrip("."), _baseline(cls))
     return reg
 
 
