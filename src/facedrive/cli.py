@@ -582,8 +582,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-stabilise", action="store_true", help="as given to animate")
     p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
                    help="as given to animate")
-    p.add_argument("--mesh-units", choices=list(UNITS), default=TakePreparation.mesh_units,
-                   help="as given to animate (the GLB's own units are used when it declares them)")
     p.add_argument("-o", "--output", metavar="PAGE.html", help="output page (default: GLB with .html)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_view)

@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .animate import DriverConfig, TakePreparation, build_take_driver, drive_take, prepare_take
+from .animate import UP_AXES, DriverConfig, TakePreparation, build_take_driver, drive_take, prepare_take
 from .errors import FaceDriveError, check_fields, choice, constrained, integer
+from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
 from .export.registry import FOLDER, output_writer
 from .motion.io import UNITS
 
@@ -73,7 +74,7 @@ class TakeInputs:
     take: Path = constrained(None, check=_required_path, help="motion file: .c3d, .trc, .csv, .npy or .npz")
     map: Path = constrained(None, check=_required_path, help="marker name -> mesh vertex or surface point")
     units: str | None = constrained(None, check=choice(UNITS, allow_none=True), help="units of the motion file")
-    up_axis: str | None = constrained(None, check=choice(("y", "z"), allow_none=True),
+    up_axis: str | None = constrained(None, check=choice(UP_AXES, allow_none=True),
                                       help="up axis of the motion file")
     frame_rate: float | None = constrained(None, check=_optional_positive, help="frames per second of the file")
 
@@ -90,9 +91,9 @@ class OutputConfig:
                                            help="per-frame files in a folder")
     preview: Path | None = constrained(None, check=_path, help="a preview: .mp4, .gif or .png")
     glb_targets: int | None = constrained(None, check=_optional_int(0), help="motion modes to keep")
-    glb_max_targets: int = constrained(64, check=integer(1), help="most morph targets when they are chosen")
+    glb_max_targets: int = constrained(GLB_MAX_TARGETS, check=integer(1), help="most morph targets when they are chosen")
     glb_error_scale: float | None = constrained(None, check=_optional_positive, help="RMS error the modes reach")
-    glb_encoding: str | None = constrained(None, check=lambda v, n: v if v is None else _glb_encoding(v, n),
+    glb_encoding: str | None = constrained(None, check=choice(GLB_ENCODINGS, allow_none=True),
                                            help="GLB vertex data")
     rig: Path | None = constrained(None, check=_path, help="a blendshape rig to fit")
 
@@ -117,14 +118,6 @@ class OutputConfig:
             raise FaceDriveError(f"--rig: writes GLB morph targets or a weights CSV, not -o {self.output}")
         if self.frame_format and kind != FOLDER:
             raise FaceDriveError(f"--frame-format: applies to a folder of frames only, not -o {self.output}")
-
-
-def _glb_encoding(value, name):
-    from .export.gltf import GLB_ENCODINGS
-
-    from .errors import one_of
-
-    return one_of(value, GLB_ENCODINGS, name)
 
 
 @dataclass(frozen=True)
