@@ -138,12 +138,15 @@ def cmd_drive(args) -> int:
     t0 = time.perf_counter()
     with stderr_progress("{task.description}") as bar:  # the set-up of a large head takes seconds
         bar.add_task(f"setting up {args.method} ({source.n_vertices} vertices)", total=None)
-        anchors = resolve_anchors(source, anchors_file or args.anchors, markers, _info)
+        chosen: list[str] = []  # said once the mesh is written: a failing command prints only its error
+        anchors = resolve_anchors(source, anchors_file or args.anchors, markers, chosen.append)
         driver = make_driver(args.method, source, markers, anchors=anchors, **_driver_params(args, source))
     t1 = time.perf_counter()
     result = driver.drive(positions)
     t2 = time.perf_counter()
     save_mesh(out, source, result)
+    for line in chosen:
+        _info(line)
     _info(f"set-up {t1 - t0:.3f} s, drive {1e3 * (t2 - t1):.1f} ms ({driver!r})")
     print(f"wrote {out}")
     if truth is not None:

@@ -20,5 +20,9 @@ def stderr_progress(description: str = "{task.description}", *, transient: bool 
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    console = Console(stderr=True)
+    # off a terminal a bar shows nothing but would leave a blank line behind: a failing command's stderr must be
+    # its one error line
     return Progress(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TimeRemainingColumn(), console=Console(stderr=True), transient=transient, disable=disable)
+                    TimeRemainingColumn(), console=console, transient=transient,
+                    disable=disable or not console.is_terminal)
