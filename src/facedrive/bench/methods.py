@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,17 +12,18 @@ __all__ = ["sslpa_defaults", "sslpa_configuration", "MethodSpec", "sslpa_methods
 def sslpa_defaults() -> dict:
     """FaceDriver's library defaults that define an SSLPA configuration.
 
-    Read from the signature, so the report names whatever the library currently uses.
+    Read from FaceDriver's parameter groups, so the report names whatever the library currently uses.
 
     Returns
     -------
     dict
         ``method, dim, beta, patches, k, reg, formulation``.
     """
-    from ..solve import FaceDriver
+    from ..solve import Formulation, PatchModel
 
-    params = inspect.signature(FaceDriver.__init__).parameters
-    return {name: params[name].default for name in ("method", "dim", "beta", "patches", "k", "reg", "formulation")}
+    model, problem = PatchModel(), Formulation()
+    return {"method": model.method, "dim": model.dim, "beta": problem.beta, "patches": model.patches, "k": model.k,
+            "reg": model.reg, "formulation": problem.unknowns}
 
 
 def sslpa_configuration(method: str | None = None, **overrides) -> str:
