@@ -552,7 +552,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("batch", help="drive many takes on Dask distributed (a manifest of takes)",
                        description="Drive every take of MANIFEST (JSON {\"takes\": [...]} or CSV: take, mesh, map, "
-                                   "output and any animate option by its long name) into OUTDIR. Takes sharing a "
+                                   "output and any field of the take's job by name: neutral_frames, stabilise, "
+                                   "method, beta, ...) into OUTDIR. Takes sharing a "
                                    "mesh, map and options share one driver, built once and sent to each worker once; "
                                    "one task per take; a failed take is reported and the others go on; a rerun skips "
                                    "takes whose output exists. Exit code 2 (or 1 on an internal error) if any failed.")
