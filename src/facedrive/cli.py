@@ -221,14 +221,14 @@ def animate_job(args):
 
 def _animate_job(args):
     from .animate import DriverConfig
-    from .drivers import driver_spec
+    from .cli_options import driver_param_values
     from .pipeline import OutputConfig, TakeInputs, TakeJob
 
     output = OutputConfig(Path(args.output), frame_format=args.frame_format,
                           preview=Path(args.preview) if args.preview else None, glb_targets=args.glb_targets,
                           glb_max_targets=args.glb_max_targets, glb_error_scale=args.glb_error_scale,
                           glb_encoding=args.glb_encoding, rig=Path(args.rig) if args.rig else None)
-    params = {param.name: getattr(args, param.name) for param in driver_spec(args.method).parameters}
+    params = driver_param_values(args)
     return TakeJob(TakeInputs(Path(args.mesh), Path(args.motion), Path(args.map), units=args.units,
                               up_axis=args.up_axis, frame_rate=args.frame_rate),
                    output, _preparation(args), DriverConfig(args.method, params),

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["method_option", "methods_option", "driver_options", "driver_params", "anchors_argument"]
+__all__ = ["method_option", "methods_option", "driver_options", "driver_params", "driver_param_values", "anchors_argument"]
 
 
 def method_option(p, *, several: bool = False, aliases: tuple[str, ...] = ()) -> None:
@@ -72,11 +72,16 @@ def driver_options(p: argparse.ArgumentParser) -> None:
                         "--training; a --rig file works too): fitted once, one extra fixed product per frame")
 
 
-def driver_params(args, mesh) -> dict:
-    """The chosen driver's own parameters from the command line (none for a baseline)."""
+def driver_param_values(args) -> dict:
+    """The chosen driver's own parameters as parsed (none for a baseline; a prior stays its file)."""
     from .drivers import driver_spec
 
-    params = {param.name: getattr(args, param.name) for param in driver_spec(args.method).parameters}
+    return {param.name: getattr(args, param.name) for param in driver_spec(args.method).parameters}
+
+
+def driver_params(args, mesh) -> dict:
+    """The chosen driver's own parameters from the command line, a ``--prior`` loaded against ``mesh``."""
+    params = driver_param_values(args)
     if params and args.prior:
         from .prior import load_training
 
