@@ -30,7 +30,7 @@ from .errors import FaceDriveError
 from .mesh import Mesh, as_mesh
 from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
                      resolve_marker_map, stabilise as stabilise_take)
-from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers, marker_regions
+from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, marker_regions
 from .motion.io import UNITS
 from .solve import FaceDriver
 
@@ -158,7 +158,10 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         the automatic choice (:func:`facedrive.motion.auto.choose_stable_markers`).
     neutral_frames : "auto", str or slice
         The actor's neutral (``"A:B"``, averaged, NaN-aware): displacements are measured
-        from it when retargeting. ``"auto"``: the window closest to the median pose.
+        from it when retargeting. ``"auto"``: chosen by the default policy of
+        :func:`facedrive.motion.auto.choose_neutral_frames` (the held pose closest to the
+        mesh's marker layout), or by the one named (one of ``NEUTRAL_POLICIES``); a
+        disagreement among the policies is passed to ``report`` as a warning.
     retarget : {"global", "region", "none"} or None
         Carry each marker's displacement from the actor's neutral onto its mesh point,
         scaled globally, per region or not at all (``"none"``: the take is already in the
@@ -272,9 +275,12 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     driving_take = take.select(markers=names)
     gaps = gap_report(driving_take, max_gap_frames)
 
-    if isinstance(neutral_frames, str) and neutral_frames == NEUTRAL_AUTO:
-        neutral = choose_neutral_frames(positions, take.frame_rate)
+    if isinstance(neutral_frames, str) and neutral_frames in (NEUTRAL_AUTO, *NEUTRAL_POLICIES):
+        neutral = choose_neutral_frames(positions, take.frame_rate, mesh_points=binding.points(mesh.vertices),
+                                        **({} if neutral_frames == NEUTRAL_AUTO else {"policy": neutral_frames}))
         chose(str(neutral))
+        if neutral.warning and report is not None:
+            report(neutral.warning)
         neutral_slice = neutral.frames
     else:
         neutral_slice = parse_frame_range(neutral_frames, take.n_frames)

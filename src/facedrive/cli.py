@@ -131,8 +131,9 @@ def _driver_options(p: argparse.ArgumentParser, methods=None) -> None:
         g.add_argument("--method", choices=solve.METHODS, default=solve.DEFAULT_METHOD,
                        help=f"local patch model (default: {solve.DEFAULT_METHOD})")
     else:
-        g.add_argument("--method", choices=methods, default=methods[0],
-                       help=f"driver: SSLPA with LTSA / LLE patches or any make_driver name (default: {methods[0]})")
+        default = f"sslpa-{solve.DEFAULT_METHOD}"  # not methods[0] ("lle"): the measured default, as drive's
+        g.add_argument("--method", choices=methods, default=default,
+                       help=f"driver: SSLPA with LTSA / LLE patches or any make_driver name (default: {default})")
     g.add_argument("--dim", type=int, choices=solve.DIMS, default=solve.DEFAULT_DIM,
                    help=f"LTSA intrinsic dimension (default: {solve.DEFAULT_DIM})")
     g.add_argument("--beta", type=float, default=solve.DEFAULT_BETA,
@@ -723,7 +724,7 @@ def build_parser() -> argparse.ArgumentParser:
     kinds = "; ".join(f"{'a folder' if k == 'folder' else 'OUT' + k}: {v}" for k, v in OUTPUT_KINDS.items())
     from .animate import REGIONS_AUTO, STABLE_AUTO
     from .motion import DEFAULT_STABLE_MARKERS, SCALINGS
-    from .motion.auto import NEUTRAL_AUTO
+    from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES
 
     p = sub.add_parser("animate", help="drive a mesh with a whole motion-capture take",
                        description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the "
@@ -762,8 +763,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stable-markers", metavar="auto|A,B,C",
                    help=f"markers on rigid parts of the head (default: {', '.join(DEFAULT_STABLE_MARKERS)} where "
                         f"present, else {STABLE_AUTO}: the most rigid subset of the take)")
-    g.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
-                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose)")
+    g.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|POLICY|A:B",
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the held pose closest to the mesh's "
+                        f"marker layout; or a policy: {', '.join(NEUTRAL_POLICIES)}; see docs/animation.md)")
     g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global",
                    help=f"retarget displacements with global, per-region or no scaling; '{SCALING_OFF}' uses the "
                         "marker positions as they are (they must sit on the mesh) (default global)")

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from ..errors import FaceDriveError, positive_int
 from .io import Take
 
 __all__ = ["StableChoice", "NeutralChoice", "choose_stable_markers", "choose_neutral_frames", "marker_regions",
-           "NEUTRAL_AUTO"]
+           "NEUTRAL_AUTO", "NEUTRAL_POLICIES"]
 
 #: The value of ``neutral_frames`` / ``--neutral-frames`` that asks for the automatic choice.
 NEUTRAL_AUTO = "auto"
@@ -59,6 +59,15 @@ class StableChoice:
         return f"stable markers (auto): {', '.join(self.names)}; rigidity residual {self.residual:.3g}"
 
 
+#: How :func:`choose_neutral_frames` scores a window (see its docstring); the first is the default.
+NEUTRAL_POLICIES = ("mesh+density", "mesh", "density", "median")
+
+_NEIGHBOURHOOD_S = 0.5  # density: distance to the k-th nearest frame, k = half a second of frames
+_MAX_DENSITY_FRAMES = 2000  # density on at most this many (evenly strided) frames: O(F^2) memory and time
+_DISAGREE_TYPICAL = 0.25  # candidates disagree when their poses are this far apart, as a fraction of
+_DISAGREE_SPREAD = 0.005  # ... a typical frame's distance from the neutral, or of the layout's size
+
+
 @dataclass(frozen=True)
 class NeutralChoice:
     """What :func:`choose_neutral_frames` chose.
@@ -66,19 +75,43 @@ class NeutralChoice:
     Attributes
     ----------
     frames : slice
+    policy : str
+        The policy that chose ``frames`` (one of :data:`NEUTRAL_POLICIES`).
+    confidence : float
+        ``1 - best / typical``: the chosen window's score against the median window's, in
+        [0, 1]; near 0, no window stands out.
     distance : float
         RMS distance of the window's mean pose from the per-marker median pose.
     median_distance : float
-        The same for the take's median frame, for scale.
+        A typical frame's RMS distance from the chosen neutral, for scale.
+    candidates : dict of str -> slice
+        The window each policy that could run would choose.
+    disagreeing : tuple of str
+        Candidates whose window's pose is far from the chosen one's (see :func:`choose_neutral_frames`).
     """
 
     frames: slice
+    policy: str
+    confidence: float
     distance: float
     median_distance: float
+    candidates: dict = field(default_factory=dict)
+    disagreeing: tuple = ()
 
     def __str__(self) -> str:
-        return (f"neutral frames (auto): {self.frames.start}:{self.frames.stop}, {self.distance:.3g} from the "
-                f"median pose (a typical frame is {self.median_distance:.3g} away)")
+        return (f"neutral frames (auto, {self.policy}): {self.frames.start}:{self.frames.stop}, confidence "
+                f"{self.confidence:.2f}; {self.distance:.3g} from the median pose (a typical frame is "
+                f"{self.median_distance:.3g} from this neutral)")
+
+    @property
+    def warning(self) -> str | None:
+        """One line naming the candidates that chose a different pose, or None when they agree."""
+        if not self.disagreeing:
+            return None
+        others = ", ".join(f"{name} {self.candidates[name].start}:{self.candidates[name].stop}"
+                           for name in self.disagreeing)
+        return (f"warning: the neutral candidates disagree ({self.policy} {self.frames.start}:{self.frames.stop}; "
+                f"{others}); check the face is at rest there or pass --neutral-frames A:B")
 
 
 def _pair_variation(positions: np.ndarray) -> np.ndarray:
@@ -174,8 +207,33 @@ def _spread(points: np.ndarray) -> bool:
     return bool(singular[1] >= 0.15 * singular[0])
 
 
-def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 0.25) -> NeutralChoice:
-    """The window of frames closest to the per-marker median pose.
+def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 0.25, *, mesh_points=None,
+                          policy: str = NEUTRAL_POLICIES[0]) -> NeutralChoice:
+    """The window of frames most likely to be the actor's rest pose.
+
+    Each policy gives every frame a score (lower: more like rest) and picks the window of
+    lowest mean score:
+
+    * ``"median"``: RMS distance from the per-marker median pose. Right when the face
+      rests for most of the take (the median of each marker is then its rest position),
+      wrong when it is expressive for most of it.
+    * ``"mesh"``: the residual of a similarity fit (Umeyama) of the frame's markers onto
+      ``mesh_points``, the mesh's own marker points: the neutral mesh is the best evidence
+      of what neutral looks like. The actor is not the mesh, so the residual never reaches
+      zero, and an expression that moves the markers towards the mesh's proportions can
+      undercut the rest pose. A marker missing from a frame counts at its median residual,
+      so dropouts do not make a frame look better.
+    * ``"density"``: the RMS distance to the k-th nearest frame in pose (k: half a second of
+      frames): a held pose is dense. The rest pose is held, but so is a held expression.
+    * ``"mesh+density"`` (default): the sum of the two, each divided by its median window
+      score: the held pose closest to the mesh's layout.
+
+    ``mesh_points`` missing, the mesh policies fall back to ``"density"``. The windows of
+    the other policies that could run are returned as ``candidates``; those whose mean pose
+    lies farther from the chosen one than a quarter of a typical frame's distance from it
+    (and than 0.5 % of the marker layout's RMS size) are listed in ``disagreeing``.
+    ``docs/animation.md`` has the measurements that chose the default
+    (``benchmarks/bench_neutral.py``).
 
     Parameters
     ----------
@@ -185,6 +243,10 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     window_seconds : float
         Length of the window averaged into the neutral (a quarter second smooths capture
         jitter and is short enough to sit inside one held rest pose).
+    mesh_points : (m, 3) array, optional
+        The mesh's points the markers drive (in marker order, any frame and units).
+    policy : str
+        One of :data:`NEUTRAL_POLICIES`.
 
     Returns
     -------
@@ -195,40 +257,135 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     >>> import numpy as np
     >>> rest = np.zeros((1, 3, 3))
     >>> take = np.concatenate([rest + 1.0] * 20 + [rest] * 40 + [rest + 2.0] * 10)   # rest at 20..59
-    >>> choice = choose_neutral_frames(take, frame_rate=40.0)
+    >>> choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
     >>> 20 <= choice.frames.start and choice.frames.stop <= 60
     True
     """
-    from ..errors import positive_number
+    from ..errors import one_of, positive_number
 
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[2] != 3:
         raise FaceDriveError(f"positions: expected shape (F, m, 3), got {positions.shape}")
+    one_of(policy, NEUTRAL_POLICIES, "policy")
+    n_frames, n_markers = positions.shape[:2]
+    if mesh_points is not None:
+        mesh_points = np.asarray(mesh_points, dtype=np.float64)
+        if mesh_points.shape != (n_markers, 3) or not np.isfinite(mesh_points).all():
+            raise FaceDriveError(f"mesh_points: expected {n_markers} finite points, shape ({n_markers}, 3), "
+                                 f"got {mesh_points.shape}")
     frame_rate = positive_number(frame_rate, "frame_rate")
-    window = max(1, min(positions.shape[0], int(round(positive_number(window_seconds, "window_seconds")
-                                                      * frame_rate))))
+    window = max(1, min(n_frames, int(round(positive_number(window_seconds, "window_seconds") * frame_rate))))
     present = np.isfinite(positions).all(axis=2)
-    enough = present.sum(axis=1) >= max(3, int(np.ceil(0.8 * positions.shape[1])))
+    enough = present.sum(axis=1) >= max(3, int(np.ceil(0.8 * n_markers)))
     if not enough.any():
         raise FaceDriveError("positions: no frame has 80 % of the markers present; cannot choose a neutral")
+    if policy in ("mesh", "mesh+density") and mesh_points is None:
+        policy = "density"
+
+    scores = {"median": _window_means(_median_scores(positions, enough), window),
+              "density": _window_means(_density_scores(positions, present, enough,
+                                                       max(1, int(round(_NEIGHBOURHOOD_S * frame_rate)))), window)}
+    if mesh_points is not None:
+        scores["mesh"] = _window_means(_mesh_scores(positions, present, enough, mesh_points), window)
+        scores["mesh+density"] = _normalised(scores["mesh"]) + _normalised(scores["density"])
+    # a window must see every marker at least once: its mean is the neutral of each
+    seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
+    blind = ((seen[window:] - seen[:-window]) == 0).any(axis=1)
+    if blind.all():
+        raise FaceDriveError(f"positions: no window of {window} frames sees every marker; cannot choose a neutral "
+                             f"(pass the neutral frames)")
+    for values in scores.values():
+        values[blind] = np.inf
+    starts = {name: int(np.argmin(s)) for name, s in scores.items()}
+    candidates = {name: slice(start, start + window) for name, start in starts.items()}
+    chosen = candidates[policy]
+    best = scores[policy]
+    typical_score = float(np.median(best[np.isfinite(best)]))
+    confidence = float(np.clip(1.0 - best[starts[policy]] / typical_score, 0.0, 1.0)) if typical_score > 0 else 0.0
+
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames: excluded just below
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in a whole window: left out
+        poses = {name: np.nanmean(positions[s], axis=0) for name, s in candidates.items()}
         median = np.nanmedian(positions[enough], axis=0)
-        offset = np.sqrt(np.nanmean(((positions - median) ** 2).sum(axis=2), axis=1))  # (F,)
-    offset = np.where(enough, offset, np.inf)
-    # mean over each window by a cumulative sum; a window with a bad frame is out
-    finite = np.isfinite(offset)
-    cumulative = np.concatenate([[0.0], np.cumsum(np.where(finite, offset, 0.0))])
+        neutral = poses[policy]
+        distance = float(np.sqrt(np.nanmean(((neutral - median) ** 2).sum(axis=1))))
+        typical = float(np.nanmedian(np.sqrt(np.nanmean(((positions[enough] - neutral) ** 2).sum(axis=2), axis=1))))
+        spread = float(np.sqrt(np.nanmean(((median - np.nanmean(median, axis=0)) ** 2).sum(axis=1))))
+        apart = {name: float(np.sqrt(np.nanmean(((pose - neutral) ** 2).sum(axis=1)))) for name, pose in poses.items()}
+    limit = max(_DISAGREE_TYPICAL * typical, _DISAGREE_SPREAD * spread)
+    disagreeing = tuple(name for name in NEUTRAL_POLICIES if name in apart and name != policy and apart[name] > limit)
+    return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing)
+
+
+def _window_means(score: np.ndarray, window: int) -> np.ndarray:
+    """(F - window + 1,) mean of ``score`` over each window; inf where the window holds a non-finite score."""
+    finite = np.isfinite(score)
+    cumulative = np.concatenate([[0.0], np.cumsum(np.where(finite, score, 0.0))])
     bad = np.concatenate([[0], np.cumsum(~finite)])
     means = (cumulative[window:] - cumulative[:-window]) / window
     means[(bad[window:] - bad[:-window]) > 0] = np.inf
-    start = int(np.argmin(means))
-    chosen = slice(start, start + window)
+    return means
+
+
+def _normalised(window_scores: np.ndarray) -> np.ndarray:
+    """Window scores over their median (finite ones), so two kinds of score can be added."""
+    typical = float(np.median(window_scores[np.isfinite(window_scores)]))
+    return window_scores / typical if typical > 0 else window_scores
+
+
+def _median_scores(positions: np.ndarray, enough: np.ndarray) -> np.ndarray:
+    """(F,) RMS distance of each frame from the per-marker median pose; inf for frames short of markers."""
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames: excluded just below
+        median = np.nanmedian(positions[enough], axis=0)
+        offset = np.sqrt(np.nanmean(((positions - median) ** 2).sum(axis=2), axis=1))
+    return np.where(enough, offset, np.inf)
+
+
+def _mesh_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray, mesh_points: np.ndarray) -> np.ndarray:
+    """(F,) RMS residual of each frame's similarity fit onto the mesh's points (see choose_neutral_frames)."""
+    from .stabilise import similarity_fit
+
+    scale, rotation, translation = similarity_fit(positions, mesh_points)  # batched over frames, NaN-aware
+    fitted = scale[:, None, None] * np.einsum("fij,fmj->fmi", rotation, positions) + translation[:, None, :]
+    squared = ((fitted - mesh_points) ** 2).sum(axis=2)  # (F, m), NaN where missing
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        mean_pose = np.nanmean(positions[chosen], axis=0)
-        distance = float(np.sqrt(np.nanmean(((mean_pose - median) ** 2).sum(axis=1))))
-    return NeutralChoice(chosen, distance, float(np.median(offset[finite])))
+        typical = np.nanmedian(np.where(enough[:, None], squared, np.nan), axis=0)  # (m,)
+    squared = np.where(present, squared, np.where(np.isfinite(typical), typical, 0.0))
+    return np.where(enough, np.sqrt(squared.mean(axis=1)), np.inf)
+
+
+def _density_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray, k: int) -> np.ndarray:
+    """(F,) RMS pose distance of each frame to its k-th nearest frame (over the markers both have).
+
+    A long take is scored on evenly strided frames (k shrinks with the stride) and each frame
+    gets the score of its strided frame, so memory stays O(2000^2).
+    """
+    n_frames = len(positions)
+    usable = np.flatnonzero(enough)
+    stride = max(1, int(np.ceil(len(usable) / _MAX_DENSITY_FRAMES)))
+    sampled = usable[::stride]
+    k = max(1, min(len(sampled) - 1, int(round(k / stride))))
+    if len(sampled) < 2:
+        return np.where(enough, 0.0, np.inf)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = np.nanmedian(positions[sampled], axis=0)  # centred first: less cancellation below
+    mask = present[sampled].astype(np.float64)  # (S, m)
+    values = np.where(present[sampled][..., None], positions[sampled] - np.nan_to_num(centre), 0.0)  # (S, m, 3)
+    squares = (values**2).sum(axis=2)  # (S, m)
+    flat = values.reshape(len(sampled), -1)
+    # sum over the markers both frames have of |x_i - x_j|^2, by three matrix products
+    distance2 = squares @ mask.T + mask @ squares.T - 2.0 * (flat @ flat.T)
+    common = mask @ mask.T
+    rms = np.sqrt(np.maximum(distance2, 0.0) / np.maximum(common, 1.0))
+    rms[common < 3] = np.inf
+    kth = np.partition(rms, k, axis=1)[:, k]  # index 0 is the frame itself
+    per_frame = np.full(n_frames, np.inf)
+    nearest = np.clip(np.searchsorted(sampled, np.arange(n_frames)), 0, len(sampled) - 1)
+    per_frame[:] = kth[nearest]
+    return np.where(enough, per_frame, np.inf)
 
 
 def marker_regions(neutral, marker_names, n_regions: int = 6) -> dict[str, list[str]]:

@@ -5,7 +5,10 @@ speech-like jaw and lip motion (``jawOpen``, ``mouthClose``, ``mouthFunnel``,
 ``mouthPucker``, ... driven by band-limited noise around the syllable rate of ~4 Hz, in
 utterances separated by pauses), blinks (short ``eyeBlink_L/R`` pulses every 2-6 s),
 smiles and brow raises (slow bumps). The take opens with a neutral hold (all weights 0) so
-that the actor's neutral can be read off it, as on a real capture day. The head moves
+that the actor's neutral can be read off it, as on a real capture day. An *expressive* take
+(``performance="expressive"``) instead holds smiles, brow raises and lip purses one after
+another and rests only in one hold, of any length, at its start, middle or end: the take
+in which the pose closest to the median is an expression. The head moves
 rigidly (smooth rotations up to about +-10 degrees about a neck pivot, translations up to
 about +-2 cm), markers are sampled at named vertices of the actor's face, Gaussian noise is
 added (in mm) and random occlusion runs drop samples. Units are mm like real mocap (the
@@ -40,7 +43,7 @@ from scipy.spatial.transform import Rotation
 
 from ..datasets.ict import FaceModel, load_face_model
 from ..datasets.sampling import farthest_point_sample
-from ..errors import FaceDriveError, positive_number
+from ..errors import FaceDriveError, one_of, positive_number
 from .io import Take, read_take
 from .markers import read_marker_map
 from .stabilise import DEFAULT_STABLE_MARKERS
@@ -297,6 +300,67 @@ def _expression_curves(rng: np.random.Generator, names: tuple[str, ...], n_frame
     return np.clip(weights * (onset * onset * (3.0 - 2.0 * onset))[:, None], 0.0, 1.0)
 
 
+#: Held expressions of an "expressive" take (weights at full strength; each segment scales them).
+_HELD_EXPRESSIONS = {
+    "smile": {"mouthSmile_L": 1.0, "mouthSmile_R": 0.9, "cheekSquint_L": 0.4, "cheekSquint_R": 0.35},
+    "brow raise": {"browInnerUp_L": 1.0, "browInnerUp_R": 1.0, "browOuterUp_L": 0.8, "browOuterUp_R": 0.8},
+    "lip purse": {"mouthPucker": 1.0, "mouthFunnel": 0.35},
+    "smile and brows": {"mouthSmile_L": 0.8, "mouthSmile_R": 0.75, "browInnerUp_L": 0.7, "browInnerUp_R": 0.7,
+                        "browOuterUp_L": 0.55, "browOuterUp_R": 0.55},
+}
+#: Where the neutral hold of an "expressive" take sits.
+NEUTRAL_PLACES = ("start", "middle", "end")
+
+
+def _neutral_block(n_frames: int, fraction: float, place: str) -> slice:
+    """The frames of the neutral hold: ``fraction`` of the take at its start, middle or end."""
+    length = max(1, min(n_frames, int(round(fraction * n_frames))))
+    start = {"start": 0, "middle": (n_frames - length) // 2, "end": n_frames - length}[place]
+    return slice(start, start + length)
+
+
+def _expressive_curves(rng: np.random.Generator, names: tuple[str, ...], n_frames: int, fps: float,
+                       neutral: slice) -> np.ndarray:
+    """Weights (F, E) in [0, 1]: held smiles, brow raises and lip purses, rest only in ``neutral``.
+
+    Outside the neutral hold the face goes from one held expression (0.6-2 s, strength
+    0.4-1, a slow 0.2-1 Hz wobble of +-0.05) to the next without resting; blinks every 2-6 s.
+    The hold is exactly neutral; the expressions fade in and out over 0.3 s outside it.
+    """
+    times = np.arange(n_frames) / fps
+    column = {n: i for i, n in enumerate(names)}
+    kinds = list(_HELD_EXPRESSIONS)
+    # piecewise-constant targets, then a 0.3 s Hann smoothing for the transitions
+    targets = np.zeros((n_frames, len(names)))
+    t = -rng.uniform(0.0, 1.0)
+    while t < times[-1] + 1.0 / fps:
+        length = rng.uniform(0.6, 2.0)
+        strength = rng.uniform(0.4, 1.0)
+        inside = (times >= t) & (times < t + length)
+        for name, value in _HELD_EXPRESSIONS[kinds[rng.integers(len(kinds))]].items():
+            targets[inside, column[name]] = strength * value
+        t += length
+    half = max(1, int(round(0.15 * fps)))
+    kernel = np.hanning(2 * half + 1)
+    kernel /= kernel.sum()
+    padded = np.pad(targets, ((half, half), (0, 0)), mode="edge")
+    weights = np.stack([np.convolve(padded[:, e], kernel, mode="valid") for e in range(len(names))], axis=1)
+    active = weights > 0
+    weights += 0.05 * active * _band_noise(rng, n_frames, fps, 0.2, 1.0, len(names))
+    blink_times = _event_times(rng, n_frames / fps, 2.0, 6.0, start=0.0)
+    since = times[:, None] - blink_times
+    closing = np.clip(since / 0.08 + 1.0, 0.0, 1.0) * (since < 0)
+    opening = np.clip(1.0 - since / 0.16, 0.0, 1.0) * (since >= 0)
+    blink = np.sin(0.5 * np.pi * (closing + opening)).max(axis=1) ** 2 if len(blink_times) else np.zeros(n_frames)
+    weights[:, column["eyeBlink_L"]] = blink
+    weights[:, column["eyeBlink_R"]] = blink
+    # the hold: zero inside, a smooth 0.3 s ramp on either side of it
+    frames = np.arange(n_frames)
+    gap = np.maximum(neutral.start - frames, frames - (neutral.stop - 1)) / fps  # s outside the hold, <= 0 in it
+    ramp = np.clip(gap / 0.3, 0.0, 1.0)
+    return np.clip(weights * (ramp * ramp * (3.0 - 2.0 * ramp))[:, None], 0.0, 1.0)
+
+
 def _head_motion(rng: np.random.Generator, n_frames: int, fps: float, max_degrees: float,
                  max_translation_cm: float, pivot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smooth rigid head motion (R (F,3,3), t (F,3) in cm) about ``pivot``: ``p -> R p + t``."""
@@ -353,7 +417,7 @@ class SyntheticTake:
     head_rotations : (F, 3, 3), head_translations : (F, 3)
         The applied head motion (translations in mm): ``marker = R actor_marker + t``.
     neutral_frames : slice
-        The opening neutral hold, for :func:`facedrive.motion.neutral_pose`.
+        The neutral hold (the opening one of a talk), for :func:`facedrive.motion.neutral_pose`.
     settings : dict
         The arguments of :func:`synthesize_take` (seeds included).
     """
@@ -414,7 +478,8 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
                     head_motion: bool = True, noise_mm: float = 0.3, dropout_rate: float = 0.01,
                     actor_identity_seed: int = 1, target_identity_seed: int = 2, actor_scale: float = 1.0,
                     neutral_s: float = 1.0, max_head_degrees: float = 10.0, max_head_shift_mm: float = 20.0,
-                    model: FaceModel | None = None) -> SyntheticTake:
+                    model: FaceModel | None = None, performance: str = "talk", neutral_fraction: float = 0.2,
+                    neutral_at: str = "start") -> SyntheticTake:
     """A seeded synthetic mocap take with ground truth.
 
     Parameters
@@ -438,9 +503,19 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
     actor_scale : float
         Scale of the actor's whole face (a larger or smaller person); the target is not scaled.
     neutral_s : float
-        Seconds of neutral hold at the start.
+        Seconds of neutral hold at the start (``performance="talk"``).
     model : FaceModel, optional
         Default: the bundled ICT skin.
+    performance : {"talk", "expressive"}
+        ``"talk"``: speech, blinks, occasional smiles and brow raises after a neutral hold
+        of ``neutral_s``; the face rests for much of the take. ``"expressive"``: held
+        smiles, brow raises and lip purses one after another, at rest only in a hold of
+        ``neutral_fraction`` of the take at its ``neutral_at`` (a take in which the median
+        pose is an expression).
+    neutral_fraction : float
+        In (0, 1]: the share of an expressive take spent at rest.
+    neutral_at : {"start", "middle", "end"}
+        Where an expressive take's neutral hold sits.
 
     Returns
     -------
@@ -463,13 +538,22 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
             raise FaceDriveError(f"{name}: must be >= 0, got {value!r}")
     if not 0 <= dropout_rate < 1:
         raise FaceDriveError(f"dropout_rate: must be in [0, 1), got {dropout_rate!r}")
+    one_of(performance, ("talk", "expressive"), "performance")
+    one_of(neutral_at, NEUTRAL_PLACES, "neutral_at")
+    if not 0 < neutral_fraction <= 1:
+        raise FaceDriveError(f"neutral_fraction: must be in (0, 1], got {neutral_fraction!r}")
     n_frames = int(round(duration_s * fps))
     if n_frames < 1:
         raise FaceDriveError(f"duration_s: {duration_s} s at {fps} fps is no frame")
     markers = default_marker_set(model, n_markers)
     curve_rng, head_rng, noise_rng, dropout_rng = (
         np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
-    weights = _expression_curves(curve_rng, model.expression_names, n_frames, fps, neutral_s)
+    if performance == "talk":
+        neutral = slice(0, max(1, int(neutral_s * fps)))
+        weights = _expression_curves(curve_rng, model.expression_names, n_frames, fps, neutral_s)
+    else:
+        neutral = _neutral_block(n_frames, neutral_fraction, neutral_at)
+        weights = _expressive_curves(curve_rng, model.expression_names, n_frames, fps, neutral)
     actor_weights = _identity_weights(model, actor_identity_seed)
     target_weights = _identity_weights(model, target_identity_seed)
     idx = markers.vertices
@@ -488,7 +572,8 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
     settings = dict(seed=seed, duration_s=duration_s, fps=fps, n_markers=n_markers, head_motion=head_motion,
                     noise_mm=noise_mm, dropout_rate=dropout_rate, actor_identity_seed=actor_identity_seed,
                     target_identity_seed=target_identity_seed, actor_scale=actor_scale, neutral_s=neutral_s,
-                    max_head_degrees=max_head_degrees, max_head_shift_mm=max_head_shift_mm)
+                    max_head_degrees=max_head_degrees, max_head_shift_mm=max_head_shift_mm, performance=performance,
+                    neutral_fraction=neutral_fraction, neutral_at=neutral_at)
     return SyntheticTake(
         take=Take(positions, list(markers.names), fps, "mm", "y", source=f"synthetic take (seed {seed})"),
         marker_set=markers,
@@ -499,7 +584,7 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
         actor_neutral=10.0 * actor_neutral_cm,
         head_rotations=rotations,
         head_translations=10.0 * translations_cm,
-        neutral_frames=slice(0, max(1, int(neutral_s * fps))),
+        neutral_frames=neutral,
         settings=settings,
     )
 
@@ -560,6 +645,7 @@ def load_bundled_take(folder=None) -> SyntheticTake:
     markers = MarkerSet(tuple(take.marker_names), np.array(list(mapping.values()), dtype=np.int64), regions,
                         tuple(str(s) for s in truth["stable"]))
     neutral_stop = int(truth["neutral_frames"])
+    neutral_start = int(truth["neutral_start"]) if "neutral_start" in truth else 0  # older files: the opening hold
     return SyntheticTake(
         take=take,
         marker_set=markers,
@@ -570,7 +656,7 @@ def load_bundled_take(folder=None) -> SyntheticTake:
         actor_neutral=truth["actor_neutral"].astype(np.float64),
         head_rotations=truth["head_rotations"].astype(np.float64),
         head_translations=truth["head_translations"].astype(np.float64),
-        neutral_frames=slice(0, neutral_stop),
+        neutral_frames=slice(neutral_start, neutral_stop),
         settings=settings,
     )
 
@@ -597,6 +683,7 @@ def write_bundled_take(synthetic: SyntheticTake, folder) -> dict[str, Path]:
                 head_rotations=synthetic.head_rotations,
                 head_translations=synthetic.head_translations,
                 neutral_frames=np.int64(synthetic.neutral_frames.stop),
+                neutral_start=np.int64(synthetic.neutral_frames.start),
                 stable=np.array(synthetic.marker_set.stable),
                 regions=np.array(json.dumps(synthetic.marker_set.regions)),
                 settings=np.array(json.dumps(synthetic.settings)),
