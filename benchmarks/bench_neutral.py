@@ -7,7 +7,11 @@ ICT identity than the mesh (identity seeds 3, 4, ... against the mesh's 2), head
 * *expressive* takes: held smiles, brow raises and lip purses, at rest only in one hold of
   10 % .. 90 % of the take, at its start, middle or end;
 * *talk* takes: speech, blinks and occasional smiles after a 1 s opening hold (the face
-  rests for much of the take; the bundled take is one).
+  rests for much of the take; the bundled take is one);
+* the same expressive takes on the MakeHuman head (../shared; its own blendshapes, held
+  expressions from benchmarks/data/held_expressions_makehuman.json, 60 markers from
+  :func:`facedrive.motion.synthetic.blendshape_marker_vertices`), the actor the head 5 %
+  larger under a seeded smooth 0.3 cm warp.
 
 Each take is animated on the mesh (SSLPA-LTSA, automatic anchors, one driver built once
 and shared) with the neutral each policy chooses and with the exact neutral frames (the
@@ -20,13 +24,14 @@ registered on the ICT and MakeHuman heads as benchmarks/bench_real_captures.py d
 no truth, so the table gives each policy's window, the RMS distance (mm) of its pose from
 the default's, and the leave-one-marker-out RMS (cm) of SSLPA-LTSA with that neutral.
 
-    nice -n 10 python benchmarks/bench_neutral.py [--seeds 2] [--duration 10] [--no-real]
+    nice -n 10 python benchmarks/bench_neutral.py [--seeds 2] [--duration 10] [--heads ict,makehuman] [--no-real]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -34,53 +39,103 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "data"
+# ../shared/data beside the clone; FACEDRIVE_SHARED_DATA names another place (a git worktree's clone)
+SHARED = Path(os.environ.get("FACEDRIVE_SHARED_DATA", ROOT.parent / "shared" / "data"))
 JAW_TAKE = SHARED / "animface" / "jaw.c3d"
 MAKEHUMAN = SHARED / "makehuman" / "head_neutral.obj"
+MAKEHUMAN_MODEL = SHARED / "makehuman" / "makehuman_head.npz"
 FRACTIONS = (0.1, 0.3, 0.5, 0.7, 0.9)
 MESH_IDENTITY = 2
 
 
 def _stabilised_driving_positions(take, marker_map, mesh):
-    """The driving markers as animate_take stabilises them (default stable markers, mesh units cm)."""
-    from facedrive.motion import resolve_marker_map, stabilise
+    """The driving markers as animate_take stabilises them (its stable markers, mesh units cm)."""
+    from facedrive.motion import DEFAULT_STABLE_MARKERS, resolve_marker_map, stabilise
+    from facedrive.motion.auto import choose_stable_markers
 
     columns, binding = resolve_marker_map(take, marker_map, mesh)
     cm = take.to_units("cm").to_up_axis("y")
-    return stabilise(cm).positions[:, columns], binding.points(mesh.vertices)
+    stable = None if sum(n in cm.marker_names for n in DEFAULT_STABLE_MARKERS) >= 3 else (
+        choose_stable_markers(cm).names)
+    return stabilise(cm, stable_markers=stable).positions[:, columns], binding.points(mesh.vertices)
 
 
 def _inside(window: slice, truth: slice) -> bool:
     return truth.start <= window.start and window.stop <= truth.stop
 
 
-def synthetic_rows(seeds: int, duration: float, report) -> list[dict]:
+def _ict_case(model, performance, fraction, place, seed, duration):
+    """An ICT take: the actor is identity 3 + seed, the mesh identity 2."""
+    from facedrive.motion import synthesize_take
+
+    options = dict(performance=performance) if performance == "talk" else dict(
+        performance=performance, neutral_fraction=fraction, neutral_at=place)
+    synthetic = synthesize_take(seed=100 + seed, duration_s=duration, noise_mm=0.1, dropout_rate=0.05,
+                                actor_identity_seed=3 + seed, target_identity_seed=MESH_IDENTITY, model=model,
+                                **options)
+    return synthetic, lambda: synthetic.ground_truth(model)
+
+
+def _makehuman_case(head, fraction, place, seed, duration):
+    """A MakeHuman take: the actor is the head under a seeded smooth warp (0.3 cm) and 5 % larger."""
+    from facedrive.motion.synthetic import synthesize_blendshape_take
+
+    synthetic = synthesize_blendshape_take(head["neutral"], head["deltas"], head["names"], head["markers"],
+                                           head["held"], blinks=head["blinks"], seed=200 + seed,
+                                           duration_s=duration, neutral_fraction=fraction, neutral_at=place,
+                                           actor_scale=1.05, noise_mm=0.1, dropout_rate=0.05)
+    return synthetic, synthetic.ground_truth
+
+
+def _makehuman_head():
+    from facedrive.mesh import load_mesh
+    from facedrive.motion.synthetic import blendshape_marker_vertices
+
+    with np.load(MAKEHUMAN_MODEL) as data:
+        head = {"neutral": data["neutral"].astype(np.float64), "deltas": data["deltas"].astype(np.float64),
+                "names": [str(n) for n in data["names"]]}
+    head.update(json.loads((ROOT / "benchmarks" / "data" / "held_expressions_makehuman.json").read_text()))
+    head["markers"] = blendshape_marker_vertices(head["neutral"], head["deltas"], count=60)
+    head["mesh"] = load_mesh(MAKEHUMAN)
+    return head
+
+
+def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman")) -> list[dict]:
     from facedrive.animate import animate_take, build_driver
     from facedrive.datasets import load_face_model
-    from facedrive.motion import synthesize_take
     from facedrive.motion.auto import NEUTRAL_POLICIES, choose_neutral_frames
     from facedrive.motion.synthetic import NEUTRAL_PLACES
 
     model = load_face_model()
-    cases = [("talk", None, None, s) for s in range(seeds)]
-    cases += [("expressive", f, at, s) for f in FRACTIONS for at in NEUTRAL_PLACES for s in range(seeds)]
-    rows, driver, mesh = [], None, None
-    for performance, fraction, place, seed in cases:
-        options = dict(performance=performance) if performance == "talk" else dict(
-            performance=performance, neutral_fraction=fraction, neutral_at=place)
-        synthetic = synthesize_take(seed=100 + seed, duration_s=duration, noise_mm=0.1, dropout_rate=0.05,
-                                    actor_identity_seed=3 + seed, target_identity_seed=MESH_IDENTITY,
-                                    model=model, **options)
-        if mesh is None:  # one mesh (identity 2), one driver for every take
-            mesh = model.mesh(synthetic.target_neutral(model))
+    cases = []
+    if "ict" in heads:
+        cases += [("ict", "talk", None, None, s) for s in range(seeds)]
+        cases += [("ict", "expressive", f, at, s) for f in FRACTIONS for at in NEUTRAL_PLACES for s in range(seeds)]
+    makehuman = None
+    if "makehuman" in heads:
+        if MAKEHUMAN_MODEL.exists():
+            makehuman = _makehuman_head()
+            cases += [("makehuman", "expressive", f, at, 0) for f in FRACTIONS for at in NEUTRAL_PLACES]
+        else:
+            report(f"MakeHuman takes skipped: needs {MAKEHUMAN_MODEL} (../shared)")
+    rows, drivers = [], {}
+    for head, performance, fraction, place, seed in cases:
+        if head == "ict":
+            synthetic, truth_of = _ict_case(model, performance, fraction, place, seed, duration)
+            mesh = drivers["ict"][0] if "ict" in drivers else model.mesh(synthetic.target_neutral(model))
+        else:
+            synthetic, truth_of = _makehuman_case(makehuman, fraction, place, seed, duration)
+            mesh = makehuman["mesh"]
+        if head not in drivers:  # one driver per head, shared by its takes
             prepared = animate_take(mesh, synthetic.take, synthetic.marker_map, prepare_only=True,
                                     neutral_frames=synthetic.neutral_frames)
-            driver = build_driver("sslpa-ltsa", mesh, prepared.binding, prepared.anchors, {})
-        truth = synthetic.ground_truth(model)
+            drivers[head] = (mesh, build_driver("sslpa-ltsa", mesh, prepared.binding, prepared.anchors, {}))
+        driver = drivers[head][1]
+        truth = truth_of()
         positions, mesh_points = _stabilised_driving_positions(synthetic.take, synthetic.marker_map, mesh)
         choice = choose_neutral_frames(positions, synthetic.take.frame_rate, mesh_points=mesh_points)
         windows = {**choice.candidates, "oracle": synthetic.neutral_frames}
-        row = {"performance": performance, "fraction": fraction, "place": place, "seed": seed,
+        row = {"head": head, "performance": performance, "fraction": fraction, "place": place, "seed": seed,
                "windows": {k: [v.start, v.stop] for k, v in windows.items()}, "rms": {}, "hit": {}}
         for name, window in windows.items():
             result = animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=window, driver=driver)
@@ -95,7 +150,7 @@ def synthetic_rows(seeds: int, duration: float, report) -> list[dict]:
         row["disagree"] = bool(choice.disagreeing)
         row["confidence"] = choice.confidence
         rows.append(row)
-        report(f"{performance} {fraction} {place} seed {seed}: " + ", ".join(
+        report(f"{head} {performance} {fraction} {place} seed {seed}: " + ", ".join(
             f"{k} {v:.4f}" for k, v in row["rms"].items()))
     return rows
 
@@ -114,18 +169,8 @@ def real_rows(report) -> list[dict]:
     for head, mesh in heads.items():
         landmarks = json.loads((ROOT / "benchmarks" / "data" / f"landmarks_{head}.json").read_text())
         mapping = register_markers(mesh, take, landmarks).mapping
-        from facedrive.animate import animate_take
-
-        prepared = animate_take(mesh, take, mapping, prepare_only=True, neutral_frames="0:1")
-        # the stabilised driving markers, as animate_take makes them (automatic stable markers here)
-        from facedrive.motion import resolve_marker_map, stabilise
-        from facedrive.motion.auto import choose_stable_markers
-
-        columns, binding = resolve_marker_map(take, mapping, mesh)
-        cm = take.to_units("cm").to_up_axis("y")
-        positions = stabilise(cm, stable_markers=choose_stable_markers(cm).names).positions[:, columns]
-        del prepared
-        choice = choose_neutral_frames(positions, take.frame_rate, mesh_points=binding.points(mesh.vertices))
+        positions, mesh_points = _stabilised_driving_positions(take, mapping, mesh)
+        choice = choose_neutral_frames(positions, take.frame_rate, mesh_points=mesh_points)
         default_pose = np.nanmean(positions[choice.candidates[NEUTRAL_POLICIES[0]]], axis=0)
         for name in [p for p in NEUTRAL_POLICIES if p in choice.candidates]:
             window = choice.candidates[name]
@@ -142,6 +187,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=2, help="actor identities (and motion seeds) per case")
     parser.add_argument("--duration", type=float, default=10.0, help="seconds per synthetic take")
+    parser.add_argument("--heads", default="ict,makehuman", help="heads of the synthetic takes (default %(default)s)")
     parser.add_argument("--no-real", action="store_true", help="skip the real jaw take")
     parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
@@ -151,19 +197,25 @@ def main(argv=None) -> int:
         print(f"  {text}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    rows = synthetic_rows(args.seeds, args.duration, report)
+    rows = synthetic_rows(args.seeds, args.duration, report, heads=tuple(args.heads.split(",")))
     policies = [*NEUTRAL_POLICIES, "oracle"]
-    print(f"Synthetic takes ({args.duration:g} s at 30 fps, {args.seeds} actor identities per case, mesh identity "
-          f"{MESH_IDENTITY}): mean per-frame RMS against the truth (cm), SSLPA-LTSA, automatic anchors")
+    print(f"Synthetic takes ({args.duration:g} s at 30 fps; ICT: {args.seeds} actor identities per case on mesh "
+          f"identity {MESH_IDENTITY}; MakeHuman: one warped actor per case): mean per-frame RMS against the truth "
+          f"(cm), SSLPA-LTSA, automatic anchors; (n) = takes")
     print()
     print("| case | " + " | ".join(policies) + " |")
     print("|---|" + "---|" * len(policies))
-    groups = [("talk (rests most of the take)", lambda r: r["performance"] == "talk")]
-    groups += [(f"expressive, neutral {int(100 * f)} %", lambda r, f=f: r["fraction"] == f) for f in FRACTIONS]
-    groups += [(f"expressive, neutral at the {p}", lambda r, p=p: r["place"] == p) for p in ("start", "middle", "end")]
+    groups = [("ICT talk (rests much of the take)", lambda r: r["performance"] == "talk")]
+    for head, label in (("ict", "ICT"), ("makehuman", "MakeHuman")):
+        groups += [(f"{label} expressive, neutral {int(100 * f)} %",
+                    lambda r, f=f, h=head: r["head"] == h and r["fraction"] == f) for f in FRACTIONS]
+        groups += [(f"{label} expressive, neutral at the {p}", lambda r, p=p, h=head: r["head"] == h and r["place"] == p)
+                   for p in ("start", "middle", "end")]
     groups += [("all takes", lambda r: True)]
     for label, keep in groups:
         chosen = [r for r in rows if keep(r)]
+        if not chosen:
+            continue
         means = {p: np.mean([r["rms"][p] for r in chosen]) for p in policies}
         print(f"| {label} ({len(chosen)}) | " + " | ".join(f"{means[p]:.4f}" for p in policies) + " |")
     print()

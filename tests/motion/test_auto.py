@@ -46,3 +46,78 @@ def test_regions_cover_every_marker_once():
     assert members == sorted(names) and all(len(r) >= 2 for r in regions.values())
     with pytest.raises(FaceDriveError, match="n_regions"):
         marker_regions(neutral[:5], names[:5], n_regions=4)
+
+
+def _expressive(place="middle", fraction=0.15, seed=0):
+    """A 6 s expressive ICT take (actor identity 3, mesh identity 2) and the mesh's marker points."""
+    from facedrive.datasets import load_face_model
+    from facedrive.motion import resolve_marker_map, stabilise, synthesize_take
+
+    model = load_face_model()
+    synthetic = synthesize_take(seed=seed, duration_s=6.0, performance="expressive", neutral_fraction=fraction,
+                                neutral_at=place, noise_mm=0.1, dropout_rate=0.05, actor_identity_seed=3)
+    mesh = model.mesh(synthetic.target_neutral(model))
+    columns, binding = resolve_marker_map(synthetic.take, synthetic.marker_map, mesh)
+    positions = stabilise(synthetic.take.to_units("cm")).positions[:, columns]
+    return synthetic, positions, binding.points(mesh.vertices)
+
+
+@pytest.mark.parametrize("place", ["start", "middle", "end"])
+def test_the_default_neutral_is_the_rest_hold_of_an_expressive_take(place):
+    synthetic, positions, mesh_points = _expressive(place)
+    hold = synthetic.neutral_frames
+    choice = choose_neutral_frames(positions, 30.0, mesh_points=mesh_points)
+    assert choice.policy == "mesh+density" and set(choice.candidates) == {"median", "density", "mesh", "mesh+density"}
+    # the hold, grown from the window to most of it; the first frames of a 0.3 s fade are within the noise
+    chosen = choice.frames
+    assert synthetic.expression_weights[chosen].max() < 0.15, (chosen, hold)
+    assert chosen.stop - chosen.start >= 0.8 * (hold.stop - hold.start), (chosen, hold)
+    assert 0.0 <= choice.confidence <= 1.0
+    if choice.disagreeing:
+        assert "disagree" in choice.warning and "--neutral-frames" in choice.warning
+    else:
+        assert choice.warning is None
+
+
+def test_the_median_pose_is_an_expression_when_the_face_rarely_rests():
+    rng = np.random.default_rng(0)
+    rest = rng.normal(size=(20, 3)) * 3.0
+    smile = rest + rng.normal(size=(20, 3)) * 0.5
+    take = np.concatenate([np.repeat(rest[None], 15, 0), np.repeat(smile[None], 85, 0)])
+    take += rng.normal(size=take.shape) * 0.01
+    # the mesh: another face (0.1 of identity difference), larger, turned and moved
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    mesh_points = 1.2 * (rest + rng.normal(size=rest.shape) * 0.1) @ turn.T + 5.0
+    choice = choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points)
+    assert choice.frames.stop <= 15 and choice.candidates["median"].start >= 15
+    assert "median" in choice.disagreeing and "median" in choice.warning
+    assert choice.confidence > 0.5
+    median = choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points, policy="median")
+    assert median.frames.start >= 15 and "(auto, median)" in str(median)
+
+
+def test_without_mesh_points_the_mesh_policies_fall_back_to_density():
+    _, positions, _ = _expressive("start")
+    choice = choose_neutral_frames(positions, 30.0)
+    assert choice.policy == "density" and "mesh" not in choice.candidates
+
+
+def test_neutral_choice_refuses_bad_arguments():
+    _, positions, mesh_points = _expressive("start")
+    with pytest.raises(FaceDriveError, match="policy"):
+        choose_neutral_frames(positions, 30.0, policy="mode")
+    with pytest.raises(FaceDriveError, match="mesh_points"):
+        choose_neutral_frames(positions, 30.0, mesh_points=mesh_points[:-1])
+
+
+def test_a_window_must_see_every_marker():
+    rest = np.zeros((1, 4, 3)) + np.arange(4)[None, :, None]
+    take = np.concatenate([rest] * 40)
+    take[:30, 3] = np.nan  # marker 3 is missing from frames 0..29: no window there has its neutral
+    take[30:] += 0.5
+    choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
+    assert choice.frames.start >= 30
+    take[:, 3] = np.nan
+    take[::2, 3] = 0.0  # seen every other frame only: still enough for a window of ten
+    assert choose_neutral_frames(take, frame_rate=40.0).frames.stop - choose_neutral_frames(
+        take, frame_rate=40.0).frames.start == 10

@@ -141,3 +141,38 @@ def test_stabilise_and_retarget_recover_the_target_feature_motion(model):
     # the head motion found is the one applied, relative to the reference (first) frame
     relative = synthetic.head_rotations @ synthetic.head_rotations[0].T
     assert np.abs(stabilised.rotations - relative).max() < 0.005
+
+
+@pytest.mark.parametrize("place", ["start", "middle", "end"])
+def test_an_expressive_take_rests_only_in_its_hold(place):
+    from facedrive.motion import synthesize_take
+
+    synthetic = synthesize_take(seed=4, duration_s=4.0, performance="expressive", neutral_fraction=0.25,
+                                neutral_at=place)
+    hold, weights = synthetic.neutral_frames, synthetic.expression_weights
+    assert hold.stop - hold.start == 30 and (weights[hold] == 0).all()
+    outside = np.setdiff1d(np.arange(len(weights)), np.arange(hold.start, hold.stop))
+    assert (weights[outside].max(axis=1) > 0).all()  # never at rest outside the hold
+    assert (weights[outside].max(axis=1) > 0.3).mean() > 0.6  # and mostly well away from it
+    assert {"start": hold.start == 0, "middle": 0 < hold.start < hold.stop < 120, "end": hold.stop == 120}[place]
+    with pytest.raises(FaceDriveError, match="neutral_at"):
+        synthesize_take(duration_s=1.0, performance="expressive", neutral_at="late")
+    with pytest.raises(FaceDriveError, match="performance"):
+        synthesize_take(duration_s=1.0, performance="sing")
+
+
+def test_a_blendshape_take_of_another_head_has_its_truth(face_model):
+    from facedrive.motion.synthetic import blendshape_marker_vertices, synthesize_blendshape_take
+
+    markers = blendshape_marker_vertices(face_model.neutral, face_model.expressions, count=40)
+    held = {"purse": {"mouthPucker": 1.0}}
+    synthetic = synthesize_blendshape_take(face_model.neutral, face_model.expressions, face_model.expression_names,
+                                           markers, held, seed=1, duration_s=2.0, noise_mm=0.0, dropout_rate=0.0,
+                                           head_motion=False, actor_warp_cm=0.0, neutral_at="middle")
+    truth = synthetic.ground_truth()
+    assert truth.shape == (60, face_model.n_vertices, 3)
+    assert np.allclose(10.0 * truth[:, markers], synthetic.take.positions)  # the actor is the mesh here, in mm
+    assert np.allclose(truth[synthetic.neutral_frames], face_model.neutral)
+    with pytest.raises(FaceDriveError, match="no expression"):
+        synthesize_blendshape_take(face_model.neutral, face_model.expressions, face_model.expression_names,
+                                   markers, {"x": {"notAShape": 1.0}}, duration_s=1.0)

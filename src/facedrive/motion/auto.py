@@ -62,10 +62,11 @@ class StableChoice:
 #: How :func:`choose_neutral_frames` scores a window (see its docstring); the first is the default.
 NEUTRAL_POLICIES = ("mesh+density", "mesh", "density", "median")
 
+_HOLD_NOISE = 2.0  # a frame is still in the held pose within this many times the window's scatter
 _NEIGHBOURHOOD_S = 0.5  # density: distance to the k-th nearest frame, k = half a second of frames
 _MAX_DENSITY_FRAMES = 2000  # density on at most this many (evenly strided) frames: O(F^2) memory and time
-_DISAGREE_TYPICAL = 0.25  # candidates disagree when their poses are this far apart, as a fraction of
-_DISAGREE_SPREAD = 0.005  # ... a typical frame's distance from the neutral, or of the layout's size
+_DISAGREE_TYPICAL = 0.5  # candidates disagree when their poses are this far apart, as a fraction of
+_DISAGREE_SPREAD = 0.01  # ... a typical frame's distance from the neutral, or of the layout's size
 
 
 @dataclass(frozen=True)
@@ -78,8 +79,10 @@ class NeutralChoice:
     policy : str
         The policy that chose ``frames`` (one of :data:`NEUTRAL_POLICIES`).
     confidence : float
-        ``1 - best / typical``: the chosen window's score against the median window's, in
-        [0, 1]; near 0, no window stands out.
+        In [0, 1]: ``(rival - chosen) / (typical rival - chosen)`` of the policy's window
+        scores, where the rivals are the windows of another pose (as far from the chosen one
+        as makes candidates disagree): 0 when another pose scores as well as the chosen
+        window, 1 when the best other pose scores like a typical one (or there is none).
     distance : float
         RMS distance of the window's mean pose from the per-marker median pose.
     median_distance : float
@@ -298,23 +301,64 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
         values[blind] = np.inf
     starts = {name: int(np.argmin(s)) for name, s in scores.items()}
     candidates = {name: slice(start, start + window) for name, start in starts.items()}
-    chosen = candidates[policy]
-    best = scores[policy]
-    typical_score = float(np.median(best[np.isfinite(best)]))
-    confidence = float(np.clip(1.0 - best[starts[policy]] / typical_score, 0.0, 1.0)) if typical_score > 0 else 0.0
-
+    chosen = _held_run(positions, enough, candidates[policy])
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in a whole window: left out
         poses = {name: np.nanmean(positions[s], axis=0) for name, s in candidates.items()}
         median = np.nanmedian(positions[enough], axis=0)
-        neutral = poses[policy]
+        neutral = np.nanmean(positions[chosen], axis=0)
         distance = float(np.sqrt(np.nanmean(((neutral - median) ** 2).sum(axis=1))))
         typical = float(np.nanmedian(np.sqrt(np.nanmean(((positions[enough] - neutral) ** 2).sum(axis=2), axis=1))))
         spread = float(np.sqrt(np.nanmean(((median - np.nanmean(median, axis=0)) ** 2).sum(axis=1))))
         apart = {name: float(np.sqrt(np.nanmean(((pose - neutral) ** 2).sum(axis=1)))) for name, pose in poses.items()}
     limit = max(_DISAGREE_TYPICAL * typical, _DISAGREE_SPREAD * spread)
     disagreeing = tuple(name for name in NEUTRAL_POLICIES if name in apart and name != policy and apart[name] > limit)
+    # confidence: the chosen window against the best window of another pose (farther than the limit)
+    best = scores[policy]
+    other_pose = _window_distances(positions, present, window, neutral) > limit
+    rival = best[other_pose & np.isfinite(best)]
+    margin = float(np.median(rival) - best[starts[policy]]) if len(rival) else 0.0
+    confidence = float(np.clip((rival.min() - best[starts[policy]]) / margin, 0.0, 1.0)) if margin > 0 else 1.0
     return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing)
+
+
+def _held_run(positions: np.ndarray, enough: np.ndarray, window: slice, rounds: int = 2) -> slice:
+    """The chosen window grown to the whole held pose around it.
+
+    The frames next to the window whose RMS distance from the held pose stays within
+    ``_HOLD_NOISE`` times the window's own scatter (capture noise) join it, so the neutral
+    averages the whole hold, not a quarter second of it; the pose is then re-estimated as
+    the median of the run and the run found again, which pulls a window that straddles the
+    edge of the hold back inside it. A run shorter than the window leaves the window.
+    """
+    frames = window
+    centre = (window.start + window.stop - 1) // 2
+    for _ in range(rounds):
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            pose = np.nanmedian(positions[frames], axis=0)
+            distance = np.sqrt(np.nanmean(((positions - pose) ** 2).sum(axis=2), axis=1))  # (F,)
+        scatter = float(np.nanmedian(distance[frames]))
+        if not scatter > 0:
+            return window
+        out = np.flatnonzero(~(enough & (distance <= _HOLD_NOISE * scatter)))
+        if centre in out:
+            return window
+        first = int(out[out < centre].max()) + 1 if (out < centre).any() else 0
+        stop = int(out[out > centre].min()) if (out > centre).any() else len(positions)
+        frames = slice(first, stop)
+    return frames if frames.stop - frames.start >= window.stop - window.start else window
+
+
+def _window_distances(positions: np.ndarray, present: np.ndarray, window: int, pose: np.ndarray) -> np.ndarray:
+    """(F - window + 1,) RMS distance of each window's mean pose (NaN-aware) from ``pose`` (m, 3)."""
+    filled = np.concatenate([np.zeros((1, *positions.shape[1:])), np.cumsum(np.nan_to_num(positions), axis=0)])
+    counts = np.concatenate([np.zeros((1, positions.shape[1])), np.cumsum(present, axis=0)])
+    seen = counts[window:] - counts[:-window]  # (W, m)
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        means = (filled[window:] - filled[:-window]) / seen[..., None]
+        return np.sqrt(np.nanmean(((means - pose) ** 2).sum(axis=2), axis=1))
 
 
 def _window_means(score: np.ndarray, window: int) -> np.ndarray:

@@ -53,6 +53,10 @@ __all__ = [
     "default_marker_set",
     "SyntheticTake",
     "synthesize_take",
+    "BlendshapeTake",
+    "synthesize_blendshape_take",
+    "blendshape_marker_vertices",
+    "NEUTRAL_PLACES",
     "load_bundled_take",
     "write_bundled_take",
     "bundled_take_paths",
@@ -320,16 +324,21 @@ def _neutral_block(n_frames: int, fraction: float, place: str) -> slice:
 
 
 def _expressive_curves(rng: np.random.Generator, names: tuple[str, ...], n_frames: int, fps: float,
-                       neutral: slice) -> np.ndarray:
+                       neutral: slice, held: dict | None = None,
+                       blinks: tuple[str, ...] = ("eyeBlink_L", "eyeBlink_R")) -> np.ndarray:
     """Weights (F, E) in [0, 1]: held smiles, brow raises and lip purses, rest only in ``neutral``.
 
     Outside the neutral hold the face goes from one held expression (0.6-2 s, strength
     0.4-1, a slow 0.2-1 Hz wobble of +-0.05) to the next without resting; blinks every 2-6 s.
     The hold is exactly neutral; the expressions fade in and out over 0.3 s outside it.
     """
+    held = _HELD_EXPRESSIONS if held is None else held
     times = np.arange(n_frames) / fps
     column = {n: i for i, n in enumerate(names)}
-    kinds = list(_HELD_EXPRESSIONS)
+    unknown = sorted({n for shape in held.values() for n in shape} - set(column) | set(blinks) - set(column))
+    if unknown:
+        raise FaceDriveError(f"held_expressions: the model has no expression {unknown[0]!r}")
+    kinds = list(held)
     # piecewise-constant targets, then a 0.3 s Hann smoothing for the transitions
     targets = np.zeros((n_frames, len(names)))
     t = -rng.uniform(0.0, 1.0)
@@ -337,7 +346,7 @@ def _expressive_curves(rng: np.random.Generator, names: tuple[str, ...], n_frame
         length = rng.uniform(0.6, 2.0)
         strength = rng.uniform(0.4, 1.0)
         inside = (times >= t) & (times < t + length)
-        for name, value in _HELD_EXPRESSIONS[kinds[rng.integers(len(kinds))]].items():
+        for name, value in held[kinds[rng.integers(len(kinds))]].items():
             targets[inside, column[name]] = strength * value
         t += length
     half = max(1, int(round(0.15 * fps)))
@@ -352,8 +361,8 @@ def _expressive_curves(rng: np.random.Generator, names: tuple[str, ...], n_frame
     closing = np.clip(since / 0.08 + 1.0, 0.0, 1.0) * (since < 0)
     opening = np.clip(1.0 - since / 0.16, 0.0, 1.0) * (since >= 0)
     blink = np.sin(0.5 * np.pi * (closing + opening)).max(axis=1) ** 2 if len(blink_times) else np.zeros(n_frames)
-    weights[:, column["eyeBlink_L"]] = blink
-    weights[:, column["eyeBlink_R"]] = blink
+    for name in blinks:
+        weights[:, column[name]] = blink
     # the hold: zero inside, a smooth 0.3 s ramp on either side of it
     frames = np.arange(n_frames)
     gap = np.maximum(neutral.start - frames, frames - (neutral.stop - 1)) / fps  # s outside the hold, <= 0 in it
@@ -390,6 +399,26 @@ def _occlusion_mask(rng: np.random.Generator, n_frames: int, n_markers: int, rat
     np.add.at(edges, (start, marker), 1)
     np.add.at(edges, (stop, marker), -1)
     return np.cumsum(edges[:-1], axis=0) > 0
+
+
+def _capture(face_cm: np.ndarray, fps: float, rngs, head_motion: bool, max_head_degrees: float,
+             max_head_shift_mm: float, noise_mm: float, dropout_rate: float, pivot_cm: np.ndarray):
+    """What a mocap system records of markers ``face_cm`` (F, m, 3): head motion, noise, dropouts, in mm.
+
+    Returns the positions (F, m, 3) in mm (NaN where dropped), and the head motion: rotations
+    (F, 3, 3) and translations (F, 3) in cm.
+    """
+    head_rng, noise_rng, dropout_rng = rngs
+    n_frames, n_markers = face_cm.shape[:2]
+    if head_motion:
+        rotations, translations_cm = _head_motion(head_rng, n_frames, fps, max_head_degrees,
+                                                  max_head_shift_mm / 10.0, pivot_cm)
+    else:
+        rotations, translations_cm = np.broadcast_to(np.eye(3), (n_frames, 3, 3)).copy(), np.zeros((n_frames, 3))
+    positions = 10.0 * (np.einsum("fij,fmj->fmi", rotations, face_cm) + translations_cm[:, None, :])
+    positions += noise_mm * noise_rng.standard_normal(positions.shape)
+    positions[_occlusion_mask(dropout_rng, n_frames, n_markers, dropout_rate, fps)] = np.nan
+    return positions, rotations, translations_cm
 
 
 # --------------------------------------------------------------------------------------------
@@ -560,15 +589,9 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
     actor_neutral_cm = actor_scale * (model.neutral[idx] + np.tensordot(actor_weights, model.identities[:, idx], 1))
     deltas = model.expressions[:, idx].reshape(len(model.expressions), -1).astype(np.float64)
     face_cm = actor_neutral_cm + actor_scale * (weights @ deltas).reshape(n_frames, len(idx), 3)
-    if head_motion:
-        pivot = np.array([0.0, -8.0, 0.0]) * actor_scale  # about the top of the neck
-        rotations, translations_cm = _head_motion(head_rng, n_frames, fps, max_head_degrees,
-                                                  max_head_shift_mm / 10.0, pivot)
-    else:
-        rotations, translations_cm = np.broadcast_to(np.eye(3), (n_frames, 3, 3)).copy(), np.zeros((n_frames, 3))
-    positions = 10.0 * (np.einsum("fij,fmj->fmi", rotations, face_cm) + translations_cm[:, None, :])
-    positions += noise_mm * noise_rng.standard_normal(positions.shape)
-    positions[_occlusion_mask(dropout_rng, n_frames, len(idx), dropout_rate, fps)] = np.nan
+    pivot = np.array([0.0, -8.0, 0.0]) * actor_scale  # about the top of the neck
+    positions, rotations, translations_cm = _capture(face_cm, fps, (head_rng, noise_rng, dropout_rng), head_motion,
+                                                     max_head_degrees, max_head_shift_mm, noise_mm, dropout_rate, pivot)
     settings = dict(seed=seed, duration_s=duration_s, fps=fps, n_markers=n_markers, head_motion=head_motion,
                     noise_mm=noise_mm, dropout_rate=dropout_rate, actor_identity_seed=actor_identity_seed,
                     target_identity_seed=target_identity_seed, actor_scale=actor_scale, neutral_s=neutral_s,
@@ -587,6 +610,187 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
         neutral_frames=neutral,
         settings=settings,
     )
+
+
+def blendshape_marker_vertices(neutral, deltas, count: int = 60, static_count: int = 8,
+                               moving_cm: float = 0.05) -> np.ndarray:
+    """Marker vertices for a blendshape head: where the expressions move the skin, plus a few that stay.
+
+    ``count - static_count`` by farthest-point sampling of the vertices some blendshape moves
+    by more than ``moving_cm``, and ``static_count`` of the least-moving tenth of the front
+    of the head (the quarter of the vertices with the largest z: the head faces +Z), for
+    head stabilisation.
+    Deterministic.
+
+    Parameters
+    ----------
+    neutral : (N, 3) array
+    deltas : (E, N, 3) array
+    count, static_count : int
+    moving_cm : float
+
+    Returns
+    -------
+    (count,) int64
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> len(blendshape_marker_vertices(model.neutral, model.expressions, count=40))
+    40
+    """
+    from ..errors import positive_int
+
+    neutral = np.asarray(neutral, dtype=np.float64)
+    count = positive_int(count, "count", minimum=4)
+    static_count = positive_int(static_count, "static_count", minimum=0)
+    motion = np.linalg.norm(np.asarray(deltas), axis=2).max(axis=0)  # (N,)
+    moving = np.flatnonzero(motion > moving_cm)
+    front = neutral[:, 2] >= np.quantile(neutral[:, 2], 0.75)
+    static = np.flatnonzero(front & (motion <= np.quantile(motion[front], 0.1)))
+    if len(moving) < count - static_count or len(static) < static_count:
+        raise FaceDriveError(f"blendshape_marker_vertices: {len(moving)} moving and {len(static)} static front "
+                             f"vertices, too few for {count} markers")
+    start = moving[np.argmax(neutral[moving, 1])]
+    chosen = np.concatenate([[start], farthest_point_sample(neutral, moving, np.array([start]),
+                                                            count - static_count - 1)])
+    if static_count:
+        chosen = np.concatenate([chosen, farthest_point_sample(neutral, static, chosen, static_count)])
+    return chosen.astype(np.int64)
+
+
+@dataclass(frozen=True)
+class BlendshapeTake:
+    """A synthetic take of any blendshape head, with its ground truth (see :func:`synthesize_blendshape_take`).
+
+    Attributes
+    ----------
+    take : Take
+        Marker positions in mm, with head motion, noise and dropouts.
+    marker_map : dict of str -> int
+        Marker name -> the mesh vertex it drives.
+    expression_weights : (F, E) float64
+    neutral_frames : slice
+        The neutral hold.
+    neutral : (N, 3) float64
+        The mesh (cm).
+    deltas : (E, N, 3)
+        The head's expression blendshapes (cm).
+    """
+
+    take: Take
+    marker_map: dict
+    expression_weights: np.ndarray
+    neutral_frames: slice
+    neutral: np.ndarray
+    deltas: np.ndarray
+
+    def ground_truth(self, frames=None) -> np.ndarray:
+        """The mesh per frame, (F, N, 3) in cm: neutral + the take's expressions (``frames``: a slice or indices)."""
+        weights = self.expression_weights if frames is None else self.expression_weights[frames]
+        flat = self.deltas.reshape(len(self.deltas), -1)
+        return self.neutral + (np.atleast_2d(weights) @ flat).reshape(-1, *self.neutral.shape)
+
+
+def synthesize_blendshape_take(neutral, deltas, expression_names, marker_vertices, held_expressions, *,
+                               blinks=(), seed: int = 0, duration_s: float = 10.0, fps: float = 30.0,
+                               neutral_fraction: float = 0.2, neutral_at: str = "start",
+                               actor_warp_cm: float = 0.3, actor_scale: float = 1.0, head_motion: bool = True,
+                               noise_mm: float = 0.1, dropout_rate: float = 0.05, max_head_degrees: float = 10.0,
+                               max_head_shift_mm: float = 20.0) -> BlendshapeTake:
+    """An expressive take of any blendshape head: :func:`synthesize_take`'s expressive take off ICT.
+
+    The face holds the ``held_expressions`` one after another and rests only in one hold
+    (``neutral_fraction`` of the take at its ``neutral_at``), as with
+    ``synthesize_take(performance="expressive")``. The actor is not the mesh: its neutral
+    markers are the mesh's, scaled by ``actor_scale`` and moved by a seeded smooth warp (three
+    random plane waves over the marker layout, ``actor_warp_cm`` along each axis); its
+    expressions are the mesh's blendshape deltas at the markers. The capture adds head
+    motion, Gaussian noise and dropout runs, as :func:`synthesize_take` does.
+
+    Parameters
+    ----------
+    neutral : (N, 3) array
+        The head (cm).
+    deltas : (E, N, 3) array
+        Its expression blendshapes (cm).
+    expression_names : sequence of str, length E
+    marker_vertices : (m,) int array
+        The vertices the markers sit on (named ``m000``, ``m001``, ...).
+    held_expressions : dict of str -> dict of str -> float
+        Expression kind -> blendshape name -> weight at full strength.
+    blinks : sequence of str
+        Blendshapes pulsed together as blinks every 2-6 s.
+    seed : int
+        Seeds the curves, the actor's warp, head motion, noise and dropouts.
+    duration_s, fps, neutral_fraction, neutral_at, actor_scale, head_motion, noise_mm, dropout_rate, \
+max_head_degrees, max_head_shift_mm
+        As for :func:`synthesize_take`.
+    actor_warp_cm : float
+        Amplitude of the actor's smooth difference from the mesh, cm.
+
+    Returns
+    -------
+    BlendshapeTake
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> from facedrive.motion.synthetic import synthesize_blendshape_take
+    >>> model = load_face_model()
+    >>> held = {"smile": {"mouthSmile_L": 1.0, "mouthSmile_R": 1.0}, "purse": {"mouthPucker": 1.0}}
+    >>> synthetic = synthesize_blendshape_take(model.neutral, model.expressions, model.expression_names,
+    ...                                        model.landmarks, held, duration_s=2.0, neutral_at="end")
+    >>> synthetic.take.positions.shape, synthetic.neutral_frames
+    ((60, 68, 3), slice(48, 60, None))
+    """
+    neutral = np.asarray(neutral, dtype=np.float64)
+    deltas = np.asarray(deltas)
+    names = tuple(str(n) for n in expression_names)
+    if neutral.ndim != 2 or neutral.shape[1] != 3:
+        raise FaceDriveError(f"neutral: expected shape (N, 3), got {neutral.shape}")
+    if deltas.shape != (len(names), *neutral.shape):
+        raise FaceDriveError(f"deltas: expected shape ({len(names)}, {len(neutral)}, 3), got {deltas.shape}")
+    vertices = np.asarray(marker_vertices, dtype=np.int64)
+    if vertices.ndim != 1 or len(vertices) < 4 or (vertices < 0).any() or (vertices >= len(neutral)).any():
+        raise FaceDriveError(f"marker_vertices: expected at least 4 vertex indices below {len(neutral)}")
+    for name, value in {"duration_s": duration_s, "fps": fps, "actor_scale": actor_scale}.items():
+        positive_number(value, name)
+    for name, value in {"noise_mm": noise_mm, "actor_warp_cm": actor_warp_cm, "max_head_degrees": max_head_degrees,
+                        "max_head_shift_mm": max_head_shift_mm}.items():
+        if not np.isfinite(value) or value < 0:
+            raise FaceDriveError(f"{name}: must be >= 0, got {value!r}")
+    if not 0 <= dropout_rate < 1:
+        raise FaceDriveError(f"dropout_rate: must be in [0, 1), got {dropout_rate!r}")
+    one_of(neutral_at, NEUTRAL_PLACES, "neutral_at")
+    if not 0 < neutral_fraction <= 1:
+        raise FaceDriveError(f"neutral_fraction: must be in (0, 1], got {neutral_fraction!r}")
+    n_frames = int(round(duration_s * fps))
+    if n_frames < 1:
+        raise FaceDriveError(f"duration_s: {duration_s} s at {fps} fps is no frame")
+    curve_rng, warp_rng, head_rng, noise_rng, dropout_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5))
+    hold = _neutral_block(n_frames, neutral_fraction, neutral_at)
+    weights = _expressive_curves(curve_rng, names, n_frames, fps, hold, held=dict(held_expressions),
+                                 blinks=tuple(blinks))
+    rest = neutral[vertices]
+    size = float(np.sqrt(((rest - rest.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    directions = warp_rng.standard_normal((3, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    phases = warp_rng.uniform(0.0, 2.0 * np.pi, 3)
+    amplitudes = warp_rng.uniform(-1.0, 1.0, (3, 3)) * actor_warp_cm
+    waves = np.sin((rest - rest.mean(axis=0)) @ directions.T / size * np.pi + phases)  # (m, 3), one wave a column
+    actor_cm = actor_scale * (rest + waves @ amplitudes)
+    marker_deltas = deltas[:, vertices].reshape(len(names), -1).astype(np.float64)
+    face_cm = actor_cm + actor_scale * (weights @ marker_deltas).reshape(n_frames, len(vertices), 3)
+    pivot = actor_cm.mean(axis=0) - [0.0, np.ptp(actor_cm[:, 1]), 0.0]  # below the face: about the neck
+    positions, _, _ = _capture(face_cm, fps, (head_rng, noise_rng, dropout_rng), head_motion, max_head_degrees,
+                               max_head_shift_mm, noise_mm, dropout_rate, pivot)
+    marker_names = [f"m{k:03d}" for k in range(len(vertices))]
+    return BlendshapeTake(Take(positions, marker_names, fps, "mm", "y", source=f"synthetic take (seed {seed})"),
+                          dict(zip(marker_names, (int(v) for v in vertices), strict=True)), weights, hold,
+                          neutral, deltas)
 
 
 # --------------------------------------------------------------------------------------------
