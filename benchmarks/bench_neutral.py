@@ -16,8 +16,9 @@ ICT identity than the mesh (identity seeds 3, 4, ... against the mesh's 2), head
 Each take is animated on the mesh (SSLPA-LTSA, automatic anchors, one driver built once
 and shared) with the neutral each policy chooses and with the exact neutral frames (the
 oracle); the score is the mean over frames of the per-frame RMS (cm) over all vertices
-against the ground truth. "hit" counts the takes where the policy's window lies inside the
-true hold.
+against the ground truth. "at rest" counts the takes where the policy's frames lie in the
+true hold (every expression weight under 0.15: the first frames of a fade are within the
+noise).
 
 The real jaw take (../shared/data/animface/jaw.c3d, skipped with a message when absent) is
 registered on the ICT and MakeHuman heads as benchmarks/bench_real_captures.py does; it has
@@ -60,8 +61,9 @@ def _stabilised_driving_positions(take, marker_map, mesh):
     return stabilise(cm, stable_markers=stable).positions[:, columns], binding.points(mesh.vertices)
 
 
-def _inside(window: slice, truth: slice) -> bool:
-    return truth.start <= window.start and window.stop <= truth.stop
+def _in_rest(weights: np.ndarray) -> bool:
+    """Whether frames lie in the rest hold: the first frames of a fade (weights under 0.15) are within the noise."""
+    return bool(weights.max() < 0.15)
 
 
 def _ict_case(model, performance, fraction, place, seed, duration):
@@ -103,7 +105,7 @@ def _makehuman_head():
 def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman")) -> list[dict]:
     from facedrive.animate import animate_take, build_driver
     from facedrive.datasets import load_face_model
-    from facedrive.motion.auto import NEUTRAL_POLICIES, choose_neutral_frames
+    from facedrive.motion.auto import DEFAULT_NEUTRAL_POLICY, choose_neutral_frames
     from facedrive.motion.synthetic import NEUTRAL_PLACES
 
     model = load_face_model()
@@ -137,15 +139,19 @@ def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman
         windows = {**choice.candidates, "oracle": synthetic.neutral_frames}
         row = {"head": head, "performance": performance, "fraction": fraction, "place": place, "seed": seed,
                "windows": {k: [v.start, v.stop] for k, v in windows.items()}, "rms": {}, "hit": {}}
+        driven = {}  # policies often choose the same frames: drive each choice once
         for name, window in windows.items():
-            result = animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=window, driver=driver)
-            per_frame = np.sqrt(((result.frames - truth) ** 2).sum(axis=2).mean(axis=1))
-            row["rms"][name] = float(per_frame.mean())
-            row["hit"][name] = _inside(window, synthetic.neutral_frames)
+            if (window.start, window.stop) not in driven:
+                result = animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=window,
+                                      driver=driver)
+                per_frame = np.sqrt(((result.frames - truth) ** 2).sum(axis=2).mean(axis=1))
+                driven[window.start, window.stop] = float(per_frame.mean())
+            row["rms"][name] = driven[window.start, window.stop]
+            row["hit"][name] = _in_rest(synthetic.expression_weights[window])
         # the bench's stabilisation must be animate's: its automatic choice is the default candidate
         auto = animate_take(mesh, synthetic.take, synthetic.marker_map, prepare_only=True)
         default_text = next(c for c in auto.choices if c.startswith("neutral frames"))
-        chosen = choice.candidates[NEUTRAL_POLICIES[0]]
+        chosen = choice.candidates[DEFAULT_NEUTRAL_POLICY]
         assert f": {chosen.start}:{chosen.stop}," in default_text, (default_text, chosen)
         row["disagree"] = bool(choice.disagreeing)
         row["confidence"] = choice.confidence
@@ -160,7 +166,7 @@ def real_rows(report) -> list[dict]:
     from facedrive.evaluate import leave_one_out
     from facedrive.mesh import load_mesh
     from facedrive.motion import read_take
-    from facedrive.motion.auto import NEUTRAL_POLICIES, choose_neutral_frames
+    from facedrive.motion.auto import DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES, choose_neutral_frames
     from facedrive.register import register_markers
 
     take = read_take(JAW_TAKE)
@@ -171,7 +177,7 @@ def real_rows(report) -> list[dict]:
         mapping = register_markers(mesh, take, landmarks).mapping
         positions, mesh_points = _stabilised_driving_positions(take, mapping, mesh)
         choice = choose_neutral_frames(positions, take.frame_rate, mesh_points=mesh_points)
-        default_pose = np.nanmean(positions[choice.candidates[NEUTRAL_POLICIES[0]]], axis=0)
+        default_pose = np.nanmean(positions[choice.candidates[DEFAULT_NEUTRAL_POLICY]], axis=0)
         for name in [p for p in NEUTRAL_POLICIES if p in choice.candidates]:
             window = choice.candidates[name]
             pose = np.nanmean(positions[window], axis=0)
@@ -221,7 +227,7 @@ def main(argv=None) -> int:
     print()
     worst = {p: max(r["rms"][p] / r["rms"]["oracle"] for r in rows) for p in NEUTRAL_POLICIES}
     hits = {p: sum(r["hit"][p] for r in rows) for p in NEUTRAL_POLICIES}
-    print("| policy | window inside the true hold | worst take / oracle | mean take / oracle |")
+    print("| policy | frames at rest | worst take / oracle | mean take / oracle |")
     print("|---|---|---|---|")
     for p in NEUTRAL_POLICIES:
         mean_ratio = np.mean([r["rms"][p] / r["rms"]["oracle"] for r in rows])

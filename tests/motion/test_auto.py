@@ -7,7 +7,8 @@ import pytest
 
 from facedrive.errors import FaceDriveError
 from facedrive.motion import Take
-from facedrive.motion.auto import choose_neutral_frames, choose_stable_markers, marker_regions
+from facedrive.motion.auto import (DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES, choose_neutral_frames,
+                                   choose_stable_markers, marker_regions)
 
 
 def _take(seed=0):
@@ -67,7 +68,7 @@ def test_the_default_neutral_is_the_rest_hold_of_an_expressive_take(place):
     synthetic, positions, mesh_points = _expressive(place)
     hold = synthetic.neutral_frames
     choice = choose_neutral_frames(positions, 30.0, mesh_points=mesh_points)
-    assert choice.policy == "mesh+density" and set(choice.candidates) == {"median", "density", "mesh", "mesh+density"}
+    assert choice.policy == DEFAULT_NEUTRAL_POLICY and set(choice.candidates) == set(NEUTRAL_POLICIES)
     # the hold, grown from the window to most of it; the first frames of a 0.3 s fade are within the noise
     chosen = choice.frames
     assert synthetic.expression_weights[chosen].max() < 0.15, (chosen, hold)
@@ -96,16 +97,19 @@ def test_the_median_pose_is_an_expression_when_the_face_rarely_rests():
     assert median.frames.start >= 15 and "(auto, median)" in str(median)
 
 
-def test_without_mesh_points_the_mesh_policies_fall_back_to_density():
+def test_without_mesh_points_the_mesh_term_is_left_out():
     _, positions, _ = _expressive("start")
     choice = choose_neutral_frames(positions, 30.0)
-    assert choice.policy == "density" and "mesh" not in choice.candidates
+    assert choice.policy == "density" and not any("mesh" in c for c in choice.candidates)
+    assert choose_neutral_frames(positions, 30.0, policy="mesh").policy == "density+median"
 
 
 def test_neutral_choice_refuses_bad_arguments():
     _, positions, mesh_points = _expressive("start")
     with pytest.raises(FaceDriveError, match="policy"):
         choose_neutral_frames(positions, 30.0, policy="mode")
+    with pytest.raises(FaceDriveError, match="policy"):
+        choose_neutral_frames(positions, 30.0, policy="mesh+mesh")
     with pytest.raises(FaceDriveError, match="mesh_points"):
         choose_neutral_frames(positions, 30.0, mesh_points=mesh_points[:-1])
 

@@ -28,7 +28,7 @@ from ..errors import FaceDriveError, positive_int
 from .io import Take
 
 __all__ = ["StableChoice", "NeutralChoice", "choose_stable_markers", "choose_neutral_frames", "marker_regions",
-           "NEUTRAL_AUTO", "NEUTRAL_POLICIES"]
+           "NEUTRAL_AUTO", "NEUTRAL_POLICIES", "NEUTRAL_TERMS", "DEFAULT_NEUTRAL_POLICY"]
 
 #: The value of ``neutral_frames`` / ``--neutral-frames`` that asks for the automatic choice.
 NEUTRAL_AUTO = "auto"
@@ -60,7 +60,12 @@ class StableChoice:
 
 
 #: How :func:`choose_neutral_frames` scores a window (see its docstring); the first is the default.
-NEUTRAL_POLICIES = ("mesh+density", "mesh", "density", "median")
+#: The scores a neutral policy adds up (see :func:`choose_neutral_frames`).
+NEUTRAL_TERMS = ("mesh", "density", "median")
+NEUTRAL_POLICIES = ("mesh+density", "mesh+density+median", "mesh+median", "density+median", "mesh", "density",
+                    "median")
+#: The policy of ``neutral_frames="auto"``, chosen by benchmarks/bench_neutral.py (docs/animation.md).
+DEFAULT_NEUTRAL_POLICY = "mesh+density"
 
 _HOLD_NOISE = 2.0  # a frame is still in the held pose within this many times the window's scatter
 _NEIGHBOURHOOD_S = 0.5  # density: distance to the k-th nearest frame, k = half a second of frames
@@ -77,7 +82,8 @@ class NeutralChoice:
     ----------
     frames : slice
     policy : str
-        The policy that chose ``frames`` (one of :data:`NEUTRAL_POLICIES`).
+        The policy that chose ``frames`` (scores joined by ``+``, as run: without mesh
+        points the ``mesh`` term is left out).
     confidence : float
         In [0, 1]: ``(rival - chosen) / (typical rival - chosen)`` of the policy's window
         scores, where the rivals are the windows of another pose (as far from the chosen one
@@ -88,9 +94,9 @@ class NeutralChoice:
     median_distance : float
         A typical frame's RMS distance from the chosen neutral, for scale.
     candidates : dict of str -> slice
-        The window each policy that could run would choose.
+        The held pose each policy of :data:`NEUTRAL_POLICIES` that could run would choose.
     disagreeing : tuple of str
-        Candidates whose window's pose is far from the chosen one's (see :func:`choose_neutral_frames`).
+        Single-score candidates whose pose is far from the chosen one's (see :func:`choose_neutral_frames`).
     """
 
     frames: slice
@@ -211,15 +217,15 @@ def _spread(points: np.ndarray) -> bool:
 
 
 def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 0.25, *, mesh_points=None,
-                          policy: str = NEUTRAL_POLICIES[0]) -> NeutralChoice:
-    """The window of frames most likely to be the actor's rest pose.
+                          policy: str = DEFAULT_NEUTRAL_POLICY) -> NeutralChoice:
+    """The held pose most likely to be the actor's rest pose.
 
-    Each policy gives every frame a score (lower: more like rest) and picks the window of
-    lowest mean score:
+    Three scores rate every frame (lower: more like rest):
 
     * ``"median"``: RMS distance from the per-marker median pose. Right when the face
-      rests for most of the take (the median of each marker is then its rest position),
-      wrong when it is expressive for most of it.
+      rests for most of the take, or when its expressions move different markers (the
+      median of each marker is then its rest position); wrong when one expression holds
+      for most of it.
     * ``"mesh"``: the residual of a similarity fit (Umeyama) of the frame's markers onto
       ``mesh_points``, the mesh's own marker points: the neutral mesh is the best evidence
       of what neutral looks like. The actor is not the mesh, so the residual never reaches
@@ -228,14 +234,16 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
       so dropouts do not make a frame look better.
     * ``"density"``: the RMS distance to the k-th nearest frame in pose (k: half a second of
       frames): a held pose is dense. The rest pose is held, but so is a held expression.
-    * ``"mesh+density"`` (default): the sum of the two, each divided by its median window
-      score: the held pose closest to the mesh's layout.
 
-    ``mesh_points`` missing, the mesh policies fall back to ``"density"``. The windows of
-    the other policies that could run are returned as ``candidates``; those whose mean pose
-    lies farther from the chosen one than a quarter of a typical frame's distance from it
-    (and than 0.5 % of the marker layout's RMS size) are listed in ``disagreeing``.
-    ``docs/animation.md`` has the measurements that chose the default
+    A policy names one score or a sum of them (the default ``"mesh+density"``: the held
+    pose closest to the mesh's layout), each divided by its median window score; it picks the window (``window_seconds``) of lowest mean, which
+    then grows to the whole held pose around it (the frames whose distance from its pose
+    stays within twice the window's own scatter), so that the neutral averages the hold.
+    Without ``mesh_points`` the ``mesh`` term is left out. The held pose of each policy of
+    :data:`NEUTRAL_POLICIES` that can run is returned in ``candidates``; the single-score
+    candidates whose mean pose lies farther from the chosen one than half a typical frame's
+    distance from it (and than 1 % of the marker layout's RMS size) are listed in
+    ``disagreeing``. ``docs/animation.md`` has the measurements that chose the default
     (``benchmarks/bench_neutral.py``).
 
     Parameters
@@ -249,7 +257,7 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     mesh_points : (m, 3) array, optional
         The mesh's points the markers drive (in marker order, any frame and units).
     policy : str
-        One of :data:`NEUTRAL_POLICIES`.
+        Scores of :data:`NEUTRAL_TERMS` joined by ``+`` (e.g. one of :data:`NEUTRAL_POLICIES`).
 
     Returns
     -------
@@ -264,12 +272,12 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     >>> 20 <= choice.frames.start and choice.frames.stop <= 60
     True
     """
-    from ..errors import one_of, positive_number
+    from ..errors import positive_number
 
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[2] != 3:
         raise FaceDriveError(f"positions: expected shape (F, m, 3), got {positions.shape}")
-    one_of(policy, NEUTRAL_POLICIES, "policy")
+    terms = _policy_terms(policy)
     n_frames, n_markers = positions.shape[:2]
     if mesh_points is not None:
         mesh_points = np.asarray(mesh_points, dtype=np.float64)
@@ -282,15 +290,15 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     enough = present.sum(axis=1) >= max(3, int(np.ceil(0.8 * n_markers)))
     if not enough.any():
         raise FaceDriveError("positions: no frame has 80 % of the markers present; cannot choose a neutral")
-    if policy in ("mesh", "mesh+density") and mesh_points is None:
-        policy = "density"
+    if mesh_points is None:
+        terms = [t for t in terms if t != "mesh"] or ["density", "median"]
+    policy = "+".join(terms)
 
     scores = {"median": _window_means(_median_scores(positions, enough), window),
               "density": _window_means(_density_scores(positions, present, enough,
                                                        max(1, int(round(_NEIGHBOURHOOD_S * frame_rate)))), window)}
     if mesh_points is not None:
         scores["mesh"] = _window_means(_mesh_scores(positions, present, enough, mesh_points), window)
-        scores["mesh+density"] = _normalised(scores["mesh"]) + _normalised(scores["density"])
     # a window must see every marker at least once: its mean is the neutral of each
     seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
     blind = ((seen[window:] - seen[:-window]) == 0).any(axis=1)
@@ -299,27 +307,39 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
                              f"(pass the neutral frames)")
     for values in scores.values():
         values[blind] = np.inf
-    starts = {name: int(np.argmin(s)) for name, s in scores.items()}
-    candidates = {name: slice(start, start + window) for name, start in starts.items()}
-    chosen = _held_run(positions, enough, candidates[policy])
+    normalised = {name: _normalised(values) for name, values in scores.items()}
+    runnable = [p for p in dict.fromkeys([policy, *NEUTRAL_POLICIES]) if set(_policy_terms(p)) <= set(scores)]
+    combined = {p: sum(normalised[t] for t in _policy_terms(p)) for p in runnable}
+    starts = {p: int(np.argmin(values)) for p, values in combined.items()}
+    candidates = {p: _held_run(positions, enough, slice(start, start + window)) for p, start in starts.items()}
+    chosen = candidates[policy]
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in a whole window: left out
         poses = {name: np.nanmean(positions[s], axis=0) for name, s in candidates.items()}
         median = np.nanmedian(positions[enough], axis=0)
-        neutral = np.nanmean(positions[chosen], axis=0)
+        neutral = poses[policy]
         distance = float(np.sqrt(np.nanmean(((neutral - median) ** 2).sum(axis=1))))
         typical = float(np.nanmedian(np.sqrt(np.nanmean(((positions[enough] - neutral) ** 2).sum(axis=2), axis=1))))
         spread = float(np.sqrt(np.nanmean(((median - np.nanmean(median, axis=0)) ** 2).sum(axis=1))))
         apart = {name: float(np.sqrt(np.nanmean(((pose - neutral) ** 2).sum(axis=1)))) for name, pose in poses.items()}
     limit = max(_DISAGREE_TYPICAL * typical, _DISAGREE_SPREAD * spread)
-    disagreeing = tuple(name for name in NEUTRAL_POLICIES if name in apart and name != policy and apart[name] > limit)
+    disagreeing = tuple(name for name in NEUTRAL_TERMS if name in apart and name != policy and apart[name] > limit)
     # confidence: the chosen window against the best window of another pose (farther than the limit)
-    best = scores[policy]
+    best = combined[policy]
     other_pose = _window_distances(positions, present, window, neutral) > limit
     rival = best[other_pose & np.isfinite(best)]
     margin = float(np.median(rival) - best[starts[policy]]) if len(rival) else 0.0
     confidence = float(np.clip((rival.min() - best[starts[policy]]) / margin, 0.0, 1.0)) if margin > 0 else 1.0
     return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing)
+
+
+def _policy_terms(policy) -> list[str]:
+    """The scores a policy name adds up, checked: ``"mesh+density"`` -> ["mesh", "density"]."""
+    terms = str(policy).split("+") if isinstance(policy, str) else []
+    if not terms or any(t not in NEUTRAL_TERMS for t in terms) or len(set(terms)) != len(terms):
+        raise FaceDriveError(f"policy: expected scores of {', '.join(NEUTRAL_TERMS)} joined by '+' (e.g. "
+                             f"{DEFAULT_NEUTRAL_POLICY}), got {policy!r}")
+    return terms
 
 
 def _held_run(positions: np.ndarray, enough: np.ndarray, window: slice, rounds: int = 2) -> slice:
