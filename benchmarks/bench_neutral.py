@@ -152,7 +152,7 @@ def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman
         auto = animate_take(mesh, synthetic.take, synthetic.marker_map, prepare_only=True)
         default_text = next(c for c in auto.choices if c.startswith("neutral frames"))
         chosen = choice.candidates[DEFAULT_NEUTRAL_POLICY]
-        assert f": {chosen.start}:{chosen.stop}," in default_text, (default_text, chosen)
+        assert f": {chosen.start}:{chosen.stop} by " in default_text, (default_text, chosen)
         row["disagree"] = bool(choice.disagreeing)
         row["confidence"] = choice.confidence
         rows.append(row)

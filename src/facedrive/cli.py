@@ -792,7 +792,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="marker name -> vertex index for 3-6 easy markers (nose tip, mouth and outer eye corners, "
                         "chin), JSON or name,index CSV; without it an automatic mode is tried")
     p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
-                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: closest to the median pose)")
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose; "
+                        f"there is no map yet to compare with)")
     p.add_argument("--stable-markers", metavar="A,B,C", help="markers for stabilisation (default: the most rigid)")
     p.add_argument("--snap", choices=SNAPS, default=SNAPS[0],
                    help=f"bind markers to surface points or to vertices (default {SNAPS[0]})")

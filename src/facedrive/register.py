@@ -239,7 +239,8 @@ def _neutral(take: Take, neutral_frames, stable_markers):
     stabilisation = stabilise(take, stable_markers=stable)
     positions = stabilisation.positions
     if neutral_frames == NEUTRAL_AUTO:
-        frames = choose_neutral_frames(positions, take.frame_rate).frames
+        # no map yet, so no mesh term: the median pose, as docs/real-captures.md measured the registration with
+        frames = choose_neutral_frames(positions, take.frame_rate, policy="median").frames
     else:
         frames = parse_frame_range(neutral_frames, take.n_frames)
     window = positions[frames]

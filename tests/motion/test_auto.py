@@ -94,7 +94,7 @@ def test_the_median_pose_is_an_expression_when_the_face_rarely_rests():
     assert "median" in choice.disagreeing and "median" in choice.warning
     assert choice.confidence > 0.5
     median = choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points, policy="median")
-    assert median.frames.start >= 15 and "(auto, median)" in str(median)
+    assert median.frames.start >= 15 and "by median," in str(median)
 
 
 def test_without_mesh_points_the_mesh_term_is_left_out():
@@ -120,8 +120,8 @@ def test_a_window_must_see_every_marker():
     take[:30, 3] = np.nan  # marker 3 is missing from frames 0..29: no window there has its neutral
     take[30:] += 0.5
     choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
-    assert choice.frames.start >= 30
+    assert np.isfinite(take[choice.frames]).all(axis=2).any(axis=0).all() and choice.frames.stop > 30
     take[:, 3] = np.nan
-    take[::2, 3] = 0.0  # seen every other frame only: still enough for a window of ten
-    assert choose_neutral_frames(take, frame_rate=40.0).frames.stop - choose_neutral_frames(
-        take, frame_rate=40.0).frames.start == 10
+    take[::2, 3] = 0.0  # every other frame lacks a quarter of the markers: no window is whole
+    with pytest.raises(FaceDriveError, match="80 %"):
+        choose_neutral_frames(take, frame_rate=40.0)

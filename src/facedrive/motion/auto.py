@@ -108,7 +108,7 @@ class NeutralChoice:
     disagreeing: tuple = ()
 
     def __str__(self) -> str:
-        return (f"neutral frames (auto, {self.policy}): {self.frames.start}:{self.frames.stop}, confidence "
+        return (f"neutral frames (auto): {self.frames.start}:{self.frames.stop} by {self.policy}, confidence "
                 f"{self.confidence:.2f}; {self.distance:.3g} from the median pose (a typical frame is "
                 f"{self.median_distance:.3g} from this neutral)")
 
@@ -307,6 +307,9 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
                              f"(pass the neutral frames)")
     for values in scores.values():
         values[blind] = np.inf
+    if not np.isfinite(scores["median"]).any():
+        raise FaceDriveError(f"positions: no window of {window} frames in which every frame has 80 % of the markers; "
+                             f"cannot choose a neutral (pass the neutral frames)")
     normalised = {name: _normalised(values) for name, values in scores.items()}
     runnable = [p for p in dict.fromkeys([policy, *NEUTRAL_POLICIES]) if set(_policy_terms(p)) <= set(scores)]
     combined = {p: sum(normalised[t] for t in _policy_terms(p)) for p in runnable}
@@ -393,7 +396,8 @@ def _window_means(score: np.ndarray, window: int) -> np.ndarray:
 
 def _normalised(window_scores: np.ndarray) -> np.ndarray:
     """Window scores over their median (finite ones), so two kinds of score can be added."""
-    typical = float(np.median(window_scores[np.isfinite(window_scores)]))
+    finite = window_scores[np.isfinite(window_scores)]
+    typical = float(np.median(finite)) if len(finite) else 0.0
     return window_scores / typical if typical > 0 else window_scores
 
 
