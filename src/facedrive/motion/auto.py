@@ -9,9 +9,10 @@ and a user can override it.
 * :func:`choose_stable_markers`: the most rigid subset, the markers whose pairwise
   distances vary least over the take (at least four, spread out; forehead and nose bridge
   favoured; jaw, lip, mouth and chin markers never chosen).
-* :func:`choose_neutral_frames`: after stabilisation, the window of frames closest to the
-  per-marker median pose (in a take of expressions that return to rest, the median of
-  each marker is its rest position).
+* :func:`choose_neutral_frames`: after stabilisation, the held pose closest to the mesh's
+  own marker layout (a similarity-fit residual plus a pose-density score), or, by policy,
+  the window closest to the per-marker median pose; the candidates' disagreement is
+  reported.
 * :func:`marker_regions`: regions of the marker layout by Ward clustering of the neutral
   positions, for per-region displacement scaling.
 """
