@@ -687,7 +687,18 @@ class BlendshapeTake:
     deltas: np.ndarray
 
     def ground_truth(self, frames=None) -> np.ndarray:
-        """The mesh per frame, (F, N, 3) in cm: neutral + the take's expressions (``frames``: a slice or indices)."""
+        """The mesh per frame, (F, N, 3) in cm: neutral + the take's expressions (``frames``: a slice or indices).
+
+        Examples
+        --------
+        >>> from facedrive.datasets import load_face_model
+        >>> from facedrive.motion.synthetic import synthesize_blendshape_take
+        >>> model = load_face_model()
+        >>> synthetic = synthesize_blendshape_take(model.neutral, model.expressions, model.expression_names,
+        ...                                        model.landmarks, {"purse": {"mouthPucker": 1.0}}, duration_s=1.0)
+        >>> synthetic.ground_truth(frames=slice(0, 2)).shape
+        (2, 11248, 3)
+        """
         weights = self.expression_weights if frames is None else self.expression_weights[frames]
         flat = self.deltas.reshape(len(self.deltas), -1)
         return self.neutral + (np.atleast_2d(weights) @ flat).reshape(-1, *self.neutral.shape)
