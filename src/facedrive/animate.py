@@ -41,7 +41,7 @@ from .errors import FaceDriveError, boolean, check_fields, choice, constrained, 
 from .mesh import Mesh, as_mesh
 from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
                      resolve_marker_map, stabilise as stabilise_take)
-from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers, marker_regions
+from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, marker_regions
 from .motion.frames import parse_frame_range
 from .motion.io import UNITS
 
@@ -73,7 +73,8 @@ def _stable_markers(value, name):
 def _neutral_frames(value, name):
     if isinstance(value, (str, slice)):
         return value
-    raise FaceDriveError(f"{name} must be {NEUTRAL_AUTO!r}, 'A:B' or a slice, got {value!r}")
+    raise FaceDriveError(f"{name} must be {NEUTRAL_AUTO!r}, a policy ({', '.join(NEUTRAL_POLICIES)}), 'A:B' or a "
+                         f"slice, got {value!r}")
 
 
 def _regions(value, name):
@@ -114,7 +115,10 @@ class TakePreparation:
         the automatic choice (:func:`facedrive.motion.auto.choose_stable_markers`).
     neutral_frames : "auto", str or slice
         The actor's neutral (``"A:B"``, averaged, NaN-aware): displacements are measured
-        from it when retargeting (:func:`facedrive.motion.auto.choose_neutral_frames`).
+        from it when retargeting. ``"auto"``: chosen by the default policy of
+        :func:`facedrive.motion.auto.choose_neutral_frames` (the held pose closest to the
+        mesh's marker layout), or by the one named (one of ``NEUTRAL_POLICIES``); a
+        disagreement among the policies is passed to ``report`` as a warning.
     retarget : {"global", "region", "none"} or None
         Carry each marker's displacement from the actor's neutral onto its mesh point,
         scaled globally, per region or not at all (``"none"``: the take is already in the
@@ -362,9 +366,13 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
         positions = take.positions[:, columns]
     gaps = gap_report(take.select(markers=names), options.max_gap_frames)
 
-    if isinstance(options.neutral_frames, str) and options.neutral_frames == NEUTRAL_AUTO:
-        neutral = choose_neutral_frames(positions, take.frame_rate)
+    if isinstance(options.neutral_frames, str) and options.neutral_frames in (NEUTRAL_AUTO, *NEUTRAL_POLICIES):
+        policy = {} if options.neutral_frames == NEUTRAL_AUTO else {"policy": options.neutral_frames}
+        neutral = choose_neutral_frames(positions, take.frame_rate, mesh_points=binding.points(mesh.vertices),
+                                        **policy)
         chose(str(neutral))
+        if neutral.warning and report is not None:
+            report(neutral.warning)
         neutral_slice = neutral.frames
     else:
         neutral_slice = parse_frame_range(options.neutral_frames, take.n_frames)

@@ -457,7 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     kinds = "; ".join(f"{'a folder' if k == FOLDER else 'OUT' + k}: {w.help}" for k, w in OUTPUT_WRITERS.items())
     from .animate import EMPTY_FRAMES, REGIONS_AUTO, STABLE_AUTO, TakePreparation
     from .motion import DEFAULT_STABLE_MARKERS, SCALINGS
-    from .motion.auto import NEUTRAL_AUTO
+    from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES
 
     p = sub.add_parser("animate", help="drive a mesh with a whole motion-capture take",
                        description="Drive MESH with the markers of MOTION (C3D, TRC, CSV, NPY/NPZ): stabilise the "
@@ -498,8 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stable-markers", metavar="auto|A,B,C",
                    help=f"markers on rigid parts of the head (default: {', '.join(DEFAULT_STABLE_MARKERS)} where "
                         f"present, else {STABLE_AUTO}: the most rigid subset of the take)")
-    g.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|A:B",
-                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose)")
+    g.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|POLICY|A:B",
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the held pose closest to the mesh's "
+                        f"marker layout; or a policy: {', '.join(NEUTRAL_POLICIES)}; see docs/animation.md)")
     g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
                    help=f"retarget displacements with global, per-region or no scaling; '{SCALING_OFF}' uses the "
                         "marker positions as they are (they must sit on the mesh) (default global)")
@@ -524,7 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="marker name -> vertex index for 3-6 easy markers (nose tip, mouth and outer eye corners, "
                         "chin), JSON or name,index CSV; without it an automatic mode is tried")
     p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
-                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: closest to the median pose)")
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the window closest to the median pose; "
+                        f"there is no map yet to compare with)")
     p.add_argument("--stable-markers", metavar="A,B,C", help="markers for stabilisation (default: the most rigid)")
     p.add_argument("--snap", choices=SNAPS, default=SNAPS[0],
                    help=f"bind markers to surface points or to vertices (default {SNAPS[0]})")
