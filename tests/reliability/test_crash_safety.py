@@ -45,7 +45,7 @@ def rename(a, b):
     real_rename(a, b)
 
 def rmtree(path, *args, **kwargs):
-    if step == 4 and ".old." in str(path):
+    if step == 4 and ".facedrive-old." in str(path):
         (Path(path) / "frame_00000.obj").unlink()  # half deleted, then killed
         die()
     real_rmtree(path, *args, **kwargs)
@@ -141,8 +141,10 @@ def test_kill_during_a_file_write_keeps_the_old_file_and_the_next_write_cleans_u
     target.write_bytes(b"the old take")
     assert run_python(KILL_DURING_FILE_WRITE, str(target)).returncode == -signal.SIGKILL
     assert target.read_bytes() == b"the old take"
-    partial = [p.name for p in tmp_path.iterdir() if p.name.startswith(".take.glb.partial.")]
+    partial = [p.name for p in tmp_path.iterdir() if p.name.startswith(".take.glb.facedrive-partial.")]
     assert len(partial) == 1 and partial[0].endswith(".glb")
+    lock = [p.name for p in tmp_path.iterdir() if p.name == ".take.glb.facedrive-lock"]
+    assert lock, "the killed writer's lock is left (and named as facedrive's)"
     files.atomic_write(target, lambda tmp: tmp.write_bytes(b"the new take"))
     assert target.read_bytes() == b"the new take"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["take.glb"]

@@ -87,7 +87,7 @@ def write_obj_sequence(folder, mesh: Mesh, frames, suffix: str = ".obj") -> list
             )
     width = max(5, len(str(len(frames) - 1)))
     names = [f"frame_{i:0{width}d}{suffix}" for i in range(len(frames))]
-    with atomic_folder(folder) as staging:  # crash-safe replace, one writer at a time
+    with atomic_folder(folder, replaceable=_FRAME_NAME.fullmatch) as staging:  # crash-safe replace, one writer at a time
         if suffix == ".obj":
             # the polygons (and UVs) are the same in every frame: format them once
             shared = ""

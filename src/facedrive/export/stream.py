@@ -35,16 +35,13 @@ Another format joins by subclassing :class:`FrameWriter`.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FaceDriveError, positive_int, positive_number
-from ..files import atomic_folder
+from ..files import AtomicFile, atomic_folder
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
 from .cache import _FRAME_NAME, RAW_FORMAT, RAW_HEADER_BYTES, SEQUENCE_SUFFIXES
 
@@ -92,7 +89,11 @@ class FrameWriter:
             raise FaceDriveError(f"{self.path}: expected frames of shape (f, {n}, 3), got {x.shape}")
         if self.written + len(x) > self.n_frames:
             raise FaceDriveError(f"{self.path}: more frames than the {self.n_frames} announced")
-        self._write(x)
+        try:
+            self._write(x)
+        except OSError as exc:  # a full disk, a quota, a file too large: name the output, leave nothing
+            self.abort()
+            raise self._cannot_write(exc) from None
         self.written += len(x)
 
     def close(self) -> None:
@@ -100,7 +101,14 @@ class FrameWriter:
         if self.written != self.n_frames:
             self.abort()
             raise FaceDriveError(f"{self.path}: {self.written} of {self.n_frames} frames written; output discarded")
-        self._close()
+        try:
+            self._close()
+        except OSError as exc:
+            self.abort()
+            raise self._cannot_write(exc) from None
+
+    def _cannot_write(self, exc: OSError) -> FaceDriveError:
+        return FaceDriveError(f"{self.path}: cannot write ({exc.strerror or exc}); nothing was left behind")
 
     def abort(self) -> None:
         """Remove the partial output; the old file or folder, if any, is left as it was."""
@@ -122,24 +130,23 @@ class FrameWriter:
 
 
 class _TemporaryFileWriter(FrameWriter):
-    """A writer into one temporary sibling file, renamed over the output by ``close``."""
+    """A writer into one temporary sibling file, renamed over the output by ``close``.
+
+    The output's lock is held from the first frame to the rename (:class:`~facedrive.files.AtomicFile`), so a
+    second writer of the same output is refused while this one streams.
+    """
 
     def _open_temporary(self, suffix: str):
-        # named like atomic_write's temporaries, so that a stream killed midway is cleaned up by the next writer
-        handle, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.partial.", suffix=suffix, dir=self._parent)
-        self._tmp = Path(tmp)
-        return os.fdopen(handle, "wb")
+        self._output = AtomicFile(self.path, suffix=suffix)
+        return self._output.open()
 
     def _publish(self) -> None:
-        from ..files import _umask
-
-        self._tmp.chmod(0o666 & ~_umask())
-        self._tmp.replace(self.path)
+        self._output.commit()  # the replaced file's mode is kept
 
     def abort(self) -> None:
-        with contextlib.suppress(OSError, ValueError):  # a full disk fails the close too: the file goes anyway
-            self._file.close()
-        self._tmp.unlink(missing_ok=True)
+        output = getattr(self, "_output", None)
+        if output is not None:
+            output.discard()
 
 
 class NpzFrameWriter(_TemporaryFileWriter):
@@ -185,7 +192,6 @@ class NpzFrameWriter(_TemporaryFileWriter):
                 with self._zip.open(f"{name}.npy", "w") as member:
                     np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
             self._zip.close()
-            self._file.close()
             self._publish()
         except BaseException:
             self.abort()
@@ -257,7 +263,6 @@ class RawFrameWriter(_TemporaryFileWriter):
         try:
             self._file.write(b"\0" * self._padding)
             self._file.write(np.ascontiguousarray(self.mesh.faces, dtype="<i8").tobytes())
-            self._file.close()
             self._publish()
         except BaseException:
             self.abort()
@@ -300,7 +305,7 @@ class FrameFolderWriter(FrameWriter):
                 self._shared = obj_uv_block(m.uv)
             self._shared += obj_face_block(m.faces, m.face_uv if m.uv is not None else None)
         # the crash-safe folder swap of write_obj_sequence, held open while the frames come
-        self._folder = atomic_folder(self.path)
+        self._folder = atomic_folder(self.path, replaceable=_FRAME_NAME.fullmatch)
         self._staging = self._folder.__enter__()
 
     def _write(self, frames: np.ndarray) -> None:

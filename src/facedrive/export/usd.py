@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import secrets
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError, one_of, positive_int, positive_number
-from ..files import atomic_write
+from ..files import AtomicFile, temporary_folder
 from ..mesh import Mesh, as_mesh
 from ._frames import _checked_frames, _checked_suffix
 from .stream import FrameWriter
@@ -156,7 +155,17 @@ class UsdFrameWriter(FrameWriter):
         scale = positive_number(meters_per_unit, "meters_per_unit")
         axis = one_of(up_axis, _UP_AXES, "up_axis")
         clip_bytes = positive_int(clip_bytes, "clip_bytes")
-        _, Sdf, Usd, UsdGeom, Vt = self._pxr = _pxr()
+        self._pxr = _pxr()
+        # the output's lock and temporary, held for the whole take: a second writer of this output is refused now
+        self._output = AtomicFile(self.path)
+        try:
+            self._start(scale, axis, name, progress, clip_bytes)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _start(self, scale, axis, name, progress, clip_bytes) -> None:
+        _, Sdf, Usd, UsdGeom, Vt = self._pxr
         self._progress = progress
         root = "".join(c if c.isalnum() or c == "_" else "_" for c in str(name)) or "facedrive"
         root = "_" + root if root[0].isdigit() else root
@@ -190,7 +199,7 @@ class UsdFrameWriter(FrameWriter):
             # a fresh folder name for every write: the old output and its clips stay whole until the new output
             # replaces it, and a killed write leaves only a staging folder the next write removes
             self._clips_name = f"{self.path.name}.clips-{secrets.token_hex(4)}"
-            self._staging = Path(tempfile.mkdtemp(prefix=f".{self._clips_name}.partial.", dir=self._parent))
+            self._staging = temporary_folder(self._parent, self._clips_name)
             self._clip_starts: list[int] = []
             self._clip = None
 
@@ -250,12 +259,14 @@ class UsdFrameWriter(FrameWriter):
                 final = self._parent / self._clips_name
                 self._staging.replace(final)
                 self._staging = final  # removed by abort if the main layer fails
-            atomic_write(self.path, self._export_main_layer)
+            self._export_main_layer(self._output.tmp)
+            self._output.commit()
         except BaseException:
             self.abort()
             raise
         # the new output is in place: an earlier write's clips, and a killed write's staging, are now unreferenced
-        for pattern in (f"{self.path.name}.clips-*", f".{self.path.name}.clips-*.partial.*"):
+        for pattern in (f"{self.path.name}.clips-*", f".{self.path.name}.clips-*.partial.*",
+                        f".{self.path.name}.clips-*.facedrive-staging.*"):
             for old in self._parent.glob(pattern):
                 if old.name != getattr(self, "_clips_name", None) and old.is_dir():
                     shutil.rmtree(old, ignore_errors=True)
@@ -268,7 +279,8 @@ class UsdFrameWriter(FrameWriter):
         prim.specifier = Sdf.SpecifierOver
         Sdf.AttributeSpec(prim, "points", Sdf.ValueTypeNames.Point3fArray)
         Sdf.AttributeSpec(prim, "extent", Sdf.ValueTypeNames.Float3Array)
-        manifest.Export(str(self._staging / "manifest.usda"))
+        if not manifest.Export(str(self._staging / "manifest.usda")):
+            raise FaceDriveError(f"{self.path}: could not write the USD clip manifest in {self._staging}")
         # authored on the layer with the stage let go: a stage would try to open the clips relative to an anonymous
         # layer (and warn) before the files are where the output's relative paths point
         self._stage = self._face = None
@@ -291,6 +303,9 @@ class UsdFrameWriter(FrameWriter):
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
         self._clip = None
+        output = getattr(self, "_output", None)
+        if output is not None:
+            output.discard()
 
 
 def read_usd(path):
