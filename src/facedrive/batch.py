@@ -7,8 +7,12 @@ animate`` option by its long name. JSON::
                 "output": "t001.npz", "neutral-frames": "0:10", "beta": 10}, ...]}
 
 or CSV with a header row ``take,mesh,map,output,<option>,...`` (an empty cell leaves an
-option unset). Input paths are absolute or relative to the manifest; outputs are relative
-to OUTDIR. A flag (``no-stabilise``, ``repose``, ...) is on when its value is true.
+option unset). Input paths (``take``, ``mesh``, ``map`` and the file options ``anchors``,
+``regions``, ``rig``, ``prior``) are absolute or relative to the manifest's folder, never to
+the caller's. Every path a row writes (``output``, ``preview``) is relative to OUTDIR and
+must stay inside it after symlinks (:func:`facedrive.files.confined_output`); no output may
+lie inside another's folder. A flag (``no-stabilise``, ``repose``, ...) is on when its value
+is true.
 
 How it runs
     Takes that share a mesh, map, options and the set of markers they carry share one
@@ -36,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceDriveError, positive_int
+from .files import confined_output, remove_leftovers
 
 __all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "MANIFEST_SUFFIXES"]
 
@@ -44,6 +49,10 @@ MANIFEST_SUFFIXES = (".json", ".csv")
 DEFAULT_WORKERS = 2
 _REQUIRED = ("take", "mesh", "map", "output")
 # animate_take's own keywords: the rest of animate_take_options is the driver's options
+# animate options that name a file the take reads: resolved against the manifest's folder (keywords kept)
+INPUT_FILE_OPTIONS = {"anchors": ("auto", "none"), "regions": ("auto",), "rig": (), "prior": ()}
+# animate options that name a file the take writes: confined to OUTDIR, as the output is
+OUTPUT_FILE_OPTIONS = ("preview",)
 _TAKE_KEYWORDS = ("mesh_units", "mesh_up_axis", "stabilise", "stable_markers", "neutral_frames", "retarget",
                   "regions", "align", "repose_head", "max_gap_frames", "empty_frames")
 
@@ -156,13 +165,14 @@ def read_manifest(path, outdir) -> list[BatchTake]:
         raise FaceDriveError(f"{path}: the manifest lists no take")
     known = _animate_options()
     base, out = path.parent, Path(outdir)
-    takes, seen = [], {}
+    takes, written = [], {}
     for i, row in enumerate(rows):
         where = f"{path}: take {i}"
         absent = [k for k in _REQUIRED if not row.get(k)]
         if absent:
             raise FaceDriveError(f"{where}: no {', '.join(absent)}")
         options = []
+        outputs = {"output": confined_output(out, row["output"], what=f"{where}: output")}
         for key, value in row.items():
             if key in _REQUIRED:
                 continue
@@ -172,14 +182,33 @@ def read_manifest(path, outdir) -> list[BatchTake]:
                 if _truthy(value, f"{where}: option '{key}'"):
                     options.append((key, None))
             elif value is not None:
-                options.append((key, str(value)))
-        output = out / str(row["output"])
-        if output.resolve() in seen:
-            raise FaceDriveError(f"{where}: writes {output}, as take {seen[output.resolve()]} does")
-        seen[output.resolve()] = i
+                value = str(value)
+                if key in OUTPUT_FILE_OPTIONS:
+                    outputs[key] = confined_output(out, value, what=f"{where}: {key}")
+                    value = str(outputs[key])
+                elif key in INPUT_FILE_OPTIONS and value not in INPUT_FILE_OPTIONS[key]:
+                    value = str(_resolve(base, value))
+                options.append((key, value))
+        for key, target in outputs.items():
+            _refuse_overlap(written, target, f"{where}: {key}")
+            written[target] = f"take {i}" if key == "output" else f"take {i}'s {key}"
         takes.append(BatchTake(i, _resolve(base, row["take"]), _resolve(base, row["mesh"]), _resolve(base, row["map"]),
-                               output, tuple(sorted(options))))
+                               outputs["output"], tuple(sorted(options))))
     return takes
+
+
+def _refuse_overlap(written: dict, target: Path, what: str) -> None:
+    """Refuse an output that is another's, or lies inside another's folder, or holds another inside it.
+
+    A frame folder is replaced as a whole: a second output inside it would be lost in the swap.
+    """
+    for other, whose in written.items():
+        if target == other:
+            raise FaceDriveError(f"{what}: writes {target}, as {whose} does")
+        if other in target.parents or target in other.parents:
+            inner, outer = (target, other) if other in target.parents else (other, target)
+            raise FaceDriveError(f"{what}: {target} and {whose} ({other}) overlap: {inner} lies inside the folder "
+                                 f"{outer}, which is replaced as a whole; give them separate folders")
 
 
 def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEFAULT_WORKERS, processes: bool = True,
@@ -216,6 +245,9 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
     workers = positive_int(workers, "workers")
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
+    # what a killed batch left (its workers' temporaries and locks), before a rerun skips finished takes
+    for folder in sorted({outdir.resolve()} | {t.output.parent for t in takes if t.output.parent.is_dir()}):
+        remove_leftovers(folder)
     outcomes: dict[int, TakeOutcome] = {}
     todo = []
     for t in takes:
@@ -282,6 +314,7 @@ def _drive_one(take: BatchTake, driver) -> TakeOutcome:
 
     t0 = time.perf_counter()
     try:
+        _still_inside(take)
         args = _parse(take)
         with contextlib.redirect_stdout(io.StringIO()):  # the batch prints its own summary
             result = animate_file(args, driver=driver.driver, show_progress=False)
@@ -337,6 +370,7 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
             vertices = prepared.binding
             options = (method, prepared.anchors, driver_params)
             t.output.parent.mkdir(parents=True, exist_ok=True)
+            _still_inside(t)
         except (FaceDriveError, OSError) as exc:
             outcomes[t.index] = TakeOutcome(t, error=str(exc))
             if progress is not None:
@@ -405,6 +439,15 @@ def _animate_options() -> dict[str, bool]:
             if option.startswith("--") and option not in ("--help", "--map", "--output"):
                 known[option[2:]] = isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction))
     return known
+
+
+def _still_inside(take: BatchTake) -> None:
+    """Refuse a take whose output folder changed (a symlink planted) since the manifest was read."""
+    written = [take.output] + [Path(v) for k, v in take.options if k in OUTPUT_FILE_OPTIONS and v is not None]
+    for path in written:
+        if path.parent.resolve() != path.parent or path.is_symlink():
+            raise FaceDriveError(f"take {take.index} ({take.take}): {path} no longer lies where the manifest put it "
+                                 f"(a symbolic link appeared on the way); refusing to write there")
 
 
 def _truthy(value, where: str) -> bool:

@@ -28,7 +28,7 @@ import numpy as np
 from .datasets import load_face_model, sample_pair, static_vertices
 from .drivers import driver_names, make_driver
 from .errors import FaceDriveError
-from .files import atomic_write
+from .files import atomic_write, confined_output
 from .mesh import save_mesh
 from .solve import rms
 
@@ -48,8 +48,8 @@ def compare_methods(out_dir: Path, seed: int = 0, methods: list[str] | None = No
     pair = sample_pair(model, seed)
     markers = demo_markers(model, seed)
     source = model.mesh(pair.source)
-    save_mesh(out_dir / "source.obj", source)
-    save_mesh(out_dir / "truth.obj", source, pair.target)
+    save_mesh(_inside(out_dir, "source.obj"), source)
+    save_mesh(_inside(out_dir, "truth.obj"), source, pair.target)
     names = methods or driver_names()
     rows = []
     for name in names:
@@ -59,16 +59,16 @@ def compare_methods(out_dir: Path, seed: int = 0, methods: list[str] | None = No
         result = drv.drive(pair.target[markers])
         t2 = time.perf_counter()
         err = np.linalg.norm(result - pair.target, axis=1)
-        save_mesh(out_dir / f"result_{name}.obj", source, result)
+        save_mesh(_inside(out_dir, f"result_{name}.obj"), source, result)
         rows.append({"method": name, "rms": rms(result, pair.target), "max": float(err.max()),
                      "setup_s": t1 - t0, "frame_ms": 1e3 * (t2 - t1)})
         print(f"  {name:12s} rms {rows[-1]['rms']:.4f} cm", file=sys.stderr)
     expr = {model.expression_names[i]: round(float(w), 3) for i, w in enumerate(pair.expression_weights) if w > 0}
     info = {"seed": seed, "n_vertices": model.n_vertices, "n_markers": int(len(markers)), "expression": expr,
             "rms_no_driving": rms(pair.source, pair.target), "methods": rows}
-    atomic_write(out_dir / "markers.json", lambda p: p.write_text(json.dumps([int(i) for i in markers])))
-    atomic_write(out_dir / "summary.json", lambda p: p.write_text(json.dumps(info, indent=1)))
-    atomic_write(out_dir / "summary.md", lambda p: p.write_text(_summary_markdown(info)))
+    atomic_write(_inside(out_dir, "markers.json"), lambda p: p.write_text(json.dumps([int(i) for i in markers])))
+    atomic_write(_inside(out_dir, "summary.json"), lambda p: p.write_text(json.dumps(info, indent=1)))
+    atomic_write(_inside(out_dir, "summary.md"), lambda p: p.write_text(_summary_markdown(info)))
     return rows
 
 
@@ -94,11 +94,11 @@ def render_comparison_picture(out_dir: Path, seed: int, methods: list[str]) -> P
     meshes = {"source": pair.source}
     errors = {}
     for name in methods:
-        result = load_mesh(out_dir / f"result_{name}.obj").vertices
+        result = load_mesh(_inside(out_dir, f"result_{name}.obj")).vertices
         meshes[name] = result
         errors[name] = np.linalg.norm(result - pair.target, axis=1)
     meshes["truth"] = pair.target
-    path = out_dir / "comparison.png"
+    path = _inside(out_dir, "comparison.png")
     render_comparison(path, meshes, model.faces, errors, views=("front", "side"), units="cm",
                       title=f"demo pair {seed}: per-vertex error against the truth")
     return path
@@ -121,19 +121,19 @@ def animation_demo(out_dir: Path, *, preview: bool = True, progress=None) -> dic
     truth = synthetic.ground_truth(model)
     per_frame = np.sqrt(((result.frames - truth) ** 2).sum(axis=2).mean(axis=1))
     undriven = np.sqrt(((mesh.vertices[None] - truth) ** 2).sum(axis=2).mean(axis=1))
-    save_mesh(out_dir / "neutral.obj", mesh)
-    glb = write_glb(out_dir / "animation.glb", mesh, result.frames, result.frame_rate, meters_per_unit=0.01)
+    save_mesh(_inside(out_dir, "neutral.obj"), mesh)
+    glb = write_glb(_inside(out_dir, "animation.glb"), mesh, result.frames, result.frame_rate, meters_per_unit=0.01)
     if preview:
-        preview_gif(out_dir / "animation.gif", result.frames, mesh.triangles(), result.frame_rate)
+        preview_gif(_inside(out_dir, "animation.gif"), result.frames, mesh.triangles(), result.frame_rate)
     info = {"frames": int(result.frames.shape[0]), "frame_rate": result.frame_rate,
             "markers": int(len(result.markers)), "missing_fraction": float(np.isnan(synthetic.take.positions).mean()),
             "rms_mean": float(per_frame.mean()), "rms_max": float(per_frame.max()),
             "rms_undriven_mean": float(undriven.mean()), "anchors": int(len(anchors)), "setup_s": result.timings["setup"],
             "frames_per_second": result.timings["frames_per_second"], "glb_targets": glb.n_targets,
             "glb_max_error": glb.max_error, "held_frames": int(len(result.held_frames))}
-    atomic_write(out_dir / "rms_per_frame.csv",
+    atomic_write(_inside(out_dir, "rms_per_frame.csv"),
                  lambda p: p.write_text("frame,rms_cm\n" + "".join(f"{i},{e:.6f}\n" for i, e in enumerate(per_frame))))
-    atomic_write(out_dir / "summary.json", lambda p: p.write_text(json.dumps(info, indent=1)))
+    atomic_write(_inside(out_dir, "summary.json"), lambda p: p.write_text(json.dumps(info, indent=1)))
     return info
 
 
@@ -144,12 +144,12 @@ def run_demo(out_dir: Path, seed: int = 0) -> int:
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise FaceDriveError(f"-o {out_dir}: exists and is not a folder")
-    (out_dir / "animation").mkdir(parents=True, exist_ok=True)
-    (out_dir / "compare").mkdir(parents=True, exist_ok=True)
+    (_inside(out_dir, "animation")).mkdir(parents=True, exist_ok=True)
+    (_inside(out_dir, "compare")).mkdir(parents=True, exist_ok=True)
     print(f"facedrive demo: the bundled take drives another ICT identity, into {out_dir / 'animation'}", file=sys.stderr)
     with stderr_progress("driving the take") as bar:
         task = bar.add_task("drive", total=1)
-        anim = animation_demo(out_dir / "animation",
+        anim = animation_demo(_inside(out_dir, "animation"),
                               progress=lambda done, total: bar.update(task, completed=done, total=total))
     print(f"animation: {anim['frames']} frames at {anim['frame_rate']:g} fps, {anim['markers']} markers "
           f"({100 * anim['missing_fraction']:.1f}% of samples missing), stabilised and retargeted; "
@@ -160,8 +160,14 @@ def run_demo(out_dir: Path, seed: int = 0) -> int:
           f"morph targets (largest reconstruction error {anim['glb_max_error']:.3f} cm)")
     print(f"  wrote {out_dir / 'animation' / 'animation.glb'} and {out_dir / 'animation' / 'animation.gif'}")
     print(f"facedrive demo: one frame (seed {seed}), every method, into {out_dir / 'compare'}", file=sys.stderr)
-    rows = compare_methods(out_dir / "compare", seed)
-    render_comparison_picture(out_dir / "compare", seed, [r["method"] for r in rows])
-    print((out_dir / "compare" / "summary.md").read_text())
+    rows = compare_methods(_inside(out_dir, "compare"), seed)
+    render_comparison_picture(_inside(out_dir, "compare"), seed, [r["method"] for r in rows])
+    print((_inside(out_dir, "compare") / "summary.md").read_text())
     print(f"  wrote {out_dir / 'compare' / 'comparison.png'}")
     return 0
+
+
+def _inside(out_dir: Path, name: str) -> Path:
+    """A file of the demo's folder; a symlink planted at its name (or on the way) is refused, not written through."""
+    confined_output(out_dir, name, what=f"-o {out_dir}:")
+    return out_dir / name

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceDriveError
-from .files import atomic_write
+from .files import atomic_write, confined_output
 
 __all__ = ["SAMPLE_FILES", "write_sample_data"]
 
@@ -81,7 +81,10 @@ def write_sample_data(folder) -> dict[str, Path]:
     anchors = static_vertices(model, exclude=list(mapping.values()))
     markers = np.array(list(mapping.values()))
     truth = synthetic.ground_truth(model, frames=slice(_EXAMPLE_FRAME, _EXAMPLE_FRAME + 1))[0]
+    # a symlink planted at one of the names (or on the way) is refused, never written through
     paths = {name: folder / name for name in SAMPLE_FILES}
+    for name in SAMPLE_FILES:
+        confined_output(folder, name, what=f"-o {folder}:")
     take_bytes = bundled_take_paths()["take"].read_bytes()
     neutral = synthetic.neutral_frames
 
