@@ -16,7 +16,9 @@ paused) or ``#play`` from its URL.
 from __future__ import annotations
 
 import base64
+import html
 import json
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -28,7 +30,7 @@ from ..files import atomic_write
 from ..mesh import as_mesh
 from .gltf import read_glb
 
-__all__ = ["ReviewPage", "write_review_page", "THREE_VERSION"]
+__all__ = ["ReviewPage", "write_review_page", "script_json", "build_page", "THREE_VERSION"]
 
 THREE_VERSION = "r187"
 # bare names for the vendored modules; their relative imports are rewritten to these
@@ -185,15 +187,11 @@ def write_review_page(path, glb, *, take=None, marker_map=None, neutral_frames="
         payload["residual"] = _json_array(residual)
     if progress is not None:
         progress("review: page", 1, 2)
-    # NaN is not JSON: missing values are None (null) in the data, never patched into the text, where the
-    # GLB's base64 may itself contain the letters "NaN"
-    text = json.dumps(payload, allow_nan=False)
-    licence = (resources.files("facedrive") / "export" / "three" / "LICENSE").read_text(encoding="utf-8")
-    page = (resources.files("facedrive") / "export" / "review.html").read_text(encoding="utf-8")
-    page = (page.replace("__IMPORT_MAP__", json.dumps(_import_map()))
-                .replace("__DATA__", text.replace("</", "<\\/"))
-                .replace("__TITLE__", _html_escape(payload["title"]))
-                .replace("__THREE_LICENSE__", _html_escape(licence)))
+    # NaN is not JSON: missing values are None (null) in the data, never patched into the text
+    page = build_page({"IMPORT_MAP": script_json(_import_map()), "DATA": script_json(payload),
+                       "TITLE": _html_escape(payload["title"]),
+                       "THREE_LICENSE": _html_escape((resources.files("facedrive") / "export" / "three" / "LICENSE")
+                                                     .read_text(encoding="utf-8"))})
     atomic_write(path, lambda tmp: tmp.write_text(page, encoding="utf-8"))
     if progress is not None:
         progress("review: page", 2, 2)
@@ -207,5 +205,67 @@ def _json_array(values: np.ndarray) -> list:
     return rounded.tolist()
 
 
+# what a JSON text must not hold raw inside an HTML <script> element: "</script" or "<!--" would end or confuse
+# the element, "&" starts a character reference in some contexts, U+2028/9 end a line in older JavaScript
+_SCRIPT_UNSAFE = str.maketrans({"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028",
+                                "\u2029": "\\u2029"})
+_PLACEHOLDER = re.compile(r"__(IMPORT_MAP|DATA|TITLE|THREE_LICENSE)__")
+
+
+def script_json(value) -> str:
+    """``value`` as JSON text that is safe inside an HTML ``<script>`` element.
+
+    The characters that could end or confuse the element (``<``, ``>``, ``&``) and the
+    two that end a line in older JavaScript (U+2028, U+2029) are written as ``\\uXXXX``
+    escapes, which ``JSON.parse`` reads back as the same characters. NaN and infinity are
+    refused (they are not JSON).
+
+    Parameters
+    ----------
+    value : JSON-serialisable
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> script_json({"title": "x</script><!--.glb"})
+    '{"title": "x\\\\u003c/script\\\\u003e\\\\u003c!--.glb"}'
+    """
+    return json.dumps(value, allow_nan=False).translate(_SCRIPT_UNSAFE)
+
+
+def build_page(parts: dict) -> str:
+    """The review page with each ``__NAME__`` placeholder replaced by ``parts[NAME]``, in one pass.
+
+    Replacement text is never scanned again, so a part (a file name, the licence, the data)
+    that happens to contain ``__DATA__`` or ``__TITLE__`` stays as it is. Each part must
+    already be escaped for where it goes (:func:`script_json` inside a script element,
+    HTML escaping in text).
+
+    Parameters
+    ----------
+    parts : dict of str -> str
+        Every placeholder of ``review.html`` by name.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> page = build_page({"IMPORT_MAP": "{}", "DATA": "{}", "TITLE": "__DATA__.glb", "THREE_LICENSE": "MIT"})
+    >>> "<title>__DATA__.glb - facedrive review</title>" in page
+    True
+    """
+    template = (resources.files("facedrive") / "export" / "review.html").read_text(encoding="utf-8")
+    missing = set(_PLACEHOLDER.findall(template)) ^ set(parts)
+    if missing:
+        raise FaceDriveError(f"review.html and export/review.py disagree on the placeholders {sorted(missing)}")
+    return _PLACEHOLDER.sub(lambda match: parts[match.group(1)], template)
+
+
 def _html_escape(text: str) -> str:
-    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    """Text for an HTML element's content or a quoted attribute."""
+    return html.escape(text, quote=True)
