@@ -154,7 +154,7 @@ class AtomicFile:
         self._fd = None
         try:
             remove_leftovers(directory)
-            _remove(_legacy_leftovers(directory, self.path.name, _FILE_KINDS))
+            _remove(_target_leftovers(directory, self.path.name, _FILE_KINDS), report=True)
             self._fd, self.tmp = _new_temporary_file(directory, self.path, self.path.suffix if suffix is None else suffix)
         except BaseException:
             self._lock.release()
@@ -255,7 +255,7 @@ def atomic_folder(path, *, replaceable=None):
         raise FaceDriveError(f"{path}: exists and is not a folder")
     replaceable = replaceable or (lambda name: True)
     with _Lock(path):
-        _recover(path)
+        _recover(path, report=True)
         remove_leftovers(parent)
         staging = _new_temporary_folder(parent, path, "staging")
         try:
@@ -547,7 +547,7 @@ def _leftovers(parent: Path, name: str, kinds: tuple[str, ...]) -> dict[str, lis
     return found
 
 
-def _legacy_leftovers(parent: Path, name: str, kinds: tuple[str, ...]) -> list[Path]:
+def _target_leftovers(parent: Path, name: str, kinds: tuple[str, ...]) -> list[Path]:
     return [p for entries in _leftovers(parent, name, kinds).values() for p in entries]
 
 
@@ -559,7 +559,7 @@ def _remove(entries, report: bool = False) -> None:
             with contextlib.suppress(FileNotFoundError):
                 entry.unlink()
         if report:
-            _report(entry, "left by a facedrive process that is no longer running")
+            _report(entry, "left by an earlier write of the same output that did not finish")
 
 
 def _recover(path: Path, report: bool = False) -> None:

@@ -294,9 +294,12 @@ class UsdFrameWriter(FrameWriter):
 
     def _export_main_layer(self, tmp: Path) -> None:
         layer_path = tmp.with_name(tmp.name + self.path.suffix)  # USD picks the format from the suffix
-        if not self._layer.Export(str(layer_path)):
-            raise FaceDriveError(f"{self.path}: usd-core could not write the layer")
-        layer_path.replace(tmp)
+        try:
+            if not self._layer.Export(str(layer_path)):  # a full disk, too: usd-core reports it as False
+                raise FaceDriveError(f"{self.path}: usd-core could not write the layer (is the disk full?)")
+            layer_path.replace(tmp)
+        finally:
+            layer_path.unlink(missing_ok=True)
 
     def abort(self) -> None:
         staging = getattr(self, "_staging", None)
