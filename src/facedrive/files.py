@@ -615,6 +615,9 @@ class _Lock:
                                          f"remove it") from None
                 raise FaceDriveError(f"{path}: cannot write in {lock_path.parent} ({exc.strerror})") from None
             info = os.fstat(fd)
+            if info.st_nlink == 0:  # its writer finished and unlinked it between our open and now: open afresh
+                os.close(fd)
+                continue
             if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
                 os.close(fd)
                 raise FaceDriveError(f"{path}: its lock {lock_path} is not a plain file of its own (a hard link or "
