@@ -33,20 +33,26 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import FaceDriveError, positive_int
+from .errors import FaceDriveError, positive_int, positive_number
 from .files import confined_output, remove_leftovers
 
-__all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "MANIFEST_SUFFIXES"]
+__all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "scheduler_address", "MANIFEST_SUFFIXES"]
 
 MANIFEST_SUFFIXES = (".json", ".csv")
 #: Workers of the default LocalCluster: this machine's two cores.
 DEFAULT_WORKERS = 2
+#: Seconds to wait for a ``--scheduler`` to answer, and then for its first worker.
+DEFAULT_SCHEDULER_TIMEOUT = 10.0
+# Dask's comm back-ends (distributed.comm.registry.backends); checked without importing distributed
+_SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+_HOST = re.compile(r"\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_]([A-Za-z0-9_.-]*[A-Za-z0-9_])?")
 _REQUIRED = ("take", "mesh", "map", "output")
 # animate_take's own keywords: the rest of animate_take_options is the driver's options
 # animate options that name a file the take reads: resolved against the manifest's folder (keywords kept)
@@ -211,8 +217,81 @@ def _refuse_overlap(written: dict, target: Path, what: str) -> None:
                                  f"{outer}, which is replaced as a whole; give them separate folders")
 
 
+def scheduler_address(address) -> str:
+    """Check a ``--scheduler`` address before any work: ``SCHEME://HOST:PORT`` (or ``HOST:PORT``, tcp).
+
+    Parameters
+    ----------
+    address : str
+        ``tcp``, ``tls``, ``ws``, ``wss`` or ``ucx`` with a host and a port from 1 to 65535,
+        or ``inproc://...`` (a scheduler in this process).
+
+    Returns
+    -------
+    str
+        The address, with ``tcp://`` added when no scheme was given.
+
+    Raises
+    ------
+    FaceDriveError
+        Naming ``--scheduler`` and the address, and what is wrong with it.
+
+    Examples
+    --------
+    >>> scheduler_address("10.0.0.5:8786")
+    'tcp://10.0.0.5:8786'
+    >>> scheduler_address("tcp://head:port")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: --scheduler 'tcp://head:port': the port 'port' is not a number from 1 to 65535 ...
+    """
+    text = address if isinstance(address, str) else ""
+    where = f"--scheduler {address!r}"
+    usage = "give SCHEME://HOST:PORT, e.g. tcp://10.0.0.5:8786"
+    if not text or text != text.strip() or any(c.isspace() or not c.isprintable() for c in text):
+        raise FaceDriveError(f"{where}: not an address; {usage}")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    if scheme not in _SCHEDULER_SCHEMES:
+        raise FaceDriveError(f"{where}: unknown scheme {scheme!r}; use one of {', '.join(_SCHEDULER_SCHEMES)}")
+    if scheme == "inproc":
+        if not rest:
+            raise FaceDriveError(f"{where}: no in-process address after inproc://")
+        return f"{scheme}://{rest}"
+    host, colon, port = rest.rpartition(":")
+    if not colon:
+        raise FaceDriveError(f"{where}: no port; {usage}")
+    if not _HOST.fullmatch(host):
+        raise FaceDriveError(f"{where}: {host!r} is not a host name or IP address; {usage}")
+    if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        raise FaceDriveError(f"{where}: the port {port!r} is not a number from 1 to 65535; {usage}")
+    return f"{scheme}://{host}:{int(port)}"
+
+
+def _connect(scheduler: str, timeout: float):
+    """A Client of the scheduler with at least one worker, within ``timeout`` seconds each, or a named error."""
+    from distributed import Client
+
+    where = f"--scheduler {scheduler}"
+    try:
+        client = Client(scheduler, timeout=timeout)
+    except Exception as exc:  # noqa: BLE001 - dask raises OSError, TimeoutError, ValueError...: all mean "cannot"
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise FaceDriveError(f"{where}: cannot connect within {timeout:g} s ({why}); is the scheduler running "
+                             f"there (see --scheduler-timeout)?") from None
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except Exception:  # noqa: BLE001 - a timeout, or the scheduler gone meanwhile
+        client.close()
+        raise FaceDriveError(f"{where}: the scheduler has no worker after {timeout:g} s; start workers with "
+                             f"'dask worker {scheduler}' (see --scheduler-timeout)") from None
+    return client
+
+
 def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEFAULT_WORKERS, processes: bool = True,
-              progress=None, stats: dict | None = None) -> list[TakeOutcome]:
+              progress=None, stats: dict | None = None,
+              scheduler_timeout: float = DEFAULT_SCHEDULER_TIMEOUT) -> list[TakeOutcome]:
     """Drive every take of a manifest on Dask distributed; one task per take.
 
     Parameters
@@ -230,6 +309,8 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
         to start; the drive releases the GIL in BLAS, so threads also run in parallel).
     progress : callable, optional
         ``progress(outcome)`` as each take finishes.
+    scheduler_timeout : float
+        Seconds to wait for ``scheduler`` to answer, then for its first worker.
     stats : dict, optional
         Filled with ``cluster_start_s`` (starting the LocalCluster or connecting) and
         ``tasks_s`` (from the first task submitted to the last result).
@@ -243,6 +324,9 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
     from distributed import Client, LocalCluster, as_completed
 
     workers = positive_int(workers, "workers")
+    if scheduler is not None:
+        scheduler = scheduler_address(scheduler)
+        scheduler_timeout = positive_number(scheduler_timeout, "--scheduler-timeout")
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     # what a killed batch left (its workers' temporaries and locks), before a rerun skips finished takes
@@ -263,7 +347,7 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None)
-    client = Client(cluster if cluster is not None else scheduler)
+    client = Client(cluster) if cluster is not None else _connect(scheduler, scheduler_timeout)
     stats = {} if stats is None else stats
     stats["cluster_start_s"] = time.perf_counter() - t_start
     t_tasks = time.perf_counter()

@@ -557,9 +557,13 @@ def cmd_blender_import_script(args) -> int:
 
 
 def cmd_batch(args) -> int:
-    from .batch import read_manifest, run_batch
+    from .batch import read_manifest, run_batch, scheduler_address
+    from .errors import positive_number
     from .progress import stderr_progress
 
+    if args.scheduler is not None:  # before any work
+        scheduler_address(args.scheduler)
+        positive_number(args.scheduler_timeout, "--scheduler-timeout")
     takes = read_manifest(args.manifest, args.output)
     with stderr_progress("{task.description}") as bar:
         task = bar.add_task(f"{len(takes)} takes", total=len(takes))
@@ -569,7 +573,8 @@ def cmd_batch(args) -> int:
             bar.console.print(f"take {outcome.take.index} {outcome.take.name}: {state}", style=None, highlight=False)
             bar.advance(task)
 
-        outcomes = run_batch(takes, args.output, scheduler=args.scheduler, workers=args.workers, progress=done)
+        outcomes = run_batch(takes, args.output, scheduler=args.scheduler, workers=args.workers, progress=done,
+                             scheduler_timeout=args.scheduler_timeout)
     rows = [("take", "frames", "frames/s", "output", "error")]
     for o in outcomes:
         done = o.ok and not o.skipped
@@ -827,7 +832,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder of the outputs (created if absent)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="a running Dask scheduler, e.g. tcp://host:8786 (default: a local cluster on this machine)")
-    from .batch import DEFAULT_WORKERS
+    from .batch import DEFAULT_SCHEDULER_TIMEOUT, DEFAULT_WORKERS
+
+    p.add_argument("--scheduler-timeout", type=float, default=DEFAULT_SCHEDULER_TIMEOUT, metavar="SECONDS",
+                   help=f"how long to wait for --scheduler to answer, then for its first worker (default "
+                        f"{DEFAULT_SCHEDULER_TIMEOUT:g} s)")
 
     p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
                    help=f"workers of the local cluster, one thread each (default {DEFAULT_WORKERS})")
