@@ -26,7 +26,13 @@ How it runs
 Where
     A ``LocalCluster`` on this machine by default (``workers`` processes, one thread each,
     since each take's drive is already one big BLAS product), or an existing scheduler
-    (``scheduler="tcp://host:8786"``); the workers must see the manifest's paths.
+    (``scheduler="tcp://host:8786"``); the workers must see the manifest's paths. The
+    address is checked before any work (:func:`scheduler_address`), and the waits for the
+    scheduler and for its first worker are bounded (``scheduler_timeout``, 10 s).
+
+Leftovers
+    Before anything else, what a killed batch left in OUTDIR and the outputs' folders (its
+    workers' temporaries and locks) is removed (:func:`facedrive.files.remove_leftovers`).
 """
 
 from __future__ import annotations
@@ -243,7 +249,7 @@ def scheduler_address(address) -> str:
     >>> scheduler_address("tcp://head:port")
     Traceback (most recent call last):
     ...
-    facedrive.errors.FaceDriveError: --scheduler 'tcp://head:port': the port 'port' is not a number from 1 to 65535 ...
+    facedrive.errors.FaceDriveError: --scheduler 'tcp://head:port': the port 'port' is not a number from 1 to 65535; ...
     """
     text = address if isinstance(address, str) else ""
     where = f"--scheduler {address!r}"
