@@ -251,7 +251,9 @@ def atomic_folder(path, *, replaceable=None):
     """
     path = Path(path)
     parent = _parent(path)
-    if path.is_symlink() or (path.exists() and not path.is_dir()):
+    if path.is_symlink():  # the swap would rename the link, not replace what it points to
+        raise FaceDriveError(f"{path}: is a symbolic link; give the folder it points to")
+    if path.exists() and not path.is_dir():
         raise FaceDriveError(f"{path}: exists and is not a folder")
     replaceable = replaceable or (lambda name: True)
     with _Lock(path):
