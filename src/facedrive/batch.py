@@ -9,9 +9,12 @@ registry such as ``beta``; dashes read as underscores). JSON::
                 "output": "t001.npz", "neutral_frames": "0:10", "beta": 10}, ...]}
 
 or CSV with a header row ``take,mesh,map,output,<field>,...`` (an empty cell leaves a field
-at its default). Input paths are absolute or relative to the manifest; outputs are relative
-to OUTDIR. A true/false field (``stabilise``, ``repose_head``, ...) reads true, false, yes,
-no, 1 or 0; numbers are read as numbers.
+at its default). Input paths (``take``, ``mesh``, ``map`` and the file fields ``anchors``,
+``regions``, ``rig``, ``prior``) are absolute or relative to the manifest's folder, never to
+the caller's. Every path a row writes (``output``, ``preview``) is relative to OUTDIR and
+must stay inside it after symlinks (:func:`facedrive.files.confined_output`); no output may
+lie inside another's folder. A true/false field (``stabilise``, ``repose_head``, ...) reads
+true, false, yes, no, 1 or 0; numbers are read as numbers.
 
 How it runs
     Takes that share a mesh, map, options and the set of markers they carry share one
@@ -25,7 +28,13 @@ How it runs
 Where
     A ``LocalCluster`` on this machine by default (``workers`` processes, one thread each,
     since each take's drive is already one big BLAS product), or an existing scheduler
-    (``scheduler="tcp://host:8786"``); the workers must see the manifest's paths.
+    (``scheduler="tcp://host:8786"``); the workers must see the manifest's paths. The
+    address is checked before any work (:func:`scheduler_address`), and the waits for the
+    scheduler and for its first worker are bounded (``scheduler_timeout``, 10 s).
+
+Leftovers
+    Before anything else, what a killed batch left in OUTDIR and the outputs' folders (its
+    workers' temporaries and locks) is removed (:func:`facedrive.files.remove_leftovers`).
 """
 
 from __future__ import annotations
@@ -33,21 +42,32 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import FaceDriveError, positive_int
+from .errors import FaceDriveError, positive_int, positive_number
+from .files import confined_output, remove_leftovers
 from .pipeline import job_from_fields
 
-__all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "MANIFEST_SUFFIXES"]
+__all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "scheduler_address", "MANIFEST_SUFFIXES"]
 
 MANIFEST_SUFFIXES = (".json", ".csv")
 #: Workers of the default LocalCluster: this machine's two cores.
 DEFAULT_WORKERS = 2
+#: Seconds to wait for a ``--scheduler`` to answer, and then for its first worker.
+DEFAULT_SCHEDULER_TIMEOUT = 10.0
+# Dask's comm back-ends (distributed.comm.registry.backends); checked without importing distributed
+_SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+_HOST = re.compile(r"\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_]([A-Za-z0-9_.-]*[A-Za-z0-9_])?")
 _REQUIRED = ("take", "mesh", "map", "output")
+# fields that name a file the take reads: resolved against the manifest's folder (their keywords kept)
+INPUT_FILE_OPTIONS = {"anchors": ("auto", "none"), "regions": ("auto",), "rig": (), "prior": ()}
+# fields that name a file the take writes: confined to OUTDIR, as the output is
+OUTPUT_FILE_OPTIONS = ("preview",)
 
 
 @dataclass(frozen=True)
@@ -153,27 +173,118 @@ def read_manifest(path, outdir) -> list[BatchTake]:
     if not rows:
         raise FaceDriveError(f"{path}: the manifest lists no take")
     base, out = path.parent, Path(outdir)
-    takes, seen = [], {}
+    takes, written = [], {}
     for i, row in enumerate(rows):
         where = f"{path}: take {i}"
         absent = [k for k in _REQUIRED if not row.get(k)]
         if absent:
             raise FaceDriveError(f"{where}: no {', '.join(absent)}")
-        output = out / str(row["output"])
-        if output.resolve() in seen:
-            raise FaceDriveError(f"{where}: writes {output}, as take {seen[output.resolve()]} does")
-        seen[output.resolve()] = i
         values = {k.replace("-", "_"): v for k, v in row.items()}
-        fields = {k: _typed(k, v, base, where) for k, v in values.items() if k not in _REQUIRED}
+        outputs = {"output": confined_output(out, row["output"], what=f"{where}: output")}
+        for key in OUTPUT_FILE_OPTIONS:
+            if values.get(key) not in (None, ""):
+                outputs[key] = confined_output(out, str(values[key]), what=f"{where}: {key}")
+        for key, target in outputs.items():
+            _refuse_overlap(written, target, f"{where}: {key}")
+            written[target] = f"take {i}" if key == "output" else f"take {i}'s {key}"
+        fields = {k: outputs[k] if k in outputs else _typed(k, v, base, where)
+                  for k, v in values.items() if k not in _REQUIRED}
         job = job_from_fields({**fields, "take": _resolve(base, row["take"]), "mesh": _resolve(base, row["mesh"]),
-                               "map": _resolve(base, row["map"]), "output": output}, where=where)
-        takes.append(BatchTake(i, job.inputs.take, job.inputs.mesh, job.inputs.map, output,
+                               "map": _resolve(base, row["map"]), "output": outputs["output"]}, where=where)
+        takes.append(BatchTake(i, job.inputs.take, job.inputs.mesh, job.inputs.map, outputs["output"],
                                tuple(sorted((k, str(v)) for k, v in fields.items())), job))
     return takes
 
 
+def _refuse_overlap(written: dict, target: Path, what: str) -> None:
+    """Refuse an output that is another's, or lies inside another's folder, or holds another inside it.
+
+    A frame folder is replaced as a whole: a second output inside it would be lost in the swap.
+    """
+    for other, whose in written.items():
+        if target == other:
+            raise FaceDriveError(f"{what}: writes {target}, as {whose} does")
+        if other in target.parents or target in other.parents:
+            inner, outer = (target, other) if other in target.parents else (other, target)
+            raise FaceDriveError(f"{what}: {target} and {whose} ({other}) overlap: {inner} lies inside the folder "
+                                 f"{outer}, which is replaced as a whole; give them separate folders")
+
+
+def scheduler_address(address) -> str:
+    """Check a ``--scheduler`` address before any work: ``SCHEME://HOST:PORT`` (or ``HOST:PORT``, tcp).
+
+    Parameters
+    ----------
+    address : str
+        ``tcp``, ``tls``, ``ws``, ``wss`` or ``ucx`` with a host and a port from 1 to 65535,
+        or ``inproc://...`` (a scheduler in this process).
+
+    Returns
+    -------
+    str
+        The address, with ``tcp://`` added when no scheme was given.
+
+    Raises
+    ------
+    FaceDriveError
+        Naming ``--scheduler`` and the address, and what is wrong with it.
+
+    Examples
+    --------
+    >>> scheduler_address("10.0.0.5:8786")
+    'tcp://10.0.0.5:8786'
+    >>> scheduler_address("tcp://head:port")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: --scheduler 'tcp://head:port': the port 'port' is not a number from 1 to 65535; ...
+    """
+    text = address if isinstance(address, str) else ""
+    where = f"--scheduler {address!r}"
+    usage = "give SCHEME://HOST:PORT, e.g. tcp://10.0.0.5:8786"
+    if not text or text != text.strip() or any(c.isspace() or not c.isprintable() for c in text):
+        raise FaceDriveError(f"{where}: not an address; {usage}")
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    if scheme not in _SCHEDULER_SCHEMES:
+        raise FaceDriveError(f"{where}: unknown scheme {scheme!r}; use one of {', '.join(_SCHEDULER_SCHEMES)}")
+    if scheme == "inproc":
+        if not rest:
+            raise FaceDriveError(f"{where}: no in-process address after inproc://")
+        return f"{scheme}://{rest}"
+    host, colon, port = rest.rpartition(":")
+    if not colon:
+        raise FaceDriveError(f"{where}: no port; {usage}")
+    if not _HOST.fullmatch(host):
+        raise FaceDriveError(f"{where}: {host!r} is not a host name or IP address; {usage}")
+    if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        raise FaceDriveError(f"{where}: the port {port!r} is not a number from 1 to 65535; {usage}")
+    return f"{scheme}://{host}:{int(port)}"
+
+
+def _connect(scheduler: str, timeout: float):
+    """A Client of the scheduler with at least one worker, within ``timeout`` seconds each, or a named error."""
+    from distributed import Client
+
+    where = f"--scheduler {scheduler}"
+    try:
+        client = Client(scheduler, timeout=timeout)
+    except Exception as exc:  # noqa: BLE001 - dask raises OSError, TimeoutError, ValueError...: all mean "cannot"
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise FaceDriveError(f"{where}: cannot connect within {timeout:g} s ({why}); is the scheduler running "
+                             f"there (see --scheduler-timeout)?") from None
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except Exception:  # noqa: BLE001 - a timeout, or the scheduler gone meanwhile
+        client.close()
+        raise FaceDriveError(f"{where}: the scheduler has no worker after {timeout:g} s; start workers with "
+                             f"'dask worker {scheduler}' (see --scheduler-timeout)") from None
+    return client
+
+
 def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEFAULT_WORKERS, processes: bool = True,
-              progress=None, stats: dict | None = None) -> list[TakeOutcome]:
+              progress=None, stats: dict | None = None,
+              scheduler_timeout: float = DEFAULT_SCHEDULER_TIMEOUT) -> list[TakeOutcome]:
     """Drive every take of a manifest on Dask distributed; one task per take.
 
     Parameters
@@ -191,6 +302,8 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
         to start; the drive releases the GIL in BLAS, so threads also run in parallel).
     progress : callable, optional
         ``progress(outcome)`` as each take finishes.
+    scheduler_timeout : float
+        Seconds to wait for ``scheduler`` to answer, then for its first worker.
     stats : dict, optional
         Filled with ``cluster_start_s`` (starting the LocalCluster or connecting) and
         ``tasks_s`` (from the first task submitted to the last result).
@@ -204,8 +317,14 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
     from distributed import Client, LocalCluster, as_completed
 
     workers = positive_int(workers, "workers")
+    if scheduler is not None:
+        scheduler = scheduler_address(scheduler)
+        scheduler_timeout = positive_number(scheduler_timeout, "--scheduler-timeout")
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
+    # what a killed batch left (its workers' temporaries and locks), before a rerun skips finished takes
+    for folder in sorted({outdir.resolve()} | {t.output.parent for t in takes if t.output.parent.is_dir()}):
+        remove_leftovers(folder)
     outcomes: dict[int, TakeOutcome] = {}
     todo = []
     for t in takes:
@@ -221,7 +340,7 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None)
-    client = Client(cluster if cluster is not None else scheduler)
+    client = Client(cluster) if cluster is not None else _connect(scheduler, scheduler_timeout)
     stats = {} if stats is None else stats
     stats["cluster_start_s"] = time.perf_counter() - t_start
     t_tasks = time.perf_counter()
@@ -272,6 +391,7 @@ def _drive_one(take: BatchTake, driver) -> TakeOutcome:
 
     t0 = time.perf_counter()
     try:
+        _still_inside(take)
         with contextlib.redirect_stdout(io.StringIO()):  # the batch prints its own summary
             result = run_take(take.job, driver=driver.driver, quiet=True)
     except FaceDriveError as exc:
@@ -298,6 +418,7 @@ def _driver_groups(takes, outcomes, progress) -> dict[str, tuple[list[BatchTake]
         try:
             job = t.job
             t.output.parent.mkdir(parents=True, exist_ok=True)
+            _still_inside(t)
             check_job(job)
             mesh = meshes.get(t.mesh.resolve())
             mesh, take, mapping = read_job_inputs(job, mesh=mesh)
@@ -373,7 +494,7 @@ def _typed(key: str, value, base: Path, where: str):
     text = value.strip()
     if isinstance(defaults.get(key), bool):
         return _truthy(text, f"{where}: option '{key}'")
-    if key in ("rig", "prior", "preview") or (key == "anchors" and text not in ("auto", "none")):
+    if key in INPUT_FILE_OPTIONS and key != "regions" and text not in INPUT_FILE_OPTIONS[key]:
         return _resolve(base, text)
     if key == "regions" and text != "auto":
         from .pipeline import read_regions
@@ -391,6 +512,15 @@ def _typed(key: str, value, base: Path, where: str):
         except ValueError:
             pass
     return text
+
+
+def _still_inside(take: BatchTake) -> None:
+    """Refuse a take whose output folder changed (a symlink planted) since the manifest was read."""
+    written = [take.output] + [Path(p) for p in (take.job.output.preview,) if p is not None]
+    for path in written:
+        if path.parent.resolve() != path.parent or path.is_symlink():
+            raise FaceDriveError(f"take {take.index} ({take.take}): {path} no longer lies where the manifest put it "
+                                 f"(a symbolic link appeared on the way); refusing to write there")
 
 
 def _truthy(value, where: str) -> bool:

@@ -300,9 +300,10 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
                                                        max(1, int(round(_NEIGHBOURHOOD_S * frame_rate)))), window)}
     if mesh_points is not None:
         scores["mesh"] = _window_means(_mesh_scores(positions, present, enough, mesh_points), window)
-    # a window must see every marker at least once: its mean is the neutral of each
+    # a window must see every marker at least once: its mean is the neutral of each (a marker the take never
+    # sees has no neutral anywhere; the caller warns that it is not driven)
     seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
-    blind = ((seen[window:] - seen[:-window]) == 0).any(axis=1)
+    blind = ((seen[window:] - seen[:-window]) == 0)[:, present.any(axis=0)].any(axis=1)
     if blind.all():
         raise FaceDriveError(f"positions: no window of {window} frames sees every marker; cannot choose a neutral "
                              f"(pass the neutral frames)")
