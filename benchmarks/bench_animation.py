@@ -3,19 +3,24 @@
 1. Per-frame RMS against the ground truth on the synthetic take (the bundled 10 s take:
    an actor with head motion, 0.3 mm marker noise and 1 % dropouts drives another
    identity), with and without head stabilisation and retargeting, and with anchors.
-2. Frames per second for a 3,000-frame take on the 11,248-vertex surface with about 100 and
-   about 300 markers, against this machine's own float32 matrix product of the same shapes
-   measured in the same run.
-3. The cost of a frame with 10 % of its markers missing relative to a complete frame
+2. A 3,000-frame float32 take on the 11,248-vertex head with 268 markers (as
+   benchmarks/bench_scale.py makes them) against the plain float32 (3F, m) x (m, N) product,
+   complete and with 10 % of the samples missing (independently per frame, and in occlusion
+   runs), all cases alternated in one process, fastest of ``--repeats`` (targets: at least
+   90 % of the product's rate; missing markers at most 1.3x the complete take).
+3. Frames per second of the whole pipeline (animate_take) with about 100 and 300 markers.
+4. The cost of a frame with 10 % of its markers missing relative to a complete frame
    (target: at most 3x), one frame at a time and in a 3,000-frame batch in which every frame
    has its own pattern of missing markers (the worst case: no pattern is reused).
 
-    python benchmarks/bench_animation.py [--frames 3000] [--markdown docs/benchmarks/animation.md]
+    python benchmarks/bench_animation.py [--frames 3000] [--repeats 5] [--markdown docs/benchmarks/animation.md]
+    python benchmarks/bench_animation.py --rate-only      # section 2 alone, a minute
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -23,7 +28,7 @@ import numpy as np
 
 import facedrive as fd
 from facedrive.animate import animate_take
-from facedrive.datasets import load_face_model, static_vertices
+from facedrive.datasets import load_face_model, random_features, static_vertices
 from facedrive.motion import load_bundled_take, synthesize_take
 from timing import best_time  # benchmarks/timing.py
 
@@ -67,23 +72,71 @@ def _stats(e: np.ndarray) -> dict:
 
 
 def throughput(model, n_frames: int, n_markers: int) -> dict:
+    """The whole pipeline (animate_take) on a synthetic take, and its driver's frames/s."""
     synthetic = synthesize_take(seed=7, duration_s=n_frames / 30.0, fps=30.0, n_markers=n_markers)
     mesh = model.mesh(synthetic.target_neutral(model))
     neutral = f"{synthetic.neutral_frames.start}:{synthetic.neutral_frames.stop}"
     result = animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=neutral)
     t_pipeline = best_time(lambda: animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=neutral), 2)
     drv = result.driver  # float32 operator, as animate uses
-    markers = result.markers
-    complete = synthetic.ground_truth(model)[:, markers].astype(np.float64)
+    complete = synthetic.ground_truth(model)[:, result.markers].astype(np.float64)
     t_drive = best_time(lambda: drv.drive(complete))
-    K = drv._K
-    lhs = np.random.default_rng(0).standard_normal((3 * n_frames, K.shape[0])).astype(np.float32)
-    t_gemm = best_time(lambda: lhs @ K)
-    return {"n_markers": int(len(markers)), "n_frames": n_frames, "setup_s": result.timings["setup"],
+    return {"n_markers": int(len(result.markers)), "n_frames": n_frames, "setup_s": result.timings["setup"],
             "drive_s": t_drive, "fps_drive": n_frames / t_drive, "pipeline_s": t_pipeline - result.timings["setup"],
             "fps_pipeline": n_frames / (t_pipeline - result.timings["setup"]),
-            "gemm_s": t_gemm, "fraction_of_gemm": t_gemm / t_drive,
             "missing_in_take": float(np.isnan(synthetic.take.positions).mean())}
+
+
+def occlusion_runs(rng, n_frames: int, n_markers: int, fraction: float, mean_run: float) -> np.ndarray:
+    """(frames, markers) bool: each marker hidden in runs of mean length ``mean_run`` frames, ``fraction``
+    of the time (a two-state Markov chain per marker, started in its stationary distribution)."""
+    hide = fraction / ((1 - fraction) * mean_run)  # per-frame chance that a visible marker disappears
+    show = 1.0 / mean_run
+    hidden = np.empty((n_frames, n_markers), dtype=bool)
+    hidden[0] = rng.random(n_markers) < fraction
+    flips = rng.random((n_frames, n_markers))
+    for f in range(1, n_frames):  # data generation, not the measured path
+        hidden[f] = np.where(hidden[f - 1], flips[f] >= show, flips[f] < hide)
+    return hidden
+
+
+def take_rate(model, n_frames: int, repeats: int) -> dict:
+    """drive() of a whole float32 take against the plain (3F, m) x (m, N) float32 product, 268 markers.
+
+    Markers as benchmarks/bench_scale.py makes them (68 landmarks + 200 seeded random
+    vertices). Complete frames, 10 % of the samples missing independently (every frame its
+    own pattern: nothing to share) and 10 % missing in occlusion runs of 30 frames, all
+    alternated ``repeats`` times in this process; the fastest of each.
+    """
+    pair = fd.datasets.sample_pair(model, 0)
+    landmarks = model.landmarks
+    markers = np.unique(np.concatenate([landmarks, random_features(model.n_vertices, 200, 0, exclude=landmarks)]))
+    m = len(markers)
+    drv = fd.FaceDriver(model.mesh(pair.source), markers, dtype="float32")
+    rng = np.random.default_rng(11)
+    complete = pair.target[markers][None] + 0.01 * rng.standard_normal((n_frames, m, 3))
+    independent = complete.copy()
+    independent[rng.random((n_frames, m)) < 0.1] = np.nan
+    runs = complete.copy()
+    runs[occlusion_runs(rng, n_frames, m, 0.1, 30.0)] = np.nan
+    lhs = rng.standard_normal((3 * n_frames, m)).astype(np.float32)
+    K = np.ascontiguousarray(drv.affine_operator()[0].T, dtype=np.float32)  # (m, N)
+    drv.drive(independent[:2], missing="solve")  # the m x m imputation blocks are made once, at first need
+    cases = {"product": lambda: lhs @ K, "complete": lambda: drv.drive(complete),
+             "independent": lambda: drv.drive(independent, missing="solve"),
+             "runs": lambda: drv.drive(runs, missing="solve")}
+    times = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():
+            times[name].append(best_time(fn, 1))
+    best = {name: min(t) for name, t in times.items()}
+    patterns = {name: len(np.unique(np.isnan(arr[:, :, 0]), axis=0)) for name, arr in
+                (("independent", independent), ("runs", runs))}
+    return {"n_frames": n_frames, "n_markers": m, "n_vertices": model.n_vertices, "repeats": repeats,
+            "best_s": best, "all_s": times, "rate_of_product": best["product"] / best["complete"],
+            "independent_ratio": best["independent"] / best["complete"], "runs_ratio": best["runs"] / best["complete"],
+            "patterns": patterns, "missing_fraction": {"independent": float(np.isnan(independent).mean()),
+                                                       "runs": float(np.isnan(runs).mean())}}
 
 
 def missing_cost(model, n_frames: int) -> dict:
@@ -96,10 +149,10 @@ def missing_cost(model, n_frames: int) -> dict:
     for label, dtype in (("float32", "float32"), ("float64", "float64")):
         drv = fd.FaceDriver(mesh, markers, dtype=dtype)
         y = pair.target[markers][None] + 0.01 * rng.standard_normal((n_frames, len(markers), 3))
-        holed = y.copy()
         n_miss = len(markers) // 10
-        for f in range(n_frames):  # a different pattern in every frame
-            holed[f, rng.choice(len(markers), n_miss, replace=False)] = np.nan
+        holed = y.copy()
+        chosen = np.argsort(rng.random((n_frames, len(markers))), axis=1)[:, :n_miss]  # a new pattern every frame
+        holed[np.arange(n_frames)[:, None], chosen] = np.nan
         drv.drive(holed[:1], missing="solve")  # the m x m blocks are computed once, at first need
         t_full = best_time(lambda drv=drv, y=y: drv.drive(y))
         t_holed = best_time(lambda drv=drv, holed=holed: drv.drive(holed, missing="solve"))
@@ -116,7 +169,7 @@ def missing_cost(model, n_frames: int) -> dict:
     return out
 
 
-def markdown(acc, thr, miss, n_frames) -> str:
+def markdown(acc, rate, thr, miss, n_frames) -> str:
     lines = ["# Animation benchmark", "", "Generated by `python benchmarks/bench_animation.py`. Times are the best of "
              "repeats on a shared 2-core machine; ratios are measured in the same run.", "",
              "## Per-frame RMS on the bundled synthetic take (cm)", "",
@@ -124,12 +177,30 @@ def markdown(acc, thr, miss, n_frames) -> str:
              "about 1 % of samples missing; the driven mesh is another ICT identity (ground truth: the take's "
              "expression weights on it).", "", "| case | mean | median | max |", "|---|---|---|---|"]
     lines += [f"| {r['case']} | {r['mean']:.4f} | {r['median']:.4f} | {r['max']:.4f} |" for r in acc]
-    lines += ["", f"## Throughput, {n_frames}-frame take, 11,248 vertices", "",
-              "| markers | set-up (s) | drive (s) | frames/s (drive) | frames/s (whole pipeline, no set-up) | "
-              "float32 product (s) | drive / product rate |", "|---|---|---|---|---|---|---|"]
+    b = rate["best_s"]
+    lines += ["", f"## A whole take against the plain matrix product ({rate['n_frames']} frames, "
+              f"{rate['n_vertices']:,} vertices, {rate['n_markers']} markers, float32)", "",
+              "The reference is the plain float32 product of a (3F, m) by an (m, N) matrix, the least any "
+              "operator-based driver must do. Each case was timed "
+              f"{rate['repeats']} times, alternated in one process; the fastest is shown (all times in the JSON "
+              "printed on stderr).", "",
+              "| case | seconds | frames/s | against the product |", "|---|---|---|---|",
+              f"| plain product (3F x m) @ (m x N) | {b['product']:.3f} | {rate['n_frames'] / b['product']:.0f} | "
+              "1.00 |",
+              f"| `drive`, complete frames | {b['complete']:.3f} | {rate['n_frames'] / b['complete']:.0f} | "
+              f"{100 * rate['rate_of_product']:.0f} % of its rate |",
+              f"| `drive(missing=\"solve\")`, {100 * rate['missing_fraction']['independent']:.1f} % of samples "
+              f"missing independently ({rate['patterns']['independent']} distinct patterns) | {b['independent']:.3f} "
+              f"| {rate['n_frames'] / b['independent']:.0f} | {rate['independent_ratio']:.2f}x the complete take |",
+              f"| `drive(missing=\"solve\")`, {100 * rate['missing_fraction']['runs']:.1f} % missing in occlusion "
+              f"runs of 30 frames on average ({rate['patterns']['runs']} distinct patterns) | {b['runs']:.3f} | "
+              f"{rate['n_frames'] / b['runs']:.0f} | {rate['runs_ratio']:.2f}x the complete take |"]
+    lines += ["", f"## Throughput of the whole pipeline, {n_frames}-frame synthetic take, 11,248 vertices", "",
+              "| markers | set-up (s) | drive (s) | frames/s (drive) | frames/s (whole pipeline, no set-up) |",
+              "|---|---|---|---|---|"]
     for t in thr:
         lines.append(f"| {t['n_markers']} | {t['setup_s']:.2f} | {t['drive_s']:.3f} | {t['fps_drive']:.0f} | "
-                     f"{t['fps_pipeline']:.0f} | {t['gemm_s']:.3f} | {100 * t['fraction_of_gemm']:.0f} % |")
+                     f"{t['fps_pipeline']:.0f} |")
     lines += ["", "## A frame with 10 % of its markers missing, relative to a complete frame (target <= 3x)", "",
               "| operator | markers missing | one frame: complete / missing (ms) | ratio | "
               f"{n_frames}-frame batch, a new pattern every frame: complete / missing (s) | ratio |",
@@ -144,13 +215,20 @@ def markdown(acc, thr, miss, n_frames) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=5, help="alternated repeats of the take-rate cases")
     ap.add_argument("--markdown", type=Path)
+    ap.add_argument("--rate-only", action="store_true", help="only the take against the plain product")
     args = ap.parse_args()
     model = load_face_model()
+    rate = take_rate(model, args.frames, args.repeats)
+    print(json.dumps(rate, indent=1), file=sys.stderr)
+    if args.rate_only:
+        print(markdown([], rate, [], {}, args.frames))
+        return
     acc = accuracy(model)
     thr = [throughput(model, args.frames, n) for n in (100, 300)]
     miss = missing_cost(model, args.frames)
-    report = markdown(acc, thr, miss, args.frames)
+    report = markdown(acc, rate, thr, miss, args.frames)
     print(report)
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

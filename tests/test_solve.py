@@ -477,3 +477,52 @@ def test_an_operator_over_the_budget_is_skipped_with_a_message(face_model):
         driver = fd.FaceDriver(face_model.mesh(), markers, dtype="float32", memory_budget=operator_only * 1.01)
     assert not driver.has_operator and "triangular solves" in driver.operator_note
     assert fd.FaceDriver(face_model.mesh(), markers, dtype="float32").has_operator  # the default admits it
+
+
+@pytest.mark.parametrize("beta", [10.0, np.inf])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_a_batch_with_many_missing_patterns_equals_its_frames_alone(grid, beta, dtype):
+    # patterns of several sizes, some shared by several frames (served by one inverse), anchors as extra labels
+    mk = _markers(grid.n_vertices, m=16)
+    anchors = np.setdiff1d(np.arange(0, grid.n_vertices, 9), mk)[:3]
+    rng = np.random.default_rng(8)
+    frames = grid.vertices[mk][None] + 0.05 * rng.standard_normal((30, len(mk), 3))
+    gone = rng.random((30, len(mk))) < rng.uniform(0.0, 0.4, (30, 1))
+    gone[10:15] = gone[3]
+    gone[:, 0] = False  # no frame loses every marker
+    holed = frames.copy()
+    holed[gone] = np.nan
+    drv = fd.FaceDriver(grid, mk, beta=beta, anchors=anchors, dtype=dtype)
+    batch = drv.drive(holed, missing="solve")
+    alone = np.stack([drv.drive(h, missing="solve") for h in holed])
+    np.testing.assert_allclose(batch, alone, atol=1e-12 if dtype == "float64" else 1e-6)
+    for f in (3, 12, 20):
+        keep = ~gone[f]
+        ref = fd.FaceDriver(grid, mk[keep], beta=beta, anchors=anchors).drive(frames[f][keep])
+        np.testing.assert_allclose(batch[f], ref, atol=1e-8 if dtype == "float64" else 1e-5)
+
+
+def test_missing_patterns_past_the_gain_limit_are_refused_by_frame(grid, monkeypatch):
+    # the bound on the gains clears patterns cheaply; past it the exact gains decide, and name the frame
+    import facedrive.solve as solve
+
+    mk = _markers(grid.n_vertices, m=16)
+    drv = fd.FaceDriver(grid, mk)
+    y = np.repeat(grid.vertices[mk][None], 4, axis=0)
+    y[2, [1, 4]] = np.nan
+    y[3, 5] = np.nan
+    assert np.isfinite(drv.drive(y, missing="solve")).all()
+    monkeypatch.setattr(solve, "_GAIN_LIMIT", 1e-6)  # every real gain is past it
+    with pytest.raises(fd.FaceDriveError, match="frame 2 misses 2 markers.*cannot be solved"):
+        drv.drive(y[:3], missing="solve")
+    with pytest.raises(fd.FaceDriveError, match="frame 1 misses 1 markers"):
+        drv.drive(y[[0, 3]], missing="solve")
+
+
+def test_a_float32_product_that_overflows_is_an_error_not_inf(grid):
+    mk = np.flatnonzero(grid.vertices[:, 0] < 0.5)[::3]
+    big = fd.Mesh(grid.vertices * 1e30, grid.faces)  # the largest extent float32 accepts
+    drv = fd.FaceDriver(big, mk, dtype="float32")
+    assert np.isfinite(drv.drive(big.vertices[mk])).all()
+    with pytest.raises(fd.FaceDriveError, match="not finite"):
+        drv.drive(big.vertices[mk] + np.array([3e38, 0, 0]))  # float32 inputs, a float32 product beyond 3.4e38

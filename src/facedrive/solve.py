@@ -89,7 +89,7 @@ DEFAULT_UNLABELLED = "error"
 # (benchmarks/bench_scale.py); 3 GiB admits float32 up to about 800k vertices at 268 markers.
 DEFAULT_MEMORY_BUDGET = 3 * 2**30
 
-_IMPUTATION_CHUNK = 2_000_000  # entries of the per-frame gain matrices held at once
+_IMPUTATION_CHUNK = 2_000_000  # entries of the exact (pattern, k, m) gain matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the reduced system is singular
 _OPERATOR_BLOCK_COLUMNS = 256  # operator columns solved at once: bounds temporary memory
 _OPERATOR_BLOCK_BYTES = 256 * 2**20  # ... and at most this many bytes of float64 columns (44 columns at 714k)
@@ -99,6 +99,10 @@ _OPERATOR_BLOCK_COPIES = 4
 # A pure translation of every label must come back to 1e-10 per 100 vertices (at least 1e-8): round-off grows
 # with the mesh (1e-11 measured at 11k vertices), while a rank-deficient system is off by O(1).
 _TRANSLATION_TOLERANCE_PER_VERTEX = 1e-10
+# A product bounded by this fraction of its dtype's largest value cannot overflow, its summation's round-off
+# (a relative n * eps) included
+_FINITE_MARGIN = 0.5
+_COLUMN_SUM_BLOCK = 2**24  # operator entries whose absolute values are summed at once
 _SADDLE_RHO = 1.0  # augmentation of the hard surface-point system (normalised coordinates)
 _FLOAT32_RANGE = (1e-30, 1e30)  # extents a float32 result holds with its full 24-bit precision
 _SMALLEST_EXTENT = 1e-290  # below this, normalising would leave subnormal coordinates
@@ -525,7 +529,10 @@ class FaceDriver:
             for start in range(0, m, block):  # solved in float64, kept in the operator's dtype
                 cols = np.arange(start, min(m, start + block))
                 rows[cols] = self._columns(cols).T
-        rows[m:] = self._base.T
+        # the base rows hold X_0 + centre / scale, so that [scale z | scale] @ rows is the face in the
+        # source's units: the denormalisation is inside the one product, not two more passes over its result
+        rows[m:] = (self._base + self._centre / self._scale).T
+        self._operator_bound = _largest_column_sum(rows)
         return rows
 
     def _operator_columns(self) -> np.ndarray:
@@ -647,76 +654,132 @@ class FaceDriver:
             if (np.isnan(y) != gone[:, :m]).any():
                 raise FaceDriveError("positions: too large to normalise by the face's size in float64")
             z = self._impute_missing(z, gone.any(axis=2))
-        result = self._apply(z, out)
+        result, finite = self._apply(z, out)
         if self.prior is not None:  # marker displacements, missing ones imputed, through the prior's product
             result += self.prior.correction((z[:, :m] + self._offset[None, :m]) * self._scale + self._centre
                                             - self.mesh.vertices[self.markers], dtype=result.dtype)
-        if not np.isfinite(result).all():
+            finite = False
+        if not (finite or np.isfinite(result).all()):
             raise FaceDriveError("positions: the driven face is not finite in float64 (positions too far from the "
                                  f"face, whose size is {self._scale:.3g})")
         return result[0] if single else result
 
-    def _apply(self, z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """X = centre + scale (X_0 + K z) for normalised label values z (F, labels, 3)."""
+    def _apply(self, z: np.ndarray, out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """X = centre + scale (X_0 + K z) for normalised label values z (F, labels, 3).
+
+        Returns the faces and whether they are known to be finite without looking at them.
+        """
         f, m, _ = z.shape
         n = self.mesh.n_vertices
         with np.errstate(over="ignore", invalid="ignore"):
             if self._operator_rows is not None:
-                # rows (frame, coordinate); columns: the labels, then 3 unit columns selecting the base
+                # rows (frame, coordinate); columns: the labels, then 3 columns selecting the base rows, all
+                # times the scale, so the product is the face itself (see _build_operator)
                 lhs = np.zeros((f, 3, m + 3), dtype=self.dtype)
-                lhs[:, :, :m] = z.transpose(0, 2, 1)
-                lhs[:, [0, 1, 2], [m, m + 1, m + 2]] = 1.0
+                lhs[:, :, :m] = (self._scale * z).transpose(0, 2, 1)
+                lhs[:, [0, 1, 2], [m, m + 1, m + 2]] = self._scale
                 block = None
                 if out is not None:
                     candidate = out.transpose(0, 2, 1)
                     if candidate.flags.c_contiguous and candidate.dtype == self.dtype:
                         block = candidate.reshape(f * 3, n)
                 product = np.matmul(lhs.reshape(f * 3, m + 3), self._operator_rows, out=block)  # the one big product
-                by_coordinate = product.reshape(f, 3, n)
-                by_coordinate *= self._scale
-                by_coordinate += self._centre.astype(self.dtype)[None, :, None]
-                result = by_coordinate.transpose(0, 2, 1)
+                result = product.reshape(f, 3, n).transpose(0, 2, 1)
+                finite = self._product_is_finite(lhs)
                 if out is not None and block is None:
                     out[...] = result
-                    return out
-                return result
+                    return out, finite
+                return result, finite
             cols = z.transpose(1, 0, 2).reshape(m, f * 3)  # label values, one column per (frame, coordinate)
             driven = self._system.solve(cols).reshape(n, f, 3).transpose(1, 0, 2)
             result = self._centre + self._scale * (self._base + driven)
         if out is not None:
             out[...] = result
-            return out
-        return result
+            return out, False
+        return result, False
+
+    def _product_is_finite(self, lhs: np.ndarray) -> bool:
+        """Whether ``lhs @ operator`` cannot overflow: every entry is at most max|lhs| times the largest
+        column sum of |operator|, so a bound well inside the dtype's range proves the product finite
+        without a pass over it (a pass costs a third of the product itself)."""
+        largest = float(np.max(np.abs(lhs), initial=0.0))
+        return bool(np.isfinite(largest) and largest * self._operator_bound < _FINITE_MARGIN * np.finfo(lhs.dtype).max)
 
     def _impute_missing(self, z: np.ndarray, gone: np.ndarray) -> np.ndarray:
         """Replace missing label values by those that make the full system solve the reduced one.
 
-        Frames are grouped by how many markers they miss; each group's small systems are
-        solved in one batched call, so there is no Python loop over frames or patterns.
+        The missing labels M of a frame solve ``A_MM z_M = (B z)_M`` with ``z_M = 0`` on the
+        right (A and B from the constraint mode, computed once). ``B z`` is one matrix product
+        for every frame with a hole. ``A_MM`` depends on the pattern of missing labels only, so
+        its inverse is computed once per distinct pattern and shared by every frame with that
+        pattern (a marker hidden for a stretch of frames). Patterns missing the same number of
+        labels are inverted in one batched call: no Python loop over frames or patterns.
         """
-        z = np.where(gone[..., None], 0.0, z)
+        z[gone] = 0.0  # z is the caller's own array
         all_gone = gone[:, : self.n_markers].all(axis=1)
         if all_gone.any():
             raise FaceDriveError(f"positions: every marker is missing in frame {int(np.flatnonzero(all_gone)[0])}")
-        n_missing = gone.sum(axis=1)
-        for k in np.unique(n_missing[n_missing > 0]):
-            frames = np.flatnonzero(n_missing == k)
-            step = max(1, int(_IMPUTATION_CHUNK // (k * self._n_labels)))  # bounds the (F, k, m) gains in memory
-            for s in range(0, len(frames), step):
-                chunk = frames[s : s + step]
-                miss = np.nonzero(gone[chunk])[1].reshape(len(chunk), k)  # (F_c, k), sorted per frame
-                gain = self._imputation_gains(miss, chunk)  # (F_c, k, m)
-                z[chunk[:, None], miss] = np.einsum("fkl,flc->fkc", gain, z[chunk])
-        return z
-
-    def _imputation_gains(self, miss: np.ndarray, frames: np.ndarray) -> np.ndarray:
-        """Gains G with ``z_M = G z`` for each row of missing-label indices ``miss`` (P, k).
-
-        The constraint mode gives two m x m blocks (A, B), computed once, with which the
-        missing labels M of a frame solve ``A_MM z_M = B_Mk z_k``.
-        """
         if self._imputation is None:
             self._imputation = self._system.imputation_blocks(self._operator_columns(), self._S)
+        labels = self._n_labels
+        holed = np.flatnonzero(gone.any(axis=1))
+        # distinct patterns, compared as packed bits (8x fewer bytes to sort than the boolean rows)
+        _, first, pattern_of = np.unique(np.packbits(gone[holed], axis=1), axis=0, return_index=True,
+                                         return_inverse=True)
+        pattern_of = pattern_of.reshape(-1)
+        patterns = gone[holed[first]]  # (P, labels)
+        count = patterns.sum(axis=1)
+        # (B z) of every holed frame, as (frame, coordinate, label): one product
+        rhs_block = self._imputation[1]
+        driven = (z[holed].transpose(0, 2, 1).reshape(-1, labels) @ rhs_block.T).reshape(len(holed), 3, labels)
+        by_count = np.argsort(count[pattern_of], kind="stable")  # holed frames, grouped by their count
+        bounds = np.searchsorted(count[pattern_of][by_count], np.unique(count), side="right")
+        for k, frames in zip(np.unique(count), np.split(by_count, bounds[:-1]), strict=True):
+            group = np.flatnonzero(count == k)  # the patterns missing k labels
+            miss = np.nonzero(patterns[group])[1].reshape(len(group), k)  # (P_k, k), increasing
+            inverse = self._pattern_inverses(miss, holed[first[group]])  # (P_k, k, k)
+            slot = np.searchsorted(group, pattern_of[frames])  # each frame's pattern within the group
+            rhs = np.take_along_axis(driven[frames], miss[slot][:, None, :], axis=2)  # (F_k, 3, k)
+            z[holed[frames, None], miss[slot]] = inverse[slot] @ rhs.transpose(0, 2, 1)
+        return z
+
+    def _pattern_inverses(self, miss: np.ndarray, first_frames: np.ndarray) -> np.ndarray:
+        """``A_MM^-1`` (P, k, k) for each row of missing-label indices ``miss`` (P, k), checked.
+
+        A pattern whose gains ``A_MM^-1 B_Mk`` reach ``_GAIN_LIMIT`` leaves part of the face
+        without labels. The bound ``|A_MM^-1| max|B|`` on those gains clears almost every
+        pattern at the cost of k x k products; the patterns it does not clear get their exact
+        gains (:meth:`_imputation_gains`), which refuse the frame where one is singular.
+        ``first_frames`` (P,) names a frame with each pattern in that refusal.
+        """
+        system_block, rhs_block = self._imputation
+        system = system_block[miss[:, :, None], miss[:, None, :]]  # (P, k, k)
+        try:
+            inverse = np.linalg.inv(system)
+        except np.linalg.LinAlgError:  # an exactly singular pattern: the exact gains find it and refuse its frame
+            inverse = None
+            unclear = np.arange(len(miss))
+        else:
+            largest_rhs = np.abs(rhs_block).max(axis=1)[miss]  # (P, k): max |B| in each missing row
+            with np.errstate(over="ignore", invalid="ignore"):
+                bound = np.einsum("pij,pj->pi", np.abs(inverse), largest_rhs).max(axis=1)
+            unclear = np.flatnonzero(~(bound < _GAIN_LIMIT))
+        step = max(1, int(_IMPUTATION_CHUNK // (miss.shape[1] * self._n_labels)))  # bounds the (P, k, m) gains
+        for start in range(0, len(unclear), step):
+            chunk = unclear[start : start + step]
+            self._imputation_gains(miss[chunk], first_frames[chunk])
+        if inverse is None:  # LAPACK's exact zero pivot, which the gains did not see
+            raise FaceDriveError(f"positions: frame {int(first_frames[0])} misses {miss.shape[1]} markers, which "
+                                 "leaves part of the face without any feature vertex; the frame cannot be solved")
+        return inverse
+
+    def _imputation_gains(self, miss: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """Gains G with ``z_M = G z`` for each row of missing-label indices ``miss`` (P, k), checked.
+
+        The constraint mode gives two m x m blocks (A, B), computed once, with which the
+        missing labels M of a frame solve ``A_MM z_M = B_Mk z_k``; ``frames`` (P,) names the
+        frame refused where a pattern's gains reach ``_GAIN_LIMIT``.
+        """
         system_block, rhs_block = self._imputation
         p, k = miss.shape
         rows, rank = np.arange(p)[:, None, None], np.arange(k)[None, :, None]
@@ -754,6 +817,13 @@ class FaceDriver:
                 f"method={self.method!r}, dim={self.dim}, beta={self.beta}, patches={self.patches.kind!r}, "
                 f"formulation={self.formulation!r}, solver={self.solver!r}"
                 + (f", ordering={self.ordering!r}" if self.ordering else "") + f", operator={self.has_operator})")
+
+
+def _largest_column_sum(rows: np.ndarray) -> float:
+    """``max_j sum_i |rows[i, j]|`` in float64, a block of columns at a time (no copy of ``rows``)."""
+    step = max(1, _COLUMN_SUM_BLOCK // max(1, rows.shape[0]))
+    return max((float(np.abs(rows[:, start:start + step]).sum(axis=0, dtype=np.float64).max())
+                for start in range(0, rows.shape[1], step)), default=0.0)
 
 
 def _is_dtype(value) -> bool:
