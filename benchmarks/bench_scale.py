@@ -86,11 +86,12 @@ def _stage_timer():
             return
 
         def timed(*args, **kwargs):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             try:
                 return original(*args, **kwargs)
             finally:
                 stages[stage] = stages.get(stage, 0.0) + time.perf_counter() - t
+                stages[stage + " (CPU-s)"] = stages.get(stage + " (CPU-s)", 0.0) + time.process_time() - c
 
         setattr(owner, name, timed)
 
@@ -104,14 +105,14 @@ def _stage_timer():
     return stages
 
 
-def _child_facedrive(level: int, dtype: str) -> dict:
+def _child_facedrive(level: int, dtype: str, solver: str = "auto") -> dict:
     import facedrive as fd
 
     head, source, target, markers = _case(level)
     stages = _stage_timer()
     rss_before = _peak_gb()
     t0, c0 = _clock()
-    driver = fd.FaceDriver(source, markers, dtype=dtype, memory_budget=_operator_budget())
+    driver = fd.FaceDriver(source, markers, dtype=dtype, memory_budget=_operator_budget(), solver=solver)
     t1, c1 = _clock()
     y = target[markers]
     driver.drive(y)
@@ -247,7 +248,7 @@ def _child_product_rate(n_frames: int) -> dict:
 def _child(argv) -> None:
     kind, level = argv[0], int(argv[1])
     if kind == "facedrive":
-        out = _child_facedrive(level, argv[2])
+        out = _child_facedrive(level, *argv[2:])
     elif kind == "harmonic":
         out = _child_harmonic(level)
     elif kind == "baseline":
@@ -367,6 +368,17 @@ def _time_cell(r: dict, key: str, cpu_key: str) -> str:
     return f"{r[key]:,.2f} s ({r[cpu_key]:,.1f} CPU-s)"
 
 
+def stage_table(runs: list[dict], label: str = "vertices", key=lambda r: r.get("n", "")) -> list[str]:
+    """Markdown rows of the set-up's stages (wall, CPU in brackets) of facedrive children ``runs``."""
+    names = sorted({k for r in runs for k in r.get("stages", {}) if not k.endswith(" (CPU-s)")})
+    lines = [f"| {label} | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for r in runs:
+        st = r.get("stages", {})
+        cells = [_fmt(st.get(k)) + (f" ({st[k + ' (CPU-s)']:.2f})" if k + " (CPU-s)" in st else "") for k in names]
+        lines.append(f"| {key(r)} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def report(results: dict) -> str:
     sizes = results["sizes"]
     lines = ["# Scale benchmark (issue 10)", "",
@@ -388,12 +400,8 @@ def report(results: dict) -> str:
             f"| {_time_cell(h, 'call_s', 'call_cpu_s')} (RMS {_fmt(h.get('rms'), 'cm', 4)}) "
             f"| {_fmt(ratio, 'x')} ({_fmt(cpu_ratio, 'x')} in CPU-s) "
             f"| {f.get('backend', '')}, operator {'yes' if f.get('operator') else 'no'} ({f.get('dtype', '')}) |")
-    lines += ["", "## Stage split of the facedrive set-up (wall seconds)", ""]
-    stage_names = sorted({k for s in sizes for k in s["facedrive"].get("stages", {})})
-    lines += ["| vertices | " + " | ".join(stage_names) + " |", "|---" * (len(stage_names) + 1) + "|"]
-    for s in sizes:
-        st = s["facedrive"].get("stages", {})
-        lines.append(f"| {s['facedrive'].get('n', '')} | " + " | ".join(_fmt(st.get(k)) for k in stage_names) + " |")
+    lines += ["", "## Stage split of the facedrive set-up (wall seconds, CPU seconds in brackets)", ""]
+    lines += stage_table([s["facedrive"] for s in sizes])
     names = results["baselines"]
     lines += ["", "## Baselines in the same run (set-up, frame, RMS, peak)", "",
               "| vertices | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from facedrive.errors import FaceDriveError
-from facedrive.export.preview import gif_delays, preview_gif, preview_mp4
+from facedrive.export.preview import DEFAULT_GIF_FRAMES, gif_delays, preview_gif, preview_mp4
 
 
 def _moving(grid, n):
@@ -37,12 +37,16 @@ def test_gif_lasts_as_long_as_the_take(grid, tmp_path):
     assert _gif_durations(tmp_path / "anim.gif") == [300, 300, 100]
 
 
-@pytest.mark.parametrize("n_frames, rate", [(300, 30.0), (300, 29.97), (241, 24.0), (500, 120.0), (10, 60.0)])
-def test_gif_delays_add_up_to_the_true_duration_and_never_get_clamped(n_frames, rate):
-    stride, delays = gif_delays(n_frames, rate)
+@pytest.mark.parametrize("n_frames, rate", [(300, 30.0), (300, 29.97), (241, 24.0), (500, 120.0), (10, 60.0),
+                                            (1590, 30.0), (5000, 24.0)])
+@pytest.mark.parametrize("max_frames", [60, DEFAULT_GIF_FRAMES])
+def test_gif_delays_add_up_to_the_true_duration_and_never_get_clamped(n_frames, rate, max_frames):
+    stride, delays = gif_delays(n_frames, rate, max_frames)
     assert delays.sum() == round(100 * n_frames / rate)
     assert delays.min() >= 2  # browsers slow delays below 2/100 s to 1/10 s
-    assert len(delays) == -(-n_frames // stride) <= 60
+    assert len(delays) == -(-n_frames // stride) <= max_frames
+    # the smallest such stride: one less would need more images or a delay under 2/100 s
+    assert stride == 1 or -(-n_frames // (stride - 1)) > max_frames or 100 * (stride - 1) / rate < 2
     # every image starts at its frame's true time to within the 1/100 s rounding: no drift
     starts = np.concatenate([[0], np.cumsum(delays)[:-1]])
     assert np.abs(starts - 100 * stride * np.arange(len(delays)) / rate).max() <= 0.5 + 1e-9
@@ -76,3 +80,24 @@ def test_bad_input_is_refused(grid, tmp_path, call, match):
     with pytest.raises(FaceDriveError, match=match):
         call(grid, tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_take_within_the_gif_bound_plays_every_frame_at_its_rate(grid, tmp_path):
+    frames = _moving(grid, 9)
+    preview_gif(tmp_path / "all.gif", frames, grid.faces, 25.0, size=(48, 40))
+    assert _gif_durations(tmp_path / "all.gif") == [40] * 9  # 25 frames/s: 4/100 s each, every frame
+
+
+def test_mp4_frames_are_the_rasterised_images(grid, tmp_path):
+    # what the encoder received is what preview_images drew (up to H.264's loss on flat colours)
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is not installed")
+    from facedrive.export.raster import preview_images
+
+    frames = _moving(grid, 4)
+    preview_mp4(tmp_path / "anim.mp4", frames, grid.faces, 10.0, size=(64, 48), quality=10)
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "anim.mp4"))
+    assert next(reader)["size"] == (64, 48)
+    decoded = [np.frombuffer(f, np.uint8).reshape(48, 64, 3) for f in reader]
+    drawn = list(preview_images(frames, grid.triangles(), "front", (64, 48)))
+    for got, want in zip(decoded, drawn, strict=True):
+        assert np.median(np.abs(got.astype(int) - want)) <= 2

@@ -9,9 +9,12 @@ import numpy as np
 from ..errors import FaceDriveError
 from ..mesh import Mesh
 
-def _checked_frames(mesh: Mesh, frames, name: str = "frames") -> np.ndarray:
+def _checked_frames(mesh: Mesh, frames, name: str = "frames", *, keep_float: bool = False) -> np.ndarray:
+    """``frames`` as a checked (F, N, 3) float64 array; with ``keep_float``, float32 frames stay float32."""
     try:
-        frames = np.asarray(frames, dtype=np.float64)
+        frames = np.asarray(frames)
+        if not (keep_float and frames.dtype in (np.float32, np.float64)):
+            frames = frames.astype(np.float64)
     except (TypeError, ValueError) as exc:
         raise FaceDriveError(f"{name}: not a numeric array ({exc})") from None
     if frames.ndim == 2:

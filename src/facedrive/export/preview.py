@@ -1,15 +1,21 @@
 """Animated previews of a driven take: MP4 (through imageio-ffmpeg) and GIF, at the true speed.
 
-Both are drawn headless like :mod:`facedrive.export.render` (orthographic, back faces culled,
-painter's order on an Agg canvas), one figure reused for every image.
+Both are drawn headless as :mod:`facedrive.export.render` draws a still (orthographic, back
+faces culled, painter's order, flat Lambert shading), but scan-converted by numpy
+(:mod:`facedrive.export.raster`) one frame at a time instead of through matplotlib: a frame
+is rendered, handed to the encoder and dropped, so memory does not grow with the take.
 
 - MP4 holds every frame at the take's own frame rate (H.264, ``yuv420p`` so that every
   player opens it), so it lasts exactly ``F / frame_rate`` seconds.
 - GIF stores delays in hundredths of a second, and browsers slow any delay under 2/100 s to
-  1/10 s. A long take is shown at every k-th frame (``k`` the smallest stride with at most
-  ``max_frames`` images and delays of at least 2/100 s); each image's delay is the rounded
-  difference of the rounded start times, so rounding never accumulates and the whole GIF
-  lasts ``F / frame_rate`` to the nearest 1/100 s.
+  1/10 s. The GIF shows every k-th frame, ``k`` the smallest stride with at most
+  ``max_frames`` images (default 600) and delays of at least 2/100 s: a take of up to 600
+  frames at up to 50 frames/s plays at its own rate, a longer one at ``frame_rate / k``
+  (a 1,590-frame take at 30 frames/s: every 3rd frame, 10 images a second). Each image's
+  delay is the rounded difference of the rounded start times, so rounding never accumulates
+  and the whole GIF lasts ``F / frame_rate`` to the nearest 1/100 s. ``max_frames`` bounds
+  the file: at the default 320 x 360 pixels an image of a face takes about
+  :data:`GIF_BYTES_PER_IMAGE` bytes (measured by benchmarks/bench_outputs.py).
 """
 
 from __future__ import annotations
@@ -20,12 +26,15 @@ import numpy as np
 
 from ..errors import FaceDriveError, positive_int, positive_number
 from ..files import atomic_write
-from .render import _SKIN, _animation, _camera, _draw, _facecolors, _limits, new_figure, _scene, _style
+from .raster import preview_images
+from .render import _animation
 
-__all__ = ["PREVIEW_SUFFIXES", "preview_gif", "preview_mp4", "gif_delays"]
+__all__ = ["PREVIEW_SUFFIXES", "preview_gif", "preview_mp4", "gif_delays", "DEFAULT_GIF_FRAMES"]
 
 #: Preview formats: animated GIF and H.264 MP4.
 PREVIEW_SUFFIXES = (".gif", ".mp4")
+#: Most images in a GIF preview by default: 20 s at 30 frames/s, a longer take at a fraction of its rate.
+DEFAULT_GIF_FRAMES = 600
 _MIN_GIF_DELAY_CS = 2
 
 
@@ -36,30 +45,7 @@ def _checked_size(size) -> tuple[int, int]:
     return width, height
 
 
-def _images(frames: np.ndarray, triangles: np.ndarray, view, size: tuple[int, int], progress=None) -> np.ndarray:
-    """(len(frames), height, width, 3) uint8 renders of the frames, one shared framing."""
-    width, height = size
-    camera = _camera(view)
-    limits = _limits([(f @ camera.T)[:, :2] for f in frames[:: max(1, len(frames) // 50)]], margin=0.08)
-    dpi = 100.0
-    figure = new_figure(width / dpi, height / dpi, dpi)
-    ax = figure.add_axes((0, 0, 1, 1))
-    _style(ax, limits)
-    images = np.empty((len(frames), height, width, 3), dtype=np.uint8)
-    step = max(1, len(frames) // 50)
-    for i, vertices in enumerate(frames):  # one raster per frame: matplotlib draws one at a time
-        for collection in list(ax.collections):
-            collection.remove()
-        scene = _scene(vertices, triangles, camera)
-        _draw(ax, scene, _facecolors(scene, triangles, None, None, None, _SKIN))
-        figure.canvas.draw()
-        images[i] = np.asarray(figure.canvas.buffer_rgba())[:height, :width, :3]
-        if progress is not None and (i % step == 0 or i == len(frames) - 1):
-            progress("preview: rendering", i + 1, len(frames))
-    return images
-
-
-def gif_delays(n_frames: int, frame_rate: float, max_frames: int = 60) -> tuple[int, np.ndarray]:
+def gif_delays(n_frames: int, frame_rate: float, max_frames: int = DEFAULT_GIF_FRAMES) -> tuple[int, np.ndarray]:
     """The stride and per-image delays (hundredths of a second) of a GIF at the true speed.
 
     Parameters
@@ -79,9 +65,12 @@ def gif_delays(n_frames: int, frame_rate: float, max_frames: int = 60) -> tuple[
     Examples
     --------
     >>> from facedrive.export.preview import gif_delays
-    >>> stride, delays = gif_delays(300, 30.0)
+    >>> stride, delays = gif_delays(300, 30.0)  # every frame, at the take's rate
     >>> int(stride), int(delays.sum()), sorted(set(delays.tolist()))
-    (5, 1000, [16, 17])
+    (1, 1000, [3, 4])
+    >>> stride, delays = gif_delays(1590, 30.0)  # a long take: every 3rd frame, 10 images a second
+    >>> int(stride), int(delays.sum()), sorted(set(delays.tolist()))
+    (3, 5300, [10])
     """
     n = positive_int(n_frames, "n_frames")
     rate = positive_number(frame_rate, "frame_rate")
@@ -91,7 +80,7 @@ def gif_delays(n_frames: int, frame_rate: float, max_frames: int = 60) -> tuple[
     return stride, np.diff(np.rint(100.0 * starts / rate).astype(np.int64))
 
 
-def preview_gif(path, frames, faces, frame_rate: float, *, max_frames: int = 60, view="front",
+def preview_gif(path, frames, faces, frame_rate: float, *, max_frames: int = DEFAULT_GIF_FRAMES, view="front",
                 size: tuple[int, int] = (320, 360), loop: bool = True, progress=None) -> Path:
     """An animated GIF preview that lasts as long as the take.
 
@@ -141,7 +130,7 @@ def preview_gif(path, frames, faces, frame_rate: float, *, max_frames: int = 60,
     size = _checked_size(size)
     mesh, frames = _animation(frames, faces)
     stride, delays = gif_delays(len(frames), rate, max_frames)
-    images = _images(frames[::stride], mesh.triangles(), view, size, progress)
+    images = list(preview_images(frames[::stride], mesh.triangles(), view, size, progress))
     # Pillow takes milliseconds and stores hundredths: multiples of 10 ms are exact
     durations = (10 * delays).tolist()
     atomic_write(path, lambda tmp: iio.imwrite(tmp, images, extension=".gif", duration=durations,
@@ -201,16 +190,18 @@ def preview_mp4(path, frames, faces, frame_rate: float, *, view="front", size: t
     except ImportError:
         raise FaceDriveError("MP4 previews need the imageio-ffmpeg package: pip install imageio-ffmpeg") from None
     mesh, frames = _animation(frames, faces)
-    images = _images(frames, mesh.triangles(), view, (width, height), progress)
+    triangles = mesh.triangles()
 
-    def write(tmp: Path) -> None:
+    def write(tmp: Path) -> None:  # each frame rendered, encoded (ffmpeg runs beside us) and dropped
         writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=rate, codec="libx264",
                                              pix_fmt_out="yuv420p", quality=int(quality), macro_block_size=2,
                                              output_params=["-f", "mp4"])
         writer.send(None)
-        for image in images:
-            writer.send(np.ascontiguousarray(image))
-        writer.close()
+        try:
+            for image in preview_images(frames, triangles, view, (width, height), progress):
+                writer.send(np.ascontiguousarray(image))
+        finally:
+            writer.close()
 
     atomic_write(path, write)
     return path

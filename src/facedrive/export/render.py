@@ -101,15 +101,22 @@ class _Scene:
 
 def _scene(vertices: np.ndarray, triangles: np.ndarray, camera: np.ndarray) -> _Scene:
     projected = vertices @ camera.T
-    corners = projected[triangles]  # (T, 3, 3)
-    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    length = np.linalg.norm(normals, axis=1)
+    # one coordinate of one corner per 1-D array: numpy combines columns far faster than it reduces along a
+    # length-3 axis (the cross product, norm and mean below would otherwise be such reductions)
+    x, y, z = (np.ascontiguousarray(projected[:, k]) for k in range(3))
+    a, b, c = (np.ascontiguousarray(triangles[:, k]) for k in range(3))
+    ux, uy, uz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
+    vx, vy, vz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
+    normals = np.stack([uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx], axis=1)
+    length = np.sqrt(normals[:, 0] ** 2 + normals[:, 1] ** 2 + normals[:, 2] ** 2)
     # back-face culling: counter-clockwise (outward) triangles face the camera
     visible = np.flatnonzero((normals[:, 2] > 0) & (length > 0))
-    depth = corners[visible, :, 2].mean(axis=1)
+    depth = z[a[visible]] + z[b[visible]] + z[c[visible]]  # three times the mean: the same order
     order = visible[np.argsort(depth, kind="stable")]
     shade = np.clip(normals[order] @ _LIGHT / length[order], 0.0, 1.0)
-    return _Scene(corners[order, :, :2], shade, order)
+    corners = np.stack([triangles[order, k] for k in range(3)], axis=1)  # (T', 3) vertex indices
+    polygons = np.stack([x[corners], y[corners]], axis=2)  # (T', 3, 2)
+    return _Scene(polygons, shade, order)
 
 
 def _limits(point_sets, margin: float = 0.04):
@@ -224,15 +231,16 @@ def _checked_image_path(path) -> Path:
 
 
 def _animation(frames, faces):
-    """The mesh of the first frame and the checked (F, N, 3) frames; (N, 3) is one frame."""
+    """The mesh of the first frame and the checked (F, N, 3) frames; (N, 3) is one frame.
+
+    Floating-point frames are checked in place, not copied (a long take is hundreds of MB).
+    """
     try:
-        first = np.asarray(frames, dtype=np.float64)
+        first = np.asarray(frames[0] if np.ndim(frames) == 3 and len(frames) else frames, dtype=np.float64)
     except (TypeError, ValueError):
         raise FaceDriveError("frames: not a numeric array") from None
-    if first.ndim == 3 and len(first):
-        first = first[0]
     mesh = as_mesh(first, faces, name="frames")
-    return mesh, _checked_frames(mesh, frames)
+    return mesh, _checked_frames(mesh, frames, keep_float=True)
 
 
 # ----------------------------------------------------------------------------- public

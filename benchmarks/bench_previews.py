@@ -1,0 +1,182 @@
+"""Preview benchmark (issue 21): MP4 and GIF previews of a whole take, against matplotlib's renderer.
+
+A 1,500-frame take (50 s at 30 frames/s, synthesised and driven on the 11,248-vertex ICT
+head by ``animate_take``, float32 frames) is saved once; then each measurement runs in a fresh
+child process that loads it, so its peak resident memory (``ru_maxrss``) is its own:
+
+- ``facedrive.export.preview_mp4`` (numpy scan-line rasteriser, frames streamed to ffmpeg);
+- ``preview_gif`` with its default bound of images;
+- the previous renderer (one matplotlib ``PolyCollection`` per frame on an Agg canvas, every
+  image held until the encoder starts), on the first ``--old-frames`` frames only: at about
+  70 ms a frame the whole take would take minutes. Its per-frame time is compared with the
+  new renderer's on the same frames, in the same run.
+
+Targets: the MP4 of 1,500 frames in at most 20 s and 500 MB peak.
+
+    python benchmarks/bench_previews.py [--frames 1500] [--old-frames 150] [--markdown docs/benchmarks/previews.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SIZE_MP4 = (480, 544)  # preview_mp4's default
+SIZE_GIF = (320, 360)  # preview_gif's default
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: kilobytes
+
+
+def _make_take(path: Path, n_frames: int) -> dict:
+    from facedrive.animate import animate_take
+    from facedrive.datasets import load_face_model
+    from facedrive.motion import synthesize_take
+
+    model = load_face_model()
+    synthetic = synthesize_take(seed=5, duration_s=n_frames / 30.0, fps=30.0, n_markers=100)
+    mesh = model.mesh(synthetic.target_neutral(model))
+    neutral = f"{synthetic.neutral_frames.start}:{synthetic.neutral_frames.stop}"
+    result = animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=neutral)
+    frames = np.ascontiguousarray(result.frames)  # (F, N, 3) float32, as animate returns them
+    np.savez(path, frames=frames, faces=mesh.faces, rate=result.frame_rate)
+    return {"frames": int(len(frames)), "vertices": int(frames.shape[1]), "dtype": str(frames.dtype),
+            "frame_rate": float(result.frame_rate)}
+
+
+def _old_images(frames, triangles, view, size):
+    """The renderer previews used before: matplotlib, one frame at a time, every image kept."""
+    from facedrive.export.render import _SKIN, _camera, _draw, _facecolors, _limits, _scene, _style, new_figure
+
+    width, height = size
+    camera = _camera(view)
+    limits = _limits([(f @ camera.T)[:, :2] for f in frames[:: max(1, len(frames) // 50)]], margin=0.08)
+    figure = new_figure(width / 100.0, height / 100.0, 100.0)
+    ax = figure.add_axes((0, 0, 1, 1))
+    _style(ax, limits)
+    images = np.empty((len(frames), height, width, 3), dtype=np.uint8)
+    for i, vertices in enumerate(frames):
+        for collection in list(ax.collections):
+            collection.remove()
+        scene = _scene(np.asarray(vertices, np.float64), triangles, camera)
+        _draw(ax, scene, _facecolors(scene, triangles, None, None, None, _SKIN))
+        figure.canvas.draw()
+        images[i] = np.asarray(figure.canvas.buffer_rgba())[:height, :width, :3]
+    return images
+
+
+def _child(kind: str, take: str, out: str, n_old: int) -> dict:
+    from facedrive.export import preview_gif, preview_mp4
+    from facedrive.export.raster import preview_images
+    from facedrive.mesh import Mesh
+
+    data = np.load(take)
+    frames, faces, rate = data["frames"], data["faces"], float(data["rate"])
+    before = _peak_mb()
+    t0, c0 = time.perf_counter(), time.process_time()
+    result: dict = {"kind": kind}
+    if kind == "mp4":
+        preview_mp4(out, frames, faces, rate)
+        result["frames"] = len(frames)
+    elif kind == "gif":
+        from facedrive.export.preview import gif_delays
+
+        preview_gif(out, frames, faces, rate)
+        stride, delays = gif_delays(len(frames), rate)
+        result.update(frames=len(frames), images=len(delays), stride=int(stride), images_per_second=rate / stride,
+                      duration_s=float(delays.sum()) / 100)
+    elif kind in ("old-render", "new-render"):
+        triangles = Mesh(frames[0].astype(np.float64), faces).triangles()
+        subset = frames[:n_old]
+        if kind == "old-render":
+            _old_images(subset, triangles, "front", SIZE_MP4)
+        else:
+            for _ in preview_images(subset, triangles, "front", SIZE_MP4):
+                pass
+        result["frames"] = len(subset)
+    t1, c1 = time.perf_counter(), time.process_time()
+    result.update(wall_s=t1 - t0, cpu_s=c1 - c0, peak_mb=_peak_mb(), before_mb=before)
+    if kind in ("mp4", "gif"):
+        result["file_mb"] = os.path.getsize(out) / 1e6
+    return result
+
+
+def _run(kind: str, take: Path, folder: Path, n_old: int) -> dict:
+    out = folder / f"preview.{'gif' if kind == 'gif' else 'mp4'}"
+    done = subprocess.run([sys.executable, __file__, "--child", kind, str(take), str(out), str(n_old)],
+                          capture_output=True, text=True)
+    for line in done.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[len("RESULT "):])
+    return {"kind": kind, "error": (done.stderr.strip().splitlines() or ["no output"])[-1]}
+
+
+def report(take: dict, runs: dict, repeats: int) -> str:
+    mp4, gif, old, new = runs["mp4"], runs["gif"], runs["old-render"], runs["new-render"]
+    per_old, per_new = old["wall_s"] / old["frames"], new["wall_s"] / new["frames"]
+    shown = "every frame" if gif["stride"] == 1 else f"every {gif['stride']}th frame"
+    lines = ["# Preview benchmark (issue 21)", "",
+             "Generated by `python benchmarks/bench_previews.py`. Machine: 2 cores, shared with other jobs "
+             f"(load average {os.getloadavg()[0]:.1f} at the end), so wall seconds are upper bounds; each "
+             f"measurement is a fresh child process, the fastest of {repeats}; peak memory is the child's whole "
+             "resident set (`ru_maxrss`), the take's frames included.", "",
+             f"Take: {take['frames']:,} frames at {take['frame_rate']:.0f} frames/s on the {take['vertices']:,}-vertex "
+             f"ICT head ({take['dtype']}, {take['frames'] * take['vertices'] * 12 / 1e6:.0f} MB of frames).", "",
+             "| output | wall | CPU | peak memory | file | target |", "|---|---|---|---|---|---|",
+             f"| MP4, every frame, {SIZE_MP4[0]} x {SIZE_MP4[1]} | {mp4['wall_s']:.1f} s | {mp4['cpu_s']:.1f} CPU-s "
+             f"| {mp4['peak_mb']:.0f} MB ({mp4['before_mb']:.0f} MB before it started) | {mp4['file_mb']:.1f} MB "
+             f"| <= 20 s, <= 500 MB: {'met' if mp4['wall_s'] <= 20 and mp4['peak_mb'] <= 500 else 'MISSED'} |",
+             f"| GIF, {gif['images']} images ({shown}"
+             f", {gif['images_per_second']:.0f} images/s for {gif['duration_s']:.1f} s), {SIZE_GIF[0]} x {SIZE_GIF[1]} "
+             f"| {gif['wall_s']:.1f} s | {gif['cpu_s']:.1f} CPU-s | {gif['peak_mb']:.0f} MB | {gif['file_mb']:.1f} MB "
+             f"({1e3 * gif['file_mb'] / gif['images']:.0f} kB an image) | |", "",
+             f"Renderer alone on the first {new['frames']} frames at {SIZE_MP4[0]} x {SIZE_MP4[1]}, same run: numpy "
+             f"scan-line rasteriser {1e3 * per_new:.1f} ms a frame, the previous matplotlib renderer "
+             f"{1e3 * per_old:.1f} ms a frame (**{per_old / per_new:.1f}x**); the previous renderer would take about "
+             f"{per_old * take['frames']:.0f} s to draw the whole take, before encoding, and holds every image "
+             f"({take['frames'] * SIZE_MP4[0] * SIZE_MP4[1] * 3 / 1e6:.0f} MB at this size)."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=1500)
+    ap.add_argument("--old-frames", type=int, default=150)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--markdown", type=Path)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        take_path = folder / "take.npz"
+        take = _make_take(take_path, args.frames)
+        print(f"take {take}", file=sys.stderr, flush=True)
+        runs: dict = {}
+        for _ in range(args.repeats):
+            for kind in ("old-render", "new-render", "mp4", "gif"):
+                r = _run(kind, take_path, folder, args.old_frames)
+                print(r, file=sys.stderr, flush=True)
+                if "error" in r:
+                    raise SystemExit(f"{kind}: {r['error']}")
+                if kind not in runs or r["wall_s"] < runs[kind]["wall_s"]:
+                    runs[kind] = r
+    text = report(take, runs, args.repeats)
+    print(text)
+    if args.markdown:
+        args.markdown.write_text(text)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        print("RESULT " + json.dumps(_child(sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]))))
+    else:
+        main()
