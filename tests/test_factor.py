@@ -111,3 +111,12 @@ def test_cholmod_orders_with_amd_and_reports_it():
     A = _spd()
     assert Factor(A, "cholmod").ordering == "amd" and "amd" in repr(Factor(A, "cholmod"))
     assert Factor(A, "scipy").ordering == ""
+
+
+def test_the_backend_note_advises_the_fast_extra_only_where_it_pays():
+    from facedrive.factor import FAST_ADVICE_VERTICES, backend_note
+
+    big = FAST_ADVICE_VERTICES + 1
+    assert "facedrive[fast]" in backend_note("cholespy", big) and f"{big:,}" in backend_note("cholespy", big)
+    assert backend_note("cholespy", FAST_ADVICE_VERTICES) == ""
+    assert backend_note("cholmod", big) == "" and backend_note("scipy", big) == ""

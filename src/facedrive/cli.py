@@ -223,6 +223,8 @@ def cmd_drive(args) -> int:
     t2 = time.perf_counter()
     save_mesh(out, source, result)
     _info(f"set-up {t1 - t0:.3f} s, drive {1e3 * (t2 - t1):.1f} ms ({driver!r})")
+    if driver.backend_note:
+        _info(driver.backend_note)
     print(f"wrote {out}")
     if truth is not None:
         err = np.linalg.norm(result - truth, axis=1)
@@ -366,7 +368,10 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
     if len(result.held_frames):
         _info(f"{len(result.held_frames)} frames could not be solved and hold the nearest solved frame: "
               f"{_frame_list(result.held_frames)}")
-    say(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    say(f"set-up {t['setup']:.2f} s ({getattr(result.driver, 'solver', 'no factorisation')}), driving "
+        f"{t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    if getattr(result.driver, "backend_note", ""):
+        say(result.driver.backend_note)
     if writer is None:
         with stderr_progress(disable=quiet) as bar:
             task = bar.add_task("writing", total=1)

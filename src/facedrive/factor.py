@@ -50,7 +50,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import FaceDriveError, one_of, vertex_indices
 
-__all__ = ["Factor", "SOLVERS", "available_solvers", "SINGULAR_MESSAGE"]
+__all__ = ["Factor", "SOLVERS", "available_solvers", "backend_note", "SINGULAR_MESSAGE", "FAST_ADVICE_VERTICES"]
 
 #: Values of ``solver``: ``"auto"`` picks the first of the others that imports.
 SOLVERS = ("auto", "cholmod", "cholespy", "scipy")
@@ -59,6 +59,13 @@ _CHECK_TOLERANCE = 1e-6
 _SOLVE_BLOCK_COLUMNS = 256  # right-hand sides per solve: bounds temporary memory
 SINGULAR_MESSAGE = "the matrix is singular or not positive definite"
 _INVERSE_BLOCK_ROWS = 32  # rows of the inverse per backward solve: 32 measured fastest of 32..268 at 714k
+#: Systems of more unknowns than this are worth the ``fast`` extra (docs/benchmarks/backends.md).
+FAST_ADVICE_VERTICES = 100_000
+_FAST_INSTALL = 'apt-get install libsuitesparse-dev && pip install "facedrive[fast]"'
+# Measured by benchmarks/bench_backends.py (docs/benchmarks/backends.md): FaceDriver's set-up of the
+# 178,726-vertex head with 268 markers with "cholmod", as a fraction of its set-up with "cholespy" (CPU seconds,
+# single-threaded cholespy against CHOLMOD on two OpenBLAS threads; on a loaded machine, 0.18x in wall seconds)
+_MEASURED_FAST_FRACTION = (178_726, 0.41)
 
 
 def available_solvers() -> tuple[str, ...]:
@@ -78,6 +85,27 @@ def available_solvers() -> tuple[str, ...]:
             continue
         found.append(name)
     return (*found, "scipy")
+
+
+def backend_note(backend: str, n_unknowns: int) -> str:
+    """One line on which backend factored a system of ``n_unknowns`` and what the other would cost.
+
+    Empty where there is nothing to advise (a small system, or the fast backend already ran).
+
+    Examples
+    --------
+    >>> from facedrive.factor import backend_note
+    >>> backend_note("cholespy", 5_000)
+    ''
+    >>> print(backend_note("cholespy", 180_000))  # doctest: +ELLIPSIS
+    factorisation: cholespy (CHOLMOD's simplicial Cholesky, the default install); ... is faster: ...
+    """
+    if backend != "cholespy" or n_unknowns <= FAST_ADVICE_VERTICES:
+        return ""
+    size, fraction = _MEASURED_FAST_FRACTION
+    return (f"factorisation: cholespy (CHOLMOD's simplicial Cholesky, the default install); for {n_unknowns:,} "
+            f"unknowns the supernodal CHOLMOD of `{_FAST_INSTALL}` is faster: it set up a {size:,}-vertex head in "
+            f"{fraction:.2f}x cholespy's CPU time (docs/benchmarks/backends.md)")
 
 
 @contextlib.contextmanager

@@ -51,7 +51,7 @@ import scipy.sparse as sp
 
 from .alignment import METHODS, alignment_matrix
 from .errors import FaceDriveError, one_of, positive_int, positive_number, real_array, vertex_indices
-from .factor import SOLVERS, Factor
+from .factor import SOLVERS, Factor, backend_note
 from .mesh import Mesh, as_mesh
 from .patches import PATCH_KINDS, Patches, as_patches, make_patches
 from .surface_points import constraint_matrix
@@ -551,6 +551,14 @@ class FaceDriver:
     @property
     def _n_labels(self) -> int:
         return self._S.shape[0]
+
+    @property
+    def backend_note(self) -> str:
+        """Which factorisation backend ran and what the ``fast`` one would cost; empty where moot.
+
+        The backend itself is :attr:`solver` (``"cholmod"``, ``"cholespy"``, ``"scipy"``).
+        """
+        return backend_note(self.solver, self.mesh.n_vertices)
 
     @property
     def has_operator(self) -> bool:
