@@ -176,7 +176,23 @@ def main() -> None:
     ap.add_argument("--skip-drivers", action="store_true", help="only the candidates on the saved matrix")
     ap.add_argument("--markdown", type=Path)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--from-json", type=Path, nargs="+",
+                    help="only write the report, from the JSON of earlier runs (a drivers run and a candidates run)")
     args = ap.parse_args()
+    if args.from_json:
+        merged: dict = {"argv": [], "repeats": 0}
+        for path in args.from_json:
+            run = json.loads(path.read_text())
+            merged["argv"].append(" ".join(run["argv"]) or "(defaults)")
+            merged["repeats"] = max(merged["repeats"], run["repeats"])
+            merged.setdefault("machine", run["machine"])
+            merged.update({k: v for k, v in run.items() if k in ("harmonic", "drivers", "candidates", "system")})
+        merged["argv"] = ["; then".join(merged["argv"])]
+        text = report(merged)
+        print(text)
+        if args.markdown:
+            args.markdown.write_text(text)
+        return
     from facedrive.factor import available_solvers
 
     solvers = args.solvers or [s for s in available_solvers() if s != "scipy"]

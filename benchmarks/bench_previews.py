@@ -49,7 +49,8 @@ def _make_take(path: Path, n_frames: int) -> dict:
     neutral = f"{synthetic.neutral_frames.start}:{synthetic.neutral_frames.stop}"
     result = animate_take(mesh, synthetic.take, synthetic.marker_map, neutral_frames=neutral)
     frames = np.ascontiguousarray(result.frames)  # (F, N, 3) float32, as animate returns them
-    np.savez(path, frames=frames, faces=mesh.faces, rate=result.frame_rate)
+    np.save(path.with_suffix(".npy"), frames)  # memory-mapped by the children: no second copy while loading
+    np.savez(path, faces=mesh.faces, rate=result.frame_rate)
     return {"frames": int(len(frames)), "vertices": int(frames.shape[1]), "dtype": str(frames.dtype),
             "frame_rate": float(result.frame_rate)}
 
@@ -81,7 +82,8 @@ def _child(kind: str, take: str, out: str, n_old: int) -> dict:
     from facedrive.mesh import Mesh
 
     data = np.load(take)
-    frames, faces, rate = data["frames"], data["faces"], float(data["rate"])
+    faces, rate = data["faces"], float(data["rate"])
+    frames = np.load(Path(take).with_suffix(".npy"), mmap_mode="r")  # pages count in the peak as they are read
     before = _peak_mb()
     t0, c0 = time.perf_counter(), time.process_time()
     result: dict = {"kind": kind}

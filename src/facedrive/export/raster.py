@@ -60,26 +60,29 @@ def rasterise(polygons: np.ndarray, colours: np.ndarray, size: tuple[int, int]) 
     """
     width, height = (int(s) for s in size)
     polygons = np.asarray(polygons, dtype=np.float64)
-    # corners as separate 1-D arrays: numpy reduces along a length-3 axis far slower than it combines columns
-    xs = [np.ascontiguousarray(polygons[:, i, 0]) for i in range(3)]
-    ys = [np.ascontiguousarray(polygons[:, i, 1]) for i in range(3)]
-    low = np.minimum(np.minimum(ys[0], ys[1]), ys[2])
-    high = np.maximum(np.maximum(ys[0], ys[1]), ys[2])
-    first_row = np.clip(np.ceil(low - 0.5), 0, height).astype(np.int64)
-    end_row = np.clip(np.ceil(high - 0.5), 0, height).astype(np.int64)
+    # corners sorted by y (top, middle, bottom), as 1-D arrays: numpy combines columns far faster than it
+    # reduces along a length-3 axis
+    xs = [polygons[:, k, 0] for k in range(3)]
+    ys = [polygons[:, k, 1] for k in range(3)]
+    for i, j in ((0, 1), (1, 2), (0, 1)):  # a sorting network: three compare-and-swaps of whole columns
+        swap = ys[i] > ys[j]
+        xs[i], xs[j] = np.where(swap, xs[j], xs[i]), np.where(swap, xs[i], xs[j])
+        ys[i], ys[j] = np.where(swap, ys[j], ys[i]), np.where(swap, ys[i], ys[j])
+    (x0, x1, x2), (y0, y1, y2) = xs, ys
+    first_row = np.clip(np.ceil(y0 - 0.5), 0, height).astype(np.int64)
+    end_row = np.clip(np.ceil(y2 - 0.5), 0, height).astype(np.int64)
     triangle, row = _expand(first_row, np.maximum(end_row - first_row, 0))  # one entry per (triangle, pixel row)
     centre = row + 0.5
-    left = np.full(len(row), np.inf)
-    right = np.full(len(row), -np.inf)
-    for i in range(3):  # the edge from corner i to corner i + 1, half-open in y
-        xa, ya, xb, yb = xs[i], ys[i], xs[(i + 1) % 3], ys[(i + 1) % 3]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            slope = (xb - xa) / (yb - ya)  # per triangle, then gathered per row
-        top, bottom = np.minimum(ya, yb)[triangle], np.maximum(ya, yb)[triangle]
-        crosses = (top <= centre) & (centre < bottom)
-        at = xa[triangle] + (centre - ya[triangle]) * slope[triangle]
-        np.minimum(left, np.where(crosses, at, np.inf), out=left)
-        np.maximum(right, np.where(crosses, at, -np.inf), out=right)
+    # every row centre in [y0, y2) meets the long edge (top to bottom) and one short edge: top to middle above
+    # y1, middle to bottom from y1 on (each edge half-open in y); a horizontal edge meets no row centre, so the
+    # infinite slope it gets is never chosen
+    with np.errstate(divide="ignore", invalid="ignore"):
+        long_slope, upper_slope, lower_slope = (x2 - x0) / (y2 - y0), (x1 - x0) / (y1 - y0), (x2 - x1) / (y2 - y1)
+        along = x0[triangle] + (centre - y0[triangle]) * long_slope[triangle]
+        upper = centre < y1[triangle]
+        short = np.where(upper, x0[triangle] + (centre - y0[triangle]) * upper_slope[triangle],
+                         x1[triangle] + (centre - y1[triangle]) * lower_slope[triangle])
+    left, right = np.minimum(along, short), np.maximum(along, short)
     first_col = np.clip(np.ceil(left - 0.5), 0, width).astype(np.int64)
     end_col = np.clip(np.ceil(right - 0.5), 0, width).astype(np.int64)
     span_index, column = _expand(first_col, np.maximum(end_col - first_col, 0))  # one entry per covered pixel
