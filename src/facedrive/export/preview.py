@@ -120,7 +120,7 @@ def preview_gif(path, frames, faces, frame_rate: float, *, max_frames: int = DEF
     >>> preview_gif("/tmp/tri.gif", frames, mesh.faces, 12.0, size=(32, 32)).name
     'tri.gif'
     """
-    import imageio.v3 as iio
+    from PIL import Image
 
     path = Path(path)
     if path.suffix.lower() != ".gif":
@@ -130,11 +130,17 @@ def preview_gif(path, frames, faces, frame_rate: float, *, max_frames: int = DEF
     size = _checked_size(size)
     mesh, frames = _animation(frames, faces)
     stride, delays = gif_delays(len(frames), rate, max_frames)
-    images = list(preview_images(frames[::stride], mesh.triangles(), view, size, progress))
     # Pillow takes milliseconds and stores hundredths: multiples of 10 ms are exact
     durations = (10 * delays).tolist()
-    atomic_write(path, lambda tmp: iio.imwrite(tmp, images, extension=".gif", duration=durations,
-                                               loop=0 if loop else 1))
+
+    def write(tmp: Path) -> None:  # images handed to Pillow one at a time (it keeps them palettised, 1 byte a pixel)
+        images = (Image.fromarray(np.ascontiguousarray(image))
+                  for image in preview_images(frames[::stride], mesh.triangles(), view, size, progress))
+        first = next(images)
+        first.save(tmp, format="GIF", save_all=True, append_images=images, duration=durations,
+                   loop=0 if loop else 1)
+
+    atomic_write(path, write)
     return path
 
 
