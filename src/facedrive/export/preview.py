@@ -14,8 +14,8 @@ is rendered, handed to the encoder and dropped, so memory does not grow with the
   (a 1,590-frame take at 30 frames/s: every 3rd frame, 10 images a second). Each image's
   delay is the rounded difference of the rounded start times, so rounding never accumulates
   and the whole GIF lasts ``F / frame_rate`` to the nearest 1/100 s. ``max_frames`` bounds
-  the file: at the default 320 x 360 pixels an image of a face takes about
-  :data:`GIF_BYTES_PER_IMAGE` bytes (measured by benchmarks/bench_outputs.py).
+  the file: at the default 320 x 360 pixels an image of the ICT head took 32 kB
+  (benchmarks/bench_previews.py), so a default GIF of a face stays near 20 MB at most.
 """
 
 from __future__ import annotations
