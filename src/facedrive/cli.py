@@ -148,6 +148,8 @@ def cmd_drive(args) -> int:
     for line in chosen:
         _info(line)
     _info(f"set-up {t1 - t0:.3f} s, drive {1e3 * (t2 - t1):.1f} ms ({driver!r})")
+    if driver.backend_note:
+        _info(driver.backend_note)
     print(f"wrote {out}")
     if truth is not None:
         err = np.linalg.norm(result - truth, axis=1)

@@ -362,7 +362,10 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     if len(result.held_frames):
         _info(f"{len(result.held_frames)} frames could not be solved and hold the nearest solved frame: "
               f"{_frame_list(result.held_frames)}")
-    say(f"set-up {t['setup']:.2f} s, driving {t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    say(f"set-up {t['setup']:.2f} s ({getattr(result.driver, 'solver', 'no factorisation')}), driving "
+        f"{t['drive']:.2f} s: {t['frames_per_second']:.0f} frames/s")
+    if getattr(result.driver, "backend_note", ""):
+        say(result.driver.backend_note)
     if writer is None:
         with stderr_progress(disable=quiet) as bar:
             task = bar.add_task("writing", total=1)
