@@ -1,0 +1,157 @@
+"""Landmark detection (facedrive.landmarks.find_landmarks) on every head we can make.
+
+Heads: the ICT skin and several of its identities (same topology, other shapes), the
+MakeHuman head (../shared/data/makehuman, skipped when absent), ICT heads remeshed by
+libigl (``igl.decimate``: other vertices, other triangles; ``igl.upsample``: denser), with
+the eye and mouth holes closed (a fan over each loop but the neck's), and in mm, m and Z up
+(rotated a quarter turn about X), one turned by an arbitrary rotation.
+
+Truth: ``benchmarks/data/landmarks_ict.json`` / ``landmarks_makehuman.json`` (the project's
+landmark vertices: marker name -> vertex, mapped to the six names). A remeshed head's truth
+is the nearest vertex to the true position. Errors are reported in cm whatever the head's
+units. Target (issue 19): 0.5 cm mean and 1.0 cm max on each head.
+
+    PYTHONPATH=src python benchmarks/bench_landmarks.py [--identities 4] [--markdown]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from facedrive.datasets import load_face_model
+from facedrive.landmarks import LANDMARK_NAMES, find_landmarks
+from facedrive.mesh import Mesh, load_mesh
+
+DATA = Path(__file__).parent / "data"
+MAKEHUMAN = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman" / "head_neutral.obj"
+if not MAKEHUMAN.exists():
+    MAKEHUMAN = Path("/work/shared/data/makehuman/head_neutral.obj")
+
+#: the project's landmark files name the take's markers; these are the six landmarks they stand for
+MARKER_LANDMARK = {"NoseHead": "nose_tip", "Chin": "chin", "Mouth_Lend": "mouth_left", "Mouth_Rend": "mouth_right",
+                   "Leye_Outside": "eye_outer_left", "Reye_Outside": "eye_outer_right"}
+
+
+def truth_file(name: str) -> dict:
+    """The project's landmark file ``benchmarks/data/landmarks_<name>.json`` as landmark -> vertex."""
+    marker_vertex = json.loads((DATA / f"landmarks_{name}.json").read_text())
+    return {MARKER_LANDMARK[marker]: int(v) for marker, v in marker_vertex.items()}
+
+
+def closed_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every boundary loop but the longest (the neck) capped by a fan to its centroid."""
+    import igl
+
+    from facedrive.mesh import triangulate
+
+    loops = sorted(igl.boundary_loop_all(triangulate(faces)), key=len)[:-1]
+    new_vertices, new_faces = [vertices], [np.pad(faces, ((0, 0), (0, max(0, 3 - faces.shape[1]))),
+                                                  constant_values=-1)]
+    n = len(vertices)
+    for loop in loops:
+        loop = np.asarray(loop)
+        centre = n + sum(len(v) for v in new_vertices[1:])
+        new_vertices.append(vertices[loop].mean(axis=0, keepdims=True))
+        # the fan winds against the loop as igl orders it, so the cap faces the skin's way
+        fan = np.stack([np.roll(loop, -1), loop, np.full(len(loop), centre)], axis=1)
+        new_faces.append(np.pad(fan, ((0, 0), (0, faces.shape[1] - 3)), constant_values=-1))
+    return np.concatenate(new_vertices), np.concatenate(new_faces)
+
+
+def heads(identities: int):
+    """(name, mesh, truth vertex per landmark, cm per mesh unit) for every test head."""
+    import igl
+
+    model = load_face_model()
+    ict_truth = truth_file("ict")
+    base = model.mesh()
+    yield "ict", base, ict_truth, 1.0
+    rng = np.random.default_rng(19)
+    for k in range(identities):
+        weights = rng.standard_normal(model.identities.shape[0])
+        yield f"ict identity {k + 1}", model.mesh(model.face(identity_weights=weights)), ict_truth, 1.0
+    if MAKEHUMAN.exists():
+        mh = load_mesh(MAKEHUMAN)
+        mh_truth = truth_file("makehuman")
+        yield "makehuman", mh, mh_truth, 1.0
+        yield "makehuman, mm, Z up", Mesh(10.0 * _z_up(mh.vertices), mh.faces), mh_truth, 0.1
+
+    def remeshed(name, vertices, faces, source_vertices, truth, unit):
+        tree = cKDTree(vertices)
+        carried = {lm: int(tree.query(source_vertices[v])[1]) for lm, v in truth.items()}
+        return name, Mesh(vertices, faces), carried, unit
+
+    tris = base.triangles()
+    for target in (8000, 3000):
+        v, f, *_ = igl.decimate(base.vertices, tris, target)
+        yield remeshed(f"ict decimated to {len(v)} vertices", v, f, base.vertices, ict_truth, 1.0)
+    weights = rng.standard_normal(model.identities.shape[0])
+    other = model.face(identity_weights=weights)
+    v, f, *_ = igl.decimate(other, tris, 5000)
+    yield remeshed(f"ict identity 5 decimated to {len(v)}", v, f, other, ict_truth, 1.0)
+    v, f = igl.upsample(base.vertices, tris)
+    yield remeshed(f"ict subdivided ({len(v)} vertices)", v, f, base.vertices, ict_truth, 1.0)
+    v, f = closed_holes(base.vertices, base.faces)
+    yield "ict, eyes and mouth closed", Mesh(v, f), ict_truth, 1.0
+    v, f = closed_holes(other, base.faces)
+    yield "ict identity 5, closed, in m, Z up", Mesh(0.01 * _z_up(v), f), ict_truth, 100.0
+    yield "ict in mm, Z up", Mesh(10.0 * _z_up(base.vertices), base.faces), ict_truth, 0.1
+    turn = Rotation.from_euler("xyz", [31, -47, 112], degrees=True).as_matrix()
+    yield "ict turned (31, -47, 112 deg)", Mesh(base.vertices @ turn.T + [3, -7, 20], base.faces), ict_truth, 1.0
+
+
+def _z_up(vertices: np.ndarray) -> np.ndarray:
+    """Y up, facing +Z  ->  Z up, facing -Y (a quarter turn about X)."""
+    return vertices @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]).T
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--identities", type=int, default=4)
+    parser.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    args = parser.parse_args()
+    short = {"nose_tip": "nose", "chin": "chin", "mouth_left": "mouth L", "mouth_right": "mouth R",
+             "eye_outer_left": "eye L", "eye_outer_right": "eye R"}
+    header = ["head", "vertices"] + [short[n] for n in LANDMARK_NAMES] + ["mean", "max", "lowest conf.", "time (s)",
+                                                                        "target"]
+    if args.markdown:
+        print("| " + " | ".join(header) + " |")
+        print("|" + "---|" * len(header))
+    else:
+        print("  ".join(header))
+    means, maxima = [], []
+    for name, mesh, truth, unit in heads(args.identities):
+        start = time.perf_counter()
+        try:
+            found = find_landmarks(mesh)
+        except Exception as error:  # a failed head is a row of the table, not the end of it
+            row = [name, str(mesh.n_vertices), f"FAILED: {error}"]
+            print(("| " + " | ".join(row) + " |") if args.markdown else "  ".join(row))
+            means.append(np.inf)
+            maxima.append(np.inf)
+            continue
+        seconds = time.perf_counter() - start
+        error = np.array([unit * np.linalg.norm(mesh.vertices[found.vertices[lm]] - mesh.vertices[truth[lm]])
+                          for lm in LANDMARK_NAMES])
+        means.append(error.mean())
+        maxima.append(error.max())
+        met = error.mean() <= 0.5 and error.max() <= 1.0
+        low = min(found.confidence, key=found.confidence.get)
+        row = [name, str(mesh.n_vertices)] + [f"{e:.2f}" for e in error] + [
+            f"{error.mean():.2f}", f"{error.max():.2f}", f"{found.confidence[low]:.2f} ({short[low]})",
+            f"{seconds:.2f}", "met" if met else "MISSED"]
+        print(("| " + " | ".join(row) + " |") if args.markdown else "  ".join(row), flush=True)
+    print(f"\n{len(means)} heads; errors in cm from the true landmark vertex; worst head mean {max(means):.2f} cm, "
+          f"worst max {max(maxima):.2f} cm; target (0.5 mean, 1.0 max) met on "
+          f"{sum(a <= 0.5 and b <= 1.0 for a, b in zip(means, maxima, strict=True))} of {len(means)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,732 @@
+"""Six facial landmarks found on any neutral head from its geometry alone, and on a take's markers.
+
+The landmarks a registration starts from (:func:`facedrive.register.register_markers`):
+``nose_tip``, ``chin``, ``mouth_left``, ``mouth_right``, ``eye_outer_left`` and
+``eye_outer_right``, where *left* is the subject's left. Nothing here knows a particular
+mesh: no vertex numbers, no units, no up axis. Every length is a fraction of the head's
+own size ``s`` (the RMS distance of its surface from its centroid, area-weighted).
+
+The steps of :func:`find_landmarks`:
+
+1. **Symmetry plane.** Area-weighted surface samples; the principal axis of their
+   covariance whose mirror fits best starts it (a mirror-symmetric shape has its plane's
+   normal among them), and the plane's tilt and offset are then fitted by Nelder-Mead to
+   the trimmed mean squared distance of the mirrored samples from the surface.
+2. **Facing.** The nose is the vertex near the plane that protrudes most along its normal
+   above the mean of the surface within ``0.35 s``; its normal, in the plane, is a first
+   facing direction.
+3. **Openings.** An orthographic depth image of the head seen from the facing direction.
+   Its black top-hat (grey closing minus depth, ``scipy.ndimage``) is large where the
+   surface dips into something narrower than the closing disc: the holes of the eyes and
+   mouth (through a hole one sees the inside of the back of the head), their pockets, or
+   their creases where the mesh is closed. Thresholded from deep to shallow: the eyes are
+   the first mirror pair of blobs well off the plane; the mouth the first blob on the
+   plane, wider than tall, on the other side of the nose. That also tells up from down.
+4. **Refined frame.** Up is the eyes' midpoint minus the mouth's (within the plane),
+   forward is perpendicular to it, left is ``up x forward``; step 3 is repeated in it.
+5. **Landmarks.** The corners are the lateral extremes of the blobs, their reach from the
+   plane made equal on both sides (a crease fades before its corner, often more on one
+   side), put on the nearest vertex seen there (a hole's rim, not what shows through
+   it); the nose tip is the most forward vertex around the nose; the chin is the most
+   ``forward - up`` point of the symmetry line below the mouth (where the front of the
+   chin turns under), looked for no farther below the mouth than the eyes are above it.
+
+Each landmark has a confidence in 0..1 from the evidence behind it (symmetry residual,
+how deep its opening is, how equal the two sides' corners came out);
+:attr:`Landmarks.warnings` names those under :data:`LOW_CONFIDENCE`.
+
+:func:`find_landmark_markers` finds the nose tip, chin and mouth corners among a take's
+markers from the neutral cloud's symmetry, shape and motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from .errors import FaceDriveError
+from .mesh import as_mesh
+
+__all__ = ["LANDMARK_NAMES", "LOW_CONFIDENCE", "Landmarks", "MarkerLandmarks", "find_landmarks",
+           "find_landmark_markers", "head_frame"]
+
+#: The six landmarks, in this order everywhere (files, tables, registration).
+LANDMARK_NAMES = ("nose_tip", "chin", "mouth_left", "mouth_right", "eye_outer_left", "eye_outer_right")
+
+#: A landmark below this confidence is named in :attr:`Landmarks.warnings`.
+LOW_CONFIDENCE = 0.5
+
+_PIXELS_PER_SIZE = 150  # depth-image cells per head size s: a cell is under 1 mm on an adult head
+_CLOSING_RADIUS = 0.05  # of s: wider than the lips' crease or an eye opening is tall, narrower than the nose
+_NOSE_RADIUS = 0.35  # of s: the neighbourhood the nose stands out of
+_PLANE_BAND = 0.03  # of s: "on the symmetry plane"
+_THRESHOLDS = (0.2, 0.1, 0.06, 0.04, 0.025, 0.016, 0.010, 0.006, 0.004)  # top-hat depth levels, of s
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """The six landmarks of a head and how sure each one is.
+
+    Attributes
+    ----------
+    vertices : dict of str -> int
+        Landmark name (:data:`LANDMARK_NAMES`) -> vertex index.
+    positions : (6, 3) float64
+        The landmark vertices' positions, in :data:`LANDMARK_NAMES` order.
+    confidence : dict of str -> float
+        0..1 per landmark.
+    frame : (3, 3) float64
+        Rows: the subject's left, up and forward, unit vectors in the mesh's coordinates.
+    size : float
+        The head size ``s`` every threshold is a fraction of, mesh units.
+    symmetry_residual : float
+        Median distance of the mirrored surface from the surface, as a fraction of ``size``.
+    opening_depth : float
+        Top-hat level (fraction of ``size``) at which the shallower of the eyes and mouth
+        was found: 0.1 or more for holes and pockets, 0.004-0.03 for closed creases.
+    warnings : list of str
+    """
+
+    vertices: dict
+    positions: np.ndarray
+    confidence: dict
+    frame: np.ndarray
+    size: float
+    symmetry_residual: float
+    opening_depth: float
+    warnings: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        """``{name: vertex}`` in :data:`LANDMARK_NAMES` order (what ``facedrive landmarks`` writes)."""
+        return {name: int(self.vertices[name]) for name in LANDMARK_NAMES}
+
+    def report(self) -> str:
+        """One line per landmark (vertex, confidence), then the frame and any warnings."""
+        lines = [f"{name:>16s}  vertex {self.vertices[name]:>7d}  confidence {self.confidence[name]:.2f}"
+                 for name in LANDMARK_NAMES]
+        up = int(np.argmax(np.abs(self.frame[1])))
+        kind = "holes or pockets" if self.opening_depth >= 0.04 else "creases"
+        lines.append(f"head size {self.size:.3g} (mesh units), up is {'-' if self.frame[1, up] < 0 else '+'}"
+                     f"{'XYZ'[up]}, symmetry residual {100 * self.symmetry_residual:.2f}% of it, openings found "
+                     f"at depth {100 * self.opening_depth:.1f}% ({kind})")
+        lines.extend(f"warning: {w}" for w in self.warnings)
+        return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- sampling and symmetry
+
+
+def _surface_samples(vertices, triangles, count, rng):
+    """Area-weighted random points on the surface: (n, 3) points and their triangles."""
+    p = vertices[triangles]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    if not area.sum() > 0:
+        raise FaceDriveError("mesh: its triangles have no area")
+    tri = rng.choice(len(triangles), size=count, p=area / area.sum())
+    a, b = rng.random(count), rng.random(count)
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    q = p[tri]
+    return q[:, 0] + a[:, None] * (q[:, 1] - q[:, 0]) + b[:, None] * (q[:, 2] - q[:, 0]), tri
+
+
+def _mirror(points, normal, offset):
+    return points - 2.0 * (points @ normal - offset)[:, None] * normal
+
+
+def _refine_plane(cost, points, size):
+    """Nelder-Mead on a plane's tilt and offset, from the principal axis of ``points`` with the lowest ``cost``."""
+    from scipy.optimize import minimize
+
+    centroid = points.mean(axis=0)
+    _, axes = np.linalg.eigh(np.cov((points - centroid).T))
+    start = min(axes.T, key=lambda axis: cost(axis, float(axis @ centroid)))
+    tangent = np.linalg.svd(start[None])[2][1:]  # two unit vectors across the start normal
+
+    def plane(params):
+        normal = start + params[:2] @ tangent
+        normal /= np.linalg.norm(normal)
+        return normal, float(normal @ centroid) + params[2] * size
+
+    fit = minimize(lambda params: cost(*plane(params)), np.zeros(3), method="Nelder-Mead",
+                   options={"xatol": 1e-4, "fatol": 1e-9, "maxfev": 300,
+                            "initial_simplex": 0.05 * np.vstack([np.zeros(3), np.eye(3)])})
+    return plane(fit.x)
+
+
+def _symmetry_plane(samples, vertices, triangles, size):
+    """Best mirror plane of a surface: (normal, offset, residual / size).
+
+    Started from the principal axis of the samples whose mirror fits best (a symmetric
+    shape has its plane's normal among its principal axes; head width and depth are close,
+    so a slightly asymmetric head tilts them), then the plane's tilt and offset are fitted
+    by Nelder-Mead to the trimmed mean squared distance of the mirrored samples from the
+    surface (libigl's point-mesh distance; trimmed, so hair or a crooked cut does not pull).
+    """
+    import igl
+
+    probe = samples[:: max(1, len(samples) // 3000)]
+    triangles = np.ascontiguousarray(triangles, dtype=np.int64)
+
+    def squared_gap(normal, offset):
+        return igl.point_mesh_squared_distance(_mirror(probe, normal, offset), vertices, triangles)[0]
+
+    def cost(normal, offset):
+        squared = squared_gap(normal, offset)
+        return float(np.mean(np.sort(squared)[: int(0.8 * len(squared))])) / size**2
+
+    normal, offset = _refine_plane(cost, samples, size)
+    return normal, offset, float(np.median(np.sqrt(squared_gap(normal, offset)))) / size
+
+
+# ----------------------------------------------------------------------------- depth image
+
+
+@dataclass
+class _View:
+    frame: np.ndarray  # rows x (left-ish), y (up-ish), z (towards the viewer)
+    cell: float
+    origin: np.ndarray  # (2,) image-plane coordinates of pixel (0, 0)
+    surface: np.ndarray  # (H, W): depth of the front surface (the deepest point where nothing is)
+    occupied: np.ndarray  # (H, W) bool: some surface is seen there
+
+
+def _render(samples, frame, cell):
+    """Orthographic depth image of the samples along ``frame[2]``."""
+    projected = samples @ frame.T
+    origin = projected[:, :2].min(axis=0) - 2 * cell
+    ij = np.floor((projected[:, :2] - origin) / cell).astype(np.int64)
+    width, height = ij.max(axis=0) + 3
+    key = ij[:, 1] * width + ij[:, 0]
+    depth = np.full(height * width, -np.inf)
+    np.maximum.at(depth, key, projected[:, 2])
+    depth = depth.reshape(height, width)
+    # a pixel no sample fell in, between occupied ones, is a gap in the sampling, not an opening
+    depth = np.where(np.isfinite(depth), depth, ndimage.grey_dilation(depth, size=3))
+    occupied = np.isfinite(depth)
+    # so is a pixel where only the far side of the head was sampled: close one-pixel pits
+    surface = ndimage.grey_closing(np.where(occupied, depth, depth[occupied].min()), size=3)
+    return _View(frame, cell, origin, surface, occupied)
+
+
+def _disc(radius_px):
+    r = int(np.ceil(radius_px))
+    y, x = np.mgrid[-r:r + 1, -r:r + 1]
+    return x**2 + y**2 <= radius_px**2
+
+
+def _top_hat(view, size):
+    """Depth below the grey closing of the image, and the pixels far enough inside the head to judge."""
+    radius = _CLOSING_RADIUS * size / view.cell
+    closed = ndimage.grey_closing(view.surface, footprint=_disc(radius))
+    inside = ndimage.binary_erosion(ndimage.binary_fill_holes(view.occupied), structure=_disc(radius))
+    return closed - view.surface, inside
+
+
+@dataclass
+class _Blob:
+    pixels: np.ndarray  # (k, 2) column, row
+    centre: np.ndarray  # (2,) image-plane coordinates
+    width: float  # along x
+    height: float  # along y
+    depth: float  # deepest top-hat value
+
+
+def _blobs(top_hat, inside, level, view, min_pixels):
+    labels, count = ndimage.label((top_hat > level) & inside)
+    found = []
+    if count == 0:
+        return found
+    rows, cols = np.nonzero(labels)
+    owner = labels[rows, cols] - 1
+    order = np.argsort(owner, kind="stable")
+    starts = np.searchsorted(owner[order], np.arange(count + 1))
+    for b in range(count):  # one entry per connected region (a handful), not per pixel
+        idx = order[starts[b]:starts[b + 1]]
+        if len(idx) < min_pixels:
+            continue
+        pix = np.stack([cols[idx], rows[idx]], axis=1)
+        xy = (pix + 0.5) * view.cell + view.origin
+        found.append(_Blob(pix, xy.mean(axis=0), float(np.ptp(xy[:, 0]) + view.cell),
+                           float(np.ptp(xy[:, 1]) + view.cell), float(top_hat[rows[idx], cols[idx]].max())))
+    return found
+
+
+def _find_openings(view, plane_x, nose_xy, size):
+    """(mouth, eye_a, eye_b, eye level, mouth level, score), or None.
+
+    The eyes are the mirror pair of blobs, well off the plane, at the deepest level that
+    shows one; the mouth is the widest blob on the plane, at least twice as wide as tall,
+    on the other side of the nose, at the deepest level that shows one. They are looked
+    for separately: a closed mouth is a shallow crease next to deep eye holes.
+    """
+    top_hat, inside = _top_hat(view, size)
+    min_pixels = max(4, int((0.01 * size / view.cell) ** 2))
+    levels = [(level, _blobs(top_hat, inside, level * size, view, min_pixels)) for level in _THRESHOLDS]
+    eyes = None
+    for level, blobs in levels:
+        for a in blobs:
+            for b in blobs:  # a handful of blobs a level
+                if a.centre[0] <= b.centre[0] or a.centre[0] - plane_x < 0.1 * size \
+                        or plane_x - b.centre[0] < 0.1 * size:
+                    continue
+                mirrored = np.array([2 * plane_x - b.centre[0], b.centre[1]])
+                mismatch = np.linalg.norm(a.centre - mirrored) / (0.5 * (a.width + b.width))
+                height = 0.5 * (a.centre[1] + b.centre[1]) - nose_xy[1]
+                if mismatch > 0.5 or not 0.1 * size < abs(height) < 0.8 * size:
+                    continue
+                if eyes is None or mismatch < eyes[2]:
+                    eyes = (a, b, mismatch, level, height)
+        if eyes is not None:
+            break
+    if eyes is None:
+        return None
+    eye_a, eye_b, mismatch, eye_level, eye_height = eyes
+    mouth = None
+    for level, blobs in levels:
+        for blob in blobs:
+            off_plane = abs(blob.centre[0] - plane_x) / blob.width
+            below = blob.centre[1] - nose_xy[1]
+            if off_plane > 0.2 or blob.width < 2 * blob.height or blob.width < 0.15 * size \
+                    or below * eye_height >= 0 or not 0.1 * size < abs(below) < 0.8 * size:
+                continue
+            if mouth is None or blob.width > mouth[0].width:
+                mouth = (blob, off_plane, level)
+        if mouth is not None:
+            break
+    if mouth is None:
+        return None
+    return mouth[0], eye_a, eye_b, eye_level, mouth[2], mismatch + mouth[1]
+
+
+def _visible_vertices(view, vertices, size, blobs):
+    """Vertices on the front surface of the view outside the blobs, and a 2-d tree of their image positions.
+
+    Outside: what shows through a hole (the inside of the back of the head) is not the rim.
+    """
+    local = vertices @ view.frame.T
+    col, row = np.floor((local[:, :2] - view.origin) / view.cell).astype(np.int64).T
+    height, width = view.surface.shape
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    visible = np.zeros(len(vertices), bool)
+    visible[inside] = local[inside, 2] >= view.surface[row[inside], col[inside]] - 0.02 * size
+    in_blob = np.zeros(view.surface.shape, bool)
+    for blob in blobs:
+        in_blob[blob.pixels[:, 1], blob.pixels[:, 0]] = True
+    visible[inside] &= ~in_blob[row[inside], col[inside]]
+    index = np.flatnonzero(visible)
+    return index, cKDTree(local[index, :2])
+
+
+def _nearest_visible(seen, xy):
+    index, tree = seen
+    return int(index[tree.query(xy)[1]])
+
+
+def _extreme(view, blob, sign):
+    """Image-plane point one cell beyond the blob's extreme along ``sign * x`` (the middle row among ties)."""
+    x = blob.pixels[:, 0] * sign
+    ties = blob.pixels[x == x.max()]
+    pixel = ties[np.argsort(ties[:, 1])[len(ties) // 2]]
+    return (pixel + 0.5) * view.cell + view.origin + [sign * view.cell, 0.0]
+
+
+def _corner_pair(view, left_blob, right_blob, plane_x):
+    """The two outer corners, their reach from the plane made equal (the larger), and how unequal it was.
+
+    A crease fades out before its corner, often more on one side: the symmetry plane says
+    the corners are equally far from it.
+    """
+    left, right = _extreme(view, left_blob, +1), _extreme(view, right_blob, -1)
+    reach_left, reach_right = left[0] - plane_x, plane_x - right[0]
+    reach = max(reach_left, reach_right)
+    left[0], right[0] = plane_x + reach, plane_x - reach
+    return left, right, abs(reach_left - reach_right) / max(reach, 1e-12)
+
+
+# ----------------------------------------------------------------------------- the method
+
+
+def head_frame(mesh, *, seed: int = 0) -> np.ndarray:
+    """The head's own axes, found as :func:`find_landmarks` finds them.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    seed : int
+
+    Returns
+    -------
+    (3, 3) float64
+        Rows: the subject's left, up and forward.
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> frame = head_frame(load_face_model().mesh())
+    >>> [int(round(v)) for v in frame[1]], [int(round(v)) for v in frame[2]]   # Y up, facing +Z
+    ([0, 1, 0], [0, 0, 1])
+    """
+    return find_landmarks(mesh, seed=seed).frame
+
+
+def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
+    """Find the nose tip, chin, mouth corners and outer eye corners of a neutral head.
+
+    Geometry only (see the module's docstring): symmetry plane, facing direction, the
+    openings (or creases) of the eyes and mouth, protrusion. Any units, any up axis, any
+    topology or density.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        A head (or face) with its front, eyes and mouth present.
+    seed : int
+        For the random surface samples.
+
+    Returns
+    -------
+    Landmarks
+
+    Raises
+    ------
+    FaceDriveError
+        When no mirror pair of eyes and a mouth across the nose from them can be seen:
+        the mesh is not a face, or not enough of one.
+
+    Examples
+    --------
+    >>> from facedrive.datasets import load_face_model
+    >>> found = find_landmarks(load_face_model().mesh())
+    >>> list(found.as_dict()) == list(LANDMARK_NAMES)
+    True
+    >>> bool(min(found.confidence.values()) > 0.5)
+    True
+    """
+    mesh = as_mesh(mesh)
+    rng = np.random.default_rng(seed)
+    vertices = mesh.vertices
+    triangles = mesh.triangles()
+    rough, _ = _surface_samples(vertices, triangles, 20000, rng)
+    size = float(np.sqrt(((rough - rough.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    if not size > 0:
+        raise FaceDriveError(f"{mesh.source}: the mesh has no extent")
+    cell = size / _PIXELS_PER_SIZE
+    p = vertices[triangles]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+    count = int(np.clip(2.0 * area / cell**2, 2e5, 1e6))  # about two samples per pixel; pits are closed
+    samples, _ = _surface_samples(vertices, triangles, count, rng)
+
+    normal, offset, residual = _symmetry_plane(rough, vertices, triangles, size)
+    nose, forward = _nose_and_facing(vertices, triangles, rough, normal, offset, size)
+    # a first frame: x along the plane normal, z the nose's facing
+    frame = np.stack([normal, np.cross(forward, normal), forward])
+    found, view = _openings_in(frame, samples, cell, offset, vertices[nose], size, mesh.source)
+    normal, offset = view.frame[0], offset * float(view.frame[0] @ normal)  # turned over if it was upside down
+
+    # the refined frame: up from the mouth to the eyes, in the plane; left = up x forward
+    mouth, eye_a, eye_b, *_ = found
+    seen = _visible_vertices(view, vertices, size, found[:3])
+    eyes_3d = 0.5 * (vertices[_nearest_visible(seen, eye_a.centre)] + vertices[_nearest_visible(seen, eye_b.centre)])
+    mouth_3d = vertices[_nearest_visible(seen, mouth.centre)]
+    up = eyes_3d - mouth_3d
+    up -= (up @ normal) * normal
+    up /= np.linalg.norm(up)
+    left = normal if np.cross(normal, up) @ view.frame[2] > 0 else -normal
+    frame = np.stack([left, up, np.cross(left, up)])
+    plane_x = offset * float(left @ normal)
+    found, view = _openings_in(frame, samples, cell, plane_x, vertices[nose], size, mesh.source)
+    frame = view.frame
+    plane_x = plane_x * float(frame[0] @ left)
+    mouth, eye_a, eye_b, eye_level, mouth_level, score = found  # eye_a is the one on +x: the subject's left
+
+    seen = _visible_vertices(view, vertices, size, found[:3])
+    mouth_left, mouth_right, mouth_asymmetry = _corner_pair(view, mouth, mouth, plane_x)
+    eye_left, eye_right, eye_asymmetry = _corner_pair(view, eye_a, eye_b, plane_x)
+    chosen = {"mouth_left": _nearest_visible(seen, mouth_left), "mouth_right": _nearest_visible(seen, mouth_right),
+              "eye_outer_left": _nearest_visible(seen, eye_left), "eye_outer_right": _nearest_visible(seen, eye_right)}
+    chosen["nose_tip"], nose_prominence = _nose_tip(vertices, vertices[nose], frame, size)
+    chosen["chin"], chin_prominence = _chin(
+        vertices, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
+        0.5 * (vertices[chosen["eye_outer_left"]] + vertices[chosen["eye_outer_right"]]), size)
+
+    confidence = _confidences(vertices, chosen, frame, plane_x, residual, eye_level, mouth_level, score,
+                              mouth_asymmetry, eye_asymmetry, nose_prominence, chin_prominence, size)
+    warnings = [f"{name}: low confidence {confidence[name]:.2f}; check it (facedrive landmarks --preview)"
+                for name in LANDMARK_NAMES if confidence[name] < LOW_CONFIDENCE]
+    return Landmarks({n: chosen[n] for n in LANDMARK_NAMES}, vertices[[chosen[n] for n in LANDMARK_NAMES]],
+                     confidence, frame, size, residual, float(min(eye_level, mouth_level)), warnings)
+
+
+def _openings_in(frame, samples, cell, plane_x, nose_point, size, source):
+    """The openings seen along ``frame[2]``, with the frame turned over if they show it upside down."""
+    view = _render(samples, frame, cell)
+    nose_xy = nose_point @ frame[:2].T
+    found = _find_openings(view, plane_x, nose_xy, size)
+    if found is None:
+        raise FaceDriveError(f"{source}: no eyes and mouth found (a mirror pair of openings or creases, and one on "
+                             f"the symmetry plane across the nose from them): is this a face, seen whole?")
+    if found[0].centre[1] > nose_xy[1]:  # upside down: the mouth is above the nose in this frame
+        frame = np.stack([-frame[0], -frame[1], frame[2]])
+        return _openings_in(frame, samples, cell, -plane_x, nose_point, size, source)
+    return found, view
+
+
+def _nose_and_facing(vertices, triangles, samples, normal, offset, size):
+    """The vertex near the plane standing out most from the surface around it, and its facing in the plane."""
+    from .mesh import vertex_normals
+
+    normals = vertex_normals(vertices[None], triangles)[0]
+    centroid = samples.mean(axis=0)
+    if np.sum((vertices - centroid) * normals) < 0:  # inward-wound mesh: turn the normals out
+        normals = -normals
+    near = np.flatnonzero(np.abs(vertices @ normal - offset) < _PLANE_BAND * size)
+    if len(near) == 0:
+        raise FaceDriveError("mesh: no vertex lies near its symmetry plane")
+    neighbours = cKDTree(samples).query_ball_point(vertices[near], _NOSE_RADIUS * size)
+    local_mean = np.array([samples[idx].mean(axis=0) if len(idx) else vertices[v]
+                           for v, idx in zip(near, neighbours, strict=True)])  # the vertices near the plane only
+    protrusion = np.einsum("ij,ij->i", vertices[near] - local_mean, normals[near])
+    nose = int(near[np.argmax(protrusion)])
+    facing = normals[nose] - (normals[nose] @ normal) * normal
+    if np.linalg.norm(facing) < 1e-6:
+        raise FaceDriveError("mesh: the most protruding point faces along the symmetry plane's normal")
+    return nose, facing / np.linalg.norm(facing)
+
+
+def _nose_tip(vertices, nose_point, frame, size):
+    """The most forward vertex within ``_NOSE_RADIUS`` of the nose, and how far it stands before the rest."""
+    near = np.flatnonzero(np.linalg.norm(vertices - nose_point, axis=1) < _NOSE_RADIUS * size)
+    forward = vertices[near] @ frame[2]
+    return int(near[np.argmax(forward)]), float(forward.max() - np.median(forward)) / size
+
+
+def _chin(vertices, frame, plane_x, mouth, eyes, size):
+    """The symmetry line's most forward-and-down point (``forward - up`` largest) below the mouth.
+
+    Where the front of the chin turns under it (the menton). Looked for no farther below
+    the mouth than the eyes are above it: the neck below would win otherwise.
+    """
+    local = vertices @ frame.T
+    mouth_up, reach = mouth @ frame[1], (eyes - mouth) @ frame[1]
+    band = np.flatnonzero((np.abs(local[:, 0] - plane_x) < _PLANE_BAND * size) & (local[:, 1] < mouth_up)
+                          & (local[:, 1] > mouth_up - reach))
+    if len(band) < 3:
+        raise FaceDriveError("mesh: no surface on the symmetry line below the mouth (no chin)")
+    value = local[band, 2] - local[band, 1]
+    best = int(np.argmax(value))
+    # how clearly it is the turn: the value falls off away from it along the profile
+    others = np.abs(local[band, 1] - local[band[best], 1]) > 0.1 * size
+    prominence = float(value[best] - value[others].max()) / size if others.any() else 0.0
+    return int(band[best]), prominence
+
+
+def _soft(value, good, bad):
+    """1 at ``good`` and better, 0 at ``bad`` and worse, linear between."""
+    return float(np.clip((bad - value) / (bad - good), 0.0, 1.0))
+
+
+def _confidences(vertices, chosen, frame, plane_x, residual, eye_level, mouth_level, score, mouth_asymmetry,
+                 eye_asymmetry, nose_prominence, chin_prominence, size):
+    """0..1 per landmark: products of the evidence behind it, each mapped by a soft threshold."""
+    local = vertices @ frame.T
+    symmetric = _soft(residual, 0.01, 0.05)
+    # deep openings (holes, pockets) are surer than shallow creases, but a crease is no reason to doubt
+    eye_opening = 0.6 + 0.4 * _soft(-eye_level, -0.04, -0.003)
+    mouth_opening = 0.6 + 0.4 * _soft(-mouth_level, -0.04, -0.003)
+    layout = _soft(score, 0.2, 1.0)
+    mouth_pair, eye_pair = _soft(mouth_asymmetry, 0.05, 0.4), _soft(eye_asymmetry, 0.05, 0.4)
+    centred = _soft(abs(local[chosen["nose_tip"], 0] - plane_x) / size, 0.01, 0.05)
+    chin_centred = _soft(abs(local[chosen["chin"], 0] - plane_x) / size, 0.01, 0.05)
+    return {
+        "nose_tip": symmetric * centred * _soft(-nose_prominence, -0.15, -0.03),
+        "chin": symmetric * chin_centred * _soft(-chin_prominence, -0.02, 0.0),
+        "mouth_left": symmetric * mouth_opening * layout * mouth_pair,
+        "mouth_right": symmetric * mouth_opening * layout * mouth_pair,
+        "eye_outer_left": symmetric * eye_opening * layout * eye_pair,
+        "eye_outer_right": symmetric * eye_opening * layout * eye_pair,
+    }
+
+
+# ----------------------------------------------------------------------------- the take's side
+
+
+@dataclass(frozen=True)
+class MarkerLandmarks:
+    """The take's markers that stand for the landmarks.
+
+    Attributes
+    ----------
+    markers : dict of str -> str
+        Landmark name -> marker name, for the nose tip, chin and mouth corners.
+    confidence : dict of str -> float
+    frame : (3, 3) float64
+        Rows: the actor's left, up and forward in the take's coordinates.
+    warnings : list of str
+    """
+
+    markers: dict
+    confidence: dict
+    frame: np.ndarray
+    warnings: list = field(default_factory=list)
+
+    def report(self) -> str:
+        """One line per landmark: its marker and confidence."""
+        lines = [f"{name:>16s}  marker {self.markers[name]}  confidence {self.confidence[name]:.2f}"
+                 for name in self.markers]
+        lines.extend(f"warning: {w}" for w in self.warnings)
+        return "\n".join(lines)
+
+
+def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> MarkerLandmarks:
+    """Which of a take's markers are the nose tip, the chin and the mouth corners.
+
+    From the neutral marker cloud's geometry and, where given, its motion over the take:
+
+    * the symmetry plane (as for a mesh: the best-mirroring principal axis, refined by
+      Nelder-Mead on the mirrored markers' distance to the markers);
+    * forward is the cloud's thinnest direction in the plane, turned so the face curves
+      away from the viewer at its edges; up is the other, turned so the markers that move
+      most over the take (the jaw, the lips) are at the bottom (or, without motion or
+      when it is not clear, by the take's declared up axis ``up_hint``);
+    * nose tip: the most forward marker on the plane; chin: the lowest on the plane;
+    * mouth: between the two neighbouring markers on the plane below the nose whose
+      distance changes most over the take (the lips part), or the widest gap between
+      them without motion; its corners are the outermost markers beside it.
+    * the outer eye corners are not looked for: on the real take tried (41 markers) no
+      rule from the layout alone told them from the brows' and the forehead's markers
+      (the emptiest spot among the markers is not the eye; the actor's eye corners sit
+      half as high above the nose tip as the heads'). Four landmarks fix the similarity;
+      name the eye corners with ``--landmark-markers`` when they are known.
+
+    Parameters
+    ----------
+    neutral : (m, 3) float
+        Neutral marker positions (stabilised).
+    names : sequence of str, length m
+    positions : (F, m, 3) float, optional
+        The stabilised take, for the motion cues.
+    up_hint : (3,) float, optional
+        The take's declared up direction: used when the motion does not tell up from down.
+
+    Returns
+    -------
+    MarkerLandmarks
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> rng = np.random.default_rng(0)
+    >>> cloud = model.neutral[rng.choice(model.n_vertices, 3000, replace=False)]
+    >>> cloud = cloud[cloud[:, 2] > np.quantile(cloud[:, 2], 0.7)]        # the front of the head
+    >>> result = find_landmark_markers(cloud, [f"m{i}" for i in range(len(cloud))], up_hint=[0, 1, 0])
+    >>> sorted(result.markers)
+    ['chin', 'mouth_left', 'mouth_right', 'nose_tip']
+    """
+    neutral = np.asarray(neutral, dtype=np.float64)
+    names = list(names)
+    if neutral.ndim != 2 or neutral.shape[1] != 3 or len(neutral) != len(names):
+        raise FaceDriveError(f"markers: expected ({len(names)}, 3) neutral positions, got {neutral.shape}")
+    if len(neutral) < 8:
+        raise FaceDriveError(f"markers: {len(neutral)} markers are too few to find the landmarks among; "
+                             f"name them (--landmark-markers)")
+    tree = cKDTree(neutral)
+    spacing = float(np.median(tree.query(neutral, k=2)[0][:, 1]))
+    centroid = neutral.mean(axis=0)
+
+    def mirror_cost(normal, offset):
+        gap = tree.query(_mirror(neutral, normal, offset))[0]
+        return float(np.mean(np.sort(gap**2)[: int(0.8 * len(gap))])) / spacing**2
+
+    normal, offset = _refine_plane(mirror_cost, neutral, spacing)
+    residual = float(np.median(tree.query(_mirror(neutral, normal, offset))[0])) / spacing
+
+    # in the plane: the cloud's long axis is up-down, its thin one front-back
+    flat = neutral - centroid
+    flat -= np.outer(flat @ normal, normal)
+    _, vectors = np.linalg.eigh(flat.T @ flat)
+    in_plane = [v for v in vectors.T if abs(v @ normal) < 0.5]
+    forward, up = in_plane[0], in_plane[-1]
+    x, u = (neutral - centroid) @ normal, (neutral - centroid) @ up
+    f = (neutral - centroid) @ forward
+    curvature = np.linalg.lstsq(np.stack([np.ones_like(x), x, u, x**2, u**2], axis=1), f, rcond=None)[0][3:]
+    if curvature.sum() > 0:  # a face curves away from the viewer at its edges
+        forward = -forward
+    up_votes = []
+    if positions is not None:
+        take = np.asarray(positions, dtype=np.float64)
+        motion = np.sqrt(np.nanmean(np.sum((take - neutral) ** 2, axis=2), axis=0))
+        if np.isfinite(motion).all() and motion.std() > 0:
+            up_votes.append(-float(np.corrcoef(u, motion)[0, 1]))  # the lower face moves more
+    if up_hint is not None:  # the take's declared up axis
+        hint = np.asarray(up_hint, dtype=np.float64)
+        up_votes.append(float(np.clip(hint @ up / np.linalg.norm(hint), -1, 1)))
+    if not up_votes:
+        raise FaceDriveError("markers: no motion and no up axis to tell the face's top from its bottom")
+    up_vote = up_votes[0] if len(up_votes) == 1 or abs(up_votes[0]) > 0.2 else up_votes[-1]
+    if up_vote < 0:
+        up = -up
+    left = np.cross(up, forward)
+    frame = np.stack([left, up, forward])
+    local = (neutral - centroid) @ frame.T
+    plane_x = float(offset - centroid @ normal) * float(left @ normal)
+
+    on_plane = np.flatnonzero(np.abs(local[:, 0] - plane_x) < 0.4 * spacing)
+    if len(on_plane) < 2:
+        raise FaceDriveError("markers: fewer than two markers lie on the face's symmetry line (the nose tip and "
+                             "chin); name the landmark markers (--landmark-markers)")
+    nose = int(on_plane[np.argmax(local[on_plane, 2])])
+    chin = int(on_plane[np.argmin(local[on_plane, 1])])
+
+    # the mouth: on the plane below the nose, between the two neighbours that part most
+    below = on_plane[local[on_plane, 1] < local[nose, 1]]
+    below = below[np.argsort(-local[below, 1])]
+    if len(below) < 2:
+        raise FaceDriveError("markers: too few markers on the symmetry line below the nose to find the mouth; "
+                             "name the landmark markers (--landmark-markers)")
+    if positions is not None:
+        change = [np.sqrt(np.nanmean(np.sum(((take[:, a] - take[:, b]) - (neutral[a] - neutral[b])) ** 2, axis=1)))
+                  for a, b in zip(below[:-1], below[1:], strict=True)]  # a handful of neighbour pairs
+        lips = int(np.nanargmax(change))
+    else:
+        lips = int(np.argmax(-np.diff(local[below, 1])))
+    upper, lower = below[lips], below[lips + 1]
+    mouth_centre = 0.5 * (local[upper] + local[lower])
+    reach = max(1.25 * np.linalg.norm(local[upper] - local[lower]), 1.5 * spacing)
+    mouth_left, mouth_right = _outer_pair(local, mouth_centre, reach, plane_x)
+    chosen = {"nose_tip": nose, "chin": chin, "mouth_left": mouth_left, "mouth_right": mouth_right}
+    for name, index in chosen.items():
+        if index is None:
+            raise FaceDriveError(f"markers: no marker found for {name}; name the landmark markers "
+                                 f"(--landmark-markers nose_tip=...,chin=...)")
+
+    mirrored = local[mouth_right].copy()
+    mirrored[0] = 2 * plane_x - mirrored[0]
+    mouth_pair = _soft(np.linalg.norm(local[mouth_left] - mirrored) / spacing, 0.3, 1.5)
+    symmetric = _soft(residual, 0.3, 1.0)
+    agreeing = len(up_votes) == 1 or np.sign(up_votes[0]) == np.sign(up_votes[-1])
+    oriented = _soft(-abs(up_vote), -0.3, 0.0) if agreeing else 0.3
+    ahead = np.sort(local[on_plane, 2])
+    nose_lead = (ahead[-1] - ahead[-2]) / spacing
+    confidence = {"nose_tip": symmetric * _soft(-nose_lead, -0.3, 0.0),
+                  "chin": symmetric * oriented,
+                  "mouth_left": symmetric * oriented * mouth_pair,
+                  "mouth_right": symmetric * oriented * mouth_pair}
+    warnings = [f"{name}: marker {names[chosen[name]]} has a low confidence {confidence[name]:.2f}; name it "
+                f"(--landmark-markers {name}=MARKER)" for name in chosen if confidence[name] < LOW_CONFIDENCE]
+    return MarkerLandmarks({n: names[chosen[n]] for n in chosen}, confidence, frame, warnings)
+
+
+def _outer_pair(local, centre, reach, plane_x):
+    """The outermost marker on each side within ``reach`` of ``centre`` that lies more beside it than above or below."""
+    offset = local - centre
+    near = (np.linalg.norm(offset, axis=1) < reach) & (np.abs(offset[:, 0]) > np.abs(offset[:, 1]))
+    left = np.flatnonzero(near & (local[:, 0] > plane_x))
+    right = np.flatnonzero(near & (local[:, 0] < plane_x))
+    return (int(left[np.argmax(local[left, 0])]) if len(left) else None,
+            int(right[np.argmin(local[right, 0])]) if len(right) else None)
