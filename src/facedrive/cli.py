@@ -588,6 +588,47 @@ def cmd_batch(args) -> int:
     return EXIT_OK
 
 
+def _landmark_markers(text: str) -> dict:
+    """``nose_tip=NoseHead,chin=Chin`` -> dict, with the landmark names checked."""
+    from .landmarks import LANDMARK_NAMES
+
+    named = {}
+    for item in text.split(","):
+        name, sep, marker = item.partition("=")
+        name, marker = name.strip(), marker.strip()
+        if not sep or not marker or name not in LANDMARK_NAMES:
+            raise FaceDriveError(f"--landmark-markers: expected LANDMARK=MARKER pairs with LANDMARK one of "
+                                 f"{', '.join(LANDMARK_NAMES)}, got {item.strip()!r}")
+        named[name] = marker
+    return named
+
+
+def cmd_landmarks(args) -> int:
+    import json
+
+    from .files import atomic_write
+    from .landmarks import find_landmarks
+    from .mesh import load_mesh
+
+    mesh_path, out = Path(args.mesh), Path(args.output)
+    _check_output(out, [mesh_path], (".json",))
+    if args.preview:
+        _check_output(Path(args.preview), [mesh_path, out], (".png", ".pdf", ".svg"))
+    mesh = load_mesh(mesh_path)
+    _info(f"landmarks: {mesh.n_vertices} vertices ...")
+    found = find_landmarks(mesh)
+    for line in found.report().splitlines():
+        _info(line)
+    atomic_write(out, lambda tmp: tmp.write_text(json.dumps(found.as_dict(), indent=1) + "\n"))
+    print(f"wrote {out} (lowest confidence {min(found.confidence.values()):.2f})")
+    if args.preview:
+        from .landmarks import render_landmarks
+
+        render_landmarks(args.preview, mesh, found)
+        print(f"wrote {args.preview}")
+    return EXIT_OK
+
+
 def cmd_register(args) -> int:
     from .mesh import load_mesh
     from .motion import read_take, write_marker_map
@@ -600,16 +641,24 @@ def cmd_register(args) -> int:
         _check_output(Path(args.preview), [mesh_path, motion_path, landmarks_path, out], (".png", ".pdf", ".svg"))
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
-    landmarks = None
+    landmarks = head_landmarks = None
     if landmarks_path is not None:
+        from .landmarks import LANDMARK_NAMES
         from .motion.markers import read_index_file
 
         names, values = read_index_file(landmarks_path, what="landmarks", names_required=True)
         landmarks = dict(zip(names, values, strict=False))
+        if set(landmarks) <= set(LANDMARK_NAMES) and not set(landmarks) & set(take.marker_names):
+            # a file of `facedrive landmarks`: the mesh's side only; the markers are found or named
+            head_landmarks, landmarks = landmarks, None
+    landmark_markers = _landmark_markers(args.landmark_markers) if args.landmark_markers else None
+    if landmarks is None:
+        _info("landmarks: finding them on the mesh and among the markers ...")
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None
     registration = register_markers(mesh, take, landmarks, neutral_frames=args.neutral_frames,
                                     stable_markers=stable, mesh_units=args.mesh_units,
-                                    mesh_up_axis=args.mesh_up_axis, nonrigid=not args.rigid, snap=args.snap)
+                                    mesh_up_axis=args.mesh_up_axis, nonrigid=not args.rigid, snap=args.snap,
+                                    landmark_markers=landmark_markers, head_landmarks=head_landmarks)
     _info(f"neutral frames {registration.neutral_frames.start}:{registration.neutral_frames.stop}")
     for line in registration.report().splitlines()[:-1]:
         _info(line)
@@ -777,6 +826,19 @@ def build_parser() -> argparse.ArgumentParser:
     _driver_options(p, methods=[*solve.METHODS, *driver_names()])
     p.set_defaults(func=cmd_animate)
 
+    from .landmarks import LANDMARK_NAMES
+
+    p = sub.add_parser("landmarks", help="find six landmarks on a neutral head: write them as JSON",
+                       description="Find the nose tip, chin, mouth corners and outer eye corners of MESH from its "
+                                   "geometry (symmetry plane, facing, eye and mouth openings or creases, "
+                                   "protrusion): any topology, units or up axis. Writes landmark name -> vertex "
+                                   f"({', '.join(LANDMARK_NAMES)}; left is the subject's left); each landmark's "
+                                   "confidence is printed, a low one with a warning.")
+    p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
+    p.add_argument("-o", "--output", required=True, metavar="LANDMARKS", help="landmark file to write (.json)")
+    p.add_argument("--preview", metavar="PNG", help="render the landmarks over the mesh, front and side")
+    p.set_defaults(func=cmd_landmarks)
+
     from .register import SNAPS
 
     p = sub.add_parser("register", help="register a take's markers on a mesh: write the marker map",
@@ -788,7 +850,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="MAP", help="marker map to write (.json or .csv)")
     p.add_argument("--landmarks", metavar="FILE",
                    help="marker name -> vertex index for 3-6 easy markers (nose tip, mouth and outer eye corners, "
-                        "chin), JSON or name,index CSV; without it an automatic mode is tried")
+                        "chin), JSON or name,index CSV, or a file of `facedrive landmarks` (landmark name -> "
+                        "vertex); without it the landmarks are found on the mesh and among the markers")
+    p.add_argument("--landmark-markers", metavar="NAME=MARKER,...",
+                   help="the take's markers for some landmarks, e.g. nose_tip=NoseHead,chin=Chin,"
+                        "mouth_left=Mouth_Lend (left is the actor's left); the others are found")
     p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B",
                    help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: closest to the median pose)")
     p.add_argument("--stable-markers", metavar="A,B,C", help="markers for stabilisation (default: the most rigid)")

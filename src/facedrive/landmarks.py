@@ -23,7 +23,8 @@ The steps of :func:`find_landmarks`:
    the first mirror pair of blobs well off the plane; the mouth the first blob on the
    plane, wider than tall, on the other side of the nose. That also tells up from down.
 4. **Refined frame.** Up is the eyes' midpoint minus the mouth's (within the plane),
-   forward is perpendicular to it, left is ``up x forward``; step 3 is repeated in it.
+   forward is perpendicular to it, left is ``up x forward``; step 3 is repeated in it
+   (and the first view kept where the openings do not all show in the second).
 5. **Landmarks.** The corners are the lateral extremes of the blobs, their reach from the
    plane made equal on both sides (a crease fades before its corner, often more on one
    side), put on the nearest vertex seen there (a hole's rim, not what shows through
@@ -438,9 +439,12 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
     left = normal if np.cross(normal, up) @ view.frame[2] > 0 else -normal
     frame = np.stack([left, up, np.cross(left, up)])
     plane_x = offset * float(left @ normal)
-    found, view = _openings_in(frame, samples, cell, plane_x, vertices[nose], size, mesh.source)
-    frame = view.frame
-    plane_x = plane_x * float(frame[0] @ left)
+    try:
+        refined, refined_view = _openings_in(frame, samples, cell, plane_x, vertices[nose], size, mesh.source)
+        found, view, plane_x = refined, refined_view, plane_x * float(refined_view.frame[0] @ left)
+    except FaceDriveError:  # seen more from below, the lips' crease can hide: the first view saw everything
+        plane_x = offset
+    frame = view.frame  # x = y cross z: the subject's left, once the mouth is below the eyes
     mouth, eye_a, eye_b, eye_level, mouth_level, score = found  # eye_a is the one on +x: the subject's left
 
     seen = _visible_vertices(view, vertices, size, found[:3])
@@ -730,3 +734,57 @@ def _outer_pair(local, centre, reach, plane_x):
     right = np.flatnonzero(near & (local[:, 0] < plane_x))
     return (int(left[np.argmax(local[left, 0])]) if len(left) else None,
             int(right[np.argmin(local[right, 0])]) if len(right) else None)
+
+
+# ----------------------------------------------------------------------------- preview
+
+
+def render_landmarks(path, mesh, landmarks: Landmarks, *, dpi: float = 110.0) -> None:
+    """Picture of the six landmarks over the mesh, seen from the head's own front and side.
+
+    The mesh is turned into the head's frame first (:attr:`Landmarks.frame`), so a Z-up or
+    turned mesh is shown upright; each landmark is labelled with its name and confidence,
+    a low one in red.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.png``, ``.pdf`` or ``.svg``; written atomically.
+    mesh : Mesh
+    landmarks : Landmarks
+
+    Examples
+    --------
+    >>> render_landmarks("/tmp/landmarks.png", mesh, find_landmarks(mesh))  # doctest: +SKIP
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .export.render import _camera, render_mesh  # the renderer's own camera, so the points line up
+    from .files import atomic_write
+
+    mesh = as_mesh(mesh)
+    frame = landmarks.frame
+    upright = mesh.vertices @ frame.T  # x left, y up, z forward: the renderer's Y-up, +Z-facing head
+    points = landmarks.positions @ frame.T
+    low, high = points.min(axis=0), points.max(axis=0)
+    grow = 0.6 * (high - low).max()
+    figure, axes = plt.subplots(1, 2, figsize=(12, 7), dpi=dpi)
+    for ax, view in zip(axes, ("front", "side"), strict=True):
+        camera = _camera(view)
+        box = np.array([[x, y, z] for x in (low[0] - grow, high[0] + grow) for y in (low[1] - grow, high[1] + grow)
+                        for z in (low[2] - grow, high[2] + grow)]) @ camera.T
+        limits = ((box[:, 0].min(), box[:, 0].max()), (box[:, 1].min(), box[:, 1].max()))
+        render_mesh(upright, mesh.faces, view=view, ax=ax, limits=limits)
+        shown = points @ camera.T
+        for j, name in enumerate(LANDMARK_NAMES):  # six labels
+            sure = landmarks.confidence[name] >= LOW_CONFIDENCE
+            ax.scatter(shown[j, 0], shown[j, 1], s=30, c="gold" if sure else "red", edgecolors="k", zorder=3)
+            ax.annotate(f"{name} ({landmarks.confidence[name]:.2f})", shown[j, :2], xytext=(4, 3),
+                        textcoords="offset points", fontsize=7, color="navy" if sure else "red", zorder=4)
+        ax.set_title(f"{view}: landmarks (vertex, confidence)", fontsize=9)
+    figure.tight_layout()
+    atomic_write(path, lambda tmp: figure.savefig(tmp, format=str(path).rsplit(".", 1)[-1]))
+    plt.close(figure)

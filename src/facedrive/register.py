@@ -7,10 +7,10 @@ markers on the point of the mesh's skin where it belongs. The steps:
    closest to the median pose (:mod:`facedrive.motion.auto`), in the mesh's units and axes.
 2. **Initial pose.** A least-squares similarity (Umeyama) fit of the landmark markers onto
    their landmark vertices (three to six: nose tip, mouth corners, outer eye corners,
-   chin). Without landmarks the take's and the mesh's declared axes are trusted (both Y or
-   Z up, facing +Z after :meth:`Take.to_up_axis`), the scale is one (the take is already in
-   the mesh's units) and the nose tips (the most forward marker and vertex) are put
-   together; that mode is refused unless the refinement then converges.
+   chin). Without landmarks they are found on both sides (:mod:`facedrive.landmarks`):
+   the six on the mesh from its geometry, the nose tip, chin and mouth corners among the
+   markers from the neutral cloud's symmetry, shape and motion (or named by the user).
+   The similarity takes any axes and units, so neither side's declared axes matter.
 3. **Robust ICP against the surface.** Each marker's closest point on the *front-facing
    skin* (libigl's point-mesh squared distance), weighted by Tukey's biweight of its
    distance; landmarks keep pulling to their vertices; a weighted similarity fit; repeat
@@ -29,7 +29,9 @@ the ears and the underside of the chin are excluded.
 
 The result reports each marker's distance to the surface and warns about markers far from
 it or on top of one another; a registration that does not converge raises
-:class:`FaceDriveError` with its residual instead of returning a poor map.
+:class:`FaceDriveError` with its residual instead of returning a poor map, after trying
+the landmarks' left and right swapped (their mirror pairs across the markers' symmetry
+plane) and saying whether that fits: a left/right mix-up or a mirrored mesh, by name.
 
 :func:`auto_anchors` is the mesh-side partner for driving: vertices farther (geodesically,
 libigl's heat method) than a distance taken from the marker layout from every marker.
@@ -249,7 +251,7 @@ def _neutral(take: Take, neutral_frames, stable_markers):
                              f"{frames.start}:{frames.stop}; no registration is possible")
     with np.errstate(invalid="ignore"):
         neutral = np.nanmean(window, axis=0)
-    return neutral, seen, frames
+    return neutral, seen, frames, positions
 
 
 def _check_landmarks(landmarks, take: Take, n_vertices: int) -> dict:
@@ -276,10 +278,141 @@ def _smooth_field(points: np.ndarray, displacement: np.ndarray, weights: np.ndar
     return kernel @ np.linalg.solve(system, displacement)
 
 
+_LANDMARK_WEIGHT = 2.0  # a landmark counts as two surface matches: it is the user's (or the detector's) word
+
+
+@dataclass
+class _Fit:
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    aligned: np.ndarray
+    front: np.ndarray
+    front_tris: np.ndarray
+    iterations: int
+    rigid_rms: float
+    failure: str | None  # why the fit is refused, or None
+
+
+def _similarity_icp(mesh, actor, lm_rows, lm_vertices, spacing, tolerance, max_iterations) -> _Fit:
+    """Similarity from the landmarks, then robust ICP against the front skin (steps 2 and 3)."""
+    vertices = mesh.vertices
+    scale, rotation, translation, valid = _procrustes(actor[lm_rows], vertices[lm_vertices], None, True)
+    if not valid:
+        raise FaceDriveError("landmarks: the landmark markers are collinear; pick ones that span the face")
+    initial_scale = float(scale)
+
+    def pose(points):
+        return scale * points @ rotation.T + translation
+
+    aligned = pose(actor)
+    direction = aligned.mean(axis=0) - vertices.mean(axis=0)
+    triangles = mesh.triangles()
+    front = front_skin(mesh, direction)
+    if not front.any():
+        raise FaceDriveError(f"{mesh.source}: no front-facing skin towards the markers; check the mesh's axes")
+    front_tris = triangles[front]
+    converged = False
+    iterations = 0
+    for _ in range(max_iterations):
+        iterations += 1
+        sq, _, closest = _closest(aligned, vertices, front_tris)
+        distance = np.sqrt(sq)
+        robust = 4.685 * max(1.4826 * float(np.median(distance)), 0.1 * spacing)
+        w = _tukey(distance, robust)
+        source = np.concatenate([actor, actor[lm_rows]])
+        target = np.concatenate([closest, vertices[lm_vertices]])
+        weight = np.concatenate([w, np.full(len(lm_rows), _LANDMARK_WEIGHT)])
+        if weight.sum() == 0 or np.count_nonzero(weight) < 3:
+            break
+        s_new, r_new, t_new, valid = _procrustes(source, target, weight, True)
+        if not valid:
+            break
+        moved = np.linalg.norm(pose(actor) - (s_new * actor @ r_new.T + t_new), axis=1).max()
+        scale, rotation, translation = float(s_new), r_new, t_new
+        aligned = pose(actor)
+        if moved < 1e-3 * spacing:  # a hundredth of a millimetre on a face: the pose has stopped
+            converged = True
+            break
+    # judged on the similarity fit: the non-rigid step would pull any cloud onto the surface
+    rigid_rms = float(np.sqrt(_closest(aligned, vertices, front_tris)[0].mean()))
+    # a cloud that is not this face fits only by shrinking onto it: the scale gives it away
+    rescaled = abs(np.log(scale / initial_scale)) > np.log(_MAX_RESCALE)
+    failure = ("did not converge" if not converged else
+               f"changed the scale by {100 * (scale / initial_scale - 1):+.0f}% from the initial fit" if rescaled
+               else "converged to a poor fit" if rigid_rms > tolerance else None)
+    return _Fit(scale, rotation, translation, aligned, front, front_tris, iterations, rigid_rms, failure)
+
+
+def _mirror_pairs(actor, lm_rows, spacing):
+    """Pairs (i, j) of landmark rows that are each other's mirror images across the markers' symmetry plane."""
+    from .landmarks import _mirror, _refine_plane
+
+    tree = cKDTree(actor)
+
+    def cost(normal, offset):
+        gap = tree.query(_mirror(actor, normal, offset))[0]
+        return float(np.mean(np.sort(gap**2)[: int(0.8 * len(gap))])) / spacing**2
+
+    normal, offset = _refine_plane(cost, actor, spacing)
+    points = actor[lm_rows]
+    mirrored = _mirror(points, normal, offset)
+    pairs = []
+    for i in range(len(points)):  # six landmarks at most
+        gap = np.linalg.norm(points - mirrored[i], axis=1)
+        j = int(np.argmin(gap))
+        off_plane = abs(points[i] @ normal - offset) > 0.5 * spacing
+        if i < j and off_plane and gap[j] < 0.5 * spacing:
+            pairs.append((i, j))
+    return pairs
+
+
+def _automatic_landmarks(mesh, names, actor, stabilised, mesh_up_axis, landmark_markers, head_landmarks):
+    """Marker -> vertex for the landmarks found (or named) on both sides, their left/right pairs, and warnings."""
+    from .landmarks import LANDMARK_NAMES, find_landmark_markers, find_landmarks
+
+    warnings = []
+    if head_landmarks is None:
+        found = find_landmarks(mesh)
+        head_landmarks = found.vertices
+        warnings += [f"mesh landmarks: {w}" for w in found.warnings]
+    unknown = [n for n in list(head_landmarks) + list(landmark_markers or {}) if n not in LANDMARK_NAMES]
+    if unknown:
+        raise FaceDriveError(f"landmarks: unknown landmark name {unknown[0]!r}; the names are "
+                             f"{', '.join(LANDMARK_NAMES)}")
+    named = dict(landmark_markers or {})
+    absent = [m for m in named.values() if m not in names]
+    if absent:
+        raise FaceDriveError(f"--landmark-markers: marker {absent[0]!r} is not in the take (or not seen in its "
+                             f"neutral frames)")
+    if len(named) < len(LANDMARK_NAMES):
+        try:
+            up = np.eye(3)[1 if mesh_up_axis == "y" else 2]
+            markers = find_landmark_markers(actor, names, stabilised, up_hint=up)
+        except FaceDriveError as error:
+            if len(named) < 3:
+                raise FaceDriveError(f"{error}; or pass --landmarks") from None
+            markers = None
+        if markers is not None:
+            warnings += [f"take landmarks: {w}" for w in markers.warnings]
+            named = {**markers.markers, **named}
+    used = {n: m for n, m in named.items() if n in head_landmarks}
+    if len(set(used.values())) < len(used):
+        raise FaceDriveError(f"landmarks: one marker stands for two landmarks ({used}); name them "
+                             f"(--landmark-markers)")
+    landmarks = {marker: int(head_landmarks[name]) for name, marker in used.items()}
+    rows = list(landmarks)
+    pairs = [(rows.index(used[a]), rows.index(used[b])) for a, b in
+             (("mouth_left", "mouth_right"), ("eye_outer_left", "eye_outer_right")) if a in used and b in used]
+    warnings.append("landmarks found automatically: " + ", ".join(f"{n}={m}" for n, m in used.items())
+                    + "; check the preview, or name them (--landmark-markers) or pass --landmarks")
+    return landmarks, pairs, warnings
+
+
 def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL_AUTO, stable_markers=None,
                      mesh_units: str = "cm", mesh_up_axis: str = "y", nonrigid: bool = True,
                      snap: str = "surface", max_iterations: int = 50, tolerance: float | None = None,
-                     far: float | None = None) -> Registration:
+                     far: float | None = None, landmark_markers=None, head_landmarks=None) -> Registration:
     """Register a take's markers on a mesh: neutral, similarity from landmarks, robust ICP, projection.
 
     Parameters
@@ -289,7 +422,9 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     take : Take
     landmarks : dict of str -> int, optional
         Marker name -> vertex index for three to six easy markers. Without them the
-        automatic mode (declared axes, nose tips together, then ICP) is tried.
+        landmarks are found on both sides: on the mesh by :func:`facedrive.landmarks.find_landmarks`
+        (or ``head_landmarks``), among the markers by
+        :func:`facedrive.landmarks.find_landmark_markers` (or ``landmark_markers``).
     neutral_frames : "auto" or str or slice
     stable_markers : sequence of str, optional
         For the stabilisation before the neutral is taken (default: chosen automatically).
@@ -307,6 +442,11 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
         not).
     far : float, optional
         Warn about markers farther than this from the surface (default: half the spacing).
+    landmark_markers : dict of str -> str, optional
+        Landmark name (:data:`facedrive.landmarks.LANDMARK_NAMES`) -> marker name, for the
+        markers the user knows; the others are looked for.
+    head_landmarks : dict of str -> int, optional
+        Landmark name -> vertex, as ``facedrive landmarks`` writes (default: found).
 
     Returns
     -------
@@ -336,78 +476,50 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     one_of(mesh_units, UNITS, "mesh_units")
     one_of(snap, SNAPS, "snap")
     max_iterations = positive_int(max_iterations, "max_iterations")
+    automatic = landmarks is None
     if landmarks is not None:
         landmarks = _check_landmarks(landmarks, take, mesh.n_vertices)
     take = take.to_units(mesh_units).to_up_axis(mesh_up_axis)
-    neutral, seen, frames = _neutral(take, neutral_frames, stable_markers)
+    neutral, seen, frames, stabilised = _neutral(take, neutral_frames, stable_markers)
     names = [n for n, ok in zip(take.marker_names, seen, strict=True) if ok]
     actor = neutral[seen]
     spacing = float(np.median(cKDTree(actor).query(actor, k=2)[0][:, 1]))
     tolerance = 0.5 * spacing if tolerance is None else positive_number(tolerance, "tolerance")
     far = 0.5 * spacing if far is None else positive_number(far, "far")
+    warnings = []
+    pairs = []  # left/right landmark marker pairs, for the diagnosis of a swap
+    if automatic:
+        landmarks, pairs, found_warnings = _automatic_landmarks(mesh, names, actor, stabilised[:, seen],
+                                                                mesh_up_axis, landmark_markers, head_landmarks)
+        landmarks = _check_landmarks(landmarks, take, mesh.n_vertices)
+        warnings += found_warnings
 
     vertices = mesh.vertices
-    lm_rows = np.array([names.index(n) for n in landmarks], dtype=np.int64) if landmarks else np.zeros(0, np.int64)
-    lm_vertices = np.array(list(landmarks.values()), dtype=np.int64) if landmarks else np.zeros(0, np.int64)
-    if landmarks:
-        scale, rotation, translation, valid = _procrustes(actor[lm_rows], vertices[lm_vertices], None, True)
-        if not valid:
-            raise FaceDriveError("landmarks: the landmark markers are collinear; pick ones that span the face")
-    else:
-        scale, rotation = 1.0, np.eye(3)
-        forward = 2 if mesh_up_axis == "y" else 1
-        translation = vertices[np.argmax(vertices[:, forward])] - actor[np.argmax(actor[:, forward])]
-
-    initial_scale = float(scale)
-
-    def pose(points):
-        return scale * points @ rotation.T + translation
-
-    aligned = pose(actor)
-    direction = aligned.mean(axis=0) - vertices.mean(axis=0)
-    triangles = mesh.triangles()
-    front = front_skin(mesh, direction)
-    if not front.any():
-        raise FaceDriveError(f"{mesh.source}: no front-facing skin towards the markers; check the mesh's axes")
-    front_tris = triangles[front]
-    lm_weight = 2.0  # a landmark counts as two surface matches: it is the user's word
-
-    converged = False
-    iterations = 0
-    for _ in range(max_iterations):
-        iterations += 1
-        sq, _, closest = _closest(aligned, vertices, front_tris)
-        distance = np.sqrt(sq)
-        robust = 4.685 * max(1.4826 * float(np.median(distance)), 0.1 * spacing)
-        w = _tukey(distance, robust)
-        source = np.concatenate([actor, actor[lm_rows]])
-        target = np.concatenate([closest, vertices[lm_vertices]])
-        weight = np.concatenate([w, np.full(len(lm_rows), lm_weight)])
-        if weight.sum() == 0 or np.count_nonzero(weight) < 3:
-            break
-        s_new, r_new, t_new, valid = _procrustes(source, target, weight, True)
-        if not valid:
-            break
-        moved = np.linalg.norm(pose(actor) - (s_new * actor @ r_new.T + t_new), axis=1).max()
-        scale, rotation, translation = float(s_new), r_new, t_new
-        aligned = pose(actor)
-        if moved < 1e-3 * spacing:  # a hundredth of a millimetre on a face: the pose has stopped
-            converged = True
-            break
-
-    # judged on the similarity fit: the non-rigid step would pull any cloud onto the surface
-    rigid_rms = float(np.sqrt(_closest(aligned, vertices, front_tris)[0].mean()))
-    # a cloud that is not this face fits only by shrinking onto it: the scale gives it away
-    rescaled = abs(np.log(scale / initial_scale)) > np.log(_MAX_RESCALE)
-    if not converged or rigid_rms > tolerance or rescaled:
-        why = ("did not converge" if not converged else
-               f"changed the scale by {100 * (scale / initial_scale - 1):+.0f}% from the initial fit" if rescaled
-               else "converged to a poor fit")
-        hint = "" if landmarks else "; the automatic mode needs the take and mesh axes to agree: pass --landmarks"
+    lm_rows = np.array([names.index(n) for n in landmarks], dtype=np.int64)
+    lm_vertices = np.array(list(landmarks.values()), dtype=np.int64)
+    fit = _similarity_icp(mesh, actor, lm_rows, lm_vertices, spacing, tolerance, max_iterations)
+    if fit.failure is not None:
+        if not pairs:
+            pairs = _mirror_pairs(actor, lm_rows, spacing)
+        swapped = lm_vertices.copy()
+        for a, b in pairs:
+            swapped[[a, b]] = lm_vertices[[b, a]]
+        hint = ""
+        if pairs:
+            retry = _similarity_icp(mesh, actor, lm_rows, swapped, spacing, tolerance, max_iterations)
+            named = ", ".join(f"{names[lm_rows[a]]}<->{names[lm_rows[b]]}" for a, b in pairs)
+            if retry.failure is None:
+                hint = (f"; with the landmarks' left and right swapped ({named}) it fits (RMS {retry.rigid_rms:.3g} "
+                        f"{mesh_units}): the landmarks name the wrong sides, or the mesh is mirrored")
+            else:
+                hint = f"; swapping the landmarks' left and right ({named}) does not fit either"
         raise FaceDriveError(
-            f"registration {why} after {iterations} iterations: RMS marker-to-surface distance {rigid_rms:.3g} "
-            f"{mesh_units} after the similarity fit (tolerance {tolerance:.3g}){hint}; no map written"
-        )
+            f"registration {fit.failure} after {fit.iterations} iterations: RMS marker-to-surface distance "
+            f"{fit.rigid_rms:.3g} {mesh_units} after the similarity fit (tolerance {tolerance:.3g}){hint}; "
+            f"no map written")
+    scale, rotation, translation, aligned = fit.scale, fit.rotation, fit.translation, fit.aligned
+    front, front_tris, converged, iterations = fit.front, fit.front_tris, True, fit.iterations
+    lm_weight = _LANDMARK_WEIGHT
     if nonrigid:
         for _ in range(3):
             sq, _, closest = _closest(aligned, vertices, front_tris)
@@ -420,17 +532,11 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     sq, tri_index, closest = _closest(aligned, vertices, front_tris)
     distance = np.sqrt(sq)
     mapping, points = _bind(mesh, closest, np.flatnonzero(front)[tri_index], names, snap)
-    warnings = []
     for j in np.flatnonzero(distance > far):
         warnings.append(f"marker {names[j]} is {distance[j]:.3g} {mesh_units} from the surface (over {far:.3g})")
-    pairs = cKDTree(points).query_pairs(0.1 * spacing)
-    for a, b in sorted(pairs):
+    for a, b in sorted(cKDTree(points).query_pairs(0.1 * spacing)):
         warnings.append(f"markers {names[a]} and {names[b]} landed within {0.1 * spacing:.3g} {mesh_units} "
                         f"of each other")
-    if not landmarks:
-        # a face fits a face in many slid and scaled poses: the surface residual cannot tell
-        warnings.append("automatic mode (no landmarks): the markers fit the surface, but nothing checks where "
-                        "along it they sit; check the preview, or pass --landmarks")
     landmark_error = np.linalg.norm(points[lm_rows] - vertices[lm_vertices], axis=1)
     return Registration(mapping, names, aligned, points, np.linalg.norm(points - aligned, axis=1), scale,
                         rotation, translation, frames, iterations, converged, warnings, landmark_error)
