@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from facedrive.datasets import load_face_model
+from facedrive.datasets.remesh import close_holes
 from facedrive.landmarks import LANDMARK_NAMES, find_landmarks
 from facedrive.mesh import Mesh, load_mesh
 
@@ -43,26 +44,6 @@ def truth_file(name: str) -> dict:
     """The project's landmark file ``benchmarks/data/landmarks_<name>.json`` as landmark -> vertex."""
     marker_vertex = json.loads((DATA / f"landmarks_{name}.json").read_text())
     return {MARKER_LANDMARK[marker]: int(v) for marker, v in marker_vertex.items()}
-
-
-def closed_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every boundary loop but the longest (the neck) capped by a fan to its centroid."""
-    import igl
-
-    from facedrive.mesh import triangulate
-
-    loops = sorted(igl.boundary_loop_all(triangulate(faces)), key=len)[:-1]
-    new_vertices, new_faces = [vertices], [np.pad(faces, ((0, 0), (0, max(0, 3 - faces.shape[1]))),
-                                                  constant_values=-1)]
-    n = len(vertices)
-    for loop in loops:
-        loop = np.asarray(loop)
-        centre = n + sum(len(v) for v in new_vertices[1:])
-        new_vertices.append(vertices[loop].mean(axis=0, keepdims=True))
-        # the fan winds against the loop as igl orders it, so the cap faces the skin's way
-        fan = np.stack([np.roll(loop, -1), loop, np.full(len(loop), centre)], axis=1)
-        new_faces.append(np.pad(fan, ((0, 0), (0, faces.shape[1] - 3)), constant_values=-1))
-    return np.concatenate(new_vertices), np.concatenate(new_faces)
 
 
 def heads(identities: int):
@@ -98,10 +79,10 @@ def heads(identities: int):
     yield remeshed(f"ict identity 5 decimated to {len(v)}", v, f, other, ict_truth, 1.0)
     v, f = igl.upsample(base.vertices, tris)
     yield remeshed(f"ict subdivided ({len(v)} vertices)", v, f, base.vertices, ict_truth, 1.0)
-    v, f = closed_holes(base.vertices, base.faces)
-    yield "ict, eyes and mouth closed", Mesh(v, f), ict_truth, 1.0
-    v, f = closed_holes(other, base.faces)
-    yield "ict identity 5, closed, in m, Z up", Mesh(0.01 * _z_up(v), f), ict_truth, 100.0
+    closed = close_holes(base)
+    yield "ict, eyes and mouth closed", closed, ict_truth, 1.0
+    closed = close_holes(model.mesh(other))
+    yield "ict identity 5, closed, in m, Z up", Mesh(0.01 * _z_up(closed.vertices), closed.faces), ict_truth, 100.0
     yield "ict in mm, Z up", Mesh(10.0 * _z_up(base.vertices), base.faces), ict_truth, 0.1
     turn = Rotation.from_euler("xyz", [31, -47, 112], degrees=True).as_matrix()
     yield "ict turned (31, -47, 112 deg)", Mesh(base.vertices @ turn.T + [3, -7, 20], base.faces), ict_truth, 1.0

@@ -636,6 +636,7 @@ def cmd_register(args) -> int:
 
     mesh_path, motion_path, out = Path(args.mesh), Path(args.motion), Path(args.output)
     landmarks_path = Path(args.landmarks) if args.landmarks else None
+    landmark_markers = _landmark_markers(args.landmark_markers) if args.landmark_markers else None
     _check_output(out, [mesh_path, motion_path, landmarks_path], (".json", ".csv"))
     if args.preview:
         _check_output(Path(args.preview), [mesh_path, motion_path, landmarks_path, out], (".png", ".pdf", ".svg"))
@@ -651,7 +652,6 @@ def cmd_register(args) -> int:
         if set(landmarks) <= set(LANDMARK_NAMES) and not set(landmarks) & set(take.marker_names):
             # a file of `facedrive landmarks`: the mesh's side only; the markers are found or named
             head_landmarks, landmarks = landmarks, None
-    landmark_markers = _landmark_markers(args.landmark_markers) if args.landmark_markers else None
     if landmarks is None:
         _info("landmarks: finding them on the mesh and among the markers ...")
     stable = [s.strip() for s in args.stable_markers.split(",")] if args.stable_markers else None

@@ -25,9 +25,9 @@ The steps of :func:`find_landmarks`:
 4. **Refined frame.** Up is the eyes' midpoint minus the mouth's (within the plane),
    forward is perpendicular to it, left is ``up x forward``; step 3 is repeated in it
    (and the first view kept where the openings do not all show in the second).
-5. **Landmarks.** The corners are the lateral extremes of the blobs, their reach from the
-   plane made equal on both sides (a crease fades before its corner, often more on one
-   side), put on the nearest vertex seen there (a hole's rim, not what shows through
+5. **Landmarks.** The corners are the lateral extremes of the blobs, the shorter side's
+   replaced by the mirror image of the longer side's (a crease fades before its corner,
+   often more on one side), put on the nearest vertex seen there (a hole's rim, not what shows through
    it); the nose tip is the most forward vertex around the nose; the chin is the most
    ``forward - up`` point of the symmetry line below the mouth (where the front of the
    chin turns under), looked for no farther below the mouth than the eyes are above it.
@@ -261,8 +261,9 @@ def _find_openings(view, plane_x, nose_xy, size):
 
     The eyes are the mirror pair of blobs, well off the plane, at the deepest level that
     shows one; the mouth is the widest blob on the plane, at least twice as wide as tall,
-    on the other side of the nose, at the deepest level that shows one. They are looked
-    for separately: a closed mouth is a shallow crease next to deep eye holes.
+    on the other side of the nose, at the deepest level that shows one, then followed to
+    shallower levels while it stays a slit. They are looked for separately: a closed mouth
+    is a shallow crease next to deep eye holes.
     """
     top_hat, inside = _top_hat(view, size)
     min_pixels = max(4, int((0.01 * size / view.cell) ** 2))
@@ -300,7 +301,26 @@ def _find_openings(view, plane_x, nose_xy, size):
             break
     if mouth is None:
         return None
-    return mouth[0], eye_a, eye_b, eye_level, mouth[2], mismatch + mouth[1]
+    mouth, off_plane, mouth_level = mouth
+    # hysteresis: a mouth open in the middle only (a coarse mesh parts the lips there) goes on as a
+    # crease to its corners; follow it to shallower levels while it keeps a slit's shape
+    for level, blobs in levels:
+        if level >= mouth_level:
+            continue
+        grown = [b for b in blobs if _contains(b, mouth)]  # thresholded regions nest: one holds it
+        if len(grown) != 1:
+            break
+        blob = grown[0]
+        if abs(blob.centre[0] - plane_x) > 0.2 * blob.width or blob.width < 2 * blob.height \
+                or blob.height > 0.12 * size or blob.width > 0.8 * size:
+            break
+        mouth, off_plane, mouth_level = blob, abs(blob.centre[0] - plane_x) / blob.width, level
+    return mouth, eye_a, eye_b, eye_level, mouth_level, mismatch + off_plane
+
+
+def _contains(big, small):
+    """Whether blob ``big`` holds the first pixel of blob ``small`` (blobs of a lower level contain those above)."""
+    return bool(((big.pixels == small.pixels[0]).all(axis=1)).any())
 
 
 def _visible_vertices(view, vertices, size, blobs):
@@ -336,16 +356,18 @@ def _extreme(view, blob, sign):
 
 
 def _corner_pair(view, left_blob, right_blob, plane_x):
-    """The two outer corners, their reach from the plane made equal (the larger), and how unequal it was.
+    """The two outer corners, the shorter side's made the mirror image of the longer's, and how unequal they were.
 
     A crease fades out before its corner, often more on one side: the symmetry plane says
-    the corners are equally far from it.
+    where the other corner is.
     """
     left, right = _extreme(view, left_blob, +1), _extreme(view, right_blob, -1)
     reach_left, reach_right = left[0] - plane_x, plane_x - right[0]
-    reach = max(reach_left, reach_right)
-    left[0], right[0] = plane_x + reach, plane_x - reach
-    return left, right, abs(reach_left - reach_right) / max(reach, 1e-12)
+    if reach_left >= reach_right:  # the shorter side's corner is the mirror image of the longer side's
+        right = np.array([2 * plane_x - left[0], left[1]])
+    else:
+        left = np.array([2 * plane_x - right[0], right[1]])
+    return left, right, abs(reach_left - reach_right) / max(reach_left, reach_right, 1e-12)
 
 
 # ----------------------------------------------------------------------------- the method
