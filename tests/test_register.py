@@ -138,3 +138,42 @@ def test_heat_distance_on_several_components_and_a_loose_vertex(face_model):
     assert np.isinf(one_side[n:]).all()  # no source on the copy, and the loose vertex is on no surface
     two_sides = _heat_distance(both.vertices, both.faces, np.concatenate([face_model.landmarks, face_model.landmarks + n]))
     np.testing.assert_allclose(two_sides[n:2 * n], alone, atol=1e-9)
+
+
+def _moving_layout(face_model):
+    """A 44-marker layout on the ICT face (its four lower landmarks among them), in mm, turned, the jaw opening."""
+    from facedrive.datasets.sampling import farthest_point_sample
+
+    mesh = face_model.mesh()
+    v = mesh.vertices
+    hand = json.loads((LANDMARKS / "landmarks_ict.json").read_text())
+    four = np.array([hand[n] for n in ("NoseHead", "Chin", "Mouth_Lend", "Mouth_Rend")])
+    face = np.flatnonzero((v[:, 2] > 7.0) & (np.abs(v[:, 0]) < 6.0) & (v[:, 1] >= v[hand["Chin"], 1]) & (v[:, 1] < 8.0))
+    picked = np.concatenate([four, farthest_point_sample(v, face, four, 40)])
+    jaw = face_model.expressions[face_model.expression_names.index("jawOpen")]
+    opening = 0.6 * np.sin(np.linspace(0, 2 * np.pi, 60)) ** 2
+    frames = v[picked][None] + opening[:, None, None] * jaw[picked][None]
+    turn = Rotation.from_euler("xyz", [4, -6, 3], degrees=True).as_matrix()
+    take = Take(10.0 * frames @ turn.T + [40.0, 700.0, 5.0], [f"m{k}" for k in picked], 60.0, units="mm")
+    return mesh, take, v[picked]
+
+
+def test_registration_without_landmarks_finds_them_on_both_sides(face_model):
+    mesh, take, points = _moving_layout(face_model)
+    reg = register_markers(mesh, take)
+    assert reg.converged
+    assert np.median(np.linalg.norm(reg.points - points, axis=1)) < 0.2  # cm from where the markers really are
+    assert any("landmarks found automatically" in w for w in reg.warnings)
+    # the user names some of the take's markers: the same registration
+    named = register_markers(mesh, take, landmark_markers={"nose_tip": take.marker_names[0]})
+    np.testing.assert_allclose(named.points, reg.points, atol=1e-6)
+    with pytest.raises(FaceDriveError, match="not in the take"):
+        register_markers(mesh, take, landmark_markers={"chin": "absent"})
+
+
+def test_a_left_right_swap_is_diagnosed_by_name(face_model):
+    mesh, take, _, landmarks = _actor(face_model)
+    swapped = {**landmarks, "eye_r": landmarks["eye_l"], "eye_l": landmarks["eye_r"],
+               "mouth_r": landmarks["mouth_l"], "mouth_l": landmarks["mouth_r"]}
+    with pytest.raises(FaceDriveError, match=r"left and right swapped \(.*eye.*\) it fits"):
+        register_markers(mesh, take, swapped, stable_markers=["nose", "eye_r", "eye_l", "m0"])

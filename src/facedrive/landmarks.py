@@ -64,6 +64,7 @@ _PIXELS_PER_SIZE = 150  # depth-image cells per head size s: a cell is under 1 m
 _CLOSING_RADIUS = 0.05  # of s: wider than the lips' crease or an eye opening is tall, narrower than the nose
 _NOSE_RADIUS = 0.35  # of s: the neighbourhood the nose stands out of
 _PLANE_BAND = 0.03  # of s: "on the symmetry plane"
+_NOSE_CANDIDATES = 3  # protrusions tried as the nose
 _THRESHOLDS = (0.2, 0.1, 0.06, 0.04, 0.025, 0.016, 0.010, 0.006, 0.004)  # top-hat depth levels, of s
 
 
@@ -444,10 +445,19 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
     samples, _ = _surface_samples(vertices, triangles, count, rng)
 
     normal, offset, residual = _symmetry_plane(rough, vertices, triangles, size)
-    nose, forward = _nose_and_facing(vertices, triangles, rough, normal, offset, size)
-    # a first frame: x along the plane normal, z the nose's facing
-    frame = np.stack([normal, np.cross(forward, normal), forward])
-    found, view = _openings_in(frame, samples, cell, offset, vertices[nose], size, mesh.source)
+    for attempt, (nose, forward) in enumerate(_nose_and_facing(vertices, triangles, rough, normal, offset, size)):
+        # a first frame: x along the plane normal, z the nose's facing
+        frame = np.stack([normal, np.cross(forward, normal), forward])
+        nose = _nose_tip(vertices, vertices[nose], frame, size)[0]  # a coarse nose's slope can stand out more
+        try:
+            found, view = _openings_in(frame, samples, cell, offset, vertices[nose], size, mesh.source)
+            break
+        except FaceDriveError:
+            if attempt == _NOSE_CANDIDATES - 1:
+                raise
+    else:
+        raise FaceDriveError(f"{mesh.source}: no eyes and mouth found around any protrusion on the symmetry plane: "
+                             f"is this a face, seen whole?")
     normal, offset = view.frame[0], offset * float(view.frame[0] @ normal)  # turned over if it was upside down
 
     # the refined frame: up from the mouth to the eyes, in the plane; left = up x forward
@@ -502,7 +512,11 @@ def _openings_in(frame, samples, cell, plane_x, nose_point, size, source):
 
 
 def _nose_and_facing(vertices, triangles, samples, normal, offset, size):
-    """The vertex near the plane standing out most from the surface around it, and its facing in the plane."""
+    """The vertices near the plane standing out most from the surface around them, with their facing in the plane.
+
+    A few, best first and apart from each other: on a coarse mesh the chin can stand out
+    more than the nose; the one whose view shows the eyes and mouth around it wins.
+    """
     from .mesh import vertex_normals
 
     normals = vertex_normals(vertices[None], triangles)[0]
@@ -516,11 +530,19 @@ def _nose_and_facing(vertices, triangles, samples, normal, offset, size):
     local_mean = np.array([samples[idx].mean(axis=0) if len(idx) else vertices[v]
                            for v, idx in zip(near, neighbours, strict=True)])  # the vertices near the plane only
     protrusion = np.einsum("ij,ij->i", vertices[near] - local_mean, normals[near])
-    nose = int(near[np.argmax(protrusion)])
-    facing = normals[nose] - (normals[nose] @ normal) * normal
-    if np.linalg.norm(facing) < 1e-6:
-        raise FaceDriveError("mesh: the most protruding point faces along the symmetry plane's normal")
-    return nose, facing / np.linalg.norm(facing)
+    candidates = []
+    for k in np.argsort(-protrusion):  # the best few, apart from each other (nose, chin, brow ridge)
+        v = int(near[k])
+        facing = normals[v] - (normals[v] @ normal) * normal
+        if protrusion[k] <= 0 or len(candidates) == _NOSE_CANDIDATES:
+            break
+        if np.linalg.norm(facing) < 1e-6 or any(np.linalg.norm(vertices[v] - vertices[c]) < 0.2 * size
+                                                for c, _ in candidates):
+            continue
+        candidates.append((v, facing / np.linalg.norm(facing)))
+    if not candidates:
+        raise FaceDriveError("mesh: nothing on its symmetry plane stands out of the surface (no nose)")
+    return candidates
 
 
 def _nose_tip(vertices, nose_point, frame, size):
