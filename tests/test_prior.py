@@ -144,3 +144,36 @@ def test_bad_training_is_refused(face_model):
         fd.FaceDriver(face_model.mesh(), markers, prior=face_model.expressions[:3, :100])
     with pytest.raises(fd.FaceDriveError, match="folds"):
         LearnedPrior.for_driver(drv, face_model.expressions[:3], folds=True)
+
+
+def _surface_markers(face_model, step, seed=0):
+    """Surface points inside every step-th polygon, random corner weights, and the same as one-hot vertex weights."""
+    from facedrive.surface_points import SurfacePoints
+
+    faces = np.arange(0, 11000, step)
+    corners = (face_model.mesh().faces[faces] >= 0).sum(axis=1)
+    weights = np.random.default_rng(seed).dirichlet(np.ones(4), size=len(faces))
+    weights[corners == 3, 3] = 0.0
+    weights /= weights.sum(axis=1, keepdims=True)
+    one_hot = np.zeros_like(weights)
+    one_hot[:, 0] = 1.0
+    return SurfacePoints(faces, weights), SurfacePoints(faces, one_hot), face_model.mesh().faces[faces, 0]
+
+
+def test_prior_with_surface_point_markers(face_model):
+    """Through the rows of S: one-hot surface points are the vertex markers; real ones recover the subspace too."""
+    points, at_corners, corner_vertices = _surface_markers(face_model, 130)
+    training = face_model.expressions[:16].astype(np.float64)
+    truth = face_model.neutral + np.tensordot(np.linspace(0.2, 0.9, 16), training, axes=1)
+    mesh = face_model.mesh()
+    as_vertices = fd.FaceDriver(mesh, corner_vertices, prior=training)
+    as_points = fd.FaceDriver(mesh, at_corners, prior=training)
+    np.testing.assert_allclose(as_points.drive(truth[corner_vertices]), as_vertices.drive(truth[corner_vertices]),
+                               atol=1e-8)
+    drv = fd.FaceDriver(mesh, points)
+    targets = drv.constraint_matrix @ truth
+    plain = fd.rms(drv.drive(targets), truth)
+    weak = _with_prior(fd.FaceDriver(mesh, points), training, lambdas=(1e-6,))
+    assert fd.rms(weak.drive(targets), truth) < 0.05 * plain
+    chosen = fd.FaceDriver(mesh, points, prior=training)
+    assert chosen.prior is not None and fd.rms(chosen.drive(targets), truth) < plain

@@ -82,7 +82,7 @@ def check_prior_inputs(training, n_vertices: int, marker_vertices) -> np.ndarray
     ----------
     training : (T, N, 3) array
     n_vertices : int
-    marker_vertices : (m,) int array, or None for surface-point markers
+    marker_vertices : (m,) int array, or None for surface-point markers (both work)
 
     Returns
     -------
@@ -91,8 +91,6 @@ def check_prior_inputs(training, n_vertices: int, marker_vertices) -> np.ndarray
     d = validated_training(training, n_vertices, name="prior")
     if len(d) < 2:
         raise FaceDriveError(f"prior: needs at least 2 training shapes for cross-validation, got {len(d)}")
-    if marker_vertices is None:
-        raise FaceDriveError("prior: works with vertex markers; surface-point markers are not supported")
     return d
 
 
@@ -156,13 +154,33 @@ def _basis(training: np.ndarray):
     return u[:, :rank].T.reshape(rank, n, 3), s[:rank] / np.sqrt(t)
 
 
-def _absorb_weights(K: np.ndarray, markers: np.ndarray, beta: float, L=None) -> np.ndarray:
-    """W (m, m): the driver's energy of its own interpolation of a marker mismatch."""
+def _marker_rows(markers, n_vertices: int):
+    """The markers as their (m, N) sparse rows of S: a selection for vertex indices, corner weights for surface points."""
+    import scipy.sparse as sp
+
+    if sp.issparse(markers):
+        S = sp.csr_matrix(markers, dtype=np.float64)
+        if S.shape[1] != n_vertices:
+            raise FaceDriveError(f"markers: the constraint rows have {S.shape[1]} columns for {n_vertices} vertices")
+        return S
+    markers = np.asarray(markers, dtype=np.int64)
+    return sp.csr_matrix((np.ones(len(markers)), (np.arange(len(markers)), markers)), shape=(len(markers), n_vertices))
+
+
+def _at_markers(S, shapes: np.ndarray) -> np.ndarray:
+    """``S`` applied to every shape (r, N, 3): the shapes at the markers, (r, m, 3)."""
+    r, n, _ = shapes.shape
+    return (S @ shapes.transpose(1, 0, 2).reshape(n, r * 3)).reshape(S.shape[0], r, 3).transpose(1, 0, 2)
+
+
+def _absorb_weights(K: np.ndarray, markers, beta: float, L=None) -> np.ndarray:
+    """W (m, m): the driver's energy of its own interpolation of a marker mismatch (markers: indices or S's rows)."""
+    S = _marker_rows(markers, K.shape[0])
     if np.isinf(beta):
         if L is None:
             raise FaceDriveError("prior: a driver with hard labels needs its matrix L for the marker weights")
         return np.asarray(K.T @ (L @ K))
-    W = beta * (np.eye(len(markers)) - K[markers])
+    W = beta * (np.eye(S.shape[0]) - S @ K)  # S K: the driven face at the markers
     return 0.5 * (W + W.T)
 
 
@@ -204,8 +222,9 @@ class LearnedPrior:
         ----------
         K : (N, m) array
             The driver's operator (``FaceDriver.affine_operator()[0]``).
-        markers : (m,) int array
-            The marker vertices, in K's column order.
+        markers : (m,) int array or sparse (m, N)
+            The marker vertices, in K's column order, or the markers' rows of the
+            constraint matrix ``S`` (surface points: corner weights).
         training : (T, N, 3) array
             Training displacements; T >= 2 (cross-validation needs two).
         beta : float
@@ -237,7 +256,9 @@ class LearnedPrior:
         """
         K = np.asarray(K, dtype=np.float64)
         n, m = K.shape
-        markers = np.asarray(markers, dtype=np.int64)
+        S = _marker_rows(markers, n)
+        if S.shape[0] != m:
+            raise FaceDriveError(f"markers: {S.shape[0]} markers for an operator of {m} columns")
         d = validated_training(training, n)
         if len(d) < 2:
             raise FaceDriveError(f"training: the prior needs at least 2 shapes for cross-validation, got {len(d)}")
@@ -247,7 +268,7 @@ class LearnedPrior:
         lambdas = [float(x) for x in lambdas]
         if not lambdas or any(not (x > 0) for x in lambdas):
             raise FaceDriveError("lambdas: expected positive weights (inf for none)")
-        W = _absorb_weights(K, markers, beta, L)
+        W = _absorb_weights(K, S, beta, L)
         order = np.random.default_rng(non_negative_int(seed, "seed")).permutation(len(d))
         fold_of = np.empty(len(d), np.int64)
         fold_of[order] = np.arange(len(d)) % folds
@@ -255,9 +276,9 @@ class LearnedPrior:
         for f in range(folds):
             held = d[fold_of == f]
             basis, scales = _basis(d[fold_of != f])
-            y = held[:, markers]  # (h, m, 3)
+            y = _at_markers(S, held)  # (h, m, 3)
             base_error = (_apply_operator(K, y) - held).reshape(len(held), -1)  # plain driver error
-            V = _correction_basis(K, basis, markers).reshape(len(basis), -1)
+            V = _correction_basis(K, basis, S).reshape(len(basis), -1)
             # ||base + a V||^2 for every lambda from r x r and r x h products, computed once a fold
             gram, cross = V @ V.T, V @ base_error.T
             base_sq = float(np.sum(base_error**2))
@@ -265,7 +286,7 @@ class LearnedPrior:
                 if np.isinf(lam):
                     squared[i] += base_sq
                     continue
-                a = np.einsum("rmc,hmc->hr", _gain(basis, scales, markers, W, lam), y)
+                a = np.einsum("rmc,hmc->hr", _gain(basis, scales, S, W, lam), y)
                 squared[i] += base_sq + 2 * np.einsum("hr,rh->", a, cross) + np.einsum("hr,rs,hs->", a, gram, a)
         cv_rms = np.sqrt(squared / (d.size / 3))
         best = int(np.argmin(cv_rms))
@@ -274,8 +295,8 @@ class LearnedPrior:
         lam = lambdas[best]
         if np.isinf(lam):
             return cls(lam, np.zeros((0, m, 3)), np.zeros((0, n, 3)), cv)
-        gain = _gain(basis, scales, markers, W, lam)
-        correction_basis = _correction_basis(K, basis, markers)
+        gain = _gain(basis, scales, S, W, lam)
+        correction_basis = _correction_basis(K, basis, S)
         return cls(lam, gain, correction_basis, cv)
 
     @classmethod
@@ -285,13 +306,14 @@ class LearnedPrior:
         Parameters
         ----------
         driver : FaceDriver
-            Its markers must be vertices.
+            Vertex or surface-point markers (the prior goes through the rows of its ``S``).
         training : (T, N, 3) array
         **options
             ``lambdas``, ``folds``, ``seed`` of :meth:`fit`.
         """
         K, _ = driver.affine_operator()
-        return cls.fit(K, driver.markers, training, beta=driver.beta, L=getattr(driver, "L", None), **options)
+        return cls.fit(K, driver.constraint_matrix, training, beta=driver.beta, L=getattr(driver, "L", None),
+                       **options)
 
     def correction(self, displacements, dtype=np.float64) -> np.ndarray:
         """The prior's addition to the driven displacements, for marker displacements (F, m, 3).
@@ -327,14 +349,14 @@ def _apply_operator(K: np.ndarray, y: np.ndarray) -> np.ndarray:
     return (K @ y.transpose(1, 0, 2).reshape(m, f * 3)).reshape(K.shape[0], f, 3).transpose(1, 0, 2)
 
 
-def _correction_basis(K: np.ndarray, basis: np.ndarray, markers: np.ndarray) -> np.ndarray:
+def _correction_basis(K: np.ndarray, basis: np.ndarray, S) -> np.ndarray:
     """V = U - K U_l (r, N, 3): what the subspace adds beyond the driver's interpolation of it."""
-    return basis - _apply_operator(K, basis[:, markers])
+    return basis - _apply_operator(K, _at_markers(S, basis))
 
 
-def _gain(basis, scales, markers, W, lam) -> np.ndarray:
+def _gain(basis, scales, S, W, lam) -> np.ndarray:
     """H (r, m, 3) with ``a = H y`` minimising ``lam sum a_k^2/sigma_k^2 + e^T W e`` per coordinate."""
-    u_l = basis[:, markers]  # (r, m, 3)
+    u_l = _at_markers(S, basis)  # (r, m, 3): the basis at the markers (their surface points)
     weighted = np.einsum("ij,rjc->ric", W, u_l)  # W U_l, per coordinate
     normal = np.einsum("ric,sic->rs", u_l, weighted) + lam * np.diag(1.0 / scales**2)
     return np.linalg.solve(normal, weighted.reshape(len(basis), -1)).reshape(u_l.shape)

@@ -649,8 +649,9 @@ class FaceDriver:
             z = self._impute_missing(z, gone.any(axis=2))
         result = self._apply(z, out)
         if self.prior is not None:  # marker displacements, missing ones imputed, through the prior's product
+            rest = self.constraint_matrix @ self.mesh.vertices  # the markers' rest points (vertices or on faces)
             result += self.prior.correction((z[:, :m] + self._offset[None, :m]) * self._scale + self._centre
-                                            - self.mesh.vertices[self.markers], dtype=result.dtype)
+                                            - rest, dtype=result.dtype)
         if not np.isfinite(result).all():
             raise FaceDriveError("positions: the driven face is not finite in float64 (positions too far from the "
                                  f"face, whose size is {self._scale:.3g})")
