@@ -32,6 +32,18 @@ def test_left_out_markers_are_predicted_better_than_standing_still(face_model, m
     assert cv.rms > 0  # a left-out marker is predicted, not copied
 
 
+def test_the_prior_reaches_the_left_out_drivers(face_model):
+    """prior= goes to every left-out driver: with the take's own blendshape among the examples it predicts better."""
+    markers = np.unique(face_model.landmarks[::5])
+    _, take = _jaw_take(face_model, markers)
+    mapping = {f"m{i}": int(i) for i in markers}
+    options = dict(method="sslpa-ltsa", frame_step=1, stabilise=False, retarget=None, anchors="none",
+                   neutral_frames="0:1")
+    plain = leave_one_out(face_model.mesh(), take, mapping, **options)
+    prior = leave_one_out(face_model.mesh(), take, mapping, prior=face_model.expressions[:30], **options)
+    assert prior.rms < plain.rms
+
+
 def test_surface_point_markers_are_measured_at_their_points(face_model):
     # a surface point at a polygon's first corner is that vertex: the same errors
     mesh = face_model.mesh()

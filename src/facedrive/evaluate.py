@@ -91,8 +91,9 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
     frame_step = positive_int(frame_step, "frame_step")
     frames = np.arange(0, take.n_frames, frame_step)
     method = _driver_name(method)
+    # every driver option, the prior too (it used to fall through to the preparation, which ignored it)
     driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "operator", "memory_budget",
-                   "dtype", "solver"}
+                   "dtype", "solver", "prior"}
     driver_params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
     # the pipeline of animate_take up to the driver: positions, binding and anchors as animating
     prepared = animate_take(mesh, take, marker_map, method=method, report=report, prepare_only=True,
