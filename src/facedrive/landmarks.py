@@ -484,10 +484,15 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
     eye_left, eye_right, eye_asymmetry = _corner_pair(view, eye_a, eye_b, plane_x)
     chosen = {"mouth_left": _nearest_visible(seen, mouth_left), "mouth_right": _nearest_visible(seen, mouth_right),
               "eye_outer_left": _nearest_visible(seen, eye_left), "eye_outer_right": _nearest_visible(seen, eye_right)}
-    chosen["nose_tip"], nose_prominence = _nose_tip(vertices, vertices[nose], frame, size)
-    chosen["chin"], chin_prominence = _chin(
-        vertices, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
+    # the nose tip and the chin are points of the surface (the dense samples), then their nearest vertex:
+    # on a coarse mesh the vertex nearest the tip is not always the most forward vertex
+    nearest_vertex = cKDTree(vertices)
+    tip, nose_prominence = _nose_tip(samples, vertices[nose], frame, size)
+    chosen["nose_tip"] = int(nearest_vertex.query(samples[tip])[1])
+    chin, chin_prominence = _chin(
+        samples, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
         0.5 * (vertices[chosen["eye_outer_left"]] + vertices[chosen["eye_outer_right"]]), size)
+    chosen["chin"] = int(nearest_vertex.query(samples[chin])[1])
 
     confidence = _confidences(vertices, chosen, frame, plane_x, residual, eye_level, mouth_level, score,
                               mouth_asymmetry, eye_asymmetry, nose_prominence, chin_prominence, size)
@@ -546,14 +551,14 @@ def _nose_and_facing(vertices, triangles, samples, normal, offset, size):
 
 
 def _nose_tip(vertices, nose_point, frame, size):
-    """The most forward vertex within ``_NOSE_RADIUS`` of the nose, and how far it stands before the rest."""
+    """The most forward of the points within ``_NOSE_RADIUS`` of the nose, and how far it stands before the rest."""
     near = np.flatnonzero(np.linalg.norm(vertices - nose_point, axis=1) < _NOSE_RADIUS * size)
     forward = vertices[near] @ frame[2]
     return int(near[np.argmax(forward)]), float(forward.max() - np.median(forward)) / size
 
 
 def _chin(vertices, frame, plane_x, mouth, eyes, size):
-    """The symmetry line's most forward-and-down point (``forward - up`` largest) below the mouth.
+    """The symmetry line's most forward-and-down point (``forward - up`` largest) below the mouth, of ``vertices``.
 
     Where the front of the chin turns under it (the menton). Looked for no farther below
     the mouth than the eyes are above it: the neck below would win otherwise.
