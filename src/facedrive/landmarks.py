@@ -260,8 +260,8 @@ def _blobs(top_hat, inside, level, view, min_pixels):
 def _find_openings(view, plane_x, nose_xy, size):
     """(mouth, eye_a, eye_b, eye level, mouth level, score), or None.
 
-    The eyes are the mirror pair of blobs, well off the plane, at the deepest level that
-    shows one; the mouth is the widest blob on the plane, at least twice as wide as tall,
+    The eyes are the mirror pair of blobs, well off the plane and wider than tall, at the
+    deepest level that shows one; the mouth is the widest blob on the plane, at least twice as wide as tall,
     on the other side of the nose, at the deepest level that shows one, then followed to
     shallower levels while it stays a slit. They are looked for separately: a closed mouth
     is a shallow crease next to deep eye holes.
@@ -275,6 +275,8 @@ def _find_openings(view, plane_x, nose_xy, size):
             for b in blobs:  # a handful of blobs a level
                 if a.centre[0] <= b.centre[0] or a.centre[0] - plane_x < 0.1 * size \
                         or plane_x - b.centre[0] < 0.1 * size:
+                    continue
+                if min(a.width, b.width) < max(0.05 * size, a.height, b.height):  # an eye is wider than tall
                     continue
                 mirrored = np.array([2 * plane_x - b.centre[0], b.centre[1]])
                 mismatch = np.linalg.norm(a.centre - mirrored) / (0.5 * (a.width + b.width))
