@@ -177,3 +177,26 @@ def test_a_left_right_swap_is_diagnosed_by_name(face_model):
                "mouth_r": landmarks["mouth_l"], "mouth_l": landmarks["mouth_r"]}
     with pytest.raises(FaceDriveError, match=r"left and right swapped \(.*eye.*\) it fits"):
         register_markers(mesh, take, swapped, stable_markers=["nose", "eye_r", "eye_l", "m0"])
+
+
+@pytest.mark.skipif(not (SHARED / "animface" / "jaw.c3d").exists(), reason="../shared/data/animface is absent")
+def test_register_command_without_landmarks_on_the_real_take(tmp_path, capsys):
+    head, take = SHARED / "makehuman" / "head_neutral.obj", SHARED / "animface" / "jaw.c3d"
+    out = tmp_path / "map.json"
+    assert main(["register", str(head), str(take), "-o", str(out)]) == 0
+    assert len(read_marker_map(out)) == 41
+    assert "landmarks found automatically: nose_tip=NoseHead, chin=Chin" in capsys.readouterr().err
+    # the landmarks of `facedrive landmarks` as the mesh's side, the take's side named
+    found = tmp_path / "lm.json"
+    assert main(["landmarks", str(head), "-o", str(found)]) == 0
+    assert main(["register", str(head), str(take), "--landmarks", str(found), "-o", str(tmp_path / "m2.json"),
+                 "--landmark-markers", "nose_tip=NoseHead,chin=Chin,mouth_left=Mouth_Lend,mouth_right=Mouth_Rend,"
+                 "eye_outer_left=Leye_Outside,eye_outer_right=Reye_Outside"]) == 0
+    capsys.readouterr()
+    swapped = tmp_path / "swapped.json"
+    hand = json.loads((LANDMARKS / "landmarks_makehuman.json").read_text())
+    hand["Mouth_Lend"], hand["Mouth_Rend"] = hand["Mouth_Rend"], hand["Mouth_Lend"]
+    hand["Leye_Outside"], hand["Reye_Outside"] = hand["Reye_Outside"], hand["Leye_Outside"]
+    swapped.write_text(json.dumps(hand))
+    assert main(["register", str(head), str(take), "--landmarks", str(swapped), "-o", str(tmp_path / "m3.json")]) == 2
+    assert "left and right swapped" in capsys.readouterr().err and not (tmp_path / "m3.json").exists()
