@@ -292,7 +292,7 @@ def _find_openings(view, plane_x, nose_xy, size):
     eye_a, eye_b, mismatch, eye_level, eye_height = eyes
     mouth = None
     for level, blobs in levels:
-        for blob in blobs + _mirror_halves(blobs, plane_x, view, size):
+        for blob in blobs:
             off_plane = abs(blob.centre[0] - plane_x) / blob.width
             below = blob.centre[1] - nose_xy[1]
             if off_plane > 0.2 or blob.width < 2 * blob.height or blob.width < 0.15 * size \
@@ -319,26 +319,6 @@ def _find_openings(view, plane_x, nose_xy, size):
             break
         mouth, off_plane, mouth_level = blob, abs(blob.centre[0] - plane_x) / blob.width, level
     return mouth, eye_a, eye_b, eye_level, mouth_level, mismatch + off_plane
-
-
-def _mirror_halves(blobs, plane_x, view, size):
-    """Mirror pairs of blobs that meet near the plane, merged: a closed mouth's crease fades in the middle."""
-    merged = []
-    for a in blobs:
-        for b in blobs:  # a handful of blobs a level
-            if a.centre[0] <= plane_x or b.centre[0] >= plane_x:
-                continue
-            inner_a = a.pixels[:, 0].min() * view.cell + view.origin[0]
-            inner_b = (b.pixels[:, 0].max() + 1) * view.cell + view.origin[0]
-            mirrored = np.array([2 * plane_x - b.centre[0], b.centre[1]])
-            if np.linalg.norm(a.centre - mirrored) > 0.25 * (a.width + b.width) \
-                    or inner_a - plane_x > 0.1 * size or plane_x - inner_b > 0.1 * size:
-                continue
-            pixels = np.concatenate([a.pixels, b.pixels])
-            xy = (pixels + 0.5) * view.cell + view.origin
-            merged.append(_Blob(pixels, xy.mean(axis=0), float(np.ptp(xy[:, 0]) + view.cell),
-                                float(np.ptp(xy[:, 1]) + view.cell), max(a.depth, b.depth)))
-    return merged
 
 
 def _contains(big, small):
