@@ -129,9 +129,10 @@ def main() -> None:
             f"{error.mean():.2f}", f"{error.max():.2f}", f"{found.confidence[low]:.2f} ({short[low]})",
             f"{seconds:.2f}", "met" if met else "MISSED"]
         print(("| " + " | ".join(row) + " |") if args.markdown else "  ".join(row), flush=True)
-    print(f"\n{len(means)} heads; errors in cm from the true landmark vertex; worst head mean {max(means):.2f} cm, "
-          f"worst max {max(maxima):.2f} cm; target (0.5 mean, 1.0 max) met on "
-          f"{sum(a <= 0.5 and b <= 1.0 for a, b in zip(means, maxima, strict=True))} of {len(means)}")
+    found = [(a, b) for a, b in zip(means, maxima, strict=True) if np.isfinite(a)]
+    print(f"\n{len(means)} heads, {len(means) - len(found)} refused; errors in cm from the true landmark vertex; "
+          f"worst mean {max(a for a, _ in found):.2f} cm, worst max {max(b for _, b in found):.2f} cm where found; "
+          f"target (0.5 mean, 1.0 max) met on {sum(a <= 0.5 and b <= 1.0 for a, b in found)} of {len(means)}")
 
 
 if __name__ == "__main__":
