@@ -59,3 +59,37 @@ def test_evaluate_command(tmp_path, face_model, capsys):
     assert main([*args, "--methods", "rbf"]) == 0
     assert "| rbf |" in capsys.readouterr().out
     assert main([*args, "--methods", "nope"]) == 2
+
+
+@pytest.mark.parametrize("method", ["sslpa-ltsa", "sslpa-lle"])
+def test_one_set_up_equals_one_set_up_per_marker(face_model, method):
+    markers = np.unique(face_model.landmarks[::5])
+    _, take = _jaw_take(face_model, markers)
+    rng = np.random.default_rng(0)
+    take = Take(take.positions + rng.normal(scale=0.02, size=take.positions.shape), take.marker_names, 30.0,
+                units="cm")
+    mapping = {f"m{i}": int(i) for i in markers}
+    options = dict(method=method, frame_step=1, stabilise=False, retarget=None, neutral_frames="0:1",
+                   dtype="float64")
+    notes = []
+    fast = leave_one_out(face_model.mesh(), take, mapping, note=notes.append, **options)
+    slow = leave_one_out(face_model.mesh(), take, mapping, downdate=False, note=notes.append, **options)
+    assert fast.fast and not slow.fast
+    assert len(notes) == 1 and "once per marker" in notes[0]  # only the slow path says so
+    np.testing.assert_allclose(fast.errors, slow.errors, rtol=1e-9, atol=1e-12)
+
+
+def test_evaluate_says_when_it_falls_back(tmp_path, face_model, capsys):
+    markers = np.unique(face_model.landmarks[::5])
+    _, take = _jaw_take(face_model, markers)
+    write_take(tmp_path / "t.c3d", take)
+    (tmp_path / "map.json").write_text(json.dumps({f"m{i}": int(i) for i in markers}))
+    from facedrive.mesh import save_mesh
+
+    save_mesh(tmp_path / "head.obj", face_model.mesh())
+    args = ["evaluate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json"),
+            "--frame-step", "2", "--no-stabilise", "--scaling", "off", "--anchors", "none", "--neutral-frames", "0:1"]
+    assert main([*args, "--methods", "sslpa-ltsa,rbf"]) == 0
+    captured = capsys.readouterr()
+    assert "| sslpa-ltsa |" in captured.out and "| rbf |" in captured.out
+    assert "rbf: it has no exact downdate" in captured.err and "sslpa-ltsa:" not in captured.err

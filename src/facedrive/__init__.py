@@ -25,6 +25,7 @@ from .errors import FaceDriveError
 from .mesh import Mesh, load_mesh, save_mesh
 from . import patches  # the module; calling it is the deprecated alias of make_patches
 from .patches import PATCH_KINDS, Patches, make_patches
+from .loo import LeaveOneOut, predict_left_out
 from .planning import plan_markers
 from .solve import FORMULATIONS, FaceDriver, rms
 from .surface_points import SurfacePoints
@@ -35,6 +36,7 @@ __all__ = [
     "FaceDriveError",
     "FaceDriver",
     "FORMULATIONS",
+    "LeaveOneOut",
     "METHODS",
     "Mesh",
     "PATCH_KINDS",
@@ -47,6 +49,7 @@ __all__ = [
     "make_patches",
     "patches",
     "plan_markers",
+    "predict_left_out",
     "rms",
     "save_mesh",
     "SurfacePoints",

@@ -650,7 +650,7 @@ def cmd_evaluate(args) -> int:
     print("|---|---|---|")
     for i, method in enumerate(methods):
         cv = leave_one_out(mesh, take, mapping, method=method, frame_step=args.frame_step,
-                           report=_info if i == 0 else None, mesh_units=args.mesh_units,
+                           report=_info if i == 0 else None, note=_info, mesh_units=args.mesh_units,
                            mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise, stable_markers=stable,
                            neutral_frames=args.neutral_frames,
                            retarget=None if args.scaling == SCALING_OFF else args.scaling, anchors=anchors)

@@ -7,9 +7,12 @@ point on the driven mesh with the position the take (stabilised and retargeted, 
 marker, the RMS of those errors compares layouts, registrations and methods on the take
 itself; it is what ``facedrive evaluate`` prints.
 
-The driver is set up once per left-out marker (m set-ups) and drives a sample of the
-take's frames (the neutral and the other automatic choices are made on the whole take);
-frames where the left-out marker is missing do not count.
+SSLPA drivers are set up once: leaving a marker out is an exact rank-one downdate of the
+factored system, and :class:`facedrive.loo.LeaveOneOut` predicts every marker of every
+sampled frame from that one set-up, with the operator in float64 (the numbers equal m
+separate set-ups to rounding). Other drivers, and SSLPA with a learned prior, are set up
+once per left-out marker (m set-ups), and ``note`` says so. The neutral and the other
+automatic choices are made on the whole take; frames where a marker is missing do not count.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 
 from .animate import _driver_name, animate_take, build_driver as _build_driver
 from .errors import FaceDriveError, positive_int
+from .loo import LeaveOneOut
 from .mesh import as_mesh
 
 __all__ = ["CrossValidation", "leave_one_out"]
@@ -37,12 +41,15 @@ class CrossValidation:
         RMS over the sampled frames of each left-out marker's error, mesh units.
     frames : (k,) int64
         The frames used.
+    fast : bool
+        Whether one set-up served every marker (:class:`facedrive.loo.LeaveOneOut`).
     """
 
     method: str
     names: list
     errors: np.ndarray
     frames: np.ndarray
+    fast: bool = False
 
     @property
     def rms(self) -> float:
@@ -56,7 +63,7 @@ class CrossValidation:
 
 
 def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_step: int = 10, report=None,
-                  **animate_options) -> CrossValidation:
+                  note=None, downdate: bool = True, **animate_options) -> CrossValidation:
     """Leave-one-marker-out accuracy of a driver on a take.
 
     Parameters
@@ -69,6 +76,12 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
         Use every ``frame_step``-th frame of the take.
     report : callable, optional
         Receives the automatic choices, as in ``animate_take``.
+    note : callable, optional
+        Receives one line when the driver has no fast leave-one-out and is set up once per
+        marker (the slow path).
+    downdate : bool
+        Use the one-set-up downdate where the driver allows; False sets the driver up once
+        per left-out marker (the reference the downdate is tested against).
     **animate_options
         Passed to :func:`animate_take` (stabilisation, retargeting, anchors, driver
         parameters); they prepare the positions and the anchors exactly as animating does.
@@ -102,7 +115,22 @@ def leave_one_out(mesh, take, marker_map, *, method: str = "sslpa-ltsa", frame_s
     if binding.n_markers < 4:
         raise FaceDriveError(f"marker map: leave-one-out needs at least 4 markers, got {binding.n_markers}")
     errors = np.full(binding.n_markers, np.nan)
-    for j in range(binding.n_markers):  # one set-up per left-out marker: the point of the measure
+    why_slow = ("downdate=False" if not downdate else "it has no exact downdate" if not method.startswith("sslpa-")
+                else "its learned prior is fitted to every marker" if driver_params.get("prior") is not None else "")
+    if not why_slow:
+        params = dict(driver_params)
+        params.setdefault("dtype", "float64")  # the downdate then equals separate set-ups to rounding
+        driver = _build_driver(method, mesh, binding, prepared.anchors, params)
+        complete = np.isfinite(positions).all(axis=(1, 2))
+        if complete.any():
+            predicted = LeaveOneOut(driver).predict(positions[complete])
+            squared = np.sum((predicted - positions[complete]) ** 2, axis=2)
+            errors = np.sqrt(np.mean(squared, axis=0))  # NaN for a marker the others cannot predict
+        return CrossValidation(method, list(binding.names), errors, frames, fast=True)
+    if note is not None:
+        note(f"{method}: {why_slow}, so leave-one-out sets the driver up once per marker ({binding.n_markers} "
+             f"set-ups)")
+    for j in range(binding.n_markers):  # one set-up per left-out marker
         others = np.arange(binding.n_markers) != j
         seen = np.isfinite(positions[:, j]).all(axis=1) & np.isfinite(positions[:, others]).all(axis=(1, 2))
         if not seen.any():

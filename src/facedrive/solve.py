@@ -638,10 +638,7 @@ class FaceDriver:
             f, j, _ = np.argwhere(~np.isfinite(y))[0]
             raise FaceDriveError(f"positions: non-finite value for marker {int(j)} ({self._describe_label(j)})"
                                  + (f" in frame {int(f)}" if not single else ""))
-        with np.errstate(over="ignore", invalid="ignore"):
-            z = (y - self._centre) / self._scale - self._offset[None, :m]
-        if len(self.anchors):
-            z = np.concatenate([z, np.broadcast_to(self._anchor_values(), (len(z), len(self.anchors), 3))], axis=1)
+        z = self._label_values(y)
         gone = np.isnan(z)
         if gone.any():
             if (np.isnan(y) != gone[:, :m]).any():
@@ -655,6 +652,54 @@ class FaceDriver:
             raise FaceDriveError("positions: the driven face is not finite in float64 (positions too far from the "
                                  f"face, whose size is {self._scale:.3g})")
         return result[0] if single else result
+
+    def _label_values(self, y: np.ndarray) -> np.ndarray:
+        """Normalised label values z (F, labels, 3) of marker positions y (F, m, 3), the anchors' appended."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            z = (y - self._centre) / self._scale - self._offset[None, : self.n_markers]
+        if len(self.anchors):
+            z = np.concatenate([z, np.broadcast_to(self._anchor_values(), (len(z), len(self.anchors), 3))], axis=1)
+        return z
+
+    def label_model(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+        """The driver seen from its markers: the matrix that predicts each marker from the others.
+
+        Every constraint mode reduces, on the labels, to one matrix ``H`` (labels x labels):
+        the labels M of a frame that are missing take the values that solve ``(H z)_M = 0``,
+        and with them the full system gives exactly the solve without those labels (see
+        the module docstring). So ``H`` is to the markers what a precision matrix is to a
+        Gaussian: marker j left out is predicted from the others as
+        ``z_j - (H z)_j / H_jj`` (:mod:`facedrive.loo`). It is computed once, from the
+        operator's columns (in the operator's precision), and shared with
+        missing-marker imputation.
+
+        Returns
+        -------
+        H : (m, m) float64
+            The markers' block of ``H``.
+        anchor_term : (m, 3) float64
+            ``H_ma z_a``: the anchors' fixed contribution to ``H z`` (zero without anchors).
+        offset : (m, 3) float64
+            The normalised label value of a marker at position y is ``(y - centre) / scale - offset``.
+        scale : float
+        centre : (3,) float64
+
+        Examples
+        --------
+        >>> import numpy as np, facedrive as fd
+        >>> from facedrive.datasets import load_face_model
+        >>> model = load_face_model()
+        >>> drv = fd.FaceDriver(model.mesh(), model.landmarks)
+        >>> H, anchor_term, offset, scale, centre = drv.label_model()
+        >>> H.shape, bool(np.allclose(H.sum(axis=1), 0.0, atol=1e-6))  # a translation is predicted exactly
+        ((68, 68), True)
+        """
+        if self._imputation is None:
+            self._imputation = self._system.imputation_blocks(self._operator_columns(), self._S)
+        full = np.asarray(self._imputation[0], dtype=np.float64)
+        m = self.n_markers
+        anchor_term = full[:m, m:] @ self._anchor_values() if len(self.anchors) else np.zeros((m, 3))
+        return full[:m, :m].copy(), anchor_term, self._offset[:m].copy(), float(self._scale), self._centre.copy()
 
     def _apply(self, z: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """X = centre + scale (X_0 + K z) for normalised label values z (F, labels, 3)."""

@@ -1,0 +1,222 @@
+"""Fast leave-one-marker-out prediction: every marker predicted from the others, with one set-up.
+
+Leaving marker j out of an SSLPA driver and solving again is an exact rank-one downdate of
+the factored system. :meth:`facedrive.FaceDriver.label_model` gives the m x m matrix ``H``
+with which missing labels M of a frame solve ``(H z)_M = 0`` (the Woodbury / Schur
+identity the driver already uses for missing markers): in the soft mode
+``H = I - S K`` with ``S K = beta S (L + beta S^T S)^-1 S^T``; with hard vertex labels it
+is the Schur complement of the free vertices; with hard surface points the inverse of the
+Schur complement of the KKT system, shifted. In each case, once ``H`` is known:
+
+    leave j out:   z_j^pred = z_j - (H z)_j / H_jj                (Sherman-Morrison)
+    all m at once: r = diag(H)^-1 H z                              (one m x m product)
+
+``z`` are the normalised label values (in the displacement formulation, displacements from
+the source), ``r`` the leave-one-out residuals; a batch of F frames is one (m, m) x (m, 3F)
+product. A surface-point marker (a row of S with several corner weights) is one label too:
+removing it from ``L + beta S^T S`` removes one rank-one term ``beta s_j s_j^T``, so the
+downdate is rank one in label space whatever the number of weights.
+
+Missing markers
+    When a frame misses the markers M, the others are predicted by the same formula on the
+    Schur complement ``H_O = H_OO - H_OM H_MM^-1 H_MO``: the numerator ``(H_O z_O)_j`` is
+    ``(H z^)_j`` once the missing labels are imputed (``z^_M = -H_MM^-1 H_MO z_O``, what
+    :meth:`~facedrive.FaceDriver.drive` does with ``missing="solve"``), and the denominator
+    ``H_jj - H_jM H_MM^-1 H_Mj`` costs one k x k solve per frame (frames grouped by k, one
+    batched call each). A missing marker's prediction is its imputed value: the solve from
+    every marker the frame has.
+Anchors
+    Anchors are labels whose value never changes: they are never left out, and their part
+    of ``H z`` is one constant (m, 3) term.
+Where a prediction does not exist
+    A marker whose removal leaves part of the face without labels (it is alone on a
+    connected component, or LTSA's d = 3 then lacks 4 non-coplanar labels) has
+    ``H_jj ~ 0``: its prediction is NaN, and so is every prediction of a frame whose
+    missing markers cannot be solved.
+
+A driver with a learned prior is refused: its prior is fitted to the full marker set, so a
+reduced driver would refit it and the downdate is no longer exact.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+
+from .errors import FaceDriveError, real_array
+
+__all__ = ["LeaveOneOut", "predict_left_out"]
+
+_CHUNK_ENTRIES = 2_000_000  # entries of the (frames, k, m) per-frame matrices held at once
+_GAIN_LIMIT = 1e8  # an imputation gain this large means the frame's reduced system is singular
+# H_jj below sqrt(eps) of the operator's precision means that removing marker j leaves a part of the face without
+# labels (exactly zero then, up to the round-off of m solves: 3e-11 measured with float64 on ICT). H is
+# dimensionless (normalised coordinates): I - S K in the soft mode, where H_jj = 1 / (1 + beta a_jj) with a_jj the
+# reduced system's variance at j, or L's Schur complement with hard labels; so the tolerance is relative to
+# max(1, H's largest diagonal entry).
+
+
+class LeaveOneOut:
+    """Leave-one-marker-out predictions of an SSLPA driver, precomputed once.
+
+    Parameters
+    ----------
+    driver : FaceDriver
+        Any constraint mode (soft, hard vertices, hard surface points), formulation and
+        anchors; not one with a learned prior. Predictions carry the precision of the
+        driver's operator (``dtype="float64"`` for results that equal separate set-ups to
+        about 1e-12 of the face's size; float32 gives about 1e-6).
+
+    Attributes
+    ----------
+    n_markers : int
+    unpredictable : (m,) bool
+        Markers that cannot be predicted from the others (their predictions are NaN).
+
+    Examples
+    --------
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> drv = fd.FaceDriver(model.mesh(), model.landmarks, dtype="float64")
+    >>> loo = LeaveOneOut(drv)
+    >>> y = model.neutral[model.landmarks] + np.array([0.0, 0.1, 0.0])  # the face moved up by 0.1
+    >>> predicted = loo.predict(y)  # each landmark from the 67 others
+    >>> predicted.shape, bool(np.allclose(predicted, y, atol=1e-6))
+    ((68, 3), True)
+    """
+
+    def __init__(self, driver):
+        from .solve import FaceDriver
+
+        if not isinstance(driver, FaceDriver):
+            raise FaceDriveError(f"driver: leave-one-out needs a FaceDriver (SSLPA), got {type(driver).__name__}")
+        if driver.prior is not None:
+            raise FaceDriveError("driver: leave-one-out is exact only without a learned prior (the prior is fitted "
+                                 "to the full marker set)")
+        self._H, self._anchor_term, self._offset, self._scale, self._centre = driver.label_model()
+        self.n_markers = driver.n_markers
+        diagonal = np.diag(self._H).copy()
+        eps = np.finfo(driver.dtype).eps
+        self._tolerance = np.sqrt(eps) * max(float(np.max(np.abs(diagonal), initial=0.0)), 1.0)
+        self.unpredictable = ~(diagonal > self._tolerance)
+        self._diagonal = np.where(self.unpredictable, np.nan, diagonal)
+
+    def predict(self, positions) -> np.ndarray:
+        """Each marker's position predicted from the other markers of its frame.
+
+        Parameters
+        ----------
+        positions : (m, 3) or (F, m, 3) array
+            Marker positions in the driver's mesh frame and units, as for
+            :meth:`FaceDriver.drive`; NaN where a marker is missing.
+
+        Returns
+        -------
+        (m, 3) or (F, m, 3) float64
+            ``out[f, j]``: where the driver, given every marker of frame f but j, puts
+            marker j's point. For a missing marker, where the frame's markers put it. NaN
+            where no prediction exists (see the module docstring).
+
+        Examples
+        --------
+        >>> import numpy as np, facedrive as fd
+        >>> from facedrive.datasets import load_face_model
+        >>> model = load_face_model()
+        >>> drv = fd.FaceDriver(model.mesh(), model.landmarks)
+        >>> y = np.repeat(model.neutral[model.landmarks][None], 2, axis=0)
+        >>> y[1, 5] = np.nan  # marker 5 missing in frame 1
+        >>> p = LeaveOneOut(drv).predict(y)
+        >>> p.shape, bool(np.isfinite(p).all())
+        ((2, 68, 3), True)
+        """
+        y = real_array(positions, "positions")
+        single = y.ndim == 2
+        if single:
+            y = y[None]
+        m = self.n_markers
+        if y.ndim != 3 or y.shape[1:] != (m, 3):
+            raise FaceDriveError(f"positions: expected shape ({m}, 3) or (F, {m}, 3) for the {m} markers, got "
+                                 f"{y.shape}")
+        if np.isinf(y).any():
+            f, j, _ = np.argwhere(np.isinf(y))[0]
+            raise FaceDriveError(f"positions: infinite value for marker {int(j)} in frame {int(f)}")
+        with np.errstate(over="ignore", invalid="ignore"):
+            z = (y - self._centre) / self._scale - self._offset
+        gone = np.isnan(z).any(axis=2)
+        predicted = np.full_like(z, np.nan)
+        n_missing = gone.sum(axis=1)
+        complete = np.flatnonzero(n_missing == 0)
+        if len(complete):
+            zc = z[complete]
+            residual = (np.einsum("ij,fjc->fic", self._H, zc) + self._anchor_term) / self._diagonal[:, None]
+            predicted[complete] = zc - residual
+        for k in np.unique(n_missing[(n_missing > 0) & (n_missing < m)]):
+            frames = np.flatnonzero(n_missing == k)
+            step = max(1, int(_CHUNK_ENTRIES // (k * m)))
+            for start in range(0, len(frames), step):
+                chunk = frames[start : start + step]
+                predicted[chunk] = self._predict_missing(z[chunk], gone[chunk], int(k))
+        world = (predicted + self._offset) * self._scale + self._centre
+        return world[0] if single else world
+
+    def _predict_missing(self, z: np.ndarray, gone: np.ndarray, k: int) -> np.ndarray:
+        """Predictions for frames that each miss k markers (see the module docstring)."""
+        f, m, _ = z.shape
+        H = self._H
+        miss = np.nonzero(gone)[1].reshape(f, k)  # (f, k), sorted per frame
+        system = H[miss[:, :, None], miss[:, None, :]]  # (f, k, k) = H_MM per frame
+        rows = H[miss]  # (f, k, m) = H_M,: per frame
+        gains = np.full((f, k, m), np.nan)
+        try:
+            gains = np.linalg.solve(system, rows)  # W = H_MM^-1 H_M,:
+        except np.linalg.LinAlgError:  # some frame is singular: solve them one by one, NaN where singular
+            for i in range(f):
+                with contextlib.suppress(np.linalg.LinAlgError):
+                    gains[i] = np.linalg.solve(system[i], rows[i])
+        solvable = (np.abs(gains) < _GAIN_LIMIT).all(axis=(1, 2))
+        z0 = np.where(gone[..., None], 0.0, z)
+        # z^_M = -H_MM^-1 (H_MO z_O + H_Ma z_a): the imputed missing labels
+        rhs = np.einsum("fkj,fjc->fkc", rows, z0) + self._anchor_term[miss]
+        imputed = z0.copy()
+        imputed[np.arange(f)[:, None], miss] = -np.linalg.solve(np.where(solvable[:, None, None], system,
+                                                                           np.eye(k)), rhs)
+        numerator = np.einsum("ij,fjc->fic", H, imputed) + self._anchor_term  # (H z^)_j, zero on M
+        # H_O's diagonal: H_jj - H_jM H_MM^-1 H_Mj = H_jj - sum_k H_{j,M_k} W_{k,j}
+        coupling = np.einsum("fjk,fkj->fj", H[:, miss].transpose(1, 0, 2), gains)
+        denominator = self._diagonal[None, :] - coupling
+        with np.errstate(divide="ignore", invalid="ignore"):
+            residual = np.where((denominator > self._tolerance)[..., None], numerator / denominator[..., None], np.nan)
+        residual[gone] = 0.0  # a missing marker's prediction is its imputed value
+        residual[gone & self.unpredictable[None, :]] = np.nan
+        out = imputed - residual
+        out[~solvable] = np.nan
+        return out
+
+
+def predict_left_out(driver, positions) -> np.ndarray:
+    """Each marker predicted from the others: :class:`LeaveOneOut` set up and used once.
+
+    Parameters
+    ----------
+    driver : FaceDriver
+    positions : (m, 3) or (F, m, 3) array
+        Marker positions in the mesh frame, NaN where missing.
+
+    Returns
+    -------
+    array of the same shape
+        The leave-one-out prediction of each marker (see :meth:`LeaveOneOut.predict`).
+
+    Examples
+    --------
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> drv = fd.FaceDriver(model.mesh(), model.landmarks)
+    >>> y = model.neutral[model.landmarks]
+    >>> float(np.abs(predict_left_out(drv, y) - y).max()) < 1e-4  # the rest pose predicts itself
+    True
+    """
+    return LeaveOneOut(driver).predict(positions)

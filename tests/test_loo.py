@@ -1,0 +1,114 @@
+"""Fast leave-one-marker-out prediction (facedrive.loo) against one set-up per left-out marker."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import facedrive as fd
+from facedrive.errors import FaceDriveError
+from facedrive.loo import LeaveOneOut, predict_left_out
+from facedrive.surface_points import SurfacePoints
+
+
+def _reference(mesh, markers, options, y):
+    """Marker j of every frame predicted by a driver set up without marker j (the definition)."""
+    m = y.shape[1]
+    out = np.full(y.shape, np.nan)
+    for j in range(m):
+        others = np.arange(m) != j
+        if isinstance(markers, SurfacePoints):
+            reduced = SurfacePoints(markers.faces[others], markers.weights[others])
+            weights = fd.FaceDriver(mesh, markers, operator=False, **options).constraint_matrix[j].toarray()[0]
+        else:
+            reduced = markers[others]
+        driven = fd.FaceDriver(mesh, reduced, **options).drive(y[:, others], missing="solve")
+        out[:, j] = driven[:, markers[j]] if not isinstance(markers, SurfacePoints) else np.einsum(
+            "n,fnc->fc", weights, driven)
+    return out
+
+
+@pytest.fixture(scope="module")
+def layout(face_model):
+    markers = np.unique(face_model.landmarks[::4])  # 17 landmarks over the face
+    rng = np.random.default_rng(1)
+    frames = face_model.neutral + face_model.expressions[:3]
+    return markers, frames, rng
+
+
+@pytest.mark.parametrize("options", [
+    {}, {"formulation": "absolute"}, {"beta": np.inf}, {"anchors": "some"}, {"beta": np.inf, "anchors": "some"},
+    {"method": "lle"},
+])
+def test_predictions_equal_one_set_up_per_marker(face_model, layout, options):
+    markers, frames, rng = layout
+    mesh = face_model.mesh()
+    options = dict(options, dtype="float64")
+    if options.get("anchors") == "some":
+        options["anchors"] = np.setdiff1d(np.arange(0, mesh.n_vertices, 1500), markers)
+    y = frames[:, markers] + rng.normal(scale=0.05, size=(3, len(markers), 3))
+    predicted = LeaveOneOut(fd.FaceDriver(mesh, markers, **options)).predict(y)
+    np.testing.assert_allclose(predicted, _reference(mesh, markers, options, y), atol=1e-10)
+    assert not np.allclose(predicted, y, atol=1e-3)  # predicted, not copied
+
+
+@pytest.mark.parametrize("beta", [10.0, np.inf])
+def test_surface_points_are_a_rank_one_downdate_too(face_model, layout, beta):
+    markers, frames, rng = layout
+    mesh = face_model.mesh()
+    points = SurfacePoints.from_vertices(markers, mesh)
+    weights = rng.random(points.weights.shape) + 0.2
+    points = SurfacePoints(points.faces, weights / weights.sum(axis=1, keepdims=True))
+    driver = fd.FaceDriver(mesh, points, beta=beta, dtype="float64")
+    y = np.stack([driver.constraint_matrix @ f for f in frames]) + rng.normal(scale=0.05, size=(3, len(markers), 3))
+    np.testing.assert_allclose(LeaveOneOut(driver).predict(y),
+                               _reference(mesh, points, {"beta": beta, "dtype": "float64"}, y), atol=1e-10)
+
+
+def test_missing_markers_are_left_out_of_every_prediction(face_model, layout):
+    markers, frames, rng = layout
+    mesh = face_model.mesh()
+    y = frames[:, markers] + rng.normal(scale=0.05, size=(3, len(markers), 3))
+    y[1, 3] = np.nan
+    y[2, [0, 7]] = np.nan
+    driver = fd.FaceDriver(mesh, markers, dtype="float64")
+    predicted = predict_left_out(driver, y)
+    for f, gone in ((1, [3]), (2, [0, 7])):
+        kept = np.setdiff1d(np.arange(len(markers)), gone)
+        reference = _reference(mesh, markers[kept], {"dtype": "float64"}, y[f : f + 1, kept])[0]
+        np.testing.assert_allclose(predicted[f, kept], reference, atol=1e-10)
+        # a missing marker is predicted from every marker the frame has: the driven face's point
+        np.testing.assert_allclose(predicted[f, gone], driver.drive(y[f], missing="solve")[markers[gone]], atol=1e-10)
+
+
+def test_a_batch_equals_its_frames_and_float32_is_close(face_model, layout):
+    markers, frames, rng = layout
+    mesh = face_model.mesh()
+    y = frames[:, markers] + rng.normal(scale=0.05, size=(3, len(markers), 3))
+    exact = LeaveOneOut(fd.FaceDriver(mesh, markers, dtype="float64"))
+    batch = exact.predict(y)
+    np.testing.assert_allclose(np.stack([exact.predict(f) for f in y]), batch, atol=1e-12)
+    rough = LeaveOneOut(fd.FaceDriver(mesh, markers, dtype="float32")).predict(y)
+    assert np.abs(rough - batch).max() < 1e-4 * np.ptp(mesh.vertices)
+
+
+def test_unpredictable_markers_and_frames_are_nan(face_model):
+    mesh = face_model.mesh()
+    # LTSA with d = 3 needs 4 non-coplanar labels: with 4 markers none can be left out
+    markers = face_model.landmarks[[0, 20, 40, 60]]
+    driver = fd.FaceDriver(mesh, markers, dim=3, dtype="float64")
+    loo = LeaveOneOut(driver)
+    assert loo.unpredictable.all()
+    assert np.isnan(loo.predict(face_model.neutral[markers])).all()
+
+
+def test_bad_input_is_refused(face_model, layout):
+    markers, frames, _ = layout
+    driver = fd.FaceDriver(face_model.mesh(), markers)
+    loo = LeaveOneOut(driver)
+    with pytest.raises(FaceDriveError, match="expected shape"):
+        loo.predict(np.zeros((2, 3)))
+    with pytest.raises(FaceDriveError, match="infinite"):
+        loo.predict(np.full((len(markers), 3), np.inf))
+    with pytest.raises(FaceDriveError, match="FaceDriver"):
+        LeaveOneOut(object())
