@@ -88,6 +88,10 @@ class AnimationResult:
         Where the mapped markers sit on the mesh.
     driving_positions : (F, m, 3) float64
         What the driver was given per frame (stabilised, retargeted), NaN where missing.
+    stabilisation : Stabilisation or None
+        The head poses removed (None without ``stabilise``).
+    retargeter : Retargeter or None
+        The map from the actor's stabilised markers to the mesh (None without retargeting).
     """
 
     frames: np.ndarray
@@ -103,6 +107,8 @@ class AnimationResult:
     anchors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     binding: object = None
     driving_positions: np.ndarray | None = None
+    stabilisation: object = None
+    retargeter: object = None
 
 
 def parse_frame_range(text, n_frames: int, *, name: str = "--neutral-frames") -> slice:
@@ -310,7 +316,8 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     if prepare_only:
         return AnimationResult(None, take.frame_rate, None, vertices, held, gaps, timings, stabilised=stabilise,
                                retargeted=retargeter is not None, choices=choices, anchors=anchor_vertices,
-                               binding=binding, driving_positions=positions)
+                               binding=binding, driving_positions=positions, stabilisation=stabilisation,
+                               retargeter=retargeter)
     if driver is None:
         driver = build_driver(method, mesh, binding, anchor_vertices, driver_params)
     elif driver_params or not hasattr(driver, "drive") or len(driver.markers) != len(binding.markers) + (
@@ -374,7 +381,8 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     timings["frames_per_second"] = n_frames / timings["drive"] if timings["drive"] > 0 else float("inf")
     return AnimationResult(frames, take.frame_rate, driver, vertices, held, gaps, timings,
                            stabilised=stabilise, retargeted=retargeter is not None, choices=choices,
-                           anchors=anchor_vertices, binding=binding, driving_positions=positions)
+                           anchors=anchor_vertices, binding=binding, driving_positions=positions,
+                           stabilisation=stabilisation, retargeter=retargeter)
 
 
 def _driver_name(method: str) -> str:

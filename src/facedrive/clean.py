@@ -1,0 +1,544 @@
+"""Clean a facial take with the face itself: swaps, spikes, slips, gaps and unlabelled trajectories.
+
+Every marker is a measurement of one point of the face, and the SSLPA driver predicts each
+marker from the others (:mod:`facedrive.loo`, one set-up for the whole take). Where a
+sample disagrees with its prediction by much more than that marker's usual disagreement,
+the sample is suspect; how the suspicion runs in time says what went wrong.
+
+Pipeline (all in the driver's frame, as :func:`facedrive.animate.animate_take` prepares the
+take; residuals are measured in mm in the actor's stabilised head frame)
+
+1. **Relabel.** Trajectories the map does not name (C3D's ``*12``, ``Unlabeled 1004``; not
+   the stable head markers) are cut into runs of present frames; each run may continue a
+   mapped marker that is missing over all of its frames. Cost: the median distance of the
+   run from that marker's prediction, in units of the marker's robust scale; runs that
+   overlap in time compete for markers through a Hungarian assignment
+   (:func:`scipy.optimize.linear_sum_assignment`), and an assignment is kept only when its
+   cost is under the threshold. The relabelled samples are the measured points, unchanged.
+2. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
+   residual norm over the marker's scale ``s_j`` (median over the take of its residual
+   norms) and the frame's scale ``c_f`` (median over the frame's markers of ``e/s``, at least
+   1: a fast expression raises every residual of its frame). Per frame, the marker with the
+   largest ``t`` above the threshold becomes a suspect and is left out of every prediction;
+   repeated until no marker of any frame is above it (a corrupted marker also pulls its
+   neighbours' predictions: leaving it out removes that).
+3. **Classify runs** of suspect frames per marker. A *swap*: a partner suspect over the
+   same frames such that exchanging the two samples puts both within the threshold of the
+   predictions from the rest. A *spike*: a run of at most ``max_spike_frames``, unless
+   another suspect of the same frames has about the same residual (one motion of several
+   markers, such as a blink, is real). A *slip*: a longer run whose offset stays: from its
+   start to the marker's last sample, 80 % of the samples are suspect and one constant
+   offset explains 80 %. Other long runs are real motion the patches do not predict (an
+   eyelid closing): left as measured, and not reported.
+4. **Repair.** Swaps exchanged back (the measured samples, moved). Spikes and gaps filled with the prediction plus the residual at the run's two ends interpolated
+   linearly across it, so the fill meets the marker's own neighbouring samples
+   continuously. Slips: the offset subtracted. Untouched samples are copied bit for bit.
+5. **Expected error.** For each fill, the same fill is made on held-out real samples of
+   the same marker and length (seeded windows of its clean frames, hidden and refilled):
+   their RMS against the hidden samples is the fill's ``expected_error_mm``.
+
+Threshold
+    ``threshold`` (default 4) is in units of the robust scales above. For a residual that
+    is Gaussian per coordinate, ``e / median(e)`` is a chi(3) variable over its median 1.54:
+    4 is 6.2 standard deviations, a false alarm in about 1e-8 samples; real model error is
+    heavier-tailed than that, and the temporal tests of step 3 reject most of what it lets
+    through. Nothing is set from a particular take.
+
+Too corrupt
+    A marker suspect in most of its frames (and not explained as a slip or a swap), or a
+    frame with fewer than 4 markers left that are neither missing nor suspect, is refused
+    with the markers and frames named; it is never "repaired" into garbage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import FaceDriveError, positive_int, positive_number
+from .motion.io import UNITS, Take
+
+__all__ = ["clean_take", "CleanResult", "EVENT_KINDS", "DEFAULT_THRESHOLD"]
+
+#: Kinds of events a cleaning reports.
+EVENT_KINDS = ("swap", "spike", "slip", "gap", "relabelled")
+DEFAULT_THRESHOLD = 4.0
+_MAX_SUSPECT_ROUNDS = 8  # markers left out per frame at most (one per round)
+_MERGE_FRAMES = 2  # suspect runs of a marker this close are one run
+_MOST = 0.5  # a marker suspect in more than this fraction of its frames is too corrupt
+_MIN_CLEAN = 4  # clean markers a frame needs
+_HELD_OUT_TRIALS = 4  # held-out windows per fill estimate
+_PERSISTS = 0.8  # a slip's span: at least this fraction suspect, and explained by its offset
+_SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_others)
+
+
+@dataclass
+class CleanResult:
+    """A cleaned take and what was done to it.
+
+    Attributes
+    ----------
+    take : Take
+        The repaired take: the input's markers, frames, units and axes.
+    events : list of dict
+        ``{"marker", "kind", "start", "end", "partner"?, "size_mm", "confidence",
+        "expected_error_mm"?}`` per event, ``end`` inclusive.
+    residual_mm : (F, m) float64
+        Each mapped marker's final leave-one-out residual norm (mm), NaN where missing.
+    names : list of str
+        The mapped markers (columns of ``residual_mm``).
+    changed : (F, M) bool
+        Samples of the take that were changed (M: all the take's markers).
+    """
+
+    take: Take
+    events: list
+    residual_mm: np.ndarray
+    names: list
+    changed: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+    def report(self) -> dict:
+        """The JSON-ready report: events, counts per kind, and the settings' scale."""
+        counts = {kind: sum(e["kind"] == kind for e in self.events) for kind in EVENT_KINDS}
+        return {"source": self.take.source, "frames": self.take.n_frames, "markers": self.names,
+                "counts": counts, "changed_samples": int(self.changed.sum()), "events": self.events}
+
+
+def _runs(mask: np.ndarray, merge: int = 0) -> list[tuple[int, int]]:
+    """(start, end inclusive) of the True runs of a 1-D mask; runs separated by <= merge False frames joined."""
+    padded = np.concatenate([[False], mask, [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    runs = list(zip(edges[::2], edges[1::2] - 1, strict=True))
+    if merge and runs:
+        joined = [runs[0]]
+        for a, b in runs[1:]:
+            if a - joined[-1][1] - 1 <= merge:
+                joined[-1] = (joined[-1][0], b)
+            else:
+                joined.append((a, b))
+        runs = joined
+    return [(int(a), int(b)) for a, b in runs]
+
+
+class _Frames:
+    """The affine map, per frame and marker, between the take's samples and the driver's positions.
+
+    ``y = x_j + s_j Rr (R_f^T (C p - t_f) - a_j)``: units and up axis (C), stabilisation
+    (R_f, t_f), retargeting (Rr, s_j, x_j, a_j), as animate_take applies them.
+    """
+
+    def __init__(self, take: Take, mesh_units: str, mesh_up_axis: str, prepared):
+        eye = Take(np.eye(3)[None], ["x", "y", "z"], take.frame_rate, units=take.units, up_axis=take.up_axis)
+        self.C = eye.to_units(mesh_units).to_up_axis(mesh_up_axis).positions[0].T
+        self.C_inv = np.linalg.inv(self.C)
+        n = take.n_frames
+        st = prepared.stabilisation
+        self.R = st.rotations if st is not None else np.broadcast_to(np.eye(3), (n, 3, 3))
+        self.t = st.translations if st is not None else np.zeros((n, 3))
+        rt = prepared.retargeter
+        m = len(prepared.binding.names)
+        if rt is not None:
+            self.Rr, self.s, self.x, self.a = rt.rotation, rt.scales, rt.mesh_feature_positions, rt.actor_neutral
+        else:
+            self.Rr, self.s, self.x, self.a = np.eye(3), np.ones(m), np.zeros((m, 3)), np.zeros((m, 3))
+        self.mm = UNITS[mesh_units] / UNITS["mm"]  # mm per mesh (and converted take) unit
+
+    def to_mesh(self, p: np.ndarray, frames: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Driver positions of take samples p (n, 3) of markers j (n,) in frames (n,)."""
+        stab = np.einsum("nji,nj->ni", self.R[frames], p @ self.C.T - self.t[frames])
+        return self.x[j] + self.s[j, None] * ((stab - self.a[j]) @ self.Rr.T)
+
+    def to_take(self, y: np.ndarray, frames: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Take samples of driver positions y (n, 3): the inverse of :meth:`to_mesh`."""
+        stab = (y - self.x[j]) @ self.Rr / self.s[j, None] + self.a[j]
+        return (np.einsum("nij,nj->ni", self.R[frames], stab) + self.t[frames]) @ self.C_inv.T
+
+    def residual_mm(self, r: np.ndarray, j=None) -> np.ndarray:
+        """Residual vectors (..., m, 3) in the driver's frame -> mm in the stabilised actor frame.
+
+        With ``j``, ``r`` is (n, 3) for markers ``j`` (n,) (or one marker index).
+        """
+        scales = self.s[None, :, None] if j is None else np.reshape(self.s[j], (-1, 1))
+        return (r @ self.Rr) / scales * self.mm
+
+
+def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT_THRESHOLD,
+               max_spike_frames: int = 3, fill_gaps: bool = True, seed: int = 0, report=None,
+               **animate_options) -> CleanResult:
+    """Find and repair swapped labels, spikes, slipped markers, unlabelled trajectories and gaps.
+
+    Parameters
+    ----------
+    mesh, take, marker_map
+        As for :func:`facedrive.animate.animate_take`; the driver is SSLPA.
+    threshold : float
+        Suspicion threshold in robust-scale units (module docstring).
+    max_spike_frames : int
+        Longest run of bad samples called a spike.
+    fill_gaps : bool
+        Fill missing samples of mapped markers from the prediction.
+    seed : int
+        Seeds the held-out windows of the expected-error estimates.
+    report : callable, optional
+        Receives the automatic choices of the preparation.
+    **animate_options
+        Passed to :func:`animate_take` (stabilisation, retargeting, anchors, driver parameters).
+
+    Returns
+    -------
+    CleanResult
+
+    Raises
+    ------
+    FaceDriveError
+        When the take is too corrupt to clean (module docstring).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.datasets import load_face_model
+    >>> from facedrive.motion import load_bundled_take, Take
+    >>> synthetic = load_bundled_take()
+    >>> mesh = load_face_model().mesh(synthetic.target_neutral())
+    >>> take = synthetic.take.select(frames=slice(0, 120))
+    >>> spiked = take.positions.copy()
+    >>> spiked[60, 10] += 12.0  # a 12 mm spike on one marker in one frame
+    >>> dirty = Take(spiked, take.marker_names, take.frame_rate, units=take.units, up_axis=take.up_axis)
+    >>> result = clean_take(mesh, dirty, synthetic.marker_map, neutral_frames="0:30")
+    >>> [(e["kind"], e["marker"], e["start"]) for e in result.events if e["kind"] == "spike"]
+    [('spike', 'M10', 60)]
+    """
+    import time
+
+    from .animate import _driver_name, animate_take, build_driver
+    from .loo import LeaveOneOut
+    from .motion import resolve_marker_map
+
+    threshold = positive_number(threshold, "threshold")
+    max_spike_frames = positive_int(max_spike_frames, "max_spike_frames")
+    method = _driver_name(animate_options.pop("method", "sslpa-ltsa"))
+    if not method.startswith("sslpa-"):
+        raise FaceDriveError(f"method: cleaning needs an SSLPA driver (sslpa-ltsa or sslpa-lle), got {method}")
+    driver_keys = {"dim", "beta", "patches", "k", "reg", "formulation", "unlabelled", "solver"}
+    params = {k: animate_options.pop(k) for k in list(animate_options) if k in driver_keys}
+    params["dtype"] = "float64"
+    timings = {}
+    t0 = time.perf_counter()
+    mesh_units = animate_options.get("mesh_units", "cm")
+    mesh_up_axis = animate_options.get("mesh_up_axis", "y")
+    prepared = animate_take(mesh, take, marker_map, method=method, report=report, prepare_only=True,
+                            **animate_options)
+    from .mesh import as_mesh
+
+    mesh = as_mesh(mesh)
+    columns, _ = resolve_marker_map(take, marker_map, mesh)
+    names = list(prepared.binding.names)
+    driver = build_driver(method, mesh, prepared.binding, prepared.anchors, params)
+    loo = LeaveOneOut(driver)
+    frames_map = _Frames(take, mesh_units, mesh_up_axis, prepared)
+    timings["setup"] = time.perf_counter() - t0
+
+    n, m = take.n_frames, len(names)
+    Y = prepared.driving_positions.copy()  # (F, m, 3) driver frame
+    P_take = take.positions.copy()  # the repaired take, original units and axes
+    changed = np.zeros((n, take.n_markers), dtype=bool)
+    pose_ok = np.isfinite(frames_map.R).all(axis=(1, 2))
+    events: list[dict] = []
+    every_frame = np.arange(n)
+
+    def residuals(Yc):
+        predicted = loo.predict(Yc)
+        return predicted, frames_map.residual_mm(Yc - predicted)
+
+    # ---- scales from the take as it is
+    predicted, r = residuals(Y)
+    e = np.linalg.norm(r, axis=2)
+    scale = np.nanmedian(e, axis=0)
+    # every marker is measured by the same cameras: no marker's scale is below the take's typical one
+    typical = float(np.nanmedian(scale))
+    scale = np.where(np.isfinite(scale), np.maximum(scale, typical), typical)
+
+    # ---- 1. relabel unlabelled trajectories
+    stable = set(prepared.stabilisation.stable_markers) if prepared.stabilisation is not None else set()
+    mapped = set(int(c) for c in columns)
+    candidates = [c for c in range(take.n_markers) if c not in mapped and take.marker_names[c] not in stable]
+    segments = []  # (column, start, end)
+    for c in candidates:
+        present = np.isfinite(take.positions[:, c]).all(axis=1) & pose_ok
+        segments += [(c, a, b) for a, b in _runs(present)]
+    if segments:
+        events += _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed,
+                           columns)
+        predicted, r = residuals(Y)
+        e = np.linalg.norm(r, axis=2)
+
+    # ---- 2. suspects, left out of every prediction
+    present = np.isfinite(Y).all(axis=2)
+    suspect = np.zeros((n, m), dtype=bool)
+    for _ in range(_MAX_SUSPECT_ROUNDS):
+        Yc = np.where(suspect[..., None], np.nan, Y)
+        predicted, r = residuals(Yc)
+        r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted), r)
+        e = np.linalg.norm(r, axis=2)
+        t = _normalised(e, scale, suspect)
+        candidate = np.where(present & ~suspect & np.isfinite(t), t, -np.inf)
+        worst = np.argmax(candidate, axis=1)
+        new = candidate[every_frame, worst] > threshold
+        if not new.any():
+            break
+        suspect[every_frame[new], worst[new]] = True
+    t = _normalised(e, scale, suspect)
+
+    # ---- 3. classify runs, 4. repair
+    suspected = suspect.copy()
+    handled = np.zeros((n, m), dtype=bool)
+    slipped = np.zeros((n, m), dtype=bool)
+    for j in range(m):
+        for a, b in _runs(suspect[:, j], _MERGE_FRAMES):
+            if handled[a : b + 1, j].all():
+                continue
+            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold)
+            if event is not None:
+                i, frames = event
+                ci, cj = columns[i], columns[j]
+                P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
+                Y[frames, i], Y[frames, j] = prepared.driving_positions[frames, j], prepared.driving_positions[frames, i]
+                changed[frames, ci] = changed[frames, cj] = True
+                handled[frames, i] = handled[frames, j] = True
+                size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
+                                                      axis=1))) * UNITS[take.units] / UNITS["mm"]
+                events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
+                               "partner": names[i], "size_mm": size,
+                               "confidence": float(np.mean(suspect[frames, i] & suspect[frames, j]))})
+                continue
+            frames = np.arange(a, b + 1)
+            frames = frames[suspect[frames, j]]
+            size = float(np.median(e[frames, j]))
+            if b - a + 1 > max_spike_frames:
+                # a slip moved the marker on the skin and it stayed: one offset from the run's start to the
+                # marker's last sample explains (nearly) every sample of that span
+                last = int(np.flatnonzero(present[:, j])[-1])
+                span = np.arange(a, last + 1)
+                span = span[present[span, j]]
+                bad = span[suspect[span, j]]
+                offset = np.median(Y[bad, j] - predicted[bad, j], axis=0)
+                rest = np.linalg.norm(frames_map.residual_mm(Y[span, j] - offset - predicted[span, j], j),
+                                      axis=1) / scale[j]
+                if len(bad) >= _PERSISTS * len(span) and np.mean(rest < threshold) >= _PERSISTS:
+                    Y[span, j] -= offset
+                    P_take[span, columns[j]] = frames_map.to_take(Y[span, j], span, np.full(len(span), j))
+                    changed[span, columns[j]] = True
+                    handled[span, j] = slipped[span, j] = True
+                    events.append({"marker": names[j], "kind": "slip", "start": a, "end": last, "size_mm": float(
+                        np.linalg.norm(frames_map.residual_mm(offset[None], j))),
+                        "confidence": float(np.mean(rest < threshold))})
+                # neither a swap nor a slip: real motion the patches do not predict (an eyelid), left as measured
+                continue
+            if _moves_with_others(j, frames, suspected, r):
+                suspect[frames, j] = False  # one motion of several markers (a blink): left as measured
+                handled[frames, j] = True
+                continue
+            events.append({"marker": names[j], "kind": "spike", "start": a, "end": b, "size_mm": size,
+                           "confidence": float(np.clip(np.median(t[frames, j]) / (2 * threshold), 0, 1))})
+            Y[frames, j] = np.nan  # refilled below, with the gaps
+            handled[frames, j] = True
+
+    # ---- fills: spikes and gaps, from the prediction joined to the marker's own samples
+    to_fill = ~np.isfinite(Y).all(axis=2) & pose_ok[:, None]
+    gap_events = []
+    if fill_gaps:
+        originally_missing = ~present & pose_ok[:, None]
+        for j in range(m):
+            for a, b in _runs(originally_missing[:, j] & ~np.isfinite(Y[:, j]).all(axis=1)):
+                gap_events.append({"marker": names[j], "kind": "gap", "start": a, "end": b, "size_mm": 0.0,
+                                   "confidence": 1.0})
+    else:
+        to_fill &= present
+    filled = _fill(Y, to_fill, loo, suspect)
+    fill_frames, fill_markers = np.nonzero(to_fill & np.isfinite(filled).all(axis=2))
+    Y[fill_frames, fill_markers] = filled[fill_frames, fill_markers]
+    P_take[fill_frames, columns[fill_markers]] = frames_map.to_take(filled[fill_frames, fill_markers], fill_frames,
+                                                                    fill_markers)
+    changed[fill_frames, columns[fill_markers]] = True
+    events += gap_events
+    _expected_errors(events, names, Y, suspect | ~present, loo, frames_map, seed)
+    _check_corruption(suspect & ~slipped, present, names, take.source, threshold)
+
+    final_pred, final_r = residuals(Y)
+    events.sort(key=lambda ev: (ev["start"], ev["marker"], ev["kind"]))
+    timings["total"] = time.perf_counter() - t0
+    cleaned = Take(P_take, list(take.marker_names), take.frame_rate, units=take.units, up_axis=take.up_axis,
+                   source=take.source)
+    return CleanResult(cleaned, events, np.linalg.norm(final_r, axis=2), names, changed, timings)
+
+
+def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
+    """``e / (s_j c_f)``: c_f the median over the frame's unsuspected markers of ``e / s``, at least 1."""
+    ratio = e / scale[None, :]
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            frame_scale = np.nanmedian(np.where(suspect, np.nan, ratio), axis=1)
+    frame_scale = np.where(np.isfinite(frame_scale), np.maximum(frame_scale, 1.0), 1.0)
+    return ratio / frame_scale[:, None]
+
+
+def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold):
+    """The partner i and frames where exchanging markers i and j explains both, or None."""
+    frames = np.arange(a, b + 1)
+    overlap = suspect[frames].sum(axis=0)
+    overlap[j] = 0
+    best = None
+    for i in np.flatnonzero(overlap >= max(1, 0.5 * len(frames))):
+        both = frames[suspect[frames, i] & suspect[frames, j]]
+        if not len(both):
+            continue
+        direct = Y[both][:, [i, j]] - predicted[both][:, [i, j]]
+        exchanged = Y[both][:, [j, i]] - predicted[both][:, [i, j]]
+        k = np.array([i, j])
+        direct_t = np.linalg.norm(_pair_mm(frames_map, direct, k), axis=2) / scale[k]
+        swapped_t = np.linalg.norm(_pair_mm(frames_map, exchanged, k), axis=2) / scale[k]
+        explained = (swapped_t < threshold).all(axis=1) & (swapped_t.sum(axis=1) < 0.5 * direct_t.sum(axis=1))
+        if explained.mean() > 0.8 and (best is None or explained.sum() > best[2]):
+            best = (int(i), both[explained], int(explained.sum()))
+    if best is None:
+        return None
+    run = best[1]
+    return best[0], np.arange(run[0], run[-1] + 1)
+
+
+def _moves_with_others(j, frames, suspected, r) -> bool:
+    """Whether another suspect of these frames has about the same residual: one motion, not one bad marker.
+
+    A labelling error or a reflection corrupts one marker; an eyelid closing moves several
+    neighbouring markers together in a way the patches do not predict. Residual vectors (mm)
+    averaged over the shared frames that agree within 45 degrees and a factor of 2 in size
+    are one motion.
+    """
+    for i in np.flatnonzero(suspected[frames].mean(axis=0) >= 0.5):
+        if i == j:
+            continue
+        shared = frames[suspected[frames, i]]
+        other, own = r[shared, i].mean(axis=0), r[shared, j].mean(axis=0)
+        size = np.linalg.norm(other) * np.linalg.norm(own)
+        if size > 0 and other @ own / size > _SAME_DIRECTION and 0.5 < np.linalg.norm(other) / np.linalg.norm(
+                own) < 2.0:
+            return True
+    return False
+
+
+def _pair_mm(frames_map, r, k):
+    """Residuals (F, 2, 3) of the marker pair k in mm."""
+    return (r @ frames_map.Rr) / frames_map.s[k][None, :, None] * frames_map.mm
+
+
+def _fill(Y, to_fill, loo, suspect):
+    """Fill the True samples of ``to_fill``: prediction plus the end residuals interpolated across each run."""
+    Yc = np.where((to_fill | suspect)[..., None], np.nan, Y)
+    predicted = loo.predict(Yc)
+    offset = Yc - predicted  # the marker's own residual where it is measured
+    out = np.full_like(Y, np.nan)
+    n, m, _ = Y.shape
+    for j in range(m):
+        for a, b in _runs(to_fill[:, j]):
+            before = offset[a - 1, j] if a > 0 and np.isfinite(offset[a - 1, j]).all() else None
+            after = offset[b + 1, j] if b + 1 < n and np.isfinite(offset[b + 1, j]).all() else None
+            if before is None and after is None:
+                joined = np.zeros((b - a + 1, 3))
+            elif before is None or after is None:
+                joined = np.broadcast_to(before if after is None else after, (b - a + 1, 3))
+            else:
+                w = (np.arange(a, b + 1) - (a - 1)) / (b + 1 - (a - 1))
+                joined = (1 - w)[:, None] * before + w[:, None] * after
+            out[a : b + 1, j] = predicted[a : b + 1, j] + joined
+    return out
+
+
+def _expected_errors(events, names, Y, unusable, loo, frames_map, seed):
+    """Each fill's expected error: the same fill on hidden real samples of its marker (RMS, mm)."""
+    rng = np.random.default_rng(seed)
+    n = len(Y)
+    index = {name: j for j, name in enumerate(names)}
+    cache = {}
+    for event in events:
+        if event["kind"] not in ("spike", "gap"):
+            continue
+        j, length = index[event["marker"]], event["end"] - event["start"] + 1
+        if (j, length) not in cache:
+            clean = ~unusable[:, j]
+            # windows of clean samples with a clean sample on each side
+            window_ok = np.convolve(clean.astype(float), np.ones(length + 2), "valid") == length + 2
+            starts = np.flatnonzero(window_ok) + 1
+            errors = []
+            for s in rng.choice(starts, size=min(_HELD_OUT_TRIALS, len(starts)), replace=False) if len(starts) else []:
+                lo, hi = max(0, s - 1), min(n, s + length + 1)
+                hide = np.zeros((hi - lo, Y.shape[1]), dtype=bool)
+                hide[s - lo : s - lo + length, j] = True
+                part = Y[lo:hi]
+                refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide)
+                diff = refilled[hide] - part[hide]
+                errors.append(frames_map.residual_mm(diff, j))
+            cache[j, length] = (float(np.sqrt(np.mean(np.sum(np.concatenate(errors) ** 2, axis=1))))
+                                if errors else None)
+        event["expected_error_mm"] = cache[j, length]
+
+
+def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed, columns):
+    """Give unlabelled runs back to the missing markers they continue (Hungarian within overlapping runs)."""
+    from scipy.optimize import linear_sum_assignment
+
+    m = len(names)
+    missing = ~np.isfinite(Y).all(axis=2)
+    cost = np.full((len(segments), m), np.inf)
+    for s, (c, a, b) in enumerate(segments):
+        frames = np.arange(a, b + 1)
+        for j in np.flatnonzero(missing[frames].all(axis=0)):
+            y = frames_map.to_mesh(take.positions[frames, c], frames, np.full(len(frames), j))
+            d = frames_map.residual_mm(y - predicted[frames, j], j)
+            cost[s, j] = float(np.median(np.linalg.norm(d, axis=1))) / scale[j]
+    order = sorted(range(len(segments)), key=lambda s: segments[s][1])
+    groups, end = [], -1
+    for s in order:  # runs overlapping in time compete
+        if not groups or segments[s][1] > end:
+            groups.append([])
+        groups[-1].append(s)
+        end = max(end, segments[s][2])
+    events = []
+    for group in groups:
+        sub = cost[group]
+        feasible = np.where(np.isfinite(sub), sub, 1e12)
+        rows, cols = linear_sum_assignment(feasible)
+        for row, j in zip(rows, cols, strict=True):
+            if not sub[row, j] <= threshold:
+                continue
+            c, a, b = segments[group[row]]
+            frames = np.arange(a, b + 1)
+            Y[frames, j] = frames_map.to_mesh(take.positions[frames, c], frames, np.full(len(frames), j))
+            P_take[frames, columns[j]] = take.positions[frames, c]
+            P_take[frames, c] = np.nan
+            changed[frames, columns[j]] = changed[frames, c] = True
+            events.append({"marker": names[j], "kind": "relabelled", "start": a, "end": b,
+                           "partner": take.marker_names[c], "size_mm": float(sub[row, j] * scale[j]),
+                           "confidence": float(np.clip(1 - sub[row, j] / threshold, 0, 1))})
+    return events
+
+
+def _check_corruption(suspect, present, names, source, threshold):
+    """Refuse a take with a marker wrong in most of its frames, or frames with fewer than 4 clean markers."""
+    counts = present.sum(axis=0)
+    bad = np.flatnonzero(suspect.sum(axis=0) > _MOST * np.maximum(counts, 1))
+    if len(bad):
+        raise FaceDriveError(
+            f"{source}: too corrupt to clean: markers {', '.join(names[j] for j in bad[:8])} disagree with the "
+            f"rest of the face (threshold {threshold:g} robust scales) in most of their frames; check their "
+            f"labels or the marker map")
+    clean = (present & ~suspect).sum(axis=1)
+    few = np.flatnonzero((clean < _MIN_CLEAN) & present.any(axis=1))
+    if len(few):
+        shown = ", ".join(str(int(f)) for f in few[:8]) + (f" and {len(few) - 8} more" if len(few) > 8 else "")
+        raise FaceDriveError(f"{source}: too corrupt to clean: frames {shown} have fewer than {_MIN_CLEAN} markers "
+                             f"that are present and agree with the face")
