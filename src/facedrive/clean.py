@@ -165,7 +165,7 @@ class _Frames:
 
 
 def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT_THRESHOLD,
-               max_spike_frames: int = 3, fill_gaps: bool = True, seed: int = 0, report=None,
+               max_spike_frames: int = 3, fill_gaps: bool = True, blend: bool = True, seed: int = 0, report=None,
                **animate_options) -> CleanResult:
     """Find and repair swapped labels, spikes, slipped markers, unlabelled trajectories and gaps.
 
@@ -179,6 +179,9 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
         Longest run of bad samples called a spike.
     fill_gaps : bool
         Fill missing samples of mapped markers from the prediction.
+    blend : bool
+        Join each fill to the marker's own neighbouring samples (the default); False fills
+        with the bare prediction, which is what the driver's missing-marker solve gives.
     seed : int
         Seeds the held-out windows of the expected-error estimates.
     report : callable, optional
@@ -356,14 +359,14 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                                    "confidence": 1.0})
     else:
         to_fill &= present
-    filled = _fill(Y, to_fill, loo, suspect)
+    filled = _fill(Y, to_fill, loo, suspect, blend)
     fill_frames, fill_markers = np.nonzero(to_fill & np.isfinite(filled).all(axis=2))
     Y[fill_frames, fill_markers] = filled[fill_frames, fill_markers]
     P_take[fill_frames, columns[fill_markers]] = frames_map.to_take(filled[fill_frames, fill_markers], fill_frames,
                                                                     fill_markers)
     changed[fill_frames, columns[fill_markers]] = True
     events += gap_events
-    _expected_errors(events, names, Y, suspect | ~present, loo, frames_map, seed)
+    _expected_errors(events, names, Y, suspect | ~present, loo, frames_map, seed, blend)
     _check_corruption(suspect & ~slipped, present, names, take.source, threshold)
 
     final_pred, final_r = residuals(Y)
@@ -436,7 +439,7 @@ def _pair_mm(frames_map, r, k):
     return (r @ frames_map.Rr) / frames_map.s[k][None, :, None] * frames_map.mm
 
 
-def _fill(Y, to_fill, loo, suspect):
+def _fill(Y, to_fill, loo, suspect, blend=True):
     """Fill the True samples of ``to_fill``: prediction plus the end residuals interpolated across each run."""
     Yc = np.where((to_fill | suspect)[..., None], np.nan, Y)
     predicted = loo.predict(Yc)
@@ -447,7 +450,7 @@ def _fill(Y, to_fill, loo, suspect):
         for a, b in _runs(to_fill[:, j]):
             before = offset[a - 1, j] if a > 0 and np.isfinite(offset[a - 1, j]).all() else None
             after = offset[b + 1, j] if b + 1 < n and np.isfinite(offset[b + 1, j]).all() else None
-            if before is None and after is None:
+            if not blend or (before is None and after is None):
                 joined = np.zeros((b - a + 1, 3))
             elif before is None or after is None:
                 joined = np.broadcast_to(before if after is None else after, (b - a + 1, 3))
@@ -458,7 +461,7 @@ def _fill(Y, to_fill, loo, suspect):
     return out
 
 
-def _expected_errors(events, names, Y, unusable, loo, frames_map, seed):
+def _expected_errors(events, names, Y, unusable, loo, frames_map, seed, blend):
     """Each fill's expected error: the same fill on hidden real samples of its marker (RMS, mm)."""
     rng = np.random.default_rng(seed)
     n = len(Y)
@@ -479,7 +482,7 @@ def _expected_errors(events, names, Y, unusable, loo, frames_map, seed):
                 hide = np.zeros((hi - lo, Y.shape[1]), dtype=bool)
                 hide[s - lo : s - lo + length, j] = True
                 part = Y[lo:hi]
-                refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide)
+                refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide, blend)
                 diff = refilled[hide] - part[hide]
                 errors.append(frames_map.residual_mm(diff, j))
             cache[j, length] = (float(np.sqrt(np.mean(np.sum(np.concatenate(errors) ** 2, axis=1))))

@@ -338,6 +338,8 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     take_options = animate_take_options(args, mesh, take, mapping, driver=driver)
+    if getattr(args, "clean", False):  # facedrive batch reads animate's options too
+        take = _clean(mesh, take, mapping, take_options, quiet).take
     # NPZ, raw and USD caches and frame folders are written as the frames come; a GLB (morph basis), a rig fit or a
     # preview needs them all
     writer = None
@@ -624,6 +626,68 @@ def cmd_register(args) -> int:
     return EXIT_OK
 
 
+def _clean(mesh, take, mapping, options: dict, quiet: bool):
+    """``clean_take`` with animate's preparation options; one summary line on stderr."""
+    from .clean import clean_take
+
+    options = dict(options)
+    for key in ("repose_head", "max_gap_frames", "empty_frames", "prior", "operator", "memory_budget", "dtype"):
+        options.pop(key, None)
+    if not str(options.get("method", "sslpa-ltsa")).startswith(("sslpa", "ltsa", "lle")):
+        options["method"] = "sslpa-ltsa"  # the cleaning's model is SSLPA whatever drives the face
+    started = time.perf_counter()
+    result = clean_take(mesh, take, mapping, report=None if quiet else _info, **options)
+    counts = ", ".join(f"{n} {kind}" for kind, n in result.report()["counts"].items() if n) or "nothing to repair"
+    if not quiet:
+        _info(f"cleaned {take.source}: {counts}; {int(result.changed.sum())} samples changed "
+              f"({time.perf_counter() - started:.1f} s)")
+    return result
+
+
+def cmd_clean(args) -> int:
+    import json
+
+    from .files import atomic_write
+    from .mesh import load_mesh
+    from .motion import read_marker_map, read_take, write_take
+
+    mesh_path, motion_path, map_path, out = Path(args.mesh), Path(args.motion), Path(args.map), Path(args.output)
+    inputs = [mesh_path, motion_path, map_path]
+    _check_output(out, inputs, (".c3d", ".trc", ".csv", ".npz"))
+    report_path = Path(args.report) if args.report else None
+    if report_path is not None:
+        _check_output(report_path, inputs + [out], (".json",), option="--report")
+    if args.threshold <= 0 or not np.isfinite(args.threshold):
+        raise FaceDriveError(f"--threshold: expected a positive number, got {args.threshold}")
+    mesh = load_mesh(mesh_path)
+    take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
+    mapping = read_marker_map(map_path)
+    stable = args.stable_markers
+    if stable and stable != "auto":
+        stable = [s.strip() for s in stable.split(",")]
+    anchors = args.anchors
+    if anchors not in ("auto", "none"):
+        from .datasets.features import load_feature_file
+
+        anchors = load_feature_file(anchors, mesh.n_vertices)[0]
+    from .clean import clean_take
+
+    result = clean_take(mesh, take, mapping, threshold=args.threshold, max_spike_frames=args.max_spike_frames,
+                        fill_gaps=not args.no_fill, seed=args.seed, report=_info, mesh_units=args.mesh_units,
+                        mesh_up_axis=args.mesh_up_axis, stabilise=not args.no_stabilise, stable_markers=stable,
+                        neutral_frames=args.neutral_frames,
+                        retarget=None if args.scaling == SCALING_OFF else args.scaling, anchors=anchors)
+    write_take(out, result.take)
+    counts = result.report()["counts"]
+    print(", ".join(f"{kind}: {n}" for kind, n in counts.items()) + f"; {int(result.changed.sum())} samples changed")
+    print(f"wrote {out}")
+    if report_path is not None:
+        text = json.dumps(result.report(), indent=1, allow_nan=False)
+        atomic_write(report_path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+        print(f"wrote {report_path}")
+    return EXIT_OK
+
+
 def cmd_evaluate(args) -> int:
     from .drivers import driver_names
     from .evaluate import leave_one_out
@@ -772,6 +836,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "JSON object region -> marker names")
     g.add_argument("--no-align", action="store_true", help="assume the take and the mesh share their axes")
     g.add_argument("--repose", action="store_true", help="put the head motion back on the driven meshes")
+    g.add_argument("--clean", action="store_true",
+                   help="clean the take first, as facedrive clean does (swaps, spikes, slips, gaps, unlabelled "
+                        "trajectories)")
     from .drivers import driver_names
 
     _driver_options(p, methods=[*solve.METHODS, *driver_names()])
@@ -816,6 +883,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
     _motion_file_options(p)
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("clean", help="find and repair swapped labels, spikes, slips, gaps and unlabelled "
+                                     "trajectories in a take",
+                       description="Predict every marker of every frame from the others (leave-one-out on MESH) and "
+                                   "repair what disagrees: swaps exchanged back, spikes and gaps filled, slips "
+                                   "corrected, unlabelled trajectories given back to their markers. Writes CLEAN with "
+                                   "the take's markers, frames, units and axes; untouched samples are copied.")
+    p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
+    p.add_argument("motion", metavar="MOTION", help="motion file: .c3d, .trc, .csv, .npy or .npz")
+    p.add_argument("--map", required=True, metavar="MAP", help="marker map (JSON or CSV), e.g. from facedrive register")
+    p.add_argument("-o", "--output", required=True, metavar="CLEAN", help="cleaned take: .c3d, .trc, .csv or .npz")
+    p.add_argument("--report", metavar="REPORT.json", help="also write the events found (JSON)")
+    from .clean import DEFAULT_THRESHOLD
+
+    p.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD,
+                   help=f"suspicion threshold in robust scales of the leave-one-out residual (default "
+                        f"{DEFAULT_THRESHOLD:g}; see docs/cleaning.md)")
+    p.add_argument("--max-spike-frames", type=int, default=3, help="longest spike in frames (default 3)")
+    p.add_argument("--no-fill", action="store_true", help="leave the take's gaps missing")
+    p.add_argument("--seed", type=int, default=0, help="seed of the held-out fills that estimate each fill's error")
+    p.add_argument("--neutral-frames", default=NEUTRAL_AUTO, metavar="auto|A:B", help="as for animate (default auto)")
+    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
+    p.add_argument("--no-stabilise", action="store_true", help="as for animate")
+    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
+    p.add_argument("--anchors", default="auto", metavar="auto|none|FILE", help="as for animate (default auto)")
+    _motion_file_options(p)
+    p.set_defaults(func=cmd_clean)
 
     p = sub.add_parser("batch", help="drive many takes on Dask distributed (a manifest of takes)",
                        description="Drive every take of MANIFEST (JSON {\"takes\": [...]} or CSV: take, mesh, map, "
