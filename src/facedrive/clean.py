@@ -26,10 +26,12 @@ take; residuals are measured in mm in the actor's stabilised head frame)
    same frames such that exchanging the two samples puts both within the threshold of the
    predictions from the rest. A *spike*: a run of at most ``max_spike_frames``, unless
    another suspect of the same frames has about the same residual (one motion of several
-   markers, such as a blink, is real). A *slip*: a longer run whose offset stays: from its
-   start to the marker's last sample, 80 % of the samples are suspect and one constant
-   offset explains 80 %. Other long runs are real motion the patches do not predict (an
-   eyelid closing): left as measured, and not reported.
+   markers, such as a blink, is real). A *slip* (tested first, per marker): a step in the
+   residual from a suspect run's start to the marker's last sample (at least 0.5 s), at
+   least half the threshold in the marker's scale as a difference of medians, persisting
+   (80 % of the frames after it on its side) and explaining them (80 % within the threshold
+   once removed). Other long runs are real motion the patches do not predict (an eyelid
+   closing): left as measured, and not reported.
 4. **Repair.** Swaps exchanged back (the measured samples, moved). Spikes and gaps filled with the prediction plus the residual at the run's two ends interpolated
    linearly across it, so the fill meets the marker's own neighbouring samples
    continuously. Slips: the offset subtracted. Untouched samples are copied bit for bit.
@@ -69,7 +71,8 @@ _MERGE_FRAMES = 2  # suspect runs of a marker this close are one run
 _MOST = 0.5  # a marker suspect in more than this fraction of its frames is too corrupt
 _MIN_CLEAN = 4  # clean markers a frame needs
 _HELD_OUT_TRIALS = 4  # held-out windows per fill estimate
-_PERSISTS = 0.8  # a slip's span: at least this fraction suspect, and explained by its offset
+_PERSISTS = 0.8  # a slip's span: at least this fraction on the step's side, and explained by it
+_SLIP_SECONDS = 0.5  # shortest span a slip is measured over
 _SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_others)
 
 
@@ -297,56 +300,54 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     # ---- 3. classify runs, 4. repair
     suspected = suspect.copy()
     handled = np.zeros((n, m), dtype=bool)
-    slipped = np.zeros((n, m), dtype=bool)
-    for j in range(m):
+    shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
+    explained = np.zeros((n, m), dtype=bool)  # suspect samples a swap or a slip accounts for
+    for j in range(m):  # swaps first: a long swap is also a step in both residuals
         for a, b in _runs(suspect[:, j], _MERGE_FRAMES):
             if handled[a : b + 1, j].all():
                 continue
-            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold)
-            if event is not None:
-                i, frames = event
-                ci, cj = columns[i], columns[j]
-                P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
-                Y[frames, i], Y[frames, j] = prepared.driving_positions[frames, j], prepared.driving_positions[frames, i]
-                changed[frames, ci] = changed[frames, cj] = True
-                handled[frames, i] = handled[frames, j] = True
-                size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
-                                                      axis=1))) * UNITS[take.units] / UNITS["mm"]
-                events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
-                               "partner": names[i], "size_mm": size,
-                               "confidence": float(np.mean(suspect[frames, i] & suspect[frames, j]))})
+            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo)
+            if event is None:
+                continue
+            i, frames = event
+            ci, cj = columns[i], columns[j]
+            P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
+            Y[frames, i], Y[frames, j] = prepared.driving_positions[frames, j], prepared.driving_positions[frames, i]
+            changed[frames, ci] = changed[frames, cj] = True
+            handled[frames, i] = handled[frames, j] = explained[frames, i] = explained[frames, j] = True
+            size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
+                                                  axis=1))) * UNITS[take.units] / UNITS["mm"]
+            events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
+                           "partner": names[i], "size_mm": size,
+                           "confidence": float(np.mean(suspect[frames, i] & suspect[frames, j]))})
+    for j in range(m):
+        slip = _slip(j, suspect & ~handled, present & ~handled, r, scale, threshold, shortest_slip)
+        if slip is None:
+            continue
+        span, offset_mm, confidence = slip
+        # the offset back in the driver's frame: the inverse of residual_mm's linear map
+        offset = (offset_mm / frames_map.mm * frames_map.s[j]) @ frames_map.Rr.T
+        Y[span, j] -= offset
+        P_take[span, columns[j]] = frames_map.to_take(Y[span, j], span, np.full(len(span), j))
+        changed[span, columns[j]] = True
+        handled[span, j] = explained[span, j] = True
+        events.append({"marker": names[j], "kind": "slip", "start": int(span[0]), "end": int(span[-1]),
+                       "size_mm": float(np.linalg.norm(offset_mm)), "confidence": confidence})
+    for j in range(m):
+        for a, b in _runs(suspect[:, j] & ~handled[:, j], _MERGE_FRAMES):
+            if b - a + 1 > max_spike_frames:
+                # neither a swap nor a slip: real motion the patches do not predict (an eyelid), left as measured
                 continue
             frames = np.arange(a, b + 1)
             frames = frames[suspect[frames, j]]
-            size = float(np.median(e[frames, j]))
-            if b - a + 1 > max_spike_frames:
-                # a slip moved the marker on the skin and it stayed: one offset from the run's start to the
-                # marker's last sample explains (nearly) every sample of that span
-                last = int(np.flatnonzero(present[:, j])[-1])
-                span = np.arange(a, last + 1)
-                span = span[present[span, j]]
-                bad = span[suspect[span, j]]
-                offset = np.median(Y[bad, j] - predicted[bad, j], axis=0)
-                rest = np.linalg.norm(frames_map.residual_mm(Y[span, j] - offset - predicted[span, j], j),
-                                      axis=1) / scale[j]
-                if len(bad) >= _PERSISTS * len(span) and np.mean(rest < threshold) >= _PERSISTS:
-                    Y[span, j] -= offset
-                    P_take[span, columns[j]] = frames_map.to_take(Y[span, j], span, np.full(len(span), j))
-                    changed[span, columns[j]] = True
-                    handled[span, j] = slipped[span, j] = True
-                    events.append({"marker": names[j], "kind": "slip", "start": a, "end": last, "size_mm": float(
-                        np.linalg.norm(frames_map.residual_mm(offset[None], j))),
-                        "confidence": float(np.mean(rest < threshold))})
-                # neither a swap nor a slip: real motion the patches do not predict (an eyelid), left as measured
-                continue
             if _moves_with_others(j, frames, suspected, r):
                 suspect[frames, j] = False  # one motion of several markers (a blink): left as measured
-                handled[frames, j] = True
                 continue
-            events.append({"marker": names[j], "kind": "spike", "start": a, "end": b, "size_mm": size,
+            events.append({"marker": names[j], "kind": "spike", "start": a, "end": b,
+                           "size_mm": float(np.median(e[frames, j])),
                            "confidence": float(np.clip(np.median(t[frames, j]) / (2 * threshold), 0, 1))})
-            Y[frames, j] = np.nan  # refilled below, with the gaps
-            handled[frames, j] = True
+            Y[a : b + 1, j] = np.nan  # refilled below, with the gaps
+            handled[a : b + 1, j] = True
 
     # ---- fills: spikes and gaps, from the prediction joined to the marker's own samples
     to_fill = ~np.isfinite(Y).all(axis=2) & pose_ok[:, None]
@@ -367,7 +368,7 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     changed[fill_frames, columns[fill_markers]] = True
     events += gap_events
     _expected_errors(events, names, Y, suspect | ~present, loo, frames_map, seed, blend)
-    _check_corruption(suspect & ~slipped, present, names, take.source, threshold)
+    _check_corruption(suspect & ~explained, present, names, take.source, threshold)
 
     final_pred, final_r = residuals(Y)
     events.sort(key=lambda ev: (ev["start"], ev["marker"], ev["kind"]))
@@ -390,7 +391,7 @@ def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.nda
     return ratio / frame_scale[:, None]
 
 
-def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold):
+def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
     """The partner i and frames where exchanging markers i and j explains both, or None."""
     frames = np.arange(a, b + 1)
     overlap = suspect[frames].sum(axis=0)
@@ -410,8 +411,64 @@ def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold):
             best = (int(i), both[explained], int(explained.sum()))
     if best is None:
         return None
-    run = best[1]
-    return best[0], np.arange(run[0], run[-1] + 1)
+    i, run = best[0], best[1]
+    k = np.array([i, j])
+
+    def exchange_helps(f):  # the labels were exchanged in frame f too: the exchange lowers both residuals' sum
+        if not np.isfinite(Y[f, k]).all():
+            return False
+        others = np.where(suspect[f, :, None], np.nan, Y[f])
+        others[k] = np.nan  # both predicted from the rest: neither pulls the other's prediction
+        pair = loo.predict(others)[k]
+        if not np.isfinite(pair).all():
+            return False
+        direct = np.linalg.norm(_pair_mm(frames_map, (Y[f, k] - pair)[None], k), axis=2)[0] / scale[k]
+        swapped = np.linalg.norm(_pair_mm(frames_map, (Y[f, k[::-1]] - pair)[None], k), axis=2)[0] / scale[k]
+        return bool(swapped.sum() < 0.5 * direct.sum() and (swapped < threshold).all())
+
+    start, stop = int(run[0]), int(run[-1])
+    while start > 0 and exchange_helps(start - 1):
+        start -= 1
+    while stop + 1 < len(Y) and exchange_helps(stop + 1):
+        stop += 1
+    return i, np.arange(start, stop + 1)
+
+
+def _slip(j, suspect, present, r, scale, threshold, shortest):
+    """A persistent step in marker j's residual from some suspect run's start to its last sample, or None.
+
+    Candidate starts are the starts of j's suspect runs (of any length: a slip near the
+    threshold is flagged in fragments). The step is the median residual (mm) after the start
+    minus the median before it; it is a slip when it is at least half the threshold in the
+    marker's scale (a median over at least ``shortest`` frames is far steadier than one
+    sample), when most frames after the start lie on the step's side (their residual
+    projected on it beyond half of it: the step persists) and when removing it leaves most
+    of them within the threshold.
+
+    Returns
+    -------
+    (span frames, offset (3,) mm, confidence) or None
+    """
+    seen = np.flatnonzero(present[:, j])
+    if len(seen) < 2 * shortest:
+        return None
+    last = seen[-1]
+    best = None
+    for a, _ in _runs(suspect[:, j]):
+        span = seen[(seen >= a) & (seen <= last)]
+        before = seen[seen < a]
+        if len(span) < shortest or len(before) < shortest:
+            continue
+        step = np.median(r[span, j], axis=0) - np.median(r[before, j], axis=0)
+        size = float(np.linalg.norm(step))
+        if size < 0.5 * threshold * scale[j]:
+            continue
+        along = (r[span, j] - np.median(r[before, j], axis=0)) @ (step / size)
+        persists = float(np.mean(along > 0.5 * size))
+        explained = float(np.mean(np.linalg.norm(r[span, j] - step, axis=1) / scale[j] < threshold))
+        if persists >= _PERSISTS and explained >= _PERSISTS and (best is None or size > best[3]):
+            best = (span, step, min(persists, explained), size)
+    return None if best is None else best[:3]
 
 
 def _moves_with_others(j, frames, suspected, r) -> bool:
