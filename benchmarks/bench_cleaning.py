@@ -9,8 +9,8 @@ take with
 * slips of 4-8 mm from a frame to the end of the take (constant in the head's frame);
 * trajectories cut for 0.5-2 s and continued under an unlabelled name (``*<k>``),
 
-each on its own marker and frames (with a margin), then :func:`facedrive.clean.clean_take`
-cleans it. Per kind: detection precision and recall (an event found counts when its kind,
+each on its own marker and frames (with a margin): 8 events of one kind per copy of the
+take, and then 8 of every kind in one copy; :func:`facedrive.clean.clean_take` cleans each. Per kind: detection precision and recall (an event found counts when its kind,
 its marker(s) and its frames match an injected one), RMS of the repaired samples against
 the original take (mm), and the change to every sample that was not corrupted (median,
 99th percentile, mm). Gap fills (a take with gaps only) are compared by gap length: linear,
@@ -112,12 +112,17 @@ def inject(take, mapping, mesh, rotations, rng, per_kind: int, kinds=KINDS, keep
     extra, extra_names, events = [], [], []
     busy = np.zeros((n, take.n_markers), dtype=bool)
     busy[keep_free] = True
+    neutral = np.zeros(n, dtype=bool)
+    neutral[keep_free] = True
     rest = np.nanmedian(original, axis=0)
     mapped = np.asarray(columns)
     rate = take.frame_rate
 
-    def free(cols, a, b):
-        return not busy[max(0, a - MARGIN) : b + MARGIN + 1, cols].any()
+    def free(cols, a, b, across_neutral=False):
+        window = busy[max(0, a - MARGIN) : b + MARGIN + 1, cols]
+        if across_neutral:  # a slip stays to the end, so it may cover the neutral: its step is a difference
+            window = window & ~neutral[max(0, a - MARGIN) : b + MARGIN + 1, None]
+        return not window.any()
 
     def occupy(cols, a, b):
         busy[max(0, a - MARGIN) : b + MARGIN + 1, cols] = True
@@ -141,7 +146,8 @@ def inject(take, mapping, mesh, rotations, rng, per_kind: int, kinds=KINDS, keep
             else:
                 a = int(rng.integers(1, n - length - 1))
                 b = a + length - 1
-            present = np.isfinite(original[a - 1 : b + 2, j]).all()
+            # a slip needs its marker around its start; the others the whole event and a sample each side
+            present = np.isfinite(original[a - 1 : (b + 2 if kind != "slip" else a + 2), j]).all()
             if not present:
                 continue
             if kind == "swap":
@@ -155,7 +161,7 @@ def inject(take, mapping, mesh, rotations, rng, per_kind: int, kinds=KINDS, keep
                 events.append({"kind": kind, "markers": {take.marker_names[i], take.marker_names[j]}, "start": a,
                                "end": b, "samples": [(i, a, b), (j, a, b)]})
             else:
-                if not free([j], a, b):
+                if not free([j], a, b, across_neutral=kind == "slip"):
                     continue
                 if kind == "spike":
                     direction = rng.normal(size=(b - a + 1, 3))
@@ -277,6 +283,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from facedrive.animate import animate_take
     from facedrive.clean import clean_take
+    from facedrive.errors import FaceDriveError
     from facedrive.evaluate import leave_one_out
 
     for name in args.cases.split(","):
@@ -304,17 +311,28 @@ def main(argv=None) -> int:
 
         fixed, neutral = fixed_choices(mesh, take, mapping)
         options = {**options, **fixed}
-        rng = np.random.default_rng(args.seed)
         rotations = _head_rotations(mesh, take, mapping, options)
-        dirty, injected = inject(take, mapping, mesh, rotations, rng, args.per_kind, keep_free=neutral)
-        cleaned = clean_take(mesh, dirty, mapping, **options)
-        rows, change = score(take, cleaned.take, cleaned.events, injected)
-        print("| kind | injected | found | precision | recall | repaired RMS (mm) |")
-        print("|---|---|---|---|---|---|")
-        for kind, r in rows.items():
-            print(f"| {kind} | {r['injected']} | {r['found']} | {r['precision']:.2f} | {r['recall']:.2f} | "
-                  f"{r['repaired_rms']:.3f}" + (f" ({r['unrepaired']} left NaN)" if r["unrepaired"] else "") + " |")
-        print(f"\nuntouched samples ({len(change)}): change median {np.median(change):.4f} mm, "
+        print("| take | kind | injected | found | precision | recall | repaired RMS (mm) |")
+        print("|---|---|---|---|---|---|---|")
+        changes = []
+        for number, kinds in enumerate([*[(k,) for k in KINDS], KINDS]):  # each kind alone, then all together
+            rng = np.random.default_rng([args.seed, number])
+            dirty, injected = inject(take, mapping, mesh, rotations, rng, args.per_kind, kinds=kinds,
+                                     keep_free=neutral)
+            try:
+                cleaned = clean_take(mesh, dirty, mapping, **options)
+            except FaceDriveError as exc:
+                print(f"| {'+'.join(kinds) if len(kinds) > 1 else 'one kind'} | {kinds[0]} | refused: {exc} |")
+                continue
+            rows, change = score(take, cleaned.take, cleaned.events, injected)
+            changes.append(change)
+            label = "all kinds" if len(kinds) > 1 else "one kind"
+            for kind, r in rows.items():
+                print(f"| {label} | {kind} | {r['injected']} | {r['found']} | {r['precision']:.2f} | "
+                      f"{r['recall']:.2f} | {r['repaired_rms']:.3f}"
+                      + (f" ({r['unrepaired']} left NaN)" if r["unrepaired"] else "") + " |")
+        change = np.concatenate(changes)
+        print(f"\nuntouched samples (every run, {len(change)}): change median {np.median(change):.4f} mm, "
               f"p99 {np.percentile(change, 99):.4f} mm, max {change.max():.3f} mm\n")
 
         gaps_only, gap_events = inject(take, mapping, mesh, rotations, np.random.default_rng(args.seed + 1),

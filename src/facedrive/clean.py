@@ -23,8 +23,9 @@ take; residuals are measured in mm in the actor's stabilised head frame)
    repeated until no marker of any frame is above it (a corrupted marker also pulls its
    neighbours' predictions: leaving it out removes that).
 3. **Classify runs** of suspect frames per marker. A *swap*: a partner suspect over the
-   same frames such that exchanging the two samples puts both within the threshold of the
-   predictions from the rest. A *spike*: a run of at most ``max_spike_frames``, unless
+   same frames such that exchanging the two samples at least halves both residuals against
+   the pair's predictions from the rest, and leaves both within twice the threshold, in
+   80 % of the frames; the range then grows while the exchange still does so. A *spike*: a run of at most ``max_spike_frames``, unless
    another suspect of the same frames has about the same residual (one motion of several
    markers, such as a blink, is real). A *slip* (tested first, per marker): a step in the
    residual from a suspect run's start to the marker's last sample (at least 0.5 s), at
@@ -47,7 +48,10 @@ Threshold
     through. Nothing is set from a particular take.
 
 Too corrupt
-    A marker suspect in most of its frames (and not explained as a slip or a swap), or a
+    A marker whose median residual is beyond twice the threshold of a typical marker (its
+    scale over ``2 threshold`` times the median scale; the pair bound of the swap test; on the
+    real jaw take the largest is 2.9 times, an eyelid over 80 frames of the bundled take 4
+    times, a marker with 15 mm of noise 35 times), or one suspect in most of its frames and not explained as a slip or a swap, or a
     frame with fewer than 4 markers left that are neither missing nor suspect, is refused
     with the markers and frames named; it is never "repaired" into garbage.
 """
@@ -264,6 +268,13 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     scale = np.nanmedian(e, axis=0)
     # every marker is measured by the same cameras: no marker's scale is below the take's typical one
     typical = float(np.nanmedian(scale))
+    wrong = np.flatnonzero(scale > 2 * threshold * typical)
+    if len(wrong):  # its median residual is past twice the threshold of a typical marker: wrong in most frames
+        raise FaceDriveError(
+            f"{take.source}: too corrupt to clean: markers {', '.join(names[j] for j in wrong[:8])} disagree with "
+            f"the rest of the face in most of their frames (median leave-one-out residual "
+            f"{', '.join(f'{scale[j]:.1f}' for j in wrong[:8])} mm against {typical:.1f} mm for a typical marker); "
+            f"check their labels or the marker map")
     scale = np.where(np.isfinite(scale), np.maximum(scale, typical), typical)
 
     # ---- 1. relabel unlabelled trajectories
@@ -406,7 +417,7 @@ def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
         k = np.array([i, j])
         direct_t = np.linalg.norm(_pair_mm(frames_map, direct, k), axis=2) / scale[k]
         swapped_t = np.linalg.norm(_pair_mm(frames_map, exchanged, k), axis=2) / scale[k]
-        explained = (swapped_t < threshold).all(axis=1) & (swapped_t.sum(axis=1) < 0.5 * direct_t.sum(axis=1))
+        explained = _exchange_explains(direct_t, swapped_t, threshold)
         if explained.mean() > 0.8 and (best is None or explained.sum() > best[2]):
             best = (int(i), both[explained], int(explained.sum()))
     if best is None:
@@ -424,7 +435,7 @@ def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
             return False
         direct = np.linalg.norm(_pair_mm(frames_map, (Y[f, k] - pair)[None], k), axis=2)[0] / scale[k]
         swapped = np.linalg.norm(_pair_mm(frames_map, (Y[f, k[::-1]] - pair)[None], k), axis=2)[0] / scale[k]
-        return bool(swapped.sum() < 0.5 * direct.sum() and (swapped < threshold).all())
+        return bool(_exchange_explains(direct[None], swapped[None], threshold)[0])
 
     start, stop = int(run[0]), int(run[-1])
     while start > 0 and exchange_helps(start - 1):
@@ -489,6 +500,16 @@ def _moves_with_others(j, frames, suspected, r) -> bool:
                 own) < 2.0:
             return True
     return False
+
+
+def _exchange_explains(direct_t, swapped_t, threshold):
+    """Per frame (rows of (F, 2) normalised residuals): exchanging the pair removes both residuals.
+
+    Each residual at least halves, and both end within twice the threshold: the two are
+    predicted from the rest only (two neighbours left out together are predicted less well
+    than one), so the exchanged pair is held to a looser bound than a single marker.
+    """
+    return (swapped_t <= 0.5 * direct_t).all(axis=1) & (swapped_t < 2 * threshold).all(axis=1)
 
 
 def _pair_mm(frames_map, r, k):
