@@ -9,7 +9,8 @@ take with
 * slips of 4-8 mm from a frame to the end of the take (constant in the head's frame);
 * trajectories cut for 0.5-2 s and continued under an unlabelled name (``*<k>``),
 
-each on its own marker and frames (with a margin): 8 events of one kind per copy of the
+each on its own marker and frames (with a margin), never on the stable markers (the head's
+stabilisation rests on them and cleaning does not redo it: docs/cleaning.md): 8 events of one kind per copy of the
 take, and then 8 of every kind in one copy; :func:`facedrive.clean.clean_take` cleans each. Per kind: detection precision and recall (an event found counts when its kind,
 its marker(s) and its frames match an injected one), RMS of the repaired samples against
 the original take (mm), and the change to every sample that was not corrupted (median,
@@ -99,7 +100,7 @@ def _head_rotations(mesh, take, mapping, options):
     return np.einsum("ij,fjk,kl->fil", C.T, R, C)
 
 
-def inject(take, mapping, mesh, rotations, rng, per_kind: int, kinds=KINDS, keep_free=slice(0, 0)):
+def inject(take, mapping, mesh, rotations, rng, per_kind: int, kinds=KINDS, keep_free=slice(0, 0), spare=()):
     """A corrupted copy of ``take`` and the injected events; positions stay in the take's units."""
     from facedrive.motion import Take, resolve_marker_map
     from facedrive.motion.io import UNITS
@@ -115,7 +116,8 @@ def inject(take, mapping, mesh, rotations, rng, per_kind: int, kinds=KINDS, keep
     neutral = np.zeros(n, dtype=bool)
     neutral[keep_free] = True
     rest = np.nanmedian(original, axis=0)
-    mapped = np.asarray(columns)
+    # the stable markers are spared: the head's stabilisation rests on them, and cleaning does not redo it
+    mapped = np.asarray([c for c in columns if take.marker_names[c] not in set(spare)])
     rate = take.frame_rate
 
     def free(cols, a, b, across_neutral=False):
@@ -210,8 +212,8 @@ def score(take, cleaned, found, injected):
         got = [e for e in found if e["kind"] == kind]
         if not inj and not got:
             continue
-        recall = np.mean([any(_match(f, e) for f in got) for e in inj]) if inj else float("nan")
-        precision = np.mean([any(_match(f, e) for e in inj) for f in got]) if got else float("nan")
+        recalled = sum(any(_match(f, e) for f in got) for e in inj)
+        correct = sum(any(_match(f, e) for e in inj) for f in got)
         squared = []
         for e in inj:
             for j, a, b in e["samples"]:
@@ -219,9 +221,7 @@ def score(take, cleaned, found, injected):
                 d = (result[a : b + 1, j] - original[a : b + 1, j]) * to_mm
                 squared.append(np.sum(d**2, axis=1))
         squared = np.concatenate(squared) if squared else np.zeros(0)
-        rows[kind] = dict(injected=len(inj), found=len(got), precision=precision, recall=recall,
-                          repaired_rms=float(np.sqrt(np.nanmean(squared))) if squared.size else float("nan"),
-                          unrepaired=int(np.isnan(squared).sum()))
+        rows[kind] = dict(injected=len(inj), found=len(got), recalled=recalled, correct=correct, squared=squared)
     both = ~corrupt & np.isfinite(original).all(axis=2)
     change = np.linalg.norm(result[both] - original[both], axis=1) * to_mm
     return rows, change
@@ -312,31 +312,42 @@ def main(argv=None) -> int:
         fixed, neutral = fixed_choices(mesh, take, mapping)
         options = {**options, **fixed}
         rotations = _head_rotations(mesh, take, mapping, options)
-        print("| take | kind | injected | found | precision | recall | repaired RMS (mm) |")
-        print("|---|---|---|---|---|---|---|")
-        changes = []
+        changes, totals = [], {}
         for number, kinds in enumerate([*[(k,) for k in KINDS], KINDS]):  # each kind alone, then all together
             rng = np.random.default_rng([args.seed, number])
             dirty, injected = inject(take, mapping, mesh, rotations, rng, args.per_kind, kinds=kinds,
-                                     keep_free=neutral)
+                                     keep_free=neutral, spare=fixed["stable_markers"])
+            label = "all kinds" if len(kinds) > 1 else f"{kinds[0]} only"
             try:
                 cleaned = clean_take(mesh, dirty, mapping, **options)
             except FaceDriveError as exc:
-                print(f"| {'+'.join(kinds) if len(kinds) > 1 else 'one kind'} | {kinds[0]} | refused: {exc} |")
+                print(f"{label}: refused: {exc}")
                 continue
             rows, change = score(take, cleaned.take, cleaned.events, injected)
             changes.append(change)
-            label = "all kinds" if len(kinds) > 1 else "one kind"
             for kind, r in rows.items():
-                print(f"| {label} | {kind} | {r['injected']} | {r['found']} | {r['precision']:.2f} | "
-                      f"{r['recall']:.2f} | {r['repaired_rms']:.3f}"
-                      + (f" ({r['unrepaired']} left NaN)" if r["unrepaired"] else "") + " |")
+                total = totals.setdefault((label == "all kinds", kind), dict(injected=0, found=0, recalled=0,
+                                                                             correct=0, squared=[]))
+                for key in ("injected", "found", "recalled", "correct"):
+                    total[key] += r[key]
+                total["squared"].append(r["squared"])
+        print("| injected | kind | injected | found | precision | recall | repaired RMS (mm) |")
+        print("|---|---|---|---|---|---|---|")
+        for (together, kind), r in sorted(totals.items()):
+            squared = np.concatenate(r["squared"])
+            rms = float(np.sqrt(np.nanmean(squared))) if squared.size else float("nan")
+            left = int(np.isnan(squared).sum())
+            print(f"| {'all kinds at once' if together else 'one kind per take'} | {kind} | {r['injected']} | "
+                  f"{r['found']} | {r['correct'] / r['found'] if r['found'] else float('nan'):.2f} | "
+                  f"{r['recalled'] / r['injected'] if r['injected'] else float('nan'):.2f} | {rms:.3f}"
+                  + (f" ({left} samples left NaN)" if left else "") + " |")
         change = np.concatenate(changes)
         print(f"\nuntouched samples (every run, {len(change)}): change median {np.median(change):.4f} mm, "
               f"p99 {np.percentile(change, 99):.4f} mm, max {change.max():.3f} mm\n")
 
         gaps_only, gap_events = inject(take, mapping, mesh, rotations, np.random.default_rng(args.seed + 1),
-                                       args.per_kind * 2, kinds=("gap",), keep_free=neutral)
+                                       args.per_kind * 2, kinds=("gap",), keep_free=neutral,
+                                       spare=fixed["stable_markers"])
         fills = gap_fills(take, gaps_only, mesh, mapping, gap_events, options)
         methods = list(fills[0][1])
         print("| gap length (s) | gaps | " + " | ".join(f"{m} RMS (mm)" for m in methods) + " | clean / spline |")

@@ -16,7 +16,8 @@ take; residuals are measured in mm in the actor's stabilised head frame)
    (:func:`scipy.optimize.linear_sum_assignment`), and an assignment is kept only when its
    cost is under the threshold. The relabelled samples are the measured points, unchanged.
 2. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
-   residual norm over the marker's scale ``s_j`` (median over the take of its residual
+   norm of the residual less the marker's median residual over the take (a constant offset,
+   such as a marker glued beside its mesh point, is no corruption) over the marker's scale ``s_j`` (median over the take of its residual
    norms) and the frame's scale ``c_f`` (median over the frame's markers of ``e/s``, at least
    1: a fast expression raises every residual of its frame). Per frame, the marker with the
    largest ``t`` above the threshold becomes a suspect and is left out of every prediction;
@@ -27,11 +28,12 @@ take; residuals are measured in mm in the actor's stabilised head frame)
    the pair's predictions from the rest, and leaves both within twice the threshold, in
    80 % of the frames; the range then grows while the exchange still does so. A *spike*: a run of at most ``max_spike_frames``, unless
    another suspect of the same frames has about the same residual (one motion of several
-   markers, such as a blink, is real). A *slip* (tested first, per marker): a step in the
-   residual from a suspect run's start to the marker's last sample (at least 0.5 s), at
-   least half the threshold in the marker's scale as a difference of medians, persisting
-   (80 % of the frames after it on its side) and explaining them (80 % within the threshold
-   once removed). Other long runs are real motion the patches do not predict (an eyelid
+   markers, such as a blink, is real). A *slip* (after swaps, per marker): a step in the
+   residual from some frame to the marker's last sample (medians over at least 0.5 s on
+   each side), at least half the threshold in the marker's scale, persisting (80 % of the
+   frames after it on its side) and explaining them (80 % within the threshold once
+   removed). The step is a difference, so a slip before the neutral frames (which then hold
+   the slipped position) is found and undone the same way. Other long runs are real motion the patches do not predict (an eyelid
    closing): left as measured, and not reported.
 4. **Repair.** Swaps exchanged back (the measured samples, moved). Spikes and gaps filled with the prediction plus the residual at the run's two ends interpolated
    linearly across it, so the fill meets the marker's own neighbouring samples
@@ -58,6 +60,7 @@ Too corrupt
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,6 +78,8 @@ _MERGE_FRAMES = 2  # suspect runs of a marker this close are one run
 _MOST = 0.5  # a marker suspect in more than this fraction of its frames is too corrupt
 _MIN_CLEAN = 4  # clean markers a frame needs
 _HELD_OUT_TRIALS = 4  # held-out windows per fill estimate
+# chi(3)'s median over its lower quartile (1.538 / 1.102): a quartile of Gaussian residual norms in median units
+_CHI3_MEDIAN_OVER_QUARTILE = 1.396
 _PERSISTS = 0.8  # a slip's span: at least this fraction on the step's side, and explained by it
 _SLIP_SECONDS = 0.5  # shortest span a slip is measured over
 _SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_others)
@@ -258,14 +263,24 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     events: list[dict] = []
     every_frame = np.arange(n)
 
+    centre = np.zeros((m, 3))  # each marker's median residual (mm): a constant offset is no corruption
+
     def residuals(Yc):
         predicted = loo.predict(Yc)
-        return predicted, frames_map.residual_mm(Yc - predicted)
+        return predicted, frames_map.residual_mm(Yc - predicted) - centre
 
     # ---- scales from the take as it is
     predicted, r = residuals(Y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = np.nan_to_num(np.nanmedian(r, axis=0))
+    r = r - centre
     e = np.linalg.norm(r, axis=2)
-    scale = np.nanmedian(e, axis=0)
+    # a marker's scale: its lower quartile residual in median units, so that corruption over up to three quarters
+    # of the take (a slip early on, a long swap) does not inflate the scale it is detected against
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        scale = np.nanpercentile(e, 25, axis=0) * _CHI3_MEDIAN_OVER_QUARTILE
     # every marker is measured by the same cameras: no marker's scale is below the take's typical one
     typical = float(np.nanmedian(scale))
     wrong = np.flatnonzero(scale > 2 * threshold * typical)
@@ -297,7 +312,7 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     for _ in range(_MAX_SUSPECT_ROUNDS):
         Yc = np.where(suspect[..., None], np.nan, Y)
         predicted, r = residuals(Yc)
-        r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted), r)
+        r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
         e = np.linalg.norm(r, axis=2)
         t = _normalised(e, scale, suspect)
         candidate = np.where(present & ~suspect & np.isfinite(t), t, -np.inf)
@@ -331,11 +346,14 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
             events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
                            "partner": names[i], "size_mm": size,
                            "confidence": float(np.mean(suspect[frames, i] & suspect[frames, j]))})
-    for j in range(m):
-        slip = _slip(j, suspect & ~handled, present & ~handled, r, scale, threshold, shortest_slip)
-        if slip is None:
-            continue
-        span, offset_mm, confidence = slip
+    slipped = np.zeros(m, dtype=bool)
+    for _ in range(m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
+        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip)) for j in np.flatnonzero(~slipped)]
+        found = [(j, slip) for j, slip in found if slip is not None]
+        if not found:
+            break
+        j, (span, offset_mm, confidence, _) = max(found, key=lambda item: item[1][3])
+        slipped[j] = True
         # the offset back in the driver's frame: the inverse of residual_mm's linear map
         offset = (offset_mm / frames_map.mm * frames_map.s[j]) @ frames_map.Rr.T
         Y[span, j] -= offset
@@ -344,6 +362,8 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
         handled[span, j] = explained[span, j] = True
         events.append({"marker": names[j], "kind": "slip", "start": int(span[0]), "end": int(span[-1]),
                        "size_mm": float(np.linalg.norm(offset_mm)), "confidence": confidence})
+        predicted, r = residuals(np.where(suspect[..., None] & ~handled[..., None], np.nan, Y))
+        r = np.where(suspect[..., None] & ~handled[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
     for j in range(m):
         for a, b in _runs(suspect[:, j] & ~handled[:, j], _MERGE_FRAMES):
             if b - a + 1 > max_spike_frames:
@@ -392,12 +412,9 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
 def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
     """``e / (s_j c_f)``: c_f the median over the frame's unsuspected markers of ``e / s``, at least 1."""
     ratio = e / scale[None, :]
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            frame_scale = np.nanmedian(np.where(suspect, np.nan, ratio), axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        frame_scale = np.nanmedian(np.where(suspect, np.nan, ratio), axis=1)
     frame_scale = np.where(np.isfinite(frame_scale), np.maximum(frame_scale, 1.0), 1.0)
     return ratio / frame_scale[:, None]
 
@@ -445,41 +462,48 @@ def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
     return i, np.arange(start, stop + 1)
 
 
-def _slip(j, suspect, present, r, scale, threshold, shortest):
-    """A persistent step in marker j's residual from some suspect run's start to its last sample, or None.
+def _slip(j, present, r, scale, threshold, shortest):
+    """A persistent step in marker j's residual, from some frame to its last sample, or None.
 
-    Candidate starts are the starts of j's suspect runs (of any length: a slip near the
-    threshold is flagged in fragments). The step is the median residual (mm) after the start
-    minus the median before it; it is a slip when it is at least half the threshold in the
-    marker's scale (a median over at least ``shortest`` frames is far steadier than one
-    sample), when most frames after the start lie on the step's side (their residual
-    projected on it beyond half of it: the step persists) and when removing it leaves most
-    of them within the threshold.
+    The step at a candidate start is the median residual (mm) after it minus the median
+    before it (each over at least ``shortest`` frames); starts are scanned on a grid of a
+    quarter of ``shortest`` and the largest step refined to the frame. It is a slip when it
+    is at least half the threshold in the marker's scale (a median over ``shortest`` frames
+    is far steadier than one sample), when most frames after the start lie on the step's side
+    (their residual projected on it beyond half of it: the step persists) and when removing
+    it leaves most of them within the threshold.
 
     Returns
     -------
-    (span frames, offset (3,) mm, confidence) or None
+    (span frames, offset (3,) mm, confidence, size in the marker's scale) or None
     """
     seen = np.flatnonzero(present[:, j])
     if len(seen) < 2 * shortest:
         return None
-    last = seen[-1]
-    best = None
-    for a, _ in _runs(suspect[:, j]):
-        span = seen[(seen >= a) & (seen <= last)]
-        before = seen[seen < a]
-        if len(span) < shortest or len(before) < shortest:
-            continue
-        step = np.median(r[span, j], axis=0) - np.median(r[before, j], axis=0)
-        size = float(np.linalg.norm(step))
-        if size < 0.5 * threshold * scale[j]:
-            continue
-        along = (r[span, j] - np.median(r[before, j], axis=0)) @ (step / size)
-        persists = float(np.mean(along > 0.5 * size))
-        explained = float(np.mean(np.linalg.norm(r[span, j] - step, axis=1) / scale[j] < threshold))
-        if persists >= _PERSISTS and explained >= _PERSISTS and (best is None or size > best[3]):
-            best = (span, step, min(persists, explained), size)
-    return None if best is None else best[:3]
+    values = r[seen, j]
+
+    def step_at(i):
+        return np.median(values[i:], axis=0) - np.median(values[:i], axis=0)
+
+    stride = max(1, shortest // 4)
+    grid = np.arange(shortest, len(seen) - shortest + 1, stride)
+    sizes = np.array([np.linalg.norm(step_at(i)) for i in grid])
+    if not len(sizes) or sizes.max() < 0.5 * threshold * scale[j]:
+        return None
+    centre = int(grid[np.argmax(sizes)])
+    fine = np.arange(max(shortest, centre - stride), min(len(seen) - shortest, centre + stride) + 1)
+    start = int(fine[np.argmax([np.linalg.norm(step_at(i)) for i in fine])])
+    step = step_at(start)
+    size = float(np.linalg.norm(step))
+    if size < 0.5 * threshold * scale[j]:
+        return None
+    level = np.median(values[:start], axis=0)
+    along = (values[start:] - level) @ (step / size)
+    persists = float(np.mean(along > 0.5 * size))
+    explained = float(np.mean(np.linalg.norm(values[start:] - level - step, axis=1) / scale[j] < threshold))
+    if persists >= _PERSISTS and explained >= _PERSISTS:
+        return seen[start:], step, min(persists, explained), size / scale[j]
+    return None
 
 
 def _moves_with_others(j, frames, suspected, r) -> bool:
