@@ -30,7 +30,7 @@ take; residuals are measured in mm in the actor's stabilised head frame)
    another suspect of the same frames has about the same residual (one motion of several
    markers, such as a blink, is real). A *slip* (after swaps, per marker): a step in the
    residual from some frame to the marker's last sample (medians over at least 0.5 s on
-   each side), at least half the threshold in the marker's scale, persisting (80 % of the
+   each side), at least the threshold in the marker's scale, persisting (80 % of the
    frames after it on its side) and explaining them (80 % within the threshold once
    removed). The step is a difference, so a slip before the neutral frames (which then hold
    the slipped position) is found and undone the same way. Other long runs are real motion the patches do not predict (an eyelid
@@ -217,13 +217,15 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     >>> from facedrive.motion import load_bundled_take, Take
     >>> synthetic = load_bundled_take()
     >>> mesh = load_face_model().mesh(synthetic.target_neutral())
-    >>> take = synthetic.take.select(frames=slice(0, 120))
+    >>> take = synthetic.take.select(frames=slice(0, 150))
     >>> spiked = take.positions.copy()
     >>> spiked[60, 10] += 12.0  # a 12 mm spike on one marker in one frame
     >>> dirty = Take(spiked, take.marker_names, take.frame_rate, units=take.units, up_axis=take.up_axis)
     >>> result = clean_take(mesh, dirty, synthetic.marker_map, neutral_frames="0:30")
-    >>> [(e["kind"], e["marker"], e["start"]) for e in result.events if e["kind"] == "spike"]
-    [('spike', 'M10', 60)]
+    >>> ("spike", "lm_jaw_10", 60) in [(e["kind"], e["marker"], e["start"]) for e in result.events]
+    True
+    >>> bool(abs(result.take.positions[60, 10] - take.positions[60, 10]).max() < 3.0)  # repaired, mm
+    True
     """
     import time
 
@@ -468,8 +470,8 @@ def _slip(j, present, r, scale, threshold, shortest):
     The step at a candidate start is the median residual (mm) after it minus the median
     before it (each over at least ``shortest`` frames); starts are scanned on a grid of a
     quarter of ``shortest`` and the largest step refined to the frame. It is a slip when it
-    is at least half the threshold in the marker's scale (a median over ``shortest`` frames
-    is far steadier than one sample), when most frames after the start lie on the step's side
+    is at least the threshold in the marker's scale (half of it let steps of the model's own
+    error through on the real jaw take), when most frames after the start lie on the step's side
     (their residual projected on it beyond half of it: the step persists) and when removing
     it leaves most of them within the threshold.
 
@@ -481,21 +483,31 @@ def _slip(j, present, r, scale, threshold, shortest):
     if len(seen) < 2 * shortest:
         return None
     values = r[seen, j]
+    # candidate starts on a grid of a quarter of ``shortest``; the medians before and after a start are taken
+    # over the blocks' own medians (one sort per block, not one per candidate)
+    stride = max(1, shortest // 4)
+    n_blocks = len(seen) // stride
+    blocks = np.median(values[: n_blocks * stride].reshape(n_blocks, stride, 3), axis=1)  # (B, 3)
+    edge = shortest // stride
+    candidates = np.arange(edge, n_blocks - edge + 1)
+    if not len(candidates):
+        return None
+    steps = np.stack([np.median(blocks[c:], axis=0) - np.median(blocks[:c], axis=0) for c in candidates])
+    sizes = np.linalg.norm(steps, axis=1)
+    if sizes.max() < threshold * scale[j]:
+        return None
+    centre = int(candidates[np.argmax(sizes)]) * stride
 
     def step_at(i):
         return np.median(values[i:], axis=0) - np.median(values[:i], axis=0)
 
-    stride = max(1, shortest // 4)
-    grid = np.arange(shortest, len(seen) - shortest + 1, stride)
-    sizes = np.array([np.linalg.norm(step_at(i)) for i in grid])
-    if not len(sizes) or sizes.max() < 0.5 * threshold * scale[j]:
-        return None
-    centre = int(grid[np.argmax(sizes)])
     fine = np.arange(max(shortest, centre - stride), min(len(seen) - shortest, centre + stride) + 1)
+    if not len(fine):
+        return None
     start = int(fine[np.argmax([np.linalg.norm(step_at(i)) for i in fine])])
     step = step_at(start)
     size = float(np.linalg.norm(step))
-    if size < 0.5 * threshold * scale[j]:
+    if size < threshold * scale[j]:
         return None
     level = np.median(values[:start], axis=0)
     along = (values[start:] - level) @ (step / size)
