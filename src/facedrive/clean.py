@@ -334,7 +334,7 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
         for a, b in _runs(suspect[:, j], _MERGE_FRAMES):
             if handled[a : b + 1, j].all():
                 continue
-            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo)
+            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo, centre)
             if event is None:
                 continue
             i, frames = event
@@ -421,7 +421,7 @@ def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.nda
     return ratio / frame_scale[:, None]
 
 
-def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
+def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo, centre):
     """The partner i and frames where exchanging markers i and j explains both, or None."""
     frames = np.arange(a, b + 1)
     overlap = suspect[frames].sum(axis=0)
@@ -434,8 +434,8 @@ def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
         direct = Y[both][:, [i, j]] - predicted[both][:, [i, j]]
         exchanged = Y[both][:, [j, i]] - predicted[both][:, [i, j]]
         k = np.array([i, j])
-        direct_t = np.linalg.norm(_pair_mm(frames_map, direct, k), axis=2) / scale[k]
-        swapped_t = np.linalg.norm(_pair_mm(frames_map, exchanged, k), axis=2) / scale[k]
+        direct_t = np.linalg.norm(_pair_mm(frames_map, direct, k) - centre[k], axis=2) / scale[k]
+        swapped_t = np.linalg.norm(_pair_mm(frames_map, exchanged, k) - centre[k], axis=2) / scale[k]
         explained = _exchange_explains(direct_t, swapped_t, threshold)
         if explained.mean() > 0.8 and (best is None or explained.sum() > best[2]):
             best = (int(i), both[explained], int(explained.sum()))
@@ -452,8 +452,9 @@ def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo):
         pair = loo.predict(others)[k]
         if not np.isfinite(pair).all():
             return False
-        direct = np.linalg.norm(_pair_mm(frames_map, (Y[f, k] - pair)[None], k), axis=2)[0] / scale[k]
-        swapped = np.linalg.norm(_pair_mm(frames_map, (Y[f, k[::-1]] - pair)[None], k), axis=2)[0] / scale[k]
+        direct = np.linalg.norm(_pair_mm(frames_map, (Y[f, k] - pair)[None], k)[0] - centre[k], axis=1) / scale[k]
+        swapped = np.linalg.norm(_pair_mm(frames_map, (Y[f, k[::-1]] - pair)[None], k)[0] - centre[k],
+                                 axis=1) / scale[k]
         return bool(_exchange_explains(direct[None], swapped[None], threshold)[0])
 
     start, stop = int(run[0]), int(run[-1])
