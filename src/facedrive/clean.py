@@ -17,7 +17,9 @@ take; residuals are measured in mm in the actor's stabilised head frame)
    cost is under the threshold. The relabelled samples are the measured points, unchanged.
 2. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
    norm of the residual less the marker's median residual over the take (a constant offset,
-   such as a marker glued beside its mesh point, is no corruption) over the marker's scale ``s_j`` (median over the take of its residual
+   such as a marker glued beside its mesh point, is no corruption; the scale takes the
+   smaller quartile with and without that offset, as a step over half the take puts the
+   median between its levels) over the marker's scale ``s_j`` (median over the take of its residual
    norms) and the frame's scale ``c_f`` (median over the frame's markers of ``e/s``, at least
    1: a fast expression raises every residual of its frame). Per frame, the marker with the
    largest ``t`` above the threshold becomes a suspect and is left out of every prediction;
@@ -276,13 +278,16 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         centre = np.nan_to_num(np.nanmedian(r, axis=0))
-    r = r - centre
-    e = np.linalg.norm(r, axis=2)
     # a marker's scale: its lower quartile residual in median units, so that corruption over up to three quarters
-    # of the take (a slip early on, a long swap) does not inflate the scale it is detected against
+    # of the take (a slip early on, a long swap) does not inflate the scale it is detected against; the smaller of
+    # the quartiles with and without the median offset (a step over half of the take puts the median between its
+    # two levels, a constant offset is no corruption)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        scale = np.nanpercentile(e, 25, axis=0) * _CHI3_MEDIAN_OVER_QUARTILE
+        scale = np.fmin(np.nanpercentile(np.linalg.norm(r, axis=2), 25, axis=0),
+                        np.nanpercentile(np.linalg.norm(r - centre, axis=2), 25, axis=0)) * _CHI3_MEDIAN_OVER_QUARTILE
+    r = r - centre
+    e = np.linalg.norm(r, axis=2)
     # every marker is measured by the same cameras: no marker's scale is below the take's typical one
     typical = float(np.nanmedian(scale))
     wrong = np.flatnonzero(scale > 2 * threshold * typical)
