@@ -28,9 +28,11 @@ take; residuals are measured in mm in the actor's stabilised head frame)
 3. **Classify runs** of suspect frames per marker. A *swap*: a partner suspect over the
    same frames such that exchanging the two samples at least halves both residuals against
    the pair's predictions from the rest, and leaves both within twice the threshold, in
-   80 % of the frames; the range then grows while the exchange still does so. A *spike*: a run of at most ``max_spike_frames``, unless
-   another suspect of the same frames has about the same residual (one motion of several
-   markers, such as a blink, is real). A *slip* (after swaps, per marker): a step in the
+   80 % of the frames; the range then grows while the exchange still does so. A *spike*: a run of at most ``max_spike_frames`` that also
+   leaves the marker's own path (its distance from the line between the samples either side
+   beyond the threshold in the marker's scale of that statistic), unless another suspect of
+   the same frames has about the same residual (one motion of several markers, such as a
+   blink, is real). A *slip* (after swaps, per marker): a step in the
    residual from some frame to the marker's last sample (medians over at least 0.5 s on
    each side), at least the threshold in the marker's scale, persisting (80 % of the
    frames after it on its side) and explaining them (80 % within the threshold once
@@ -378,8 +380,9 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                 continue
             frames = np.arange(a, b + 1)
             frames = frames[suspect[frames, j]]
-            if _moves_with_others(j, frames, suspected, r):
-                suspect[frames, j] = False  # one motion of several markers (a blink): left as measured
+            if _moves_with_others(j, frames, suspected, r) or not _leaves_own_path(j, a, b, Y, suspected, frames_map,
+                                                                                  threshold):
+                suspect[frames, j] = False  # real motion (a blink; or the marker's own path is smooth there)
                 continue
             events.append({"marker": names[j], "kind": "spike", "start": a, "end": b,
                            "size_mm": float(np.median(e[frames, j])),
@@ -522,6 +525,30 @@ def _slip(j, present, r, scale, threshold, shortest):
     if persists >= _PERSISTS and explained >= _PERSISTS:
         return seen[start:], step, min(persists, explained), size / scale[j]
     return None
+
+
+def _leaves_own_path(j, a, b, Y, suspect, frames_map, threshold) -> bool:
+    """Whether samples a..b of marker j leave the line between its own samples a-1 and b+1.
+
+    A spike is short *and* large: besides disagreeing with the face, it jumps off the
+    marker's own trajectory and back. Measured against the marker's robust scale of the same
+    statistic on its unsuspected samples (the distance of a sample from the midpoint of its
+    two neighbours, lower quartile in median units). Without a sample on each side there is
+    nothing to compare with: True.
+    """
+    n = len(Y)
+    if a == 0 or b + 1 >= n or not (np.isfinite(Y[a - 1, j]).all() and np.isfinite(Y[b + 1, j]).all()):
+        return True
+    middle = 0.5 * (Y[:-2, j] + Y[2:, j]) - Y[1:-1, j]
+    usable = ~(suspect[:-2, j] | suspect[1:-1, j] | suspect[2:, j]) & np.isfinite(middle).all(axis=1)
+    if usable.sum() < 10:
+        return True
+    deviation = np.linalg.norm(frames_map.residual_mm(middle[usable], j), axis=1)
+    scale = np.percentile(deviation, 25) * _CHI3_MEDIAN_OVER_QUARTILE
+    w = (np.arange(a, b + 1) - (a - 1)) / (b + 1 - (a - 1))
+    line = (1 - w)[:, None] * Y[a - 1, j] + w[:, None] * Y[b + 1, j]
+    off = np.linalg.norm(frames_map.residual_mm(Y[a : b + 1, j] - line, j), axis=1)
+    return bool(off.max() > threshold * max(scale, 1e-12))
 
 
 def _moves_with_others(j, frames, suspected, r) -> bool:
