@@ -18,8 +18,8 @@ the original take (mm), and the change to every sample that was not corrupted (m
 cubic spline on the marker's own samples, rigid-neighbour ("relational") fill, the bare
 prediction (what the driver's missing-marker solve puts there today) and the cleaning's
 fill. Timings: ``animate_take``, ``leave_one_out`` (``facedrive evaluate``'s work) and
-``clean_take`` on the same take and map, in the same process (ratios; the machine is
-shared, absolute seconds are noisy).
+``clean_take`` on the same take and map, the fastest of 3 each, in the same process
+(ratios; the machine is shared, absolute seconds are noisy).
 
 Takes: the bundled synthetic take, and the real animface jaw take (../shared) on the ICT
 head and on the MakeHuman head with the maps benchmarks/bench_real_captures.py builds
@@ -33,13 +33,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from timing import best_time  # noqa: E402
 # ../shared next to the checkout (or next to the folder of worktrees it sits in)
 SHARED = next((p / "shared" / "data" for p in (ROOT.parent, ROOT.parent.parent) if (p / "shared").is_dir()),
               ROOT.parent / "shared" / "data")
@@ -294,15 +295,13 @@ def main(argv=None) -> int:
         mesh, take, mapping, options = case
         print(f"## {name}: {take.n_frames} frames, {len(mapping)} mapped markers, {take.frame_rate:g} Hz, "
               f"seed {args.seed}\n")
-        t = time.perf_counter()
-        animate_take(mesh, take, mapping, **options)
-        t_animate = time.perf_counter() - t
-        t = time.perf_counter()
+        # fastest of 3 each, interleaved, in this process (a shared machine's load comes and goes)
+        inputs = (mesh, take, mapping)
+        t_animate = best_time(lambda inputs=inputs, options=options: animate_take(*inputs, **options))
+        t_evaluate = best_time(lambda inputs=inputs, options=options: leave_one_out(*inputs, **options))
+        t_clean = best_time(lambda inputs=inputs, options=options: clean_take(*inputs, **options))
         cv = leave_one_out(mesh, take, mapping, **options)
-        t_evaluate = time.perf_counter() - t
-        t = time.perf_counter()
         as_is = clean_take(mesh, take, mapping, **options)
-        t_clean = time.perf_counter() - t
         print(f"animate {t_animate:.2f} s; evaluate (sslpa-ltsa, leave-one-out RMS {cv.rms:.4f}) {t_evaluate:.2f} s "
               f"= {t_evaluate / t_animate:.2f}x animate; clean {t_clean:.2f} s = {t_clean / t_animate:.2f}x animate")
         print(f"cleaning the take as it is: {len(as_is.events)} events "

@@ -478,7 +478,8 @@ def _slip(j, present, r, scale, threshold, shortest):
 
     The step at a candidate start is the median residual (mm) after it minus the median
     before it (each over at least ``shortest`` frames); starts are scanned on a grid of a
-    quarter of ``shortest`` and the largest step refined to the frame. It is a slip when it
+    quarter of ``shortest`` (means of block medians, by prefix sums) and the largest refined
+    to the frame with exact medians. It is a slip when it
     is at least the threshold in the marker's scale (half of it let steps of the model's own
     error through on the real jaw take), when most frames after the start lie on the step's side
     (their residual projected on it beyond half of it: the step persists) and when removing
@@ -492,8 +493,7 @@ def _slip(j, present, r, scale, threshold, shortest):
     if len(seen) < 2 * shortest:
         return None
     values = r[seen, j]
-    # candidate starts on a grid of a quarter of ``shortest``; the medians before and after a start are taken
-    # over the blocks' own medians (one sort per block, not one per candidate)
+    # candidate starts on a grid of a quarter of ``shortest``, scanned over the blocks' own medians
     stride = max(1, shortest // 4)
     n_blocks = len(seen) // stride
     blocks = np.median(values[: n_blocks * stride].reshape(n_blocks, stride, 3), axis=1)  # (B, 3)
@@ -501,9 +501,13 @@ def _slip(j, present, r, scale, threshold, shortest):
     candidates = np.arange(edge, n_blocks - edge + 1)
     if not len(candidates):
         return None
-    steps = np.stack([np.median(blocks[c:], axis=0) - np.median(blocks[:c], axis=0) for c in candidates])
-    sizes = np.linalg.norm(steps, axis=1)
-    if sizes.max() < threshold * scale[j]:
+    # coarse scan: the blocks' medians averaged before and after each candidate (prefix sums); the best candidate
+    # is then measured exactly, with medians of the samples
+    prefix = np.concatenate([np.zeros((1, 3)), np.cumsum(blocks, axis=0)])
+    before = prefix[candidates] / candidates[:, None]
+    after = (prefix[-1] - prefix[candidates]) / (n_blocks - candidates)[:, None]
+    sizes = np.linalg.norm(after - before, axis=1)
+    if sizes.max() < 0.5 * threshold * scale[j]:  # the coarse scan only nominates; the exact step decides
         return None
     centre = int(candidates[np.argmax(sizes)]) * stride
 
