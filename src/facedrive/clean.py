@@ -347,7 +347,8 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
             i, frames = event
             ci, cj = columns[i], columns[j]
             P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
-            Y[frames, i], Y[frames, j] = prepared.driving_positions[frames, j], prepared.driving_positions[frames, i]
+            for marker, column in ((i, ci), (j, cj)):  # each marker's own retargeting, not its partner's
+                Y[frames, marker] = frames_map.to_mesh(P_take[frames, column], frames, np.full(len(frames), marker))
             changed[frames, ci] = changed[frames, cj] = True
             handled[frames, i] = handled[frames, j] = explained[frames, i] = explained[frames, j] = True
             size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
