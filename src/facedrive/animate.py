@@ -238,6 +238,8 @@ class PreparedTake:
     stabilised: bool = True
     retargeted: bool = True
     pose: tuple | None = None
+    stabilisation: object = None
+    retargeter: object = None
 
     @property
     def n_frames(self) -> int:
@@ -280,6 +282,10 @@ class AnimationResult:
         Where the mapped markers sit on the mesh.
     driving_positions : (F, m, 3) float64
         What the driver was given per frame (stabilised, retargeted), NaN where missing.
+    stabilisation : Stabilisation or None
+        The head poses removed (None without ``stabilise``).
+    retargeter : Retargeter or None
+        The map from the actor's stabilised markers to the mesh (None without retargeting).
     """
 
     frames: np.ndarray
@@ -425,7 +431,7 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
     timings["anchors"] = time.perf_counter() - t1
     return PreparedTake(mesh, options, take.source, take.frame_rate, positions, binding, anchor_vertices, held, shown,
                         gaps, choices, timings, stabilised=options.stabilise, retargeted=retargeter is not None,
-                        pose=pose)
+                        pose=pose, stabilisation=stabilisation, retargeter=retargeter)
 
 
 def build_take_driver(config: DriverConfig, prepared: PreparedTake):

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .animate import UP_AXES, DriverConfig, TakePreparation, build_take_driver, drive_take, prepare_take
-from .errors import FaceDriveError, check_fields, choice, constrained, integer
+from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer
 from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
 from .export.registry import FOLDER, output_writer
 from .motion.io import UNITS
@@ -77,6 +77,7 @@ class TakeInputs:
     up_axis: str | None = constrained(None, check=choice(UP_AXES, allow_none=True),
                                       help="up axis of the motion file")
     frame_rate: float | None = constrained(None, check=_optional_positive, help="frames per second of the file")
+    clean: bool = constrained(False, check=boolean, help="clean the take first, as facedrive clean does")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -330,6 +331,8 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     rig = load_rig(options.rig, mesh.n_vertices) if options.rig else None
     units, up_axis = job.preparation.mesh_units, job.preparation.mesh_up_axis
     say = (lambda msg: None) if quiet else _info
+    if job.inputs.clean:
+        take = clean_job_take(job, mesh, take, mapping, say)
     prepared = prepare_take(mesh, take, mapping, job.preparation, report=say)
     t0 = time.perf_counter()
     if driver is None:
@@ -399,3 +402,25 @@ def _write_preview(path: Path, mesh, result, progress) -> None:
         preview_mp4(path, result.frames, mesh.faces, result.frame_rate, progress=progress)
     else:
         contact_sheet(path, result.frames, mesh.faces, frame_rate=result.frame_rate)
+
+
+def clean_job_take(job: TakeJob, mesh, take, mapping, say):
+    """The take cleaned as ``facedrive clean`` cleans it, with the job's own preparation; one summary line.
+
+    The cleaning's model is SSLPA whatever drives the face: the job's SSLPA parameters when it
+    drives with SSLPA, the defaults otherwise.
+    """
+    from .clean import clean_take
+
+    started = time.perf_counter()
+    method = job.driver.method if job.driver.method.startswith("sslpa-") else "sslpa-ltsa"
+    params = job.driver.params if method == job.driver.method else {}
+    params = {k: v for k, v in params.items() if k not in ("operator", "memory_budget", "dtype")}
+    preparation = dataclasses.asdict(job.preparation)
+    for key in ("repose_head", "max_gap_frames", "empty_frames"):  # the drive's concerns, not the cleaning's
+        preparation.pop(key)
+    result = clean_take(mesh, take, mapping, report=say, method=method, **preparation, **params)
+    counts = ", ".join(f"{n} {kind}" for kind, n in result.report()["counts"].items() if n) or "nothing to repair"
+    say(f"cleaned {take.source}: {counts}; {int(result.changed.sum())} samples changed "
+        f"({time.perf_counter() - started:.1f} s)")
+    return result.take
