@@ -66,9 +66,11 @@ def check_structure(path: Path) -> dict:
     Returns
     -------
     dict
-        ``point_frames``: the POINT:FRAMES parameter as written in the file (None if absent),
-        the frame count of a take too long for the header's 16-bit frame numbers. (ezc3d
-        reports it rewritten to what it managed to read, so it cannot tell a cut file.)
+        ``point_frames``: the POINT:FRAMES parameter as written in the file (None if absent).
+        (ezc3d reports it rewritten to what it managed to read, so it cannot tell a cut file.)
+        ``long_frames`` (POINT:LONG_FRAMES, a float) and ``trial_frames``
+        (TRIAL:ACTUAL_END_FIELD - ACTUAL_START_FIELD + 1, each two 16-bit words): the frame
+        count of a take too long for the 16-bit header and POINT:FRAMES (None if absent).
 
     Raises
     ------
@@ -112,9 +114,27 @@ def check_structure(path: Path) -> dict:
     if data_start < first_block + n_blocks or (data_start - 1) * _BLOCK > size:
         raise _unreadable(path, f"the data start block {data_start} is inside the parameters or past the end")
     groups, parameters = _check_records(path, section, order)
-    point = [gid for gid, name in groups.items() if name == "POINT"]
-    frames = parameters.get((point[0], "FRAMES")) if point else None
-    return {"point_frames": _decoded(frames, order, processor)}
+
+    def parameter(group: str, name: str):
+        ids = [gid for gid, title in groups.items() if title == group]
+        return parameters.get((ids[0], name)) if ids else None
+
+    start = _field(parameter("TRIAL", "ACTUAL_START_FIELD"), order)
+    end = _field(parameter("TRIAL", "ACTUAL_END_FIELD"), order)
+    return {"point_frames": _decoded(parameter("POINT", "FRAMES"), order, processor),
+            "long_frames": _decoded(parameter("POINT", "LONG_FRAMES"), order, processor),
+            "trial_frames": end - start + 1 if start is not None and end is not None else None}
+
+
+def _field(parameter, order: str) -> int | None:
+    """A TRIAL:ACTUAL_*_FIELD value: two 16-bit words, low word first (how Vicon writes frame numbers past 65535)."""
+    if parameter is None:
+        return None
+    kind, data = parameter
+    if kind != 2 or len(data) < 4:
+        return None
+    low, high = struct.unpack(f"{order}HH", data[:4])
+    return low + 65536 * high
 
 
 def _decoded(parameter, order: str, processor: int) -> float | None:
@@ -173,8 +193,17 @@ def _check_records(path: Path, section: bytes, order: str) -> tuple[dict, dict]:
 # ----------------------------------------------------------------------------- child process
 
 
-def parse(path: Path) -> dict:
+def parse(path: Path, long_frames: int | None = None) -> dict:
     """Parse a C3D file with ezc3d in the sandbox child; see the module docstring.
+
+    Parameters
+    ----------
+    path : Path
+    long_frames : int, optional
+        The frame count of a take longer than 65,535 frames (from POINT:LONG_FRAMES or the
+        TRIAL fields). ezc3d reads only as many frames as its 16-bit frame fields hold, so
+        the child then reads the point samples of all ``long_frames`` frames itself, from
+        the data section laid out as the header describes (Intel files only).
 
     Returns
     -------
@@ -196,7 +225,7 @@ def parse(path: Path) -> dict:
     with _LOCK:
         worker = _worker()
         try:
-            reply = worker.ask((str(path), limit), timeout)
+            reply = worker.ask((str(path), limit, long_frames), timeout)
         except _ChildDied as died:
             _retire()
             raise _unreadable(path, f"{died}; memory limit {limit / 2**20:.0f} MiB") from None
@@ -320,19 +349,19 @@ def _read_exact(stream, count: int, deadline: float | None) -> bytes:
 
 
 def _serve() -> None:
-    """The child's loop: one request (path, memory limit) in, one reply out, until EOF."""
+    """The child's loop: one request (path, memory limit, long frame count) in, one reply out, until EOF."""
     # keep the protocol stream to ourselves: anything the C++ library prints goes to stderr
     protocol_out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     requests = sys.stdin.buffer
     while True:
         try:
-            path, limit = _receive(requests, None)
+            path, limit, long_frames = _receive(requests, None)
         except EOFError:
             return
         _limit_memory(limit)
         try:
-            reply = ("ok", _parse_here(path))
+            reply = ("ok", _parse_here(path, long_frames))
         except BaseException as exc:  # noqa: BLE001 - everything goes back to the parent as text
             text = str(exc).strip().splitlines()
             reply = ("error", f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__)
@@ -363,12 +392,14 @@ def _address_space() -> int:
         return 512 * 2**20
 
 
-def _parse_here(path: str) -> dict:
+def _parse_here(path: str, long_frames: int | None = None) -> dict:
     import ezc3d
 
     c3d = ezc3d.c3d(path)
     points = np.asarray(c3d["data"]["points"], dtype=np.float64)
     residuals = np.asarray(c3d["data"]["meta_points"]["residuals"]) if "meta_points" in c3d["data"] else np.empty(0)
+    if long_frames is not None and long_frames > points.shape[-1]:
+        points, residuals = _long_points(path, points.shape[1], long_frames)
     params = c3d["parameters"]["POINT"]
     point = {}
     for key in params:
@@ -376,6 +407,45 @@ def _parse_here(path: str) -> dict:
             values = np.asarray(params[key]["value"]).ravel()
             point[key] = [v.item() if isinstance(v, np.generic) else v for v in values]
     return {"points": points, "residuals": residuals, "point": point}
+
+
+def _long_points(path: str, n_points: int, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points (4, m, F) and residuals (1, m, F) of all ``n_frames`` frames, read from the data section.
+
+    Each frame holds, per point, x, y, z and a fourth word (camera mask in the low 16 bits,
+    residual in the high ones; a negative residual marks a missing sample), then the frame's
+    analog samples; float storage (a negative header scale) uses 4-byte words, integer
+    storage 2-byte words times the scale (a byte each of mask and residual). This is how
+    ezc3d reads a frame; it is needed only past the 65,535 frames ezc3d's 16-bit frame
+    count lets it read.
+    """
+    with open(path, "rb") as handle:
+        header = handle.read(_BLOCK)
+        handle.seek((header[0] - 1) * _BLOCK + 3)
+        processor = handle.read(1)[0]
+        if processor != 84:
+            raise ValueError(f"a take of {n_frames} frames (over 65535) is read only from Intel-format files, "
+                             f"this one has processor type {processor}")
+        stated_points, analog_per_frame = struct.unpack("<HH", header[2:6])
+        scale = struct.unpack("<f", header[12:16])[0]
+        data_start = struct.unpack("<H", header[16:18])[0]
+        if stated_points != n_points:
+            raise ValueError(f"the header states {stated_points} points, the parameters {n_points}")
+        words = 4 * n_points + analog_per_frame
+        handle.seek((data_start - 1) * _BLOCK)
+        dtype = np.dtype("<f4") if scale < 0 else np.dtype("<i2")
+        block = np.fromfile(handle, dtype=dtype, count=n_frames * words)
+    if block.size != n_frames * words:
+        raise ValueError(f"the data section holds {block.size // max(words, 1)} of {n_frames} frames")
+    samples = block.reshape(n_frames, words)[:, :4 * n_points].reshape(n_frames, n_points, 4)
+    halves = np.ascontiguousarray(samples[..., 3]).view("<i2" if scale < 0 else np.int8)
+    fourth = halves.reshape(n_frames, n_points, 2)[..., 1]  # the high word (float) or byte (integer storage)
+    xyz = samples[..., :3].astype(np.float64) * (1.0 if scale < 0 else np.float64(scale))
+    residuals = (fourth.T * abs(np.float64(scale)))[None]  # (1, m, F)
+    points = np.ones((4, n_points, n_frames))
+    points[:3] = xyz.transpose(2, 1, 0)
+    points[:3, residuals[0] < 0] = np.nan
+    return points, residuals
 
 
 if __name__ == "__main__":

@@ -333,11 +333,11 @@ def _read_c3d(path: Path):
     where = str(path)
     # untrusted bytes: check the structure here, then let ezc3d parse in a sandboxed child
     layout = _c3d_sandbox.check_structure(path)
+    long_frames, where_stated = _c3d_long_frames(layout, where)
     # ezc3d quietly reads what is there of a cut file and rewrites its header to match
-    promised, needed = _c3d_promised_size(path)
-    where_stated = "header"
+    promised, needed = _c3d_promised_size(path, long_frames)
     if needed is None and layout["point_frames"]:
-        # a long take (65535 frames or more) states its length only in POINT:FRAMES
+        # a take of 65535 frames or more states its length only in POINT:FRAMES
         promised, needed = _c3d_promised_size(path, int(layout["point_frames"]))
         where_stated = "POINT:FRAMES"
     if needed is not None and path.stat().st_size < needed:
@@ -345,7 +345,9 @@ def _read_c3d(path: Path):
             f"{where}: truncated C3D file ({path.stat().st_size} bytes; its {where_stated} promises {promised} "
             f"frames in {needed} bytes)"
         )
-    parsed = _c3d_sandbox.parse(path)
+    if long_frames is None and promised >= _C3D_MAX_SHORT_FRAMES:
+        _refuse_unstated_long_take(path)
+    parsed = _c3d_sandbox.parse(path, long_frames)
     points = parsed["points"]
     if points.ndim != 3 or points.shape[0] < 3:
         raise FaceDriveError(f"{where}: the C3D file holds no 3D point data")
@@ -370,6 +372,47 @@ def _read_c3d(path: Path):
     if y_screen and y_screen[0].strip().lower().lstrip("+-") in ("y", "z"):
         stated["up_axis"] = y_screen[0].strip().lower().lstrip("+-")
     return positions, [n.strip() for n in names], stated
+
+
+#: The most frames the C3D header's 16-bit frame numbers and POINT:FRAMES can count.
+_C3D_MAX_SHORT_FRAMES = 65535
+
+
+def _c3d_long_frames(layout: dict, where: str) -> tuple[int | None, str]:
+    """The frame count of a take past 65,535 frames (None for a short one) and where the file states it.
+
+    Such a take states its length in TRIAL:ACTUAL_START_FIELD / ACTUAL_END_FIELD (32-bit
+    frame numbers, as Vicon writes them) and POINT:LONG_FRAMES (a float, as ezc3d and
+    others read it); where both are present they must agree.
+    """
+    trial, long = layout.get("trial_frames"), layout.get("long_frames")
+    if long is not None and (not np.isfinite(long) or long != round(long)):
+        raise FaceDriveError(f"{where}: POINT:LONG_FRAMES is {long:g}, not a whole number of frames")
+    if trial is not None and long is not None and trial != int(long) and max(trial, long) > _C3D_MAX_SHORT_FRAMES:
+        raise FaceDriveError(
+            f"{where}: TRIAL:ACTUAL_START_FIELD/ACTUAL_END_FIELD give {trial} frames but POINT:LONG_FRAMES "
+            f"gives {int(long)}"
+        )
+    if trial is not None and trial > _C3D_MAX_SHORT_FRAMES:
+        return trial, "TRIAL:ACTUAL_END_FIELD"
+    if long is not None and long > _C3D_MAX_SHORT_FRAMES:
+        return int(long), "POINT:LONG_FRAMES"
+    return None, "header"
+
+
+def _refuse_unstated_long_take(path: Path) -> None:
+    """Refuse a file whose 16-bit frame count is full and whose data runs past it with no long count stated."""
+    stated, needed = _c3d_promised_size(path, _C3D_MAX_SHORT_FRAMES)
+    if needed is None:
+        return
+    frame_bytes = _c3d_promised_size(path, _C3D_MAX_SHORT_FRAMES + 1)[1] - needed
+    # a writer may pad the data section to a whole 512-byte block: more than that is more frames
+    if path.stat().st_size - needed >= max(frame_bytes, 512):
+        raise FaceDriveError(
+            f"{path}: the C3D file states {stated} frames, the most its 16-bit frame count holds, but holds data "
+            "past them and states neither POINT:LONG_FRAMES nor TRIAL:ACTUAL_END_FIELD: its true length is "
+            "unknown (refusing rather than dropping frames; rewrite it with facedrive.motion.write_c3d)"
+        )
 
 
 def _c3d_promised_size(path: Path, frames: int | None = None) -> tuple[int, int | None]:
@@ -736,6 +779,15 @@ def write_c3d(path, take: Take) -> None:
     c3d.add_parameter("POINT", "Y_SCREEN", "+Y" if take.up_axis == "y" else "+Z")
     c3d["data"]["points"] = points
     c3d["data"]["meta_points"] = {"residuals": residuals}
+    if take.n_frames > _C3D_MAX_SHORT_FRAMES:
+        # the header's frame numbers and POINT:FRAMES are 16-bit: state a long take's length
+        # as the standard allows, in POINT:LONG_FRAMES and the 32-bit TRIAL fields
+        c3d.add_parameter("POINT", "LONG_FRAMES", [float(take.n_frames)])
+        for name, frame in (("ACTUAL_START_FIELD", 1), ("ACTUAL_END_FIELD", take.n_frames)):
+            # an INT parameter: ezc3d's add_parameter would store a list of ints as floats
+            field_words = ezc3d.ezc3d.Parameter(name, "")
+            field_words.set(ezc3d.ezc3d.VecInt(_c3d_field_words(frame)), ezc3d.ezc3d.VecUInt([2]))
+            c3d["parameters"].add_parameter("TRIAL", field_words)
 
     def write_to(tmp: Path) -> None:
         # ezc3d appends '.c3d' to any other name; write there, then move onto the temp file
@@ -749,6 +801,12 @@ def write_c3d(path, take: Take) -> None:
                 target.unlink(missing_ok=True)
 
     atomic_write(path, write_to)
+
+
+def _c3d_field_words(frame: int) -> list[int]:
+    """A 32-bit frame number as the two signed 16-bit words C3D integer parameters hold, low word first."""
+    low, high = frame % 65536, frame // 65536
+    return [low - 65536 if low > 32767 else low, high - 65536 if high > 32767 else high]
 
 
 def _number_block(values: np.ndarray, separator: str) -> list[str]:
