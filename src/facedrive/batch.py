@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceDriveError, positive_int
+from .limits import load_json
 
 __all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "MANIFEST_SUFFIXES"]
 
@@ -142,7 +143,7 @@ def read_manifest(path, outdir) -> list[BatchTake]:
         raise FaceDriveError(f"{path}: no such manifest")
     try:
         if path.suffix.lower() == ".json":
-            document = json.loads(path.read_text())
+            document = load_json(path)
             rows = document.get("takes") if isinstance(document, dict) else None
             if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
                 raise FaceDriveError(f'{path}: expected {{"takes": [{{"take": ..., "mesh": ..., ...}}, ...]}}')

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from . import solve
-from .errors import FaceDriveError
+from .errors import FaceDriveError, real_array
+from .limits import load_json, load_npy
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -77,7 +78,7 @@ def load_positions(path: Path, n_markers: int) -> np.ndarray:
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
-            arr = np.load(path, allow_pickle=False)
+            arr = load_npy(path, f"--positions {path}")
         elif suffix in (".csv", ".txt"):
             text = path.read_text()
             lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
@@ -91,7 +92,7 @@ def load_positions(path: Path, n_markers: int) -> np.ndarray:
         raise
     except (ValueError, OSError) as exc:
         raise FaceDriveError(f"--positions {path}: cannot read ({exc})") from None
-    arr = np.asarray(arr, dtype=np.float64)
+    arr = real_array(arr, f"--positions {path}")  # complex or string arrays are refused, not cast
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise FaceDriveError(f"--positions {path}: expected rows of x y z, got shape {arr.shape}")
     if arr.shape[0] != n_markers:
@@ -278,14 +279,9 @@ SCALING_OFF = "off"
 
 def _read_regions(path: Path) -> dict:
     """A regions file: a JSON object region name -> list of marker names."""
-    import json
-
     if not path.is_file():
         raise FaceDriveError(f"--regions {path}: no such file")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FaceDriveError(f"--regions {path}: not valid JSON ({exc})") from None
+    data = load_json(path, f"--regions {path}")
     if not isinstance(data, dict) or not all(isinstance(v, list) and all(isinstance(n, str) for n in v)
                                             for v in data.values()):
         raise FaceDriveError(f"--regions {path}: expected a JSON object region name -> list of marker names")

@@ -24,6 +24,7 @@ import scipy.sparse as sp
 
 from .errors import FaceDriveError
 from .files import atomic_write
+from .limits import check_allocation
 
 __all__ = [
     "Mesh",
@@ -346,6 +347,7 @@ def _read_obj(path: Path) -> Mesh:
         t_so_far = np.cumsum(kinds == "vt")[face_line]
     vi = _resolved(path, vi, v_so_far, len(vertices), "vertex")
     k = int(n_corners.max())
+    _check_face_table(path, len(face_rows), k)
     offsets = np.concatenate([[0], np.cumsum(n_corners)[:-1]])
     cols = np.arange(len(vi)) - np.repeat(offsets, n_corners)
     faces = np.full((len(face_rows), k), -1, dtype=np.int64)
@@ -360,6 +362,12 @@ def _read_obj(path: Path) -> Mesh:
             face_uv = np.full_like(faces, -1)
             face_uv[face_of_corner, cols] = ti
     return Mesh(vertices, faces, uv, face_uv, source=str(path))
+
+
+def _check_face_table(path: Path, n_faces: int, most_corners: int) -> None:
+    """Refuse a mesh whose padded (faces x most corners) table would not fit the read budget."""
+    check_allocation(float(n_faces) * most_corners * 8 * 2, str(path),  # the vertex and the texture table
+                     f"{n_faces} faces padded to its largest polygon of {most_corners} corners")
 
 
 def _corner_indices(path: Path, corner_text: str, n_corners: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -441,6 +449,7 @@ def _first_bad_row(rows: list[str], pattern, numeric: bool = False) -> int:
 def _read_meshio(path: Path) -> Mesh:
     import meshio
 
+    _check_stated_counts(path)
     try:
         m = meshio.read(str(path))
     except meshio.ReadError as exc:
@@ -452,11 +461,63 @@ def _read_meshio(path: Path) -> Mesh:
     if not blocks:
         raise FaceDriveError(f"{path}: the mesh has no polygon faces; a face driver needs connectivity")
     k = max(b.shape[1] for b in blocks)
+    _check_face_table(path, sum(len(b) for b in blocks), k)
     faces = np.concatenate([np.pad(b, ((0, 0), (0, k - b.shape[1])), constant_values=-1) for b in blocks])
     points = np.asarray(m.points, dtype=np.float64)
     if points.shape[1] == 2:
         points = np.pad(points, ((0, 0), (0, 1)))
     return Mesh(points, faces, source=str(path))
+
+
+_PLY_SCALAR_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+                     "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+                     "double": 8, "float64": 8}
+
+
+def _check_stated_counts(path: Path) -> None:
+    """Refuse a PLY or OFF file whose header states more elements than the file can hold, before meshio allocates.
+
+    Each element needs at least its smallest encoding in the file: in binary PLY its scalar
+    properties' bytes (a list at least its count), in text two bytes per number. The stated
+    counts must fit the file's real size, and what they would decode to the read budget.
+    """
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        head = handle.read(65536)
+    where = str(path)
+    elements: list[tuple[str, float, int, int]] = []  # name, count, least bytes each, numbers each
+    if head.startswith(b"ply"):
+        end = head.find(b"end_header")
+        if end < 0:
+            return  # meshio refuses it
+        lines = head[:end].decode("ascii", errors="replace").splitlines()
+        binary = any(line.startswith("format binary") for line in lines)
+        for line in lines:
+            words = line.split()
+            if words[:1] == ["element"] and len(words) >= 3 and words[2].isdigit():
+                elements.append([words[1], float(words[2]), 0, 0])
+            elif words[:1] == ["property"] and elements and len(words) >= 3:
+                element = elements[-1]
+                element[3] += 1
+                if words[1] == "list":
+                    element[2] += _PLY_SCALAR_BYTES.get(words[2], 1) if binary else 2
+                else:
+                    element[2] += _PLY_SCALAR_BYTES.get(words[1], 1) if binary else 2
+        body = size - end
+    elif head[:3] in (b"OFF", b"COF", b"NOF") or head[:4] == b"4OFF":
+        numbers = re.sub(rb"#[^\n]*", b"", head).split()[1:3]
+        if len(numbers) < 2 or not all(n.isdigit() for n in numbers):
+            return
+        elements = [["vertex", float(numbers[0]), 6, 3], ["face", float(numbers[1]), 8, 4]]
+        body = size
+    else:
+        return
+    least = sum(count * each for _, count, each, _ in elements)
+    if least > body:
+        stated = ", ".join(f"{count:.0f} {name}" for name, count, _, _ in elements)
+        raise FaceDriveError(f"{where}: the header states {stated} elements, more than the file's {size} bytes can hold")
+    check_allocation(sum(count * max(numbers, 1) * 8 for _, count, _, numbers in elements), where,
+                     "the elements its header states")
 
 
 # ----------------------------------------------------------------------------- writing

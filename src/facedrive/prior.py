@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FaceDriveError, non_negative_int, positive_int
+from .limits import load_npz
 
 __all__ = ["LearnedPrior", "validated_training", "check_prior_inputs", "load_training", "LAMBDA_GRID"]
 
@@ -130,19 +131,14 @@ def load_training(path, mesh) -> np.ndarray:
         raise FaceDriveError(f"{path}: no such file or folder")
     if path.suffix.lower() != ".npz":
         raise FaceDriveError(f"{path}: expected an .npz file or a folder of meshes")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            names = list(data.files)
-            # a rig file (--rig: named blendshape "deltas") is a set of example deformations too
-            key = next((k for k in ("displacements", "deltas") if k in names), names[0] if len(names) == 1 else None)
-            if key is None:
-                raise FaceDriveError(f"{path}: holds {len(names)} arrays; name the displacements 'displacements' "
-                                     f"(or 'deltas', as in a --rig file)")
-            array = data[key]
-    except (OSError, ValueError) as exc:
-        if isinstance(exc, FaceDriveError):
-            raise
-        raise FaceDriveError(f"{path}: not a readable NPZ file ({exc})") from None
+    data = load_npz(path)
+    names = list(data)
+    # a rig file (--rig: named blendshape "deltas") is a set of example deformations too
+    key = next((k for k in ("displacements", "deltas") if k in names), names[0] if len(names) == 1 else None)
+    if key is None:
+        raise FaceDriveError(f"{path}: holds {len(names)} arrays; name the displacements 'displacements' "
+                             f"(or 'deltas', as in a --rig file)")
+    array = data[key]
     return validated_training(array, n, name=str(path))
 
 

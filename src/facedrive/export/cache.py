@@ -7,6 +7,7 @@ compact morph-target GLB (:mod:`facedrive.export.gltf`) and the USD point cache
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, positive_number
 from ..files import atomic_folder, atomic_write
+from ..limits import load_json, load_npz
 from ..mesh import Mesh, as_mesh, obj_face_block, obj_uv_block, obj_vertex_block, save_mesh
 from ._frames import _checked_frames, _checked_suffix
 
@@ -190,21 +192,19 @@ def read_point_cache(path, *, mmap: bool = True):
         raise FaceDriveError(f"{path}: no such file")
     if path.suffix.lower() == ".raw":
         return _read_raw_cache(path, mmap)
+    data = load_npz(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return data["vertices"], data["faces"], float(data["frame_rate"])
-    except (KeyError, ValueError, OSError) as exc:
+        return data["vertices"], data["faces"], float(data["frame_rate"])
+    except (KeyError, ValueError, TypeError) as exc:
         raise FaceDriveError(f"{path}: not a facedrive NPZ point cache ({exc})") from None
 
 
 def _read_raw_cache(path: Path, mmap: bool):
-    import json
-
     with open(path, "rb") as handle:
         head = handle.read(RAW_HEADER_BYTES)
+    header = load_json(path, text=head)
     try:
-        header = json.loads(head.decode())
-        if header.get("format") != RAW_FORMAT or header.get("version") != 1:
+        if not isinstance(header, dict) or header.get("format") != RAW_FORMAT or header.get("version") != 1:
             raise ValueError("not this format or version")
         blocks = {}
         for name in ("vertices", "faces"):
@@ -215,11 +215,11 @@ def _read_raw_cache(path: Path, mmap: bool):
                 raise ValueError(f"unexpected {name} layout")
             blocks[name] = (int(block["offset"]), dtype, shape)
         rate = float(header["frame_rate"])
-    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise FaceDriveError(f"{path}: not a facedrive raw point cache ({exc})") from None
     size = path.stat().st_size
     for name, (offset, dtype, shape) in blocks.items():
-        if offset < RAW_HEADER_BYTES or offset + dtype.itemsize * int(np.prod(shape)) > size:
+        if offset < RAW_HEADER_BYTES or offset + dtype.itemsize * math.prod(shape) > size:
             raise FaceDriveError(f"{path}: truncated raw point cache ({name} ends past the file's {size} bytes)")
     offset, dtype, shape = blocks["faces"]
     faces = np.fromfile(path, dtype=dtype, count=int(np.prod(shape)), offset=offset).reshape(shape).astype(np.int64)

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, non_negative_int, one_of, positive_int, positive_number
 from ..files import atomic_write
+from ..limits import load_json
 from ..mesh import Mesh, as_mesh, triangulate, vertex_normals  # noqa: F401 (vertex_normals re-exported)
 from ._frames import _checked_frames, _checked_suffix
 
@@ -815,7 +816,7 @@ def read_glb(path) -> GlbAnimation:
         raise FaceDriveError(f"{path}: not a glTF binary (GLB) file")
     try:
         json_length, _ = struct.unpack_from("<II", data, 12)
-        document = json.loads(data[20 : 20 + json_length])
+        document = load_json(path, text=data[20 : 20 + json_length])
         start = 20 + json_length
         bin_length, _ = struct.unpack_from("<II", data, start)
         binary = data[start + 8 : start + 8 + bin_length]
@@ -859,6 +860,8 @@ def read_glb(path) -> GlbAnimation:
             if sampler.get("interpolation", "LINEAR") == "CUBICSPLINE":
                 values = values.reshape(len(times), 3, len(targets))[:, 1]  # (in-tangent, value, out-tangent)
             weights = values.reshape(len(times), len(targets))
+    except FaceDriveError:
+        raise
     except (KeyError, IndexError, ValueError, struct.error, TypeError) as exc:
         raise FaceDriveError(
             f"{path}: not a GLB file with a morph-target mesh ({exc.__class__.__name__}: {exc})"

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, positive_int, positive_number
 from ..files import atomic_write
+from ..limits import load_npz
 from ..mesh import Mesh, as_mesh
 from ._frames import _checked_frames, _checked_suffix
 
@@ -132,16 +133,11 @@ def load_rig(path, n_vertices: int) -> Rig:
     n = positive_int(n_vertices, "n_vertices")
     if not path.is_file():
         raise FaceDriveError(f"--rig {path}: no such file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in ("names", "deltas") if k not in data.files]
-            if missing:
-                raise FaceDriveError(f"--rig {path}: lacks the array {missing[0]!r} (needs names and deltas)")
-            names, deltas = data["names"], data["deltas"]
-    except FaceDriveError:
-        raise
-    except (ValueError, OSError) as exc:
-        raise FaceDriveError(f"--rig {path}: not a readable NPZ file ({exc})") from None
+    data = load_npz(path, f"--rig {path}")
+    missing = [k for k in ("names", "deltas") if k not in data]
+    if missing:
+        raise FaceDriveError(f"--rig {path}: lacks the array {missing[0]!r} (needs names and deltas)")
+    names, deltas = data["names"], data["deltas"]
     return _checked_rig(names, deltas, n, f"--rig {path}")
 
 

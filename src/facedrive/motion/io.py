@@ -45,6 +45,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, one_of, positive_number
 from ..files import atomic_write
+from ..limits import check_allocation, load_npy, load_npz
 
 __all__ = [
     "Take",
@@ -524,6 +525,9 @@ def _read_trc(path: Path):
     rows = [line.split("\t") for line in lines[5:] if line.strip()]
     if not rows:
         raise FaceDriveError(f"{where}: empty take (no data rows)")
+    # short rows are padded to the header's width; a cell costs about 64 bytes (a pointer, its text, its number)
+    check_allocation(float(len(rows)) * width * 64, where,
+                     f"{len(rows)} rows of {len(names)} markers each ({width} cells a row)")
     for r, row in enumerate(rows):
         if len(row) > width and any(c.strip() for c in row[width:]):
             raise FaceDriveError(
@@ -590,6 +594,13 @@ def _column(lower: list[str], *names: str) -> int | None:
     return None
 
 
+def _check_frame_span(frames: np.ndarray, n_markers: int, where: str) -> None:
+    """Refuse frame numbers whose span (missing frames are filled with NaN) would not fit the read budget."""
+    span = float(frames.max()) - float(frames.min()) + 1
+    check_allocation(span * n_markers * 3 * 8, where,
+                     f"frame numbers {int(frames.min())}..{int(frames.max())} ({span:.0f} frames x {n_markers} markers)")
+
+
 def _read_csv_long(cells: np.ndarray, lower: list[str], where: str):
     columns = {key: _column(lower, key) for key in ("frame", "marker", "x", "y", "z")}
     absent = [key for key, col in columns.items() if col is None]
@@ -611,6 +622,7 @@ def _read_csv_long(cells: np.ndarray, lower: list[str], where: str):
     rank[order] = np.arange(len(order))
     column_of_row = rank[marker_of_row]
     f0 = frames.min()
+    _check_frame_span(frames, len(unique), where)
     n_frames = int(frames.max() - f0 + 1)
     slot = (frames - f0) * len(unique) + column_of_row
     if len(np.unique(slot)) != len(slot):
@@ -663,6 +675,7 @@ def _read_csv_wide(cells: np.ndarray, header: list[str], lower: list[str], where
         frames = frames_f.astype(np.int64)
         if len(np.unique(frames)) != len(frames):
             raise FaceDriveError(f"{where}: a frame number appears in two rows")
+        _check_frame_span(frames, len(names), where)
         positions = np.full((int(frames.max() - frames.min() + 1), len(names), 3), np.nan)
         positions[frames - frames.min()] = xyz
     else:
@@ -679,21 +692,14 @@ def _default_names(count: int) -> list[str]:
 
 
 def _read_npy(path: Path):
-    try:
-        positions = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise FaceDriveError(f"{path}: not a readable NPY file ({_first_line(exc)})") from None
+    positions = load_npy(path)
     if positions.ndim != 3:
         raise FaceDriveError(f"{path}: expected an (F, m, 3) array, got shape {positions.shape}")
     return positions, _default_names(positions.shape[1]), {}
 
 
 def _read_npz(path: Path):
-    try:
-        archive = np.load(path, allow_pickle=False)
-        data = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError) as exc:
-        raise FaceDriveError(f"{path}: not a readable NPZ file ({_first_line(exc)})") from None
+    data = load_npz(path)
     if "positions" not in data:
         raise FaceDriveError(f"{path}: the archive has no 'positions' array (keys: {', '.join(data) or 'none'})")
     positions = data["positions"]

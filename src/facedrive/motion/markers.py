@@ -35,6 +35,7 @@ import scipy.sparse as sp
 
 from ..errors import FaceDriveError
 from ..files import atomic_write
+from ..limits import load_json
 from ..surface_points import WEIGHT_TOLERANCE, SurfacePoints
 from .io import Take, _name_list
 
@@ -166,10 +167,7 @@ def read_index_file(path, *, what: str = "vertex indices", surface_points: bool 
         raise FaceDriveError(f"{where}: cannot read ({exc.__class__.__name__}: {exc})") from None
     names: list[str] | None = None
     if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
-        try:
-            data = json.loads(text, object_pairs_hook=lambda pairs: _unique_keys(where, pairs))
-        except json.JSONDecodeError as exc:
-            raise FaceDriveError(f"{where}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        data = load_json(where, text=text, object_pairs_hook=lambda pairs: _unique_keys(where, pairs))
         if isinstance(data, dict):
             names = [str(k) for k in data]
             raw = list(data.values())

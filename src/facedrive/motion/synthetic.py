@@ -41,6 +41,7 @@ from scipy.spatial.transform import Rotation
 from ..datasets.ict import FaceModel, load_face_model
 from ..datasets.sampling import farthest_point_sample
 from ..errors import FaceDriveError, positive_number
+from ..limits import load_json, load_npz
 from .io import Take, read_take
 from .markers import read_marker_map
 from .stabilise import DEFAULT_STABLE_MARKERS
@@ -549,12 +550,10 @@ def load_bundled_take(folder=None) -> SyntheticTake:
             raise FaceDriveError(f"{path}: no such file (run scripts/build_bundled_take.py)")
     take = read_take(paths["take"])
     mapping = read_marker_map(paths["markers"])
-    try:
-        truth = dict(np.load(paths["truth"], allow_pickle=False))
-    except (OSError, ValueError) as exc:
-        raise FaceDriveError(f"{paths['truth']}: not a readable NPZ file ({exc})") from None
-    settings = json.loads(str(truth["settings"]))
-    regions = {r: tuple(names) for r, names in json.loads(str(truth["regions"])).items()}
+    truth = load_npz(paths["truth"])
+    settings = load_json(paths["truth"], f"{paths['truth']}: settings", text=str(truth["settings"]))
+    regions = {r: tuple(names) for r, names in
+               load_json(paths["truth"], f"{paths['truth']}: regions", text=str(truth["regions"])).items()}
     if list(mapping) != take.marker_names:
         raise FaceDriveError(f"{paths['markers']}: its markers are not the take's markers, in order")
     markers = MarkerSet(tuple(take.marker_names), np.array(list(mapping.values()), dtype=np.int64), regions,
