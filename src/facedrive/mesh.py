@@ -331,6 +331,8 @@ def _read_obj(path: Path) -> Mesh:
     f_rows = _F_LINE.findall(text)
     if not f_rows:
         raise FaceDriveError(f"{path}: the mesh has no faces ('f' lines); a face driver needs connectivity")
+    # numpy holds the face lines as fixed-width text: as many bytes a line as the longest one takes
+    _check_face_table(path, len(f_rows), max(map(len, f_rows)) // 2 + 1)
     face_rows = np.array(re.sub(r"[ \t]+", " ", "\n".join(f_rows)).split("\n"), dtype=str)
     n_corners = np.where(np.char.str_len(face_rows) > 0, np.char.count(face_rows, " ") + 1, 0)
     if n_corners.min() < 3:

@@ -1,0 +1,147 @@
+"""Inputs whose stated sizes are lies: refused by file name, exit 2, before anything is allocated.
+
+Every reader believes some count in its file: an ``.npy`` header's shape, a ZIP member's
+uncompressed size, the frame numbers of a CSV, the marker names of a TRC, the corner count
+of a polygon, the element counts of a PLY or OFF header. Each case below states a size far
+beyond the file's real size or the read budget (``facedrive.limits``); the reader must
+refuse it naming the file, with exit code 2 from the command line, and in well under the
+time or memory that believing it would take.
+"""
+
+from __future__ import annotations
+
+import io
+import resource
+import zipfile
+
+import numpy as np
+import pytest
+
+import facedrive as fd
+from facedrive import limits
+from facedrive.motion import read_take
+
+from tests.reliability.conftest import assert_refused, run_cli
+
+
+def _npy_bytes(shape, dtype="<f8", payload: bytes = b"") -> bytes:
+    """An .npy file whose header states ``shape`` but which holds only ``payload``."""
+    header = {"descr": np.dtype(dtype).str, "fortran_order": False, "shape": tuple(shape)}
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, header)
+    return buffer.getvalue() + payload
+
+
+def _lying_takes(folder):
+    """One file per take format, each stating a size it does not hold; -> {path: what it lies about}."""
+    cases = {}
+    npy = folder / "billion_frames.npy"
+    npy.write_bytes(_npy_bytes((10**9, 41, 3), payload=bytes(4096)))
+    cases[npy] = "header"
+    member = folder / "member.npz"  # a header inside the archive that claims more than the member holds
+    with zipfile.ZipFile(member, "w") as archive:
+        archive.writestr("positions.npy", _npy_bytes((10**9, 41, 3), payload=bytes(4096)))
+    cases[member] = "header"
+    csv_long = folder / "far_frames.csv"
+    csv_long.write_text("frame,marker,x,y,z\n0,a,1,2,3\n2000000000,a,1,2,3\n")
+    cases[csv_long] = "frame numbers"
+    csv_wide = folder / "far_frames_wide.csv"
+    csv_wide.write_text("frame,a_x,a_y,a_z\n0,1,2,3\n2000000000,1,2,3\n")
+    cases[csv_wide] = "frame numbers"
+    names = "\t".join(f"m{j}\t\t" for j in range(300_000))
+    trc = folder / "many_names.trc"
+    trc.write_text("PathFileType\t4\t(X/Y/Z)\tx.trc\nDataRate\tUnits\n30\tmm\nFrame#\tTime\t" + names + "\n\n"
+                   + "".join(f"{f + 1}\t{f / 30}\t1\t2\t3\n" for f in range(1000)))
+    cases[trc] = "rows"
+    return cases
+
+
+def test_every_take_reader_refuses_a_stated_size_it_cannot_hold(tmp_path, capsys, animate_case):
+    for path in _lying_takes(tmp_path):
+        with pytest.raises(fd.FaceDriveError) as info:
+            read_take(path, units="mm", frame_rate=30.0)
+        message = str(info.value)
+        assert message.startswith(str(path)) and "\n" not in message, message
+        code, _, err = run_cli(capsys, "animate", animate_case["mesh_path"], path, "--map", animate_case["map"],
+                               "--units", "mm", "--frame-rate", "30", "-o", tmp_path / "out.npz")
+        assert_refused(code, err, path)
+    assert not (tmp_path / "out.npz").exists()
+
+
+def test_a_zip_bomb_is_refused_before_it_is_inflated(tmp_path, monkeypatch):
+    # 24 MiB of zeros compress to about 24 KiB; the budget is set below it, as a 4.8 GB member is above the default
+    bomb = tmp_path / "bomb.npz"
+    np.savez_compressed(bomb, positions=np.zeros((2**20, 1, 3)))
+    assert bomb.stat().st_size < 2**20
+    monkeypatch.setenv(limits.READ_BUDGET_ENV, "8")
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(fd.FaceDriveError, match=r"read budget \(set FACEDRIVE_READ_BUDGET_MB") as info:
+        read_take(bomb)
+    assert str(info.value).startswith(str(bomb))
+    # nothing the size of the inflated member was allocated (ru_maxrss is in KiB)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 16 * 1024
+    monkeypatch.setenv(limits.READ_BUDGET_ENV, "64")
+    assert read_take(bomb, units="mm", frame_rate=30.0).n_frames == 2**20
+
+
+def test_a_member_that_states_less_than_its_header_claims_is_refused(tmp_path):
+    path = tmp_path / "short_member.npz"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("positions.npy", _npy_bytes((1000, 2, 3), payload=np.zeros(60).tobytes()))
+    with pytest.raises(fd.FaceDriveError, match=r"array 'positions': the array header claims shape \(1000, 2, 3\)"):
+        read_take(path, units="mm", frame_rate=30.0)
+
+
+def test_the_read_budget_is_a_stated_number(monkeypatch):
+    monkeypatch.delenv(limits.READ_BUDGET_ENV, raising=False)
+    assert limits.read_budget_bytes() == 2048 * 2**20
+    monkeypatch.setenv(limits.READ_BUDGET_ENV, "many")
+    with pytest.raises(fd.FaceDriveError, match="FACEDRIVE_READ_BUDGET_MB"):
+        limits.read_budget_bytes()
+
+
+def _lying_meshes(folder):
+    cases = []
+    polygon = folder / "huge_polygon.obj"  # 20,000 triangles and one polygon of 200,000 corners
+    vertices = "".join(f"v {i % 7} {i % 11} {i % 13}\n" for i in range(1000))
+    triangles = "f 1 2 3\n" * 20_000
+    polygon.write_text(vertices + triangles + "f " + " ".join(str(i % 1000 + 1) for i in range(200_000)) + "\n")
+    cases.append(polygon)
+    ply = folder / "billion_vertices.ply"
+    ply.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000\nproperty float x\n"
+                    b"property float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                    b"end_header\n" + bytes(64))
+    cases.append(ply)
+    ascii_ply = folder / "billion_vertices_ascii.ply"
+    ascii_ply.write_text("ply\nformat ascii 1.0\nelement vertex 1000000000\nproperty float x\nproperty float y\n"
+                         "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+                         "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    cases.append(ascii_ply)
+    off = folder / "billion_faces.off"
+    off.write_text("OFF\n3 1000000000 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    cases.append(off)
+    return cases
+
+
+def test_every_mesh_reader_refuses_a_stated_size_it_cannot_hold(tmp_path, capsys, animate_case):
+    for path in _lying_meshes(tmp_path):
+        with pytest.raises(fd.FaceDriveError) as info:
+            fd.load_mesh(path)
+        assert str(info.value).startswith(str(path)), str(info.value)
+        code, _, err = run_cli(capsys, "animate", path, animate_case["take"], "--map", animate_case["map"],
+                               "-o", tmp_path / "out.npz")
+        assert_refused(code, err, path)
+
+
+def test_positions_for_drive_refuse_a_lying_header_and_complex_numbers(tmp_path, capsys, animate_case):
+    markers = tmp_path / "markers.txt"
+    markers.write_text("0\n7\n27\n")
+    lying = tmp_path / "lying.npy"
+    lying.write_bytes(_npy_bytes((10**9, 3), payload=bytes(72)))
+    complex_positions = tmp_path / "complex.npy"
+    np.save(complex_positions, np.ones((3, 3)) * (1 + 1j))
+    for positions in (lying, complex_positions):
+        code, _, err = run_cli(capsys, "drive", animate_case["mesh_path"], "--markers", markers,
+                               "--positions", positions, "-o", tmp_path / "out.obj")
+        assert_refused(code, err, positions)
+    assert not (tmp_path / "out.obj").exists()
