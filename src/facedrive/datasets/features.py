@@ -33,16 +33,15 @@ neutral, each point taking the nearest vertex not yet taken.
 
 from __future__ import annotations
 
-import json
 from functools import lru_cache
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import FaceDriveError
+from ..limits import load_json
 from ..mesh import edges as mesh_edges
 from ..mesh import triangulate, vertex_normals
 from .ict import FaceModel, load_face_model
@@ -292,7 +291,7 @@ def _build_sets(points: dict[str, int], region: dict[str, str]) -> dict[str, lis
 @lru_cache(maxsize=1)
 def _manual_data() -> dict:
     with resources.as_file(resources.files("facedrive") / "data" / "features" / "ict_manual.json") as p:
-        return json.loads(Path(p).read_text())
+        return load_json(p)
 
 
 def manual_points(count: int | None = None) -> tuple[np.ndarray, list[str]]:
