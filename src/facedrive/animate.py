@@ -281,13 +281,14 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
 
     retargeter = None
     if retarget is not None:
-        actor_neutral = neutral_pose(positions, neutral_slice)
-        if not np.isfinite(actor_neutral).all():
-            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
+        seen = np.isfinite(positions[neutral_slice]).all(axis=2).any(axis=0)
+        if not seen.all():  # checked here, before neutral_pose, to name the markers, the take and the option
+            absent = [n for n, ok in zip(names, seen, strict=True) if not ok]
             raise FaceDriveError(
                 f"{take.source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
                 f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
             )
+        actor_neutral = neutral_pose(positions, neutral_slice, marker_names=names)
         if retarget == "region" and (regions is None or (isinstance(regions, str) and regions == REGIONS_AUTO)):
             regions = marker_regions(actor_neutral, names)
             chose("regions (auto): " + "; ".join(f"{r}: {', '.join(m)}" for r, m in regions.items()))

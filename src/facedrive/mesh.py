@@ -90,6 +90,11 @@ class Mesh:
         return triangulate(self.faces)
 
 
+#: Largest vertex coordinate a mesh may have: cotangent stiffness and area terms of a mesh
+#: scale as its second to fourth power, so past this the solves are NaN-free but wrong.
+MAX_COORDINATE = 1e15
+
+
 def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.ndarray]:
     vertices = _real_array(vertices, source, "vertices")
     if vertices.ndim != 2 or vertices.shape[1] != 3:
@@ -102,6 +107,12 @@ def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.nd
         raise FaceDriveError(
             f"{source}: {int(bad.sum())} vertices have NaN or infinite coordinates "
             f"(first: vertex {first})"
+        )
+    largest = float(np.abs(vertices).max())
+    if largest > MAX_COORDINATE:
+        raise FaceDriveError(
+            f"{source}: a vertex coordinate of {largest:.3g}, beyond the {MAX_COORDINATE:.0e} facedrive works with "
+            "(areas and stiffness terms grow as its square and fourth power and lose every digit); rescale the mesh"
         )
     try:
         faces = np.asarray(faces)

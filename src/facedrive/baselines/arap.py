@@ -88,7 +88,7 @@ class ARAPDriver(_MarkerDriver):
             np.ascontiguousarray(self.markers, dtype=np.int32), self._data,
         )
         self._initial_operator = (
-            _harmonic_weights(self.mesh, self.markers, 2) if initial == "biharmonic" else None
+            _harmonic_weights(self.mesh, self.markers, 2, self.name) if initial == "biharmonic" else None
         )
 
     def _drive_frames(self, frames: np.ndarray) -> np.ndarray:

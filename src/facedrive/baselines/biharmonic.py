@@ -65,7 +65,7 @@ class BiharmonicDriver(_MarkerDriver):
         k = positive_int(k, f"{self.name}: k")
         _require_connected_markers(self.mesh, self.markers, self.name)
         self.k = int(k)
-        self.operator = _harmonic_weights(self.mesh, self.markers, self.k)
+        self.operator = _harmonic_weights(self.mesh, self.markers, self.k, self.name)
 
     def _drive_frames(self, frames: np.ndarray) -> np.ndarray:
         n_frames, m, _ = frames.shape
@@ -74,8 +74,14 @@ class BiharmonicDriver(_MarkerDriver):
         return self.mesh.vertices + moved
 
 
-def _harmonic_weights(mesh: Mesh, markers: np.ndarray, k: int) -> np.ndarray:
-    """(N, m) k-harmonic weights: ``igl.harmonic`` with identity boundary data."""
+def _harmonic_weights(mesh: Mesh, markers: np.ndarray, k: int, name: str) -> np.ndarray:
+    """(N, m) k-harmonic weights: ``igl.harmonic`` with identity boundary data.
+
+    ``name`` is the driver that asks (messages name it). The weights of identity boundary
+    data sum to one at every vertex (the constant function is k-harmonic); a solve that
+    breaks this by more than rounding met a singular or near-singular system, which
+    ``igl.harmonic`` does not report.
+    """
     import igl
 
     weights = igl.harmonic(
@@ -85,8 +91,8 @@ def _harmonic_weights(mesh: Mesh, markers: np.ndarray, k: int) -> np.ndarray:
         np.eye(len(markers)),
         k,
     )
-    if not np.all(np.isfinite(weights)):
-        raise FaceDriveError("biharmonic: the k-harmonic system is singular (degenerate triangles?)")
+    if not np.all(np.isfinite(weights)) or np.abs(weights.sum(axis=1) - 1.0).max() > 1e-6:
+        raise FaceDriveError(f"{name}: the {k}-harmonic system is singular (degenerate triangles?)")
     # the solver reproduces the boundary data up to rounding; make it exact
     weights[markers] = np.eye(len(markers))
     return weights

@@ -24,6 +24,8 @@ once and a frame costs one matrix product ``D = K (Y - S)``; for the thin-plate 
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.linalg
 from scipy.spatial.distance import cdist
@@ -35,6 +37,10 @@ from ._common import _MarkerDriver
 __all__ = ["RBFDriver", "TPSDriver", "RBF_KERNELS"]
 
 #: Kernel names accepted by :class:`RBFDriver`.
+#: Largest gain accepted from marker motion to vertex motion (the operator's infinity norm):
+#: an interpolant of well-placed markers moves a vertex at most a few times the markers' motion.
+MAX_GAIN = 1e4
+
 RBF_KERNELS = ("exponential", "thin_plate_spline")
 
 
@@ -120,11 +126,22 @@ class RBFDriver(_MarkerDriver):
         rhs = np.zeros((m + 4, m))
         rhs[:m] = np.eye(m)
         try:
-            coefficients = scipy.linalg.solve(system, rhs, assume_a="sym")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)  # judged by the gain below
+                coefficients = scipy.linalg.solve(system, rhs, assume_a="sym")
         except (np.linalg.LinAlgError, scipy.linalg.LinAlgError) as exc:
             raise FaceDriveError(f"{self.name}: the interpolation system is singular ({exc})") from None
         vertices = self.mesh.vertices
-        return self._phi(cdist(vertices, src)) @ coefficients[:m] + self._affine_basis(vertices) @ coefficients[m:]
+        operator = self._phi(cdist(vertices, src)) @ coefficients[:m] + self._affine_basis(vertices) @ coefficients[m:]
+        # nearly coplanar or nearly coincident markers pass the rank test, yet the solve of
+        # their ill-conditioned system moves vertices 1e15 times the markers' motion
+        gain = float(np.abs(operator).sum(axis=1).max()) if operator.size else 0.0
+        if not gain < MAX_GAIN:
+            raise FaceDriveError(
+                f"{self.name}: the interpolation system is ill-conditioned (a vertex would move {gain:.1e} times "
+                f"the markers' motion, limit {MAX_GAIN:.0e}): markers nearly coincident or nearly on one plane"
+            )
+        return operator
 
     def _drive_frames(self, frames: np.ndarray) -> np.ndarray:
         n_frames, m, _ = frames.shape

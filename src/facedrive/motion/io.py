@@ -489,8 +489,11 @@ def _rate_from_times(frames: np.ndarray, times: np.ndarray, where: str) -> float
     frames, times = frames[ok].astype(np.float64), times[ok]
     if len(np.unique(frames)) < 2:
         return None  # one frame has no rate; read_take asks for frame_rate= if it needs one
+    if not (np.abs(times) < 1e100).all():  # squares below would overflow: no frame rate comes from such times
+        raise FaceDriveError(f"{where}: the time column holds values too large to be seconds")
     f0, t0 = frames.mean(), times.mean()
-    slope = ((frames - f0) * (times - t0)).sum() / ((times - t0) ** 2).sum()
+    spread = ((times - t0) ** 2).sum()
+    slope = ((frames - f0) * (times - t0)).sum() / spread if spread > 0 else 0.0
     if not np.isfinite(slope) or slope <= 0:
         raise FaceDriveError(f"{where}: the time column does not increase with the frame number")
     off = np.abs(frames - f0 - slope * (times - t0)).max()
