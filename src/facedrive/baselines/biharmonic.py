@@ -84,13 +84,16 @@ def _harmonic_weights(mesh: Mesh, markers: np.ndarray, k: int, name: str) -> np.
     """
     import igl
 
-    weights = igl.harmonic(
-        np.ascontiguousarray(mesh.vertices),
-        np.ascontiguousarray(mesh.triangles()),
-        np.ascontiguousarray(markers, dtype=np.int64),
-        np.eye(len(markers)),
-        k,
-    )
+    try:
+        weights = igl.harmonic(
+            np.ascontiguousarray(mesh.vertices),
+            np.ascontiguousarray(mesh.triangles()),
+            np.ascontiguousarray(markers, dtype=np.int64),
+            np.eye(len(markers)),
+            k,
+        )
+    except RuntimeError:  # igl's "Failed to compute harmonic map": its factorisation failed
+        weights = np.full((mesh.n_vertices, len(markers)), np.nan)
     if not np.all(np.isfinite(weights)) or np.abs(weights.sum(axis=1) - 1.0).max() > 1e-6:
         raise FaceDriveError(f"{name}: the {k}-harmonic system is singular (degenerate triangles?)")
     # the solver reproduces the boundary data up to rounding; make it exact
