@@ -257,6 +257,8 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     names = [take.marker_names[c] for c in columns]
 
     valid_pose = np.ones(take.n_frames, dtype=bool)
+    # all the take's markers in order (the usual case): positions as they are, no copy of a long take
+    everything = np.array_equal(columns, np.arange(take.n_markers))
     stabilisation = None
     if stabilise:
         if isinstance(stable_markers, str) and stable_markers == STABLE_AUTO or (
@@ -266,11 +268,10 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
             stable_markers = stable.names
         stabilisation = stabilise_take(take, stable_markers=stable_markers)
         valid_pose = stabilisation.valid
-        positions = stabilisation.positions[:, columns]
+        positions = stabilisation.positions if everything else stabilisation.positions[:, columns]
     else:
-        positions = take.positions[:, columns]
-    driving_take = take.select(markers=names)
-    gaps = gap_report(driving_take, max_gap_frames)
+        positions = take.positions if everything else take.positions[:, columns]
+    gaps = gap_report(take if everything else take.select(markers=names), max_gap_frames)
 
     if isinstance(neutral_frames, str) and neutral_frames == NEUTRAL_AUTO:
         neutral = choose_neutral_frames(positions, take.frame_rate)

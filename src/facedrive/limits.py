@@ -125,6 +125,9 @@ def _array_header(handle, where: str) -> tuple[tuple[int, ...], np.dtype, bool, 
     return tuple(int(n) for n in shape), dtype, fortran, handle.tell() - start
 
 
+_READ_SLICE = 16 * 2**20
+
+
 def _checked_array(handle, where: str, available: int) -> np.ndarray:
     """Read one ``.npy`` array after checking its header against ``available`` bytes and the budget."""
     shape, dtype, fortran, header_bytes = _array_header(handle, where)
@@ -137,7 +140,12 @@ def _checked_array(handle, where: str, available: int) -> np.ndarray:
     check_allocation(claimed, where, f"an array of shape {shape}")
     count = math.prod(shape)
     data = bytearray(int(claimed))  # writable, so the array needs no copy
-    got = handle.readinto(data)
+    view, got = memoryview(data), 0
+    while got < len(data):  # in slices: a ZIP member's readinto inflates a whole request into a temporary first
+        step = handle.readinto(view[got:got + _READ_SLICE])
+        if not step:
+            break
+        got += step
     if got != len(data):
         raise FaceDriveError(f"{where}: the array data is cut short ({got} of {len(data)} bytes)")
     array = np.frombuffer(data, dtype=dtype, count=count)

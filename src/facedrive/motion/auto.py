@@ -82,12 +82,18 @@ class NeutralChoice:
 
 
 def _pair_variation(positions: np.ndarray) -> np.ndarray:
-    """(M, M) RMS deviation of each marker pair's distance from its median over the frames."""
-    distances = np.linalg.norm(positions[:, :, None, :] - positions[:, None, :, :], axis=-1)  # (F, M, M)
+    """(M, M) RMS deviation of each marker pair's distance from its median over the frames.
+
+    One marker's row at a time: all pairs at once would hold (F, M, M, 3) differences, 4 GB
+    for a 100,000-frame take of 41 markers; a row holds one (F, M, 3) block.
+    """
+    variation = np.empty((positions.shape[1], positions.shape[1]))
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a pair never seen together: inf below
-        deviation = distances - np.nanmedian(distances, axis=0)
-        variation = np.sqrt(np.nanmean(deviation**2, axis=0))
+        for i in range(positions.shape[1]):  # a loop over markers, never over frames
+            distances = np.linalg.norm(positions[:, i:i + 1, :] - positions, axis=-1)  # (F, M)
+            deviation = distances - np.nanmedian(distances, axis=0)
+            variation[i] = np.sqrt(np.nanmean(deviation**2, axis=0))
     return np.where(np.isfinite(variation), variation, np.inf)
 
 

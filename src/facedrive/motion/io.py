@@ -153,7 +153,7 @@ class Take:
             raise FaceDriveError(f"{where}: marker positions are not numeric ({exc})") from None
         if positions.dtype.kind not in "iuf":  # complex would lose its imaginary part, strings would be parsed
             raise FaceDriveError(f"{where}: marker positions must be real numbers, got an array of {positions.dtype}")
-        positions = positions.astype(np.float64)
+        positions = positions.astype(np.float64, copy=False)  # no second copy of a long take
         if positions.ndim != 3 or positions.shape[2] != 3:
             raise FaceDriveError(f"{where}: marker positions must have shape (F, m, 3), got {positions.shape}")
         if positions.shape[0] == 0 or positions.shape[1] == 0:
@@ -163,11 +163,12 @@ class Take:
         if np.isinf(positions).any():
             raise FaceDriveError(f"{where}: marker positions hold infinite values (use NaN for missing)")
         # a sample is missing as a whole: one NaN coordinate makes the marker missing in that frame
-        partial = np.isnan(positions).any(axis=2) & ~np.isnan(positions).all(axis=2)
+        nan = np.isnan(positions)
+        partial = nan.any(axis=2) & ~nan.all(axis=2)
         if partial.any():
             positions = positions.copy()
             positions[partial] = np.nan
-        if np.isnan(positions).all():
+        if nan.all():
             raise FaceDriveError(f"{where}: empty take (every marker is missing in every frame)")
         names = [str(n) for n in self.marker_names]
         if len(names) != positions.shape[1]:
@@ -235,6 +236,8 @@ class Take:
     def to_units(self, units: str) -> "Take":
         """The same take in another length unit ('mm', 'cm' or 'm')."""
         units = _normalised_units(units, "units")
+        if units == self.units:  # shares the positions: no copy of a long take
+            return replace(self)
         factor = UNITS[self.units] / UNITS[units]
         return replace(self, positions=self.positions * factor, units=units)
 
@@ -246,8 +249,8 @@ class Take:
         viewer) change; Y-up to Z-up is its inverse.
         """
         up_axis = _normalised_up_axis(up_axis, "up_axis")
-        if up_axis == self.up_axis:
-            return replace(self, positions=self.positions.copy())
+        if up_axis == self.up_axis:  # shares the positions: no copy of a long take
+            return replace(self)
         rotation = _Z_UP_TO_Y_UP if up_axis == "y" else _Z_UP_TO_Y_UP.T
         return replace(self, positions=self.positions @ rotation.T, up_axis=up_axis)
 
