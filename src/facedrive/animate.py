@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import FaceDriveError
-from .mesh import Mesh, as_mesh
+from .mesh import Mesh, as_mesh, check_drivable_scale
 from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
                      resolve_marker_map, stabilise as stabilise_take)
 from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers, marker_regions
@@ -223,6 +223,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     from .errors import one_of, positive_int
 
     mesh: Mesh = as_mesh(mesh)
+    check_drivable_scale(mesh, "mesh")  # before any work on the take
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
     one_of(mesh_units, UNITS, "mesh_units")
@@ -272,13 +273,17 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     else:
         positions = take.positions if everything else take.positions[:, columns]
     gaps = gap_report(take if everything else take.select(markers=names), max_gap_frames)
+    # from here on only the driving positions and the take's description are needed: a
+    # converted copy of a long take is let go (the positions driven are their own array)
+    source, frame_rate, n_frames_in_take = take.source, take.frame_rate, take.n_frames
+    del take
 
     if isinstance(neutral_frames, str) and neutral_frames == NEUTRAL_AUTO:
-        neutral = choose_neutral_frames(positions, take.frame_rate)
+        neutral = choose_neutral_frames(positions, frame_rate)
         chose(str(neutral))
         neutral_slice = neutral.frames
     else:
-        neutral_slice = parse_frame_range(neutral_frames, take.n_frames)
+        neutral_slice = parse_frame_range(neutral_frames, n_frames_in_take)
 
     retargeter = None
     if retarget is not None:
@@ -286,7 +291,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         if not seen.all():  # checked here, before neutral_pose, to name the markers, the take and the option
             absent = [n for n, ok in zip(names, seen, strict=True) if not ok]
             raise FaceDriveError(
-                f"{take.source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
+                f"{source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
                 f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
             )
         actor_neutral = neutral_pose(positions, neutral_slice, marker_names=names)
@@ -296,21 +301,23 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
         retargeter = Retargeter(actor_neutral, binding.points(mesh.vertices), scaling=retarget,
                                 regions=regions if retarget == "region" else None, align=align, marker_names=names)
         positions = retargeter.apply(positions)
+    if not repose_head:
+        stabilisation = None  # its copy of the positions is no longer needed
     timings["prepare"] = time.perf_counter() - t0
 
     solvable = valid_pose & np.isfinite(positions).all(axis=2).any(axis=1)
     held = np.flatnonzero(~solvable)
-    if len(held) and (empty_frames == "error" or len(held) == take.n_frames):
+    if len(held) and (empty_frames == "error" or len(held) == n_frames_in_take):
         why = "no valid head pose or no driving marker"
         raise FaceDriveError(
-            f"{take.source}: {len(held)} frames cannot be solved ({why}), first frame {int(held[0])}"
+            f"{source}: {len(held)} frames cannot be solved ({why}), first frame {int(held[0])}"
             + ("" if empty_frames == "error" else "; no frame of the take can be solved")
         )
 
     t1 = time.perf_counter()
     anchor_vertices = _anchors(mesh, anchors, vertices, chose)
     if prepare_only:
-        return AnimationResult(None, take.frame_rate, None, vertices, held, gaps, timings, stabilised=stabilise,
+        return AnimationResult(None, frame_rate, None, vertices, held, gaps, timings, stabilised=stabilise,
                                retargeted=retargeter is not None, choices=choices, anchors=anchor_vertices,
                                binding=binding, driving_positions=positions)
     if driver is None:
@@ -322,7 +329,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     timings["setup"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()
-    n_frames, n = take.n_frames, mesh.n_vertices
+    n_frames, n = n_frames_in_take, mesh.n_vertices
     todo = np.flatnonzero(solvable)
     sslpa = isinstance(driver, FaceDriver)
     if not sslpa and not np.isfinite(positions[todo]).all():
@@ -374,7 +381,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
             progress(stop, n_frames)
     timings["drive"] = time.perf_counter() - t2
     timings["frames_per_second"] = n_frames / timings["drive"] if timings["drive"] > 0 else float("inf")
-    return AnimationResult(frames, take.frame_rate, driver, vertices, held, gaps, timings,
+    return AnimationResult(frames, frame_rate, driver, vertices, held, gaps, timings,
                            stabilised=stabilise, retargeted=retargeter is not None, choices=choices,
                            anchors=anchor_vertices, binding=binding, driving_positions=positions)
 

@@ -90,9 +90,30 @@ class Mesh:
         return triangulate(self.faces)
 
 
-#: Largest vertex coordinate a mesh may have: cotangent stiffness and area terms of a mesh
-#: scale as its second to fourth power, so past this the solves are NaN-free but wrong.
+#: Largest vertex coordinate a mesh may have to be driven: cotangent stiffness and area
+#: terms scale as its second to fourth power, so past this the solves are NaN-free but wrong.
+#: (Reading and writing meshes is exact at any finite scale; only driving is refused.)
 MAX_COORDINATE = 1e15
+
+
+def check_drivable_scale(mesh: "Mesh", name: str) -> None:
+    """Refuse, naming ``name`` and the mesh's source, a mesh too large in magnitude to drive.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> check_drivable_scale(Mesh(np.eye(3) * 1e50, [[0, 1, 2]]), "rbf")
+    Traceback (most recent call last):
+    ...
+    facedrive.errors.FaceDriveError: rbf: <array>: a vertex coordinate of 1e+50, beyond the 1e+15 ...
+    """
+    largest = float(np.abs(mesh.vertices).max())
+    if largest > MAX_COORDINATE:
+        raise FaceDriveError(
+            f"{name}: {mesh.source}: a vertex coordinate of {largest:.3g}, beyond the {MAX_COORDINATE:.0e} a mesh "
+            "may have to be driven (areas and stiffness terms grow as its square and fourth power and lose every "
+            "digit); rescale the mesh"
+        )
 
 
 def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.ndarray]:
@@ -107,12 +128,6 @@ def _validated_geometry(vertices, faces, source: str) -> tuple[np.ndarray, np.nd
         raise FaceDriveError(
             f"{source}: {int(bad.sum())} vertices have NaN or infinite coordinates "
             f"(first: vertex {first})"
-        )
-    largest = float(np.abs(vertices).max())
-    if largest > MAX_COORDINATE:
-        raise FaceDriveError(
-            f"{source}: a vertex coordinate of {largest:.3g}, beyond the {MAX_COORDINATE:.0e} facedrive works with "
-            "(areas and stiffness terms grow as its square and fourth power and lose every digit); rescale the mesh"
         )
     try:
         faces = np.asarray(faces)

@@ -27,8 +27,11 @@ def test_a_mesh_beyond_the_coordinate_limit_is_refused_by_name(tmp_path, capsys,
     mesh = animate_case["mesh"]
     huge.write_text(fd.mesh.obj_text(mesh.vertices * scale, mesh.faces))
     assert scale > MAX_COORDINATE
-    with pytest.raises(fd.FaceDriveError, match="rescale the mesh"):
-        fd.load_mesh(huge)
+    loaded = fd.load_mesh(huge)  # reading is exact at any finite scale; driving is refused
+    np.testing.assert_array_equal(loaded.vertices, mesh.vertices * scale)
+    for method in ("sslpa-ltsa", "biharmonic", "rbf"):
+        with pytest.raises(fd.FaceDriveError, match=f"{huge}: a vertex coordinate .* rescale the mesh"):
+            fd.make_driver(method, loaded, list(MARKER_VERTICES.values()))
     code, _, err = run_cli(capsys, "animate", huge, animate_case["take"], "--map", animate_case["map"],
                            "-o", tmp_path / "out.npz")
     assert_refused(code, err, huge)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import FaceDriveError, real_array
-from ..mesh import Mesh, as_mesh, connected_components
+from ..mesh import Mesh, as_mesh, check_drivable_scale, connected_components
 from ..solve import validate_markers
 from ..surface_points import SurfacePoints
 
@@ -34,6 +34,7 @@ class _MarkerDriver:
 
     def __init__(self, mesh: Mesh, markers, *, faces=None) -> None:
         self.mesh = as_mesh(mesh, faces, name=f"{self.name}: mesh")
+        check_drivable_scale(self.mesh, self.name)
         #: The surface points the markers are bound to, or None for vertex markers.
         self.surface_points = markers if isinstance(markers, SurfacePoints) else None
         if self.surface_points is not None:
