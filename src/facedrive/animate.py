@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import FaceDriveError
-from .mesh import Mesh, as_mesh, check_drivable_scale
+from .mesh import Mesh, as_mesh
 from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
                      resolve_marker_map, stabilise as stabilise_take)
 from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers, marker_regions
@@ -223,7 +223,6 @@ def animate_take(mesh, take: Take, marker_map: dict, *, mesh_units: str = "cm", 
     from .errors import one_of, positive_int
 
     mesh: Mesh = as_mesh(mesh)
-    check_drivable_scale(mesh, "mesh")  # before any work on the take
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
     one_of(mesh_units, UNITS, "mesh_units")

@@ -90,9 +90,10 @@ class Mesh:
         return triangulate(self.faces)
 
 
-#: Largest vertex coordinate a mesh may have to be driven: cotangent stiffness and area
-#: terms scale as its second to fourth power, so past this the solves are NaN-free but wrong.
-#: (Reading and writing meshes is exact at any finite scale; only driving is refused.)
+#: Largest vertex coordinate a mesh may have to be driven by a baseline (the SSLPA driver
+#: normalises its mesh and is scale-invariant, tested to 1e100): the baselines' cotangent,
+#: area and kernel terms scale as its second to fourth power and are not normalised, and
+#: at 1e100 ARAP and the biharmonic solve fail. Reading and writing are exact at any scale.
 MAX_COORDINATE = 1e15
 
 

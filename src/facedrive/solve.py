@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from .alignment import METHODS, alignment_matrix
 from .errors import FaceDriveError, one_of, positive_int, positive_number, real_array, vertex_indices
 from .factor import SOLVERS, Factor
-from .mesh import Mesh, as_mesh, check_drivable_scale
+from .mesh import Mesh, as_mesh
 from .patches import PATCH_KINDS, Patches, as_patches, make_patches
 from .surface_points import constraint_matrix
 
@@ -376,7 +376,6 @@ class FaceDriver:
                  prior=None):
         # ---- validation: everything before any work
         self.mesh: Mesh = as_mesh(mesh, faces, name="mesh")
-        check_drivable_scale(self.mesh, "mesh")
         n = self.mesh.n_vertices
         self.method = one_of(method, METHODS, "method")
         self.dim = one_of(positive_int(dim, "dim"), DIMS, "dim")

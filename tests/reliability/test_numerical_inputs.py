@@ -18,23 +18,26 @@ import facedrive as fd
 from facedrive.mesh import MAX_COORDINATE
 from facedrive.motion import Take, read_take, write_trc
 
-from tests.reliability.conftest import MARKER_VERTICES, assert_refused, run_cli
+from tests.reliability.conftest import MARKER_VERTICES, run_cli
 
 
 @pytest.mark.parametrize("scale", [1e16, 1e50, 1e300])
-def test_a_mesh_beyond_the_coordinate_limit_is_refused_by_name(tmp_path, capsys, animate_case, scale):
+def test_a_mesh_beyond_the_coordinate_limit_is_refused_by_every_baseline(tmp_path, animate_case, scale):
     huge = tmp_path / "huge.obj"
     mesh = animate_case["mesh"]
     huge.write_text(fd.mesh.obj_text(mesh.vertices * scale, mesh.faces))
     assert scale > MAX_COORDINATE
-    loaded = fd.load_mesh(huge)  # reading is exact at any finite scale; driving is refused
+    loaded = fd.load_mesh(huge)  # reading is exact at any finite scale
     np.testing.assert_array_equal(loaded.vertices, mesh.vertices * scale)
-    for method in ("sslpa-ltsa", "biharmonic", "rbf"):
-        with pytest.raises(fd.FaceDriveError, match=f"{huge}: a vertex coordinate .* rescale the mesh"):
-            fd.make_driver(method, loaded, list(MARKER_VERTICES.values()))
-    code, _, err = run_cli(capsys, "animate", huge, animate_case["take"], "--map", animate_case["map"],
-                           "-o", tmp_path / "out.npz")
-    assert_refused(code, err, huge)
+    markers = list(MARKER_VERTICES.values())
+    for method in ("laplacian", "biharmonic", "arap", "rbf", "rbf-tps"):
+        with pytest.raises(fd.FaceDriveError, match=f"^{method}: {huge}: a vertex coordinate .* rescale the mesh"):
+            fd.make_driver(method, loaded, markers)
+    if scale <= 1e100:  # SSLPA normalises its mesh: the same answer at any scale float64 holds
+        target = mesh.vertices[markers] + 0.05
+        reference = fd.make_driver("sslpa-ltsa", mesh, markers).drive(target)
+        scaled = fd.make_driver("sslpa-ltsa", loaded, markers).drive(target * scale) / scale
+        np.testing.assert_allclose(scaled, reference, atol=1e-9)
 
 
 def _six_vertices(lift: float) -> tuple[fd.Mesh, list[int]]:
