@@ -122,3 +122,14 @@ def test_a_marker_missing_from_every_neutral_frame_is_named_by_name(tmp_path, ca
     assert last.startswith("facedrive: error: ") and str(take) in last and "--neutral-frames" in last
     assert f"markers {lost} " in last and "marker 2" not in err
     assert json.loads(animate_case["map"].read_text())[lost] == MARKER_VERTICES[lost]
+
+
+def test_a_failed_igl_factorisation_is_a_refusal_naming_the_driver(monkeypatch, animate_case):
+    # igl raises a bare RuntimeError when it cannot factor; below the coordinate limit's guard
+    # (lifted here) a 1e100 mesh is such a case for both of ARAP's systems
+    monkeypatch.setattr(fd.mesh, "MAX_COORDINATE", float("inf"))
+    mesh = animate_case["mesh"]
+    huge = fd.Mesh(mesh.vertices * 1e100, mesh.faces)
+    for initial in ("biharmonic", "source"):
+        with pytest.raises(fd.FaceDriveError, match=r"^arap: the .* (singular|cannot be factored)"):
+            fd.make_driver("arap", huge, list(MARKER_VERTICES.values()), initial=initial)

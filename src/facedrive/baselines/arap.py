@@ -83,13 +83,17 @@ class ARAPDriver(_MarkerDriver):
         self._triangles = np.ascontiguousarray(self.mesh.triangles())
         self._data = igl.ARAPData()
         self._data.max_iter = self.max_iter
-        igl.arap_precomputation(
-            np.ascontiguousarray(self.mesh.vertices), self._triangles, 3,
-            np.ascontiguousarray(self.markers, dtype=np.int32), self._data,
-        )
+        # the first guess first: it names a singular system; igl's own failure is a bare RuntimeError
         self._initial_operator = (
             _harmonic_weights(self.mesh, self.markers, 2, self.name) if initial == "biharmonic" else None
         )
+        try:
+            igl.arap_precomputation(
+                np.ascontiguousarray(self.mesh.vertices), self._triangles, 3,
+                np.ascontiguousarray(self.markers, dtype=np.int32), self._data,
+            )
+        except RuntimeError:
+            raise FaceDriveError(f"{self.name}: the ARAP system cannot be factored (degenerate triangles?)") from None
 
     def _drive_frames(self, frames: np.ndarray) -> np.ndarray:
         import igl
