@@ -145,3 +145,33 @@ def test_positions_for_drive_refuse_a_lying_header_and_complex_numbers(tmp_path,
                                "--positions", positions, "-o", tmp_path / "out.obj")
         assert_refused(code, err, positions)
     assert not (tmp_path / "out.obj").exists()
+
+
+def test_a_glb_accessor_that_claims_more_rows_than_its_bytes_is_refused(tmp_path):
+    import json
+    import struct
+
+    from facedrive.export import read_glb, write_glb
+
+    mesh = fd.Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    good = tmp_path / "good.glb"
+    write_glb(good, mesh, mesh.vertices + np.zeros((3, 1, 3)) + [[[0, 0, 0.1]]], 25.0)
+    data = good.read_bytes()
+    json_length = struct.unpack_from("<I", data, 12)[0]
+    document = json.loads(data[20:20 + json_length])
+    rest = data[20 + json_length:]
+    position = document["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
+    for name, lie in (("count", {"count": 10**9}), ("stride", {"stride": 0, "count": 10**9})):
+        hostile = json.loads(json.dumps(document))
+        accessor = hostile["accessors"][position]
+        accessor["count"] = lie["count"]
+        if "stride" in lie:
+            hostile["bufferViews"][accessor["bufferView"]]["byteStride"] = lie["stride"]
+        chunk = json.dumps(hostile).encode()
+        chunk += b" " * (-len(chunk) % 4)
+        body = struct.pack("<II", len(chunk), 0x4E4F534A) + chunk + rest
+        path = tmp_path / f"{name}.glb"
+        path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
+        with pytest.raises(fd.FaceDriveError) as info:
+            read_glb(path)
+        assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)

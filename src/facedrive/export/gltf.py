@@ -765,6 +765,9 @@ def _read_accessor(document: dict, binary: bytes, index: int) -> np.ndarray:
     width, count = _WIDTH[accessor["type"]], accessor["count"]
     row_bytes = dtype.itemsize * width
     stride = view.get("byteStride", row_bytes)
+    if not (isinstance(count, int) and count >= 1 and isinstance(stride, int) and stride >= row_bytes):
+        # a stride shorter than an element would let a few bytes claim any number of rows
+        raise ValueError(f"accessor {index}: count {count!r} and byteStride {stride!r} (an element is {row_bytes} bytes)")
     data, start = _view_data(document, binary, view)
     offset = start + accessor.get("byteOffset", 0)
     raw = np.frombuffer(data, dtype=np.uint8, count=stride * (count - 1) + row_bytes, offset=offset)
