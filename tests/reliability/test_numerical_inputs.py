@@ -13,6 +13,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import facedrive as fd
 from facedrive.mesh import MAX_COORDINATE
@@ -133,3 +135,25 @@ def test_a_failed_igl_factorisation_is_a_refusal_naming_the_driver(monkeypatch, 
     for initial in ("biharmonic", "source"):
         with pytest.raises(fd.FaceDriveError, match=r"^arap: the .* (singular|cannot be factored)"):
             fd.make_driver("arap", huge, list(MARKER_VERTICES.values()), initial=initial)
+
+
+_CELLS = ["", "0", "1", "-1", "0.5", "1e-320", "1e200", "1e300", "1e400", "-1e400", "nan", "inf", "2000000000",
+          "9223372036854775807", "-9223372036854775809", "1.5", "abc", "1e16"]
+
+
+@given(layout=st.sampled_from(["wide", "long"]),
+       rows=st.lists(st.lists(st.sampled_from(_CELLS), min_size=5, max_size=5), min_size=1, max_size=6))
+@settings(max_examples=150, derandomize=True, deadline=None)
+def test_fuzzed_csv_takes_read_or_are_refused_without_a_raw_warning(tmp_path_factory, layout, rows):
+    header = "frame,time,a_x,a_y,a_z" if layout == "wide" else "frame,time,x,y,z,marker"
+    body = "".join(",".join(row) + ("" if layout == "wide" else ",a") + "\n" for row in rows)
+    path = tmp_path_factory.mktemp("csv") / "take.csv"
+    path.write_text(header + "\n" + body)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            take = read_take(path, units="mm", frame_rate=30.0)
+        except fd.FaceDriveError as refused:
+            assert str(refused).startswith(str(path)) and "\n" not in str(refused)
+            return
+    assert np.isfinite(take.positions[take.present]).all()

@@ -600,6 +600,15 @@ def _column(lower: list[str], *names: str) -> int | None:
     return None
 
 
+def _frame_numbers(frames: np.ndarray, where: str) -> np.ndarray:
+    """The frame column as int64: whole numbers that float64 holds exactly (|n| <= 2**53), else refused."""
+    if not np.isfinite(frames).all() or (frames != np.round(frames)).any():
+        raise FaceDriveError(f"{where}: the frame column must hold whole numbers in every row")
+    if (np.abs(frames) > 2.0**53).any():
+        raise FaceDriveError(f"{where}: a frame number of {np.abs(frames).max():.3g} (at most 2**53 are read)")
+    return frames.astype(np.int64)
+
+
 def _check_frame_span(frames: np.ndarray, n_markers: int, where: str) -> None:
     """Refuse frame numbers whose span (missing frames are filled with NaN) would not fit the read budget."""
     span = float(frames.max()) - float(frames.min()) + 1
@@ -615,9 +624,7 @@ def _read_csv_long(cells: np.ndarray, lower: list[str], where: str):
             f"{where}: a long-layout CSV needs columns frame, marker, x, y, z; missing {', '.join(absent)}"
         )
     frames_f = _numbers(cells[:, columns["frame"]], where, "the frame column")
-    if not np.isfinite(frames_f).all() or (frames_f != np.round(frames_f)).any():
-        raise FaceDriveError(f"{where}: the frame column must hold whole numbers in every row")
-    frames = frames_f.astype(np.int64)
+    frames = _frame_numbers(frames_f, where)
     labels = np.char.strip(cells[:, columns["marker"]].astype(str))
     if (labels == "").any():
         raise FaceDriveError(f"{where}: row {int(np.argmax(labels == '')) + 2} has an empty marker name")
@@ -676,9 +683,7 @@ def _read_csv_wide(cells: np.ndarray, header: list[str], lower: list[str], where
     xyz = _numbers(cells[:, order], where, "the marker columns").reshape(len(cells), len(names), 3)
     if frame_col is not None:
         frames_f = _numbers(cells[:, frame_col], where, "the frame column")
-        if not np.isfinite(frames_f).all() or (frames_f != np.round(frames_f)).any():
-            raise FaceDriveError(f"{where}: the frame column must hold whole numbers in every row")
-        frames = frames_f.astype(np.int64)
+        frames = _frame_numbers(frames_f, where)
         if len(np.unique(frames)) != len(frames):
             raise FaceDriveError(f"{where}: a frame number appears in two rows")
         _check_frame_span(frames, len(names), where)
