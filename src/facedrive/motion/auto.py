@@ -91,7 +91,10 @@ def _pair_variation(positions: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a pair never seen together: inf below
         for i in range(positions.shape[1]):  # a loop over markers, never over frames
-            distances = np.linalg.norm(positions[:, i:i + 1, :] - positions, axis=-1)  # (F, M)
+            squared = np.zeros(positions.shape[:2])
+            for axis in range(3):  # (F, M) blocks only, no (F, M, 3) difference
+                squared += (positions[:, i:i + 1, axis] - positions[:, :, axis]) ** 2
+            distances = np.sqrt(squared)  # (F, M)
             deviation = distances - np.nanmedian(distances, axis=0)
             variation[i] = np.sqrt(np.nanmean(deviation**2, axis=0))
     return np.where(np.isfinite(variation), variation, np.inf)
@@ -141,7 +144,7 @@ def choose_stable_markers(take: Take, count: int = 6, *, minimum: int = 4) -> St
             f"{take.source}: only {len(usable)} markers are neither jaw / lip markers nor mostly missing; "
             f"at least {minimum} are needed to choose stable markers (pass --stable-markers)"
         )
-    positions = take.positions[:, usable]
+    positions = take.positions if len(usable) == take.n_markers else take.positions[:, usable]
     variation = _pair_variation(positions)
     favour = np.array([_FAVOUR if _FAVOURED.search(take.marker_names[c]) else 1.0 for c in usable])
     score = variation * np.sqrt(favour[:, None] * favour[None, :])

@@ -45,6 +45,10 @@ DEFAULT_STABLE_MARKERS = ("forehead_c", "forehead_l", "forehead_r", "nose_bridge
 _COLLINEAR_TOLERANCE = 1e-9
 
 
+#: Frames stabilised at once (bounds the temporary beside the result).
+_FRAME_BLOCK = 8192
+
+
 def _procrustes(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None, with_scale: bool):
     """Batched weighted Kabsch / Umeyama fit ``target ~ s R source + t`` over leading axes."""
     source = np.asarray(source, dtype=np.float64)
@@ -267,7 +271,12 @@ def stabilise(take: Take, stable_markers=None, reference=None) -> Stabilisation:
     if np.isfinite(ref).all(axis=1).sum() < 3:
         raise FaceDriveError("reference: fewer than 3 stable markers are present in the reference pose")
     _, rotations, translations, valid = _procrustes(ref, stable, None, with_scale=False)
-    stabilised = np.einsum("fji,fmj->fmi", rotations, take.positions - translations[:, None, :])
+    # in blocks of frames: the whole take's (p - t) would be a second full copy held beside the result
+    stabilised = np.empty_like(take.positions)
+    for start in range(0, take.n_frames, _FRAME_BLOCK):  # a loop over blocks, never over frames
+        block = slice(start, start + _FRAME_BLOCK)
+        stabilised[block] = np.einsum("fji,fmj->fmi", rotations[block],
+                                      take.positions[block] - translations[block, None, :])
     fitted = np.einsum("fij,kj->fki", rotations, ref) + translations[:, None, :]
     error = ((fitted - stable) ** 2).sum(axis=-1)
     used = np.isfinite(error)
