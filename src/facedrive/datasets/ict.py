@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceDriveError
+from ..limits import load_npz
 from ..mesh import Mesh
 
 __all__ = [
@@ -157,7 +158,7 @@ def load_face_model(root: str | Path | None = None) -> FaceModel:
     path = Path(root) / "ict_face_model.npz"
     if not path.exists():
         raise FaceDriveError(f"{path}: no such file (root= must be the ict-facekit folder)")
-    d = np.load(path)
+    d = load_npz(path)  # a user's file: checked sizes, no pickle
     return FaceModel(
         neutral=d["neutral"][:N_SKIN].astype(np.float64),
         faces=d["faces"][:_F_SKIN].astype(np.int64),
