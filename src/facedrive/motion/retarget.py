@@ -50,6 +50,9 @@ from .stabilise import _procrustes
 
 __all__ = ["Retargeter", "neutral_pose", "SCALINGS"]
 
+#: Frames retargeted at once (bounds the temporaries beside the result).
+_FRAME_BLOCK = 8192
+
 #: The displacement scalings :class:`Retargeter` offers.
 SCALINGS = ("none", "global", "region")
 
@@ -244,6 +247,15 @@ class Retargeter:
         m = len(self.actor_neutral)
         if positions.shape[-2:] != (m, 3) or positions.ndim not in (2, 3):
             raise FaceDriveError(f"positions: expected shape ({m}, 3) or (F, {m}, 3), got {positions.shape}")
+        if positions.ndim == 2:
+            return self._retargeted(positions)
+        # in blocks of frames: the whole take's temporaries would be three more copies of it
+        out = np.empty_like(positions)
+        for start in range(0, len(positions), _FRAME_BLOCK):  # a loop over blocks, never over frames
+            out[start:start + _FRAME_BLOCK] = self._retargeted(positions[start:start + _FRAME_BLOCK])
+        return out
+
+    def _retargeted(self, positions: np.ndarray) -> np.ndarray:
         displacement = (positions - self.actor_neutral) @ self.rotation.T
         return self.mesh_feature_positions + self.scales[:, None] * displacement
 
