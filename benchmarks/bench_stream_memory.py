@@ -45,12 +45,12 @@ def prepare(folder: Path, n_markers: int) -> tuple[Path, Path, object]:
 def peak_rss_mib(command: list[str]) -> float:
     """Peak resident set of one child process, MiB (ru_maxrss is KiB on Linux)."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    _, status, usage = os.wait4(child.pid, 0)
-    stderr = child.stderr.read().decode()
-    child.stderr.close()
-    if status != 0:
-        raise SystemExit(f"{' '.join(command)} failed:\n{stderr}")
+    with tempfile.TemporaryFile() as log:  # a file, not a pipe: a full pipe would block the child
+        child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=log, env=env)
+        _, status, usage = os.wait4(child.pid, 0)
+        log.seek(0)
+        if status != 0:
+            raise SystemExit(f"{' '.join(command)} failed:\n{log.read().decode()}")
     return usage.ru_maxrss / 1024
 
 
@@ -73,7 +73,7 @@ def main() -> None:
             out = folder / f"out_{n_frames}.raw"
             peaks[n_frames] = peak_rss_mib([sys.executable, "-m", "facedrive.cli", "animate", str(mesh_path),
                                             str(take_path), "--map", str(map_path), "--neutral-frames", "0:30",
-                                            "-o", str(out)])
+                                            "-o", str(out), "--quiet"])
             out.unlink()
             take_path.unlink()
             print(f"{n_frames:>7} frames x {args.markers} markers: peak RSS {peaks[n_frames]:7.1f} MiB", flush=True)
