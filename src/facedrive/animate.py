@@ -30,6 +30,7 @@ listed in the result's report.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field, fields
 
@@ -357,6 +358,8 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
     names = [take.marker_names[c] for c in columns]
 
     valid_pose = np.ones(take.n_frames, dtype=bool)
+    # all the take's markers in order (the usual case): positions as they are, no copy of a long take
+    everything = np.array_equal(columns, np.arange(take.n_markers))
     stabilisation = None
     if options.stabilise:
         stable_markers = options.stable_markers
@@ -367,31 +370,35 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
             stable_markers = stable.names
         stabilisation = stabilise_take(take, stable_markers=stable_markers)
         valid_pose = stabilisation.valid
-        positions = stabilisation.positions[:, columns]
+        positions = stabilisation.positions if everything else stabilisation.positions[:, columns]
     else:
-        positions = take.positions[:, columns]
-    gaps = gap_report(take.select(markers=names), options.max_gap_frames)
+        positions = take.positions if everything else take.positions[:, columns]
+    gaps = gap_report(take if everything else take.select(markers=names), options.max_gap_frames)
+    # from here on only the driving positions and the take's description are needed: a
+    # converted copy of a long take is let go (the positions driven are their own array)
+    source, frame_rate, n_frames_in_take = take.source, take.frame_rate, take.n_frames
+    del take
 
     if isinstance(options.neutral_frames, str) and options.neutral_frames in (NEUTRAL_AUTO, *NEUTRAL_POLICIES):
         policy = {} if options.neutral_frames == NEUTRAL_AUTO else {"policy": options.neutral_frames}
-        neutral = choose_neutral_frames(positions, take.frame_rate, mesh_points=binding.points(mesh.vertices),
-                                        **policy)
+        neutral = choose_neutral_frames(positions, frame_rate, mesh_points=binding.points(mesh.vertices), **policy)
         chose(str(neutral))
         if neutral.warning and report is not None:
             report(neutral.warning)
         neutral_slice = neutral.frames
     else:
-        neutral_slice = parse_frame_range(options.neutral_frames, take.n_frames)
+        neutral_slice = parse_frame_range(options.neutral_frames, n_frames_in_take)
 
     retargeter = None
     if options.retarget is not None:
-        actor_neutral = neutral_pose(positions, neutral_slice)
-        if not np.isfinite(actor_neutral).all():
-            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
+        seen = np.isfinite(positions[neutral_slice]).all(axis=2).any(axis=0)
+        if not seen.all():  # checked here, before neutral_pose, to name the markers, the take and the option
+            absent = [n for n, ok in zip(names, seen, strict=True) if not ok]
             raise FaceDriveError(
-                f"{take.source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
+                f"{source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
                 f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
             )
+        actor_neutral = neutral_pose(positions, neutral_slice, marker_names=names)
         regions = options.regions
         if options.retarget == "region" and (regions is None or (isinstance(regions, str)
                                                                  and regions == REGIONS_AUTO)):
@@ -401,20 +408,23 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
                                 regions=regions if options.retarget == "region" else None, align=options.align,
                                 marker_names=names)
         positions = retargeter.apply(positions)
+    if stabilisation is not None and not options.repose_head:
+        # its copy of the positions is no longer needed (the head poses are: cleaning maps samples through them)
+        stabilisation = dataclasses.replace(stabilisation, take=None)
     timings["prepare"] = time.perf_counter() - t0
 
     solvable = valid_pose & np.isfinite(positions).all(axis=2).any(axis=1)
     held = np.flatnonzero(~solvable)
-    if len(held) and (options.empty_frames == "error" or len(held) == take.n_frames):
+    if len(held) and (options.empty_frames == "error" or len(held) == n_frames_in_take):
         why = "no valid head pose or no driving marker"
         raise FaceDriveError(
-            f"{take.source}: {len(held)} frames cannot be solved ({why}), first frame {int(held[0])}"
+            f"{source}: {len(held)} frames cannot be solved ({why}), first frame {int(held[0])}"
             + ("" if options.empty_frames == "error" else "; no frame of the take can be solved")
         )
     # each output frame shows itself or, when it cannot be solved, the nearest solved frame (by index);
     # resolving that per frame lets a chunk be driven without any frame outside it
     todo = np.flatnonzero(solvable)
-    shown = np.arange(take.n_frames)
+    shown = np.arange(n_frames_in_take)
     if len(held):
         after = todo[np.clip(np.searchsorted(todo, held), 0, len(todo) - 1)]
         before = todo[np.clip(np.searchsorted(todo, held) - 1, 0, len(todo) - 1)]
@@ -429,7 +439,7 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
     t1 = time.perf_counter()
     anchor_vertices = resolve_anchors(mesh, options.anchors, binding.vertices, chose)
     timings["anchors"] = time.perf_counter() - t1
-    return PreparedTake(mesh, options, take.source, take.frame_rate, positions, binding, anchor_vertices, held, shown,
+    return PreparedTake(mesh, options, source, frame_rate, positions, binding, anchor_vertices, held, shown,
                         gaps, choices, timings, stabilised=options.stabilise, retargeted=retargeter is not None,
                         pose=pose, stabilisation=stabilisation, retargeter=retargeter)
 

@@ -51,6 +51,7 @@ import numpy as np
 
 from .errors import FaceDriveError, positive_int, positive_number
 from .files import confined_output, remove_leftovers
+from .limits import load_json
 from .pipeline import job_from_fields
 
 __all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "scheduler_address", "MANIFEST_SUFFIXES"]
@@ -160,7 +161,7 @@ def read_manifest(path, outdir) -> list[BatchTake]:
         raise FaceDriveError(f"{path}: no such manifest")
     try:
         if path.suffix.lower() == ".json":
-            document = json.loads(path.read_text())
+            document = load_json(path)
             rows = document.get("takes") if isinstance(document, dict) else None
             if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
                 raise FaceDriveError(f'{path}: expected {{"takes": [{{"take": ..., "mesh": ..., ...}}, ...]}}')

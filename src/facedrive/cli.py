@@ -18,7 +18,8 @@ import numpy as np
 from .cli_options import anchors_argument as _anchors_argument, driver_options as _driver_options
 from .cli_options import driver_params as _driver_params, method_option as _method_option
 from .cli_options import methods_option as _methods_option
-from .errors import FaceDriveError
+from .errors import FaceDriveError, real_array
+from .limits import load_npy
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -57,7 +58,7 @@ def load_positions(path: Path, n_markers: int) -> np.ndarray:
     suffix = path.suffix.lower()
     try:
         if suffix == ".npy":
-            arr = np.load(path, allow_pickle=False)
+            arr = load_npy(path, f"--positions {path}")
         elif suffix in (".csv", ".txt"):
             text = path.read_text()
             lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
@@ -71,7 +72,7 @@ def load_positions(path: Path, n_markers: int) -> np.ndarray:
         raise
     except (ValueError, OSError) as exc:
         raise FaceDriveError(f"--positions {path}: cannot read ({exc})") from None
-    arr = np.asarray(arr, dtype=np.float64)
+    arr = real_array(arr, f"--positions {path}")  # complex or string arrays are refused, not cast
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise FaceDriveError(f"--positions {path}: expected rows of x y z, got shape {arr.shape}")
     if arr.shape[0] != n_markers:

@@ -217,15 +217,12 @@ def check_output(out: Path, inputs: list, suffixes: tuple[str, ...] | None = Non
 
 def read_regions(path) -> dict:
     """A regions file: a JSON object region name -> list of marker names."""
-    import json
+    from .limits import load_json
 
     path = Path(path)
     if not path.is_file():
         raise FaceDriveError(f"--regions {path}: no such file")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FaceDriveError(f"--regions {path}: not valid JSON ({exc})") from None
+    data = load_json(path, f"--regions {path}")
     if not isinstance(data, dict) or not all(isinstance(v, list) and all(isinstance(n, str) for n in v)
                                             for v in data.values()):
         raise FaceDriveError(f"--regions {path}: expected a JSON object region name -> list of marker names")
@@ -331,6 +328,7 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     rig = load_rig(options.rig, mesh.n_vertices) if options.rig else None
     units, up_axis = job.preparation.mesh_units, job.preparation.mesh_up_axis
     say = (lambda msg: None) if quiet else _info
+    config = job_driver_config(job, mesh) if driver is None else None  # a bad prior file refused before any work
     if job.inputs.clean:
         take = clean_job_take(job, mesh, take, mapping, say)
     prepared = prepare_take(mesh, take, mapping, job.preparation, report=say)
@@ -338,7 +336,7 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     if driver is None:
         with stderr_progress("{task.description}", disable=quiet) as bar:
             bar.add_task(f"setting up {job.driver.method} ({mesh.n_vertices} vertices)", total=None)
-            driver = build_take_driver(job_driver_config(job, mesh), prepared)
+            driver = build_take_driver(config, prepared)
     setup = time.perf_counter() - t0
     # NPZ, raw and USD caches and frame folders are written as the frames come; a GLB (morph basis), a rig fit or a
     # preview needs them all

@@ -7,12 +7,14 @@ compact morph-target GLB (:mod:`facedrive.export.gltf`) and the USD point cache
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FaceDriveError
+from ..limits import load_json, load_npz
 
 __all__ = ["read_point_cache", "SEQUENCE_SUFFIXES", "RAW_HEADER_BYTES"]
 
@@ -63,21 +65,19 @@ def read_point_cache(path, *, mmap: bool = True):
         raise FaceDriveError(f"{path}: no such file")
     if path.suffix.lower() == ".raw":
         return _read_raw_cache(path, mmap)
+    data = load_npz(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return data["vertices"], data["faces"], float(data["frame_rate"])
-    except (KeyError, ValueError, OSError) as exc:
+        return data["vertices"], data["faces"], float(data["frame_rate"])
+    except (KeyError, ValueError, TypeError) as exc:
         raise FaceDriveError(f"{path}: not a facedrive NPZ point cache ({exc})") from None
 
 
 def _read_raw_cache(path: Path, mmap: bool):
-    import json
-
     with open(path, "rb") as handle:
         head = handle.read(RAW_HEADER_BYTES)
+    header = load_json(path, text=head)
     try:
-        header = json.loads(head.decode())
-        if header.get("format") != RAW_FORMAT or header.get("version") != 1:
+        if not isinstance(header, dict) or header.get("format") != RAW_FORMAT or header.get("version") != 1:
             raise ValueError("not this format or version")
         blocks = {}
         for name in ("vertices", "faces"):
@@ -88,11 +88,11 @@ def _read_raw_cache(path: Path, mmap: bool):
                 raise ValueError(f"unexpected {name} layout")
             blocks[name] = (int(block["offset"]), dtype, shape)
         rate = float(header["frame_rate"])
-    except (UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
         raise FaceDriveError(f"{path}: not a facedrive raw point cache ({exc})") from None
     size = path.stat().st_size
     for name, (offset, dtype, shape) in blocks.items():
-        if offset < RAW_HEADER_BYTES or offset + dtype.itemsize * int(np.prod(shape)) > size:
+        if offset < RAW_HEADER_BYTES or offset + dtype.itemsize * math.prod(shape) > size:
             raise FaceDriveError(f"{path}: truncated raw point cache ({name} ends past the file's {size} bytes)")
     offset, dtype, shape = blocks["faces"]
     faces = np.fromfile(path, dtype=dtype, count=int(np.prod(shape)), offset=offset).reshape(shape).astype(np.int64)

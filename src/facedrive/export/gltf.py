@@ -44,6 +44,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, non_negative_int, one_of, positive_int, positive_number
 from ..files import atomic_write
+from ..limits import load_json
 from ..mesh import Mesh, as_mesh, triangulate, vertex_normals  # noqa: F401 (vertex_normals re-exported)
 from ._frames import _checked_frames, _checked_suffix
 
@@ -764,6 +765,9 @@ def _read_accessor(document: dict, binary: bytes, index: int) -> np.ndarray:
     width, count = _WIDTH[accessor["type"]], accessor["count"]
     row_bytes = dtype.itemsize * width
     stride = view.get("byteStride", row_bytes)
+    if not (isinstance(count, int) and count >= 1 and isinstance(stride, int) and stride >= row_bytes):
+        # a stride shorter than an element would let a few bytes claim any number of rows
+        raise ValueError(f"accessor {index}: count {count!r} and byteStride {stride!r} (an element is {row_bytes} bytes)")
     data, start = _view_data(document, binary, view)
     offset = start + accessor.get("byteOffset", 0)
     raw = np.frombuffer(data, dtype=np.uint8, count=stride * (count - 1) + row_bytes, offset=offset)
@@ -815,7 +819,7 @@ def read_glb(path) -> GlbAnimation:
         raise FaceDriveError(f"{path}: not a glTF binary (GLB) file")
     try:
         json_length, _ = struct.unpack_from("<II", data, 12)
-        document = json.loads(data[20 : 20 + json_length])
+        document = load_json(path, text=data[20 : 20 + json_length])
         start = 20 + json_length
         bin_length, _ = struct.unpack_from("<II", data, start)
         binary = data[start + 8 : start + 8 + bin_length]
@@ -859,6 +863,8 @@ def read_glb(path) -> GlbAnimation:
             if sampler.get("interpolation", "LINEAR") == "CUBICSPLINE":
                 values = values.reshape(len(times), 3, len(targets))[:, 1]  # (in-tangent, value, out-tangent)
             weights = values.reshape(len(times), len(targets))
+    except FaceDriveError:
+        raise
     except (KeyError, IndexError, ValueError, struct.error, TypeError) as exc:
         raise FaceDriveError(
             f"{path}: not a GLB file with a morph-target mesh ({exc.__class__.__name__}: {exc})"

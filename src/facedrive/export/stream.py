@@ -291,7 +291,13 @@ class FrameFolderWriter(FrameWriter):
         if self.path.exists():
             if not self.path.is_dir():
                 raise FaceDriveError(f"{self.path}: exists and is not a folder")
-            strangers = [p.name for p in self.path.iterdir() if not (p.is_file() and _FRAME_NAME.fullmatch(p.name))]
+            # an early, friendly refusal; atomic_folder checks again under the lock. By name: a frame file that
+            # another writer's swap moves away meanwhile is no stranger
+            try:
+                entries = list(self.path.iterdir())
+            except FileNotFoundError:  # swapped away by another writer: nothing of ours to keep
+                entries = []
+            strangers = [p.name for p in entries if not _FRAME_NAME.fullmatch(p.name) or p.is_dir()]
             if strangers:
                 raise FaceDriveError(f"{self.path}: exists and holds files other than frame files (e.g. "
                                      f"{strangers[0]}); choose an empty or new folder")

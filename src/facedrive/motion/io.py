@@ -45,6 +45,7 @@ import numpy as np
 
 from ..errors import FaceDriveError, one_of, positive_number
 from ..files import atomic_write
+from ..limits import check_allocation, load_npy, load_npz
 
 __all__ = [
     "Take",
@@ -151,7 +152,7 @@ class Take:
             raise FaceDriveError(f"{where}: marker positions are not numeric ({exc})") from None
         if positions.dtype.kind not in "iuf":  # complex would lose its imaginary part, strings would be parsed
             raise FaceDriveError(f"{where}: marker positions must be real numbers, got an array of {positions.dtype}")
-        positions = positions.astype(np.float64)
+        positions = positions.astype(np.float64, copy=False)  # no second copy of a long take
         if positions.ndim != 3 or positions.shape[2] != 3:
             raise FaceDriveError(f"{where}: marker positions must have shape (F, m, 3), got {positions.shape}")
         if positions.shape[0] == 0 or positions.shape[1] == 0:
@@ -161,11 +162,12 @@ class Take:
         if np.isinf(positions).any():
             raise FaceDriveError(f"{where}: marker positions hold infinite values (use NaN for missing)")
         # a sample is missing as a whole: one NaN coordinate makes the marker missing in that frame
-        partial = np.isnan(positions).any(axis=2) & ~np.isnan(positions).all(axis=2)
+        nan = np.isnan(positions)
+        partial = nan.any(axis=2) & ~nan.all(axis=2)
         if partial.any():
             positions = positions.copy()
             positions[partial] = np.nan
-        if np.isnan(positions).all():
+        if nan.all():
             raise FaceDriveError(f"{where}: empty take (every marker is missing in every frame)")
         names = [str(n) for n in self.marker_names]
         if len(names) != positions.shape[1]:
@@ -233,6 +235,8 @@ class Take:
     def to_units(self, units: str) -> "Take":
         """The same take in another length unit ('mm', 'cm' or 'm')."""
         units = _normalised_units(units, "units")
+        if units == self.units:  # shares the positions: no copy of a long take
+            return replace(self)
         factor = UNITS[self.units] / UNITS[units]
         return replace(self, positions=self.positions * factor, units=units)
 
@@ -244,8 +248,8 @@ class Take:
         viewer) change; Y-up to Z-up is its inverse.
         """
         up_axis = _normalised_up_axis(up_axis, "up_axis")
-        if up_axis == self.up_axis:
-            return replace(self, positions=self.positions.copy())
+        if up_axis == self.up_axis:  # shares the positions: no copy of a long take
+            return replace(self)
         rotation = _Z_UP_TO_Y_UP if up_axis == "y" else _Z_UP_TO_Y_UP.T
         return replace(self, positions=self.positions @ rotation.T, up_axis=up_axis)
 
@@ -332,11 +336,11 @@ def _read_c3d(path: Path):
     where = str(path)
     # untrusted bytes: check the structure here, then let ezc3d parse in a sandboxed child
     layout = _c3d_sandbox.check_structure(path)
+    long_frames, where_stated = _c3d_long_frames(layout, where)
     # ezc3d quietly reads what is there of a cut file and rewrites its header to match
-    promised, needed = _c3d_promised_size(path)
-    where_stated = "header"
+    promised, needed = _c3d_promised_size(path, long_frames)
     if needed is None and layout["point_frames"]:
-        # a long take (65535 frames or more) states its length only in POINT:FRAMES
+        # a take of 65535 frames or more states its length only in POINT:FRAMES
         promised, needed = _c3d_promised_size(path, int(layout["point_frames"]))
         where_stated = "POINT:FRAMES"
     if needed is not None and path.stat().st_size < needed:
@@ -344,7 +348,9 @@ def _read_c3d(path: Path):
             f"{where}: truncated C3D file ({path.stat().st_size} bytes; its {where_stated} promises {promised} "
             f"frames in {needed} bytes)"
         )
-    parsed = _c3d_sandbox.parse(path)
+    if long_frames is None and promised >= _C3D_MAX_SHORT_FRAMES:
+        _refuse_unstated_long_take(path)
+    parsed = _c3d_sandbox.parse(path, long_frames)
     points = parsed["points"]
     if points.ndim != 3 or points.shape[0] < 3:
         raise FaceDriveError(f"{where}: the C3D file holds no 3D point data")
@@ -369,6 +375,47 @@ def _read_c3d(path: Path):
     if y_screen and y_screen[0].strip().lower().lstrip("+-") in ("y", "z"):
         stated["up_axis"] = y_screen[0].strip().lower().lstrip("+-")
     return positions, [n.strip() for n in names], stated
+
+
+#: The most frames the C3D header's 16-bit frame numbers and POINT:FRAMES can count.
+_C3D_MAX_SHORT_FRAMES = 65535
+
+
+def _c3d_long_frames(layout: dict, where: str) -> tuple[int | None, str]:
+    """The frame count of a take past 65,535 frames (None for a short one) and where the file states it.
+
+    Such a take states its length in TRIAL:ACTUAL_START_FIELD / ACTUAL_END_FIELD (32-bit
+    frame numbers, as Vicon writes them) and POINT:LONG_FRAMES (a float, as ezc3d and
+    others read it); where both are present they must agree.
+    """
+    trial, long = layout.get("trial_frames"), layout.get("long_frames")
+    if long is not None and (not np.isfinite(long) or long != round(long)):
+        raise FaceDriveError(f"{where}: POINT:LONG_FRAMES is {long:g}, not a whole number of frames")
+    if trial is not None and long is not None and trial != int(long) and max(trial, long) > _C3D_MAX_SHORT_FRAMES:
+        raise FaceDriveError(
+            f"{where}: TRIAL:ACTUAL_START_FIELD/ACTUAL_END_FIELD give {trial} frames but POINT:LONG_FRAMES "
+            f"gives {int(long)}"
+        )
+    if trial is not None and trial > _C3D_MAX_SHORT_FRAMES:
+        return trial, "TRIAL:ACTUAL_END_FIELD"
+    if long is not None and long > _C3D_MAX_SHORT_FRAMES:
+        return int(long), "POINT:LONG_FRAMES"
+    return None, "header"
+
+
+def _refuse_unstated_long_take(path: Path) -> None:
+    """Refuse a file whose 16-bit frame count is full and whose data runs past it with no long count stated."""
+    stated, needed = _c3d_promised_size(path, _C3D_MAX_SHORT_FRAMES)
+    if needed is None:
+        return
+    frame_bytes = _c3d_promised_size(path, _C3D_MAX_SHORT_FRAMES + 1)[1] - needed
+    # a writer may pad the data section to a whole 512-byte block: more than that is more frames
+    if path.stat().st_size - needed >= max(frame_bytes, 512):
+        raise FaceDriveError(
+            f"{path}: the C3D file states {stated} frames, the most its 16-bit frame count holds, but holds data "
+            "past them and states neither POINT:LONG_FRAMES nor TRIAL:ACTUAL_END_FIELD: its true length is "
+            "unknown (refusing rather than dropping frames; rewrite it with facedrive.motion.write_c3d)"
+        )
 
 
 def _c3d_promised_size(path: Path, frames: int | None = None) -> tuple[int, int | None]:
@@ -444,8 +491,11 @@ def _rate_from_times(frames: np.ndarray, times: np.ndarray, where: str) -> float
     frames, times = frames[ok].astype(np.float64), times[ok]
     if len(np.unique(frames)) < 2:
         return None  # one frame has no rate; read_take asks for frame_rate= if it needs one
+    if not (np.abs(times) < 1e100).all():  # squares below would overflow: no frame rate comes from such times
+        raise FaceDriveError(f"{where}: the time column holds values too large to be seconds")
     f0, t0 = frames.mean(), times.mean()
-    slope = ((frames - f0) * (times - t0)).sum() / ((times - t0) ** 2).sum()
+    spread = ((times - t0) ** 2).sum()
+    slope = ((frames - f0) * (times - t0)).sum() / spread if spread > 0 else 0.0
     if not np.isfinite(slope) or slope <= 0:
         raise FaceDriveError(f"{where}: the time column does not increase with the frame number")
     off = np.abs(frames - f0 - slope * (times - t0)).max()
@@ -480,6 +530,9 @@ def _read_trc(path: Path):
     rows = [line.split("\t") for line in lines[5:] if line.strip()]
     if not rows:
         raise FaceDriveError(f"{where}: empty take (no data rows)")
+    # short rows are padded to the header's width; a cell costs about 64 bytes (a pointer, its text, its number)
+    check_allocation(float(len(rows)) * width * 64, where,
+                     f"{len(rows)} rows of {len(names)} markers each ({width} cells a row)")
     for r, row in enumerate(rows):
         if len(row) > width and any(c.strip() for c in row[width:]):
             raise FaceDriveError(
@@ -546,6 +599,22 @@ def _column(lower: list[str], *names: str) -> int | None:
     return None
 
 
+def _frame_numbers(frames: np.ndarray, where: str) -> np.ndarray:
+    """The frame column as int64: whole numbers that float64 holds exactly (|n| <= 2**53), else refused."""
+    if not np.isfinite(frames).all() or (frames != np.round(frames)).any():
+        raise FaceDriveError(f"{where}: the frame column must hold whole numbers in every row")
+    if (np.abs(frames) > 2.0**53).any():
+        raise FaceDriveError(f"{where}: a frame number of {np.abs(frames).max():.3g} (at most 2**53 are read)")
+    return frames.astype(np.int64)
+
+
+def _check_frame_span(frames: np.ndarray, n_markers: int, where: str) -> None:
+    """Refuse frame numbers whose span (missing frames are filled with NaN) would not fit the read budget."""
+    span = float(frames.max()) - float(frames.min()) + 1
+    check_allocation(span * n_markers * 3 * 8, where,
+                     f"frame numbers {int(frames.min())}..{int(frames.max())} ({span:.0f} frames x {n_markers} markers)")
+
+
 def _read_csv_long(cells: np.ndarray, lower: list[str], where: str):
     columns = {key: _column(lower, key) for key in ("frame", "marker", "x", "y", "z")}
     absent = [key for key, col in columns.items() if col is None]
@@ -554,9 +623,7 @@ def _read_csv_long(cells: np.ndarray, lower: list[str], where: str):
             f"{where}: a long-layout CSV needs columns frame, marker, x, y, z; missing {', '.join(absent)}"
         )
     frames_f = _numbers(cells[:, columns["frame"]], where, "the frame column")
-    if not np.isfinite(frames_f).all() or (frames_f != np.round(frames_f)).any():
-        raise FaceDriveError(f"{where}: the frame column must hold whole numbers in every row")
-    frames = frames_f.astype(np.int64)
+    frames = _frame_numbers(frames_f, where)
     labels = np.char.strip(cells[:, columns["marker"]].astype(str))
     if (labels == "").any():
         raise FaceDriveError(f"{where}: row {int(np.argmax(labels == '')) + 2} has an empty marker name")
@@ -567,6 +634,7 @@ def _read_csv_long(cells: np.ndarray, lower: list[str], where: str):
     rank[order] = np.arange(len(order))
     column_of_row = rank[marker_of_row]
     f0 = frames.min()
+    _check_frame_span(frames, len(unique), where)
     n_frames = int(frames.max() - f0 + 1)
     slot = (frames - f0) * len(unique) + column_of_row
     if len(np.unique(slot)) != len(slot):
@@ -614,11 +682,10 @@ def _read_csv_wide(cells: np.ndarray, header: list[str], lower: list[str], where
     xyz = _numbers(cells[:, order], where, "the marker columns").reshape(len(cells), len(names), 3)
     if frame_col is not None:
         frames_f = _numbers(cells[:, frame_col], where, "the frame column")
-        if not np.isfinite(frames_f).all() or (frames_f != np.round(frames_f)).any():
-            raise FaceDriveError(f"{where}: the frame column must hold whole numbers in every row")
-        frames = frames_f.astype(np.int64)
+        frames = _frame_numbers(frames_f, where)
         if len(np.unique(frames)) != len(frames):
             raise FaceDriveError(f"{where}: a frame number appears in two rows")
+        _check_frame_span(frames, len(names), where)
         positions = np.full((int(frames.max() - frames.min() + 1), len(names), 3), np.nan)
         positions[frames - frames.min()] = xyz
     else:
@@ -635,21 +702,14 @@ def _default_names(count: int) -> list[str]:
 
 
 def _read_npy(path: Path):
-    try:
-        positions = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise FaceDriveError(f"{path}: not a readable NPY file ({_first_line(exc)})") from None
+    positions = load_npy(path)
     if positions.ndim != 3:
         raise FaceDriveError(f"{path}: expected an (F, m, 3) array, got shape {positions.shape}")
     return positions, _default_names(positions.shape[1]), {}
 
 
 def _read_npz(path: Path):
-    try:
-        archive = np.load(path, allow_pickle=False)
-        data = {key: archive[key] for key in archive.files}
-    except (OSError, ValueError) as exc:
-        raise FaceDriveError(f"{path}: not a readable NPZ file ({_first_line(exc)})") from None
+    data = load_npz(path)
     if "positions" not in data:
         raise FaceDriveError(f"{path}: the archive has no 'positions' array (keys: {', '.join(data) or 'none'})")
     positions = data["positions"]
@@ -735,6 +795,15 @@ def write_c3d(path, take: Take) -> None:
     c3d.add_parameter("POINT", "Y_SCREEN", "+Y" if take.up_axis == "y" else "+Z")
     c3d["data"]["points"] = points
     c3d["data"]["meta_points"] = {"residuals": residuals}
+    if take.n_frames > _C3D_MAX_SHORT_FRAMES:
+        # the header's frame numbers and POINT:FRAMES are 16-bit: state a long take's length
+        # as the standard allows, in POINT:LONG_FRAMES and the 32-bit TRIAL fields
+        c3d.add_parameter("POINT", "LONG_FRAMES", [float(take.n_frames)])
+        for name, frame in (("ACTUAL_START_FIELD", 1), ("ACTUAL_END_FIELD", take.n_frames)):
+            # an INT parameter: ezc3d's add_parameter would store a list of ints as floats
+            field_words = ezc3d.ezc3d.Parameter(name, "")
+            field_words.set(ezc3d.ezc3d.VecInt(_c3d_field_words(frame)), ezc3d.ezc3d.VecUInt([2]))
+            c3d["parameters"].add_parameter("TRIAL", field_words)
 
     def write_to(tmp: Path) -> None:
         # ezc3d appends '.c3d' to any other name; write there, then move onto the temp file
@@ -748,6 +817,12 @@ def write_c3d(path, take: Take) -> None:
                 target.unlink(missing_ok=True)
 
     atomic_write(path, write_to)
+
+
+def _c3d_field_words(frame: int) -> list[int]:
+    """A 32-bit frame number as the two signed 16-bit words C3D integer parameters hold, low word first."""
+    low, high = frame % 65536, frame // 65536
+    return [low - 65536 if low > 32767 else low, high - 65536 if high > 32767 else high]
 
 
 def _number_block(values: np.ndarray, separator: str) -> list[str]:
