@@ -28,6 +28,15 @@ def face_model():
     return load_face_model()
 
 
+@pytest.fixture(scope="session")
+def sparse_face_model():
+    """The ICT model decimated to the paper's sparse face (620 vertices, every blendshape): for properties that
+    need a real face's shapes but not its 11,248 vertices (cached on disk after the first run)."""
+    from facedrive.datasets.resolutions import load_resolution
+
+    return load_resolution("sparse")
+
+
 @pytest.fixture
 def ict_dir() -> Path:
     if not (ICT_DIR / "generic_neutral_mesh.obj").exists():

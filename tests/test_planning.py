@@ -65,11 +65,11 @@ def test_biharmonic_fast_path_matches_brute_force(monkeypatch):
     assert plan.tolist() == _brute_force_greedy("biharmonic", mesh, fields, keep.tolist(), 3)
 
 
-def test_plan_is_distinct_keeps_and_excludes_and_is_deterministic(face_model):
-    mesh = face_model.mesh()
-    training = face_model.expressions[:8]
-    keep = face_model.landmarks[:5]
-    exclude = np.setdiff1d(np.arange(0, 11248, 3), keep)
+def test_plan_is_distinct_keeps_and_excludes_and_is_deterministic(sparse_face_model):
+    mesh = sparse_face_model.mesh()
+    training = sparse_face_model.expressions[:8]
+    keep = np.array([5, 90, 200, 333, 601])
+    exclude = np.setdiff1d(np.arange(0, mesh.n_vertices, 3), keep)
     plan = plan_markers(mesh, 25, training=training, keep=keep, exclude=exclude)
     assert len(plan) == 25 and len(np.unique(plan)) == 25
     assert plan[:5].tolist() == keep.tolist()
@@ -77,9 +77,10 @@ def test_plan_is_distinct_keeps_and_excludes_and_is_deterministic(face_model):
     assert np.array_equal(plan, plan_markers(mesh, 25, training=training, keep=keep, exclude=exclude))
 
 
-def test_planned_layout_beats_random_on_its_training_shapes(face_model):
-    mesh = face_model.mesh()
-    training = face_model.expressions[:12].astype(np.float64)
+def test_planned_layout_beats_random_on_its_training_shapes(sparse_face_model):
+    # the paper's sparse face: the real face's shapes at 620 vertices (the full face took 90 s for the same property)
+    mesh = sparse_face_model.mesh()
+    training = sparse_face_model.expressions[:12].astype(np.float64)
     fields = training_fields(training, mesh.n_vertices)
     plan = plan_markers(mesh, 40, training=training)
     planned = planning_error(fd.FaceDriver(mesh, plan), mesh, plan, fields)
