@@ -159,6 +159,7 @@ def test_help_lists_the_experiments(capsys):
     assert "--tiny" not in out
 
 
+@pytest.mark.heavy
 def test_quick_run_end_to_end(tmp_path, capsys):
     """The issue's CI check: ``facedrive bench all --quick`` runs through and reports every claim."""
     code = main(["bench", "all", "--quick", "--no-progress", "-o", str(tmp_path)])
