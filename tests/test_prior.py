@@ -9,9 +9,10 @@ import facedrive as fd
 from facedrive.prior import LearnedPrior, _absorb_weights, _basis, load_training, validated_training
 
 
-def _driver(face_model, step=90):
-    markers = np.arange(0, face_model.n_vertices, step)
-    return fd.FaceDriver(face_model.mesh(), markers), markers
+def _driver(model, step):
+    """The face driven by every step-th vertex (the sparse ICT face: properties that hold at any resolution)."""
+    markers = np.arange(0, model.n_vertices, step)
+    return fd.FaceDriver(model.mesh(), markers), markers
 
 
 def _with_prior(driver, training, **options):
@@ -20,11 +21,11 @@ def _with_prior(driver, training, **options):
     return driver
 
 
-def test_cross_validation_matches_a_direct_leave_one_out(face_model):
+def test_cross_validation_matches_a_direct_leave_one_out(sparse_face_model):
     """The expanded quadratic form of the CV equals refitting on each fold and measuring every vertex."""
-    drv, markers = _driver(face_model, 120)
+    drv, markers = _driver(sparse_face_model, 7)
     K, _ = drv.affine_operator()
-    training = face_model.expressions[:6].astype(np.float64)
+    training = sparse_face_model.expressions[:6].astype(np.float64)
     lams = (0.01, 1.0, float("inf"))
     prior = LearnedPrior.fit(K, markers, training, beta=drv.beta, lambdas=lams, folds=6)
     W = _absorb_weights(K, markers, drv.beta)
@@ -43,72 +44,72 @@ def test_cross_validation_matches_a_direct_leave_one_out(face_model):
                 subspace = np.tensordot(a, basis, axes=1)
                 driven = driven + subspace - K @ subspace[markers]
             total += np.sum((driven - training[t]) ** 2)
-        assert np.isclose(row["cv_rms"], np.sqrt(total / (6 * face_model.n_vertices)), rtol=1e-8)
+        assert np.isclose(row["cv_rms"], np.sqrt(total / (6 * sparse_face_model.n_vertices)), rtol=1e-8)
 
 
-def test_prior_is_one_fixed_affine_map(face_model):
-    markers = np.arange(0, face_model.n_vertices, 90)
-    prior = fd.FaceDriver(face_model.mesh(), markers, prior=face_model.expressions[:10])
-    plain = fd.FaceDriver(face_model.mesh(), markers)
-    _with_prior(prior, face_model.expressions[:10], lambdas=(0.1,))
+def test_prior_is_one_fixed_affine_map(sparse_face_model):
+    markers = np.arange(0, sparse_face_model.n_vertices, 5)
+    prior = fd.FaceDriver(sparse_face_model.mesh(), markers, prior=sparse_face_model.expressions[:10])
+    plain = fd.FaceDriver(sparse_face_model.mesh(), markers)
+    _with_prior(prior, sparse_face_model.expressions[:10], lambdas=(0.1,))
     assert prior.prior.rank > 0
     rng = np.random.default_rng(0)
-    y1 = face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
-    y2 = face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
+    y1 = sparse_face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
+    y2 = sparse_face_model.neutral[markers] + 0.3 * rng.standard_normal((len(markers), 3))
     mixed = prior.drive(0.25 * y1 + 0.75 * y2)
     assert np.allclose(mixed, 0.25 * prior.drive(y1) + 0.75 * prior.drive(y2))
     batch = prior.drive(np.stack([y1, y2]))
     assert np.allclose(batch[0], prior.drive(y1)) and np.allclose(batch[1], prior.drive(y2))
-    assert np.allclose(prior.drive(face_model.neutral[markers]), face_model.neutral)  # rest stays at rest
-    disp = y1 - face_model.neutral[markers]
+    assert np.allclose(prior.drive(sparse_face_model.neutral[markers]), sparse_face_model.neutral)  # rest stays at rest
+    disp = y1 - sparse_face_model.neutral[markers]
     assert np.allclose(prior.drive(y1) - plain.drive(y1), prior.prior.correction(disp[None])[0])
 
 
-def test_prior_works_with_missing_markers_and_float32(face_model):
+def test_prior_works_with_missing_markers_and_float32(sparse_face_model):
     """A missing marker is imputed first, and the prior acts on the imputed displacements."""
-    markers = np.arange(0, face_model.n_vertices, 90)
-    training = face_model.expressions[:10]
-    full = fd.FaceDriver(face_model.mesh(), markers[1:], prior=training)
-    drv = fd.FaceDriver(face_model.mesh(), markers, prior=training, dtype="float32")
-    y = face_model.neutral[markers] + face_model.expressions[12, markers]
+    markers = np.arange(0, sparse_face_model.n_vertices, 5)
+    training = sparse_face_model.expressions[:10]
+    full = fd.FaceDriver(sparse_face_model.mesh(), markers[1:], prior=training)
+    drv = fd.FaceDriver(sparse_face_model.mesh(), markers, prior=training, dtype="float32")
+    y = sparse_face_model.neutral[markers] + sparse_face_model.expressions[12, markers]
     y[0] = np.nan
     got = drv.drive(y, missing="solve")
     assert np.isfinite(got).all()
     # the reduced driver differs in its prior (fitted on fewer markers), so only the SSLPA parts agree exactly
-    assert fd.rms(got, face_model.neutral + face_model.expressions[12]) < 2 * fd.rms(
-        full.drive(y[1:]), face_model.neutral + face_model.expressions[12])
+    assert fd.rms(got, sparse_face_model.neutral + sparse_face_model.expressions[12]) < 2 * fd.rms(
+        full.drive(y[1:]), sparse_face_model.neutral + sparse_face_model.expressions[12])
 
 
-def test_infinite_lambda_is_the_plain_driver(face_model):
-    drv, markers = _driver(face_model)
-    y = face_model.neutral[markers] + face_model.expressions[5, markers]
+def test_infinite_lambda_is_the_plain_driver(sparse_face_model):
+    drv, markers = _driver(sparse_face_model, 5)
+    y = sparse_face_model.neutral[markers] + sparse_face_model.expressions[5, markers]
     plain = drv.drive(y)
-    _with_prior(drv, face_model.expressions[:4], lambdas=(float("inf"),))
+    _with_prior(drv, sparse_face_model.expressions[:4], lambdas=(float("inf"),))
     assert drv.prior.rank == 0
     assert np.array_equal(drv.drive(y), plain)
 
 
-def test_prior_recovers_deformations_of_its_subspace(face_model):
+def test_prior_recovers_deformations_of_its_subspace(sparse_face_model):
     """A mix of training shapes is (almost) reproduced; plain SSLPA is far off with the same markers."""
-    drv, markers = _driver(face_model, 150)
-    training = face_model.expressions[:16].astype(np.float64)
-    truth = face_model.neutral + np.tensordot(np.linspace(0.2, 0.9, 16), training, axes=1)
+    drv, markers = _driver(sparse_face_model, 8)
+    training = sparse_face_model.expressions[:16].astype(np.float64)
+    truth = sparse_face_model.neutral + np.tensordot(np.linspace(0.2, 0.9, 16), training, axes=1)
     plain = fd.rms(drv.drive(truth[markers]), truth)
-    weak = _with_prior(fd.FaceDriver(face_model.mesh(), markers), training, lambdas=(1e-6,))  # trust the subspace
+    weak = _with_prior(fd.FaceDriver(sparse_face_model.mesh(), markers), training, lambdas=(1e-6,))  # trust the subspace
     assert fd.rms(weak.drive(truth[markers]), truth) < 0.05 * plain
-    chosen = fd.FaceDriver(face_model.mesh(), markers, prior=training)  # lambda from CV
+    chosen = fd.FaceDriver(sparse_face_model.mesh(), markers, prior=training)  # lambda from CV
     assert fd.rms(chosen.drive(truth[markers]), truth) < plain
 
 
-def test_cv_refuses_the_prior_when_training_is_unrelated_noise(face_model):
+def test_cv_refuses_the_prior_when_training_is_unrelated_noise(sparse_face_model):
     """Rough random training fields do not predict each other: CV keeps (close to) the plain driver."""
-    drv, markers = _driver(face_model)
-    noise = 0.05 * np.random.default_rng(0).standard_normal((8, face_model.n_vertices, 3))
-    prior = fd.FaceDriver(face_model.mesh(), markers, prior=noise)
+    drv, markers = _driver(sparse_face_model, 5)
+    noise = 0.05 * np.random.default_rng(0).standard_normal((8, sparse_face_model.n_vertices, 3))
+    prior = fd.FaceDriver(sparse_face_model.mesh(), markers, prior=noise)
     errors = {row["lam"]: row["cv_rms"] for row in prior.prior.cv}
     assert errors[prior.prior.lam] <= errors[float("inf")]
-    y = face_model.neutral[markers] + face_model.expressions[3, markers]
-    assert fd.rms(prior.drive(y), drv.drive(y)) < 0.05 * fd.rms(drv.drive(y), face_model.neutral)
+    y = sparse_face_model.neutral[markers] + sparse_face_model.expressions[3, markers]
+    assert fd.rms(prior.drive(y), drv.drive(y)) < 0.05 * fd.rms(drv.drive(y), sparse_face_model.neutral)
 
 
 def test_load_training_from_npz_and_from_a_folder(tmp_path, face_model):
@@ -137,7 +138,7 @@ def test_load_training_from_npz_and_from_a_folder(tmp_path, face_model):
 def test_bad_training_is_refused(face_model):
     with pytest.raises(fd.FaceDriveError, match="NaN"):
         validated_training(np.full((2, 5, 3), np.nan), 5)
-    drv, markers = _driver(face_model)
+    drv, markers = _driver(face_model, 90)
     with pytest.raises(fd.FaceDriveError, match="at least 2 training shapes"):
         fd.FaceDriver(face_model.mesh(), markers, prior=face_model.expressions[:1])
     with pytest.raises(fd.FaceDriveError, match="prior: expected displacements of shape"):
