@@ -338,9 +338,14 @@ class _Residuals:
         return out
 
     def columns(self, rows):
+        """Columns ``rows`` of A^-1: the rank-one terms need only the rows of z (z^T e_j = z_j), not a product."""
         unit = np.zeros((self.n, len(rows)))
         unit[rows, np.arange(len(rows))] = 1.0
-        return self._inverse(unit)
+        out = self.factor.solve(unit)
+        if self.updates:
+            z = np.stack(self.updates, axis=1)
+            out -= z @ (np.asarray(self.weights)[:, None] * z[rows].T)
+        return out
 
     def error(self) -> float:
         return float(np.sum(self.residual**2))
