@@ -53,7 +53,9 @@ IN_MEMORY_LIMIT = 4 * 2**30
 OUTPUT_KINDS = {".glb": "glTF 2.0 binary with morph targets (the rig's with --rig)",
                 ".usdc": "USD point cache (binary)", ".usda": "USD point cache (text)",
                 ".npz": "NPZ point cache", ".raw": "raw float32 point cache with a JSON header (memory-mappable)",
-                ".csv": "rig weight curves (needs --rig)",
+                ".fbx": "FBX with the mesh, UVs and blend shapes with their weight curves (the GLB's basis, the "
+                        "rig's shapes with --rig), written by Blender (--blender PATH)",
+                ".csv": "rig weight curves (needs --rig; --curves livelink: Live Link Face's ARKit CSV)",
                 "folder": "one OBJ or PLY file per frame"}
 
 

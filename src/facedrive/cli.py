@@ -266,10 +266,82 @@ def _checked_animate_options(args, kind: str) -> None:
         positive_number(args.glb_error_scale, "--glb-error-scale")
     if kind == ".csv" and not args.rig:
         raise FaceDriveError(f"-o {args.output}: a weights table needs --rig RIG.npz")
-    if args.rig and kind not in (".glb", ".csv"):
-        raise FaceDriveError(f"--rig: writes GLB morph targets or a weights CSV, not -o {args.output}")
+    if args.rig and kind not in (".glb", ".fbx", ".csv"):
+        raise FaceDriveError(f"--rig: writes GLB morph targets, FBX blend shapes or a weights CSV, not -o {args.output}")
+    _checked_fbx_and_curves_options(args, kind)
     if args.frame_format and kind != "folder":
         raise FaceDriveError(f"--frame-format: applies to a folder of frames only, not -o {args.output}")
+
+
+# ----------------------------------------------------------------------------- FBX and Live Link curves
+# (kept together so that an output registry can take them over as they are)
+
+#: ``--curves`` layouts of a rig's weight CSV: facedrive's own (frame, time, one column a shape) or Live Link Face's.
+CURVES_LAYOUTS = ("weights", "livelink")
+
+
+def _checked_fbx_and_curves_options(args, kind: str) -> None:
+    """``--blender``, ``--curves`` and ``--curves-map`` checked before any file is read; Blender found (and its
+    numpy checked) before the take is driven."""
+    if args.blender is not None and kind != ".fbx":
+        raise FaceDriveError(f"--blender: applies to FBX output only, not -o {args.output}")
+    if args.curves != CURVES_LAYOUTS[0] and kind != ".csv":
+        raise FaceDriveError(f"--curves: applies to a rig's weights CSV (-o OUT.csv --rig RIG), not -o {args.output}")
+    if args.curves_map is not None and args.curves != "livelink":
+        raise FaceDriveError("--curves-map: maps rig shapes to ARKit curves for --curves livelink only")
+    if kind == ".fbx":
+        from .export.fbx import find_blender
+
+        find_blender(args.blender, check_numpy=True)
+
+
+def _livelink_mapping(args, rig):
+    """The rig's ARKit mapping for ``--curves livelink``, refused by name before the take is driven (else None)."""
+    if args.curves != "livelink" or rig is None:
+        return None
+    from .export.livelink import arkit_mapping, read_curves_map
+
+    overrides = read_curves_map(args.curves_map) if args.curves_map else None
+    mapping = arkit_mapping(rig.names, overrides, source=f"--rig {args.rig}")
+    if mapping.unmapped:
+        _info(f"warning: --rig {args.rig}: shape {_quoted(mapping.unmapped)} maps to no ARKit curve and is left out "
+              f"(map it with --curves-map)")
+    if mapping.undriven:
+        _info(f"Live Link curves no rig shape drives (written as 0): {_quoted(mapping.undriven)}")
+    return mapping
+
+
+def _write_fbx_or_curves(out: Path, kind: str, mesh, result, args, rig, fit, progress, say) -> bool:
+    """Write OUT.fbx or a Live Link CSV; False when the output is neither."""
+    units, scale = args.mesh_units, _METERS_PER_UNIT[args.mesh_units]
+    if kind == ".csv" and args.curves == "livelink":
+        from .export.livelink import write_livelink_csv
+
+        overrides = None
+        if args.curves_map:
+            from .export.livelink import read_curves_map
+
+            overrides = read_curves_map(args.curves_map)
+        mapping = write_livelink_csv(out, fit.weights, rig.names, result.frame_rate, overrides=overrides,
+                                     source=f"--rig {args.rig}")
+        say(f"Live Link Face CSV: {len(mapping.sources)} of 52 ARKit curves from {len(rig.names)} rig shapes")
+        return True
+    if kind != ".fbx":
+        return False
+    from .export.fbx import write_fbx, write_morph_fbx
+
+    if rig is not None:
+        report = write_morph_fbx(out, mesh, rig.deltas, fit.weights, result.frame_rate, target_names=rig.names,
+                                 meters_per_unit=scale, up_axis=args.mesh_up_axis, blender=args.blender,
+                                 progress=progress)
+        say(f"FBX: {report.n_targets} rig blend shapes, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s")
+    else:
+        report = write_fbx(out, mesh, result.frames, result.frame_rate, meters_per_unit=scale,
+                           up_axis=args.mesh_up_axis, blender=args.blender, progress=progress)
+        say(f"FBX: {report.n_targets} blend shapes (the GLB's basis), {report.file_bytes / 1e6:.2f} MB in "
+            f"{report.seconds:.2f} s; error against the exact frames: RMS {report.rms_error:.4g} {units}, "
+            f"largest {report.max_error:.4g} {units}")
+    return True
 
 
 #: ``--scaling`` value that feeds the marker positions to the driver as they are (no retargeting).
@@ -335,6 +407,7 @@ def animate_file(args, *, driver=None, show_progress: bool = True):
         from .export.rig import load_rig
 
         rig = load_rig(args.rig, mesh.n_vertices)
+        _livelink_mapping(args, rig)  # a rig whose names do not map is refused before the take is read
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
     take_options = animate_take_options(args, mesh, take, mapping, driver=driver)
@@ -456,13 +529,15 @@ def _write_animation(out: Path, kind: str, mesh, result, args, rig, progress, sa
         fit = fit_rig(rig, mesh, result.frames)
         say(f"rig fit: {len(rig.names)} shapes, {fit.iterations} iterations in {fit.seconds:.2f} s; error against "
             f"the driven frames: RMS {fit.rms_error:.4g} {units}, largest {fit.max_error:.4g} {units}")
-        if kind == ".csv":
+        if kind == ".csv" and args.curves == "weights":
             write_weights_csv(out, fit, result.frame_rate)
-        else:
+        elif not _write_fbx_or_curves(out, kind, mesh, result, args, rig, fit, progress, say):
             report = write_morph_glb(out, mesh, rig.deltas, fit.weights, result.frame_rate, target_names=rig.names,
                                      encoding=args.glb_encoding or "quantized", meters_per_unit=scale,
                                      progress=progress)
             say(f"GLB: {report.n_targets} rig targets, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s")
+    elif kind == ".fbx":
+        _write_fbx_or_curves(out, kind, mesh, result, args, None, None, progress, say)
     elif kind == ".glb":
         report = write_glb(out, mesh, result.frames, result.frame_rate, targets=args.glb_targets,
                            max_targets=args.glb_max_targets, error_scale=args.glb_error_scale,
@@ -738,7 +813,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preview", metavar="FILE", help="also render a preview: .mp4 (every frame, true rate), .gif "
                    "(true duration) or .png (contact sheet)")
     p.add_argument("--quiet", action="store_true", help="no progress bars and no timing lines (errors still shown)")
-    g = p.add_argument_group("GLB and rig output")
+    g = p.add_argument_group("GLB, FBX and rig output")
     g.add_argument("--glb-targets", type=int, default=None, metavar="K",
                    help="keep exactly K motion modes (K + 1 targets with the offset) instead of choosing them")
     g.add_argument("--glb-max-targets", type=int, default=GLB_MAX_TARGETS,
@@ -752,7 +827,16 @@ def build_parser() -> argparse.ArgumentParser:
                         f"EXT_meshopt_compression: smaller, for the web; three.js reads it, Blender 3.4 cannot; "
                         f"needs pip install meshopt) (default {GLB_ENCODINGS[0]})")
     g.add_argument("--rig", metavar="RIG.npz", help="fit the user's blendshape rig (names (K,), deltas (K, N, 3)) with "
-                   "weights in [0, 1]: OUT.glb gets the rig's named targets and weight curves, OUT.csv the weights")
+                   "weights in [0, 1]: OUT.glb and OUT.fbx get the rig's named shapes and weight curves, OUT.csv "
+                   "the weights")
+    g.add_argument("--curves", choices=CURVES_LAYOUTS, default=CURVES_LAYOUTS[0],
+                   help="layout of a rig's OUT.csv: weights (frame, time_s, one column a shape) or livelink (Live "
+                        "Link Face's Timecode, BlendShapeCount, ARKit's 52 curves, head and eye columns; "
+                        "ARKit-style shape names map by themselves) (default weights)")
+    g.add_argument("--curves-map", metavar="JSON", help="for --curves livelink: a JSON object rig shape name -> "
+                   "ARKit name (null leaves a shape out), over the automatic mapping")
+    g.add_argument("--blender", metavar="PATH", help="Blender executable for OUT.fbx (default: blender on PATH; "
+                   "Debian: apt-get install blender python3-numpy)")
     g = _motion_file_options(p)
     g.add_argument("--max-gap", type=int, default=15, help="report gaps of a marker longer than this many frames (default 15)")
     g.add_argument("--empty-frames", choices=["hold", "error"], default="hold",

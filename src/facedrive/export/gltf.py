@@ -52,6 +52,8 @@ __all__ = [
     "GlbAnimation",
     "write_glb",
     "write_morph_glb",
+    "morph_basis",
+    "MorphBasis",
     "read_glb",
     "noise_scale",
     "vertex_normals",
@@ -718,20 +720,85 @@ def write_glb(
     mesh = as_mesh(mesh, name="mesh")
     frames = _checked_frames(mesh, frames)
     positive_number(frame_rate, "frame_rate")
+    basis = morph_basis(mesh, frames, targets=targets, max_targets=max_targets, error_scale=error_scale)
+    _progress_step(progress, "GLB: target basis", 0, 3)
+    return write_morph_glb(path, mesh, basis.targets, basis.weights, frame_rate, target_names=basis.names,
+                           encoding=encoding, morph_normals=morph_normals, meters_per_unit=meters_per_unit, name=name,
+                           progress=progress, frames=frames, error_scale=basis.error_scale, started=started)
+
+
+@dataclass(frozen=True)
+class MorphBasis:
+    """Morph targets and weight curves standing for a whole animation (:func:`morph_basis`).
+
+    Attributes
+    ----------
+    targets : (K, N, 3) float64
+        Target displacements in mesh units; target 0 is the constant ``"offset"``.
+    weights : (F, K) float64
+        In [0, 1]; column 0 (the offset's) is 1 in every frame.
+    names : tuple of str
+        ``"offset"``, ``"motion_01"``, ... (modes by the share of the motion they carry).
+    error_scale : float or None
+        The RMS error the count was chosen to stay below (None when ``targets`` was given).
+    """
+
+    targets: np.ndarray
+    weights: np.ndarray
+    names: tuple[str, ...]
+    error_scale: float | None
+
+
+def morph_basis(mesh: Mesh, frames, *, targets: int | None = None, max_targets: int = GLB_MAX_TARGETS,
+                error_scale: float | None = None) -> MorphBasis:
+    """The morph targets that :func:`write_glb` writes for an animation, for any morph-target format.
+
+    The leading modes of the displacements from the mesh's rest shape, with their count
+    chosen as described in the module notes, plus the constant ``"offset"`` target; every
+    weight lies in [0, 1] (the default shape-key slider range of Blender, Maya and FBX).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Its vertices are the rest shape.
+    frames : (F, N, 3) array
+    targets : int, optional
+        Motion modes to keep; by default the smallest count whose RMS error is below
+        ``error_scale``.
+    max_targets : int
+        Most targets, the offset included.
+    error_scale : float, optional
+        Default :func:`noise_scale` of the frames.
+
+    Returns
+    -------
+    MorphBasis
+        ``frames ≈ mesh.vertices + weights @ targets``.
+
+    Examples
+    --------
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.export.gltf import morph_basis
+    >>> mesh = fd.Mesh(np.eye(3), np.array([[0, 1, 2]]))
+    >>> frames = mesh.vertices + np.linspace(0, 1, 5)[:, None, None] * [0, 0, 1]
+    >>> basis = morph_basis(mesh, frames)
+    >>> basis.names, basis.weights.shape
+    (('offset', 'motion_01'), (5, 2))
+    >>> bool(np.allclose(mesh.vertices + np.tensordot(basis.weights, basis.targets, axes=1), frames))
+    True
+    """
+    mesh = as_mesh(mesh, name="mesh")
+    frames = _checked_frames(mesh, frames)
     cap = positive_int(max_targets, "max_targets")
     modes = None if targets is None else non_negative_int(targets, "targets")
     if modes is not None and modes + 1 > cap:
         raise FaceDriveError(f"targets: {modes} modes plus the offset exceed max_targets={cap}")
     scale = None if error_scale is None else positive_number(error_scale, "error_scale")
-    offset, weights, basis, share, scale = _target_basis(frames - mesh.vertices, modes, scale, cap - 1)
-    _progress_step(progress, "GLB: target basis", 0, 3)
-    all_targets = np.concatenate([offset[None], basis])
+    offset, weights, modes_k, _share, scale = _target_basis(frames - mesh.vertices, modes, scale, cap - 1)
+    all_targets = np.concatenate([offset[None], modes_k])
     all_weights = np.concatenate([np.ones((len(frames), 1)), weights], axis=1)
-    names = [_OFFSET_TARGET] + [f"motion_{k:02d}" for k in range(1, len(all_targets))]
-    return write_morph_glb(path, mesh, all_targets, all_weights, frame_rate, target_names=names, encoding=encoding,
-                           morph_normals=morph_normals, meters_per_unit=meters_per_unit, name=name,
-                           progress=progress, frames=frames, error_scale=None if modes is not None else scale,
-                           started=started)
+    names = (_OFFSET_TARGET, *(f"motion_{k:02d}" for k in range(1, len(all_targets))))
+    return MorphBasis(all_targets, all_weights, names, None if modes is not None else scale)
 
 
 # ----------------------------------------------------------------------------- GLB reading
