@@ -247,7 +247,11 @@ def test_animate_option_errors_name_the_flag_before_reading_the_take(files, caps
         (["-o", d / "x.npz", "--rig", d / "rig.npz"], "--rig"),
         (["-o", d / "x.npz", "--frame-format", "obj"], "--frame-format"),
         (["-o", d / "x.glb", "--preview", d / "x.avi"], "unknown output format"),
-        (["-o", d / "x.fbx"], "unknown output"),
+        (["-o", d / "x.abc"], "unknown output"),
+        (["-o", d / "x.fbx", "--blender", d / "no-blender"], "--blender"),
+        (["-o", d / "x.glb", "--blender", d / "no-blender"], "--blender: applies to FBX output only"),
+        (["-o", d / "x.glb", "--curves", "livelink"], "--curves: applies to a rig's weights CSV"),
+        (["-o", d / "x.csv", "--rig", d / "rig.npz", "--curves-map", d / "m.json"], "--curves-map"),
     ]
     for argv, match in cases:
         before = sorted(p.name for p in d.iterdir())

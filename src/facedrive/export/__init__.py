@@ -1,8 +1,11 @@
-"""Export: animations to glTF 2.0, USD, mesh sequences and point caches; rig fits; previews; validation."""
+"""Export: animations to glTF 2.0, USD, FBX (through Blender), mesh sequences and point caches; rig fits and
+their Live Link Face curves; previews; validation."""
 
 from .cache import RAW_HEADER_BYTES, SEQUENCE_SUFFIXES, read_point_cache, write_obj_sequence, write_point_cache
-from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, noise_scale, read_glb, vertex_normals,
-                   write_glb, write_morph_glb)
+from .fbx import FbxReport, find_blender, write_fbx, write_morph_fbx
+from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, MorphBasis, morph_basis, noise_scale,
+                   read_glb, vertex_normals, write_glb, write_morph_glb)
+from .livelink import LIVE_LINK_FACE_COLUMNS, arkit_mapping, write_livelink_csv
 from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
 from .review import ReviewPage, write_review_page
 from .rig import Rig, RigFit, fit_rig, load_rig, write_weights_csv
@@ -20,6 +23,15 @@ __all__ = [
     "vertex_normals",
     "write_glb",
     "write_morph_glb",
+    "MorphBasis",
+    "morph_basis",
+    "FbxReport",
+    "find_blender",
+    "write_fbx",
+    "write_morph_fbx",
+    "LIVE_LINK_FACE_COLUMNS",
+    "arkit_mapping",
+    "write_livelink_csv",
     "RAW_HEADER_BYTES",
     "SEQUENCE_SUFFIXES",
     "read_point_cache",
