@@ -246,12 +246,14 @@ def _checked_animate_options(args, kind: str) -> None:
     """Every output option checked before any file is read, each error naming its flag."""
     from .errors import positive_int, positive_number
 
-    glb_only = {"--glb-targets": args.glb_targets, "--glb-error-scale": args.glb_error_scale,
-                "--glb-encoding": args.glb_encoding}
-    if kind != ".glb":
-        given = [flag for flag, value in glb_only.items() if value is not None]
+    # the morph basis options apply to the GLB and to the FBX, which shares its basis
+    basis_only = {"--glb-targets": args.glb_targets, "--glb-error-scale": args.glb_error_scale}
+    if kind not in (".glb", ".fbx"):
+        given = [flag for flag, value in basis_only.items() if value is not None]
         if given:
-            raise FaceDriveError(f"{given[0]}: applies to GLB output only, not -o {args.output}")
+            raise FaceDriveError(f"{given[0]}: applies to GLB and FBX output only, not -o {args.output}")
+    if kind != ".glb" and args.glb_encoding is not None:
+        raise FaceDriveError(f"--glb-encoding: applies to GLB output only, not -o {args.output}")
     positive_int(args.glb_max_targets, "--glb-max-targets")
     if args.glb_targets is not None:
         from .errors import non_negative_int
@@ -336,7 +338,8 @@ def _write_fbx_or_curves(out: Path, kind: str, mesh, result, args, rig, fit, pro
                                  progress=progress)
         say(f"FBX: {report.n_targets} rig blend shapes, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s")
     else:
-        report = write_fbx(out, mesh, result.frames, result.frame_rate, meters_per_unit=scale,
+        report = write_fbx(out, mesh, result.frames, result.frame_rate, targets=args.glb_targets,
+                           max_targets=args.glb_max_targets, error_scale=args.glb_error_scale, meters_per_unit=scale,
                            up_axis=args.mesh_up_axis, blender=args.blender, progress=progress)
         say(f"FBX: {report.n_targets} blend shapes (the GLB's basis), {report.file_bytes / 1e6:.2f} MB in "
             f"{report.seconds:.2f} s; error against the exact frames: RMS {report.rms_error:.4g} {units}, "
@@ -815,7 +818,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars and no timing lines (errors still shown)")
     g = p.add_argument_group("GLB, FBX and rig output")
     g.add_argument("--glb-targets", type=int, default=None, metavar="K",
-                   help="keep exactly K motion modes (K + 1 targets with the offset) instead of choosing them")
+                   help="keep exactly K motion modes (K + 1 targets with the offset) instead of choosing them "
+                        "(GLB and FBX, which share the basis)")
     g.add_argument("--glb-max-targets", type=int, default=GLB_MAX_TARGETS,
                    help=f"most morph targets when they are chosen (default {GLB_MAX_TARGETS})")
     g.add_argument("--glb-error-scale", type=float, default=None, metavar="D",
