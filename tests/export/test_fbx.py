@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,57 +131,40 @@ def test_blender_reimports_the_rig_fbx_exact_to_float_rounding(takes, capsys):
     assert report.max_error <= 2e-6 * np.abs(mesh.vertices).max()
 
 
-def _read_with_ufbx(ufbx, path, n_frames: int) -> dict:
-    """What ufbx reads in an FBX, as plain values and arrays: its objects point into the scene's memory, so every one
-    is dropped before the scene (a cyclic garbage collection in the other order crashes)."""
-    import gc
+UFBX_READER = Path(__file__).with_name("ufbx_read.py")
 
-    scene = ufbx.load_file(str(path))
-    settings, stack = scene.settings, scene.anim_stacks[0]
-    (fbx_mesh,) = scene.meshes
-    (node,) = [n for n in scene.nodes if n.mesh is not None]
-    transform = node.local_transform
-    channels = list(fbx_mesh.blend_deformers[0].channels)
-    uv = fbx_mesh.vertex_uv
-    rate = settings.frames_per_second
-    read = dict(unit_meters=settings.unit_meters, fps=rate, time_begin=stack.time_begin, time_end=stack.time_end,
-                scale=(transform.scale.x, transform.scale.y, transform.scale.z), rotation_w=transform.rotation.w,
-                vertices=np.array(fbx_mesh.vertices, copy=True),
-                record=json.loads(ufbx.find_prop(node.props, "facedrive").value_str),
-                names=tuple(c.name for c in channels),
-                shapes=[(np.array(c.target_shape.offset_vertices, copy=True),
-                         np.array(c.target_shape.position_offsets, copy=True)) for c in channels],
-                weights=np.array([[ufbx.evaluate_blend_weight(scene.anim, c, f / rate) for c in channels]
-                                  for f in range(n_frames)]),
-                corner_uv=np.array(uv.values, copy=True)[np.array(uv.indices, copy=True)])
-    del uv, channels, transform, node, fbx_mesh, stack, settings
-    gc.collect()
-    del scene
-    return read
+
+def _read_with_ufbx(path, n_frames: int) -> dict:
+    """What ufbx reads in an FBX (tests/export/ufbx_read.py, in a process of its own: see there why)."""
+    out = path.with_suffix(".ufbx.npz")
+    run = subprocess.run([sys.executable, str(UFBX_READER), str(path), str(n_frames), str(out)], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0 and out.is_file(), run.stderr[-2000:]
+    with np.load(out) as data:
+        return {k: data[k] for k in data.files}
 
 
 def test_ufbx_reads_the_fbx_geometry_uvs_weight_curves_and_rate(takes):
-    ufbx = pytest.importorskip("ufbx", reason="ufbx (pip install ufbx) reads FBX without Blender")
+    pytest.importorskip("ufbx", reason="ufbx (pip install ufbx) reads FBX without Blender")
     folder, mesh, report, _ = takes
     used = mesh.faces >= 0
     for take, cache, tolerance in (("basis.fbx", "exact.npz", report.max_error + 1e-4),
                                    ("rig.fbx", "rig-exact.npz", 2e-4)):
         exact, _, rate = read_point_cache(folder / cache)
-        fbx = _read_with_ufbx(ufbx, folder / take, len(exact))
+        fbx = _read_with_ufbx(folder / take, len(exact))
         assert fbx["unit_meters"] == pytest.approx(0.01)  # FBX centimetres, as the mesh
         assert fbx["fps"] == pytest.approx(rate, rel=1e-6)
         n_frames = int(round((fbx["time_end"] - fbx["time_begin"]) * rate)) + 1
-        assert (fbx["time_begin"], n_frames) == (0.0, len(exact))
+        assert (float(fbx["time_begin"]), n_frames) == (0.0, len(exact))
         # the file's geometry is the mesh's own coordinates, in file vertex order, under an identity node
-        assert fbx["scale"] == pytest.approx((1.0, 1.0, 1.0)) and abs(fbx["rotation_w"]) == pytest.approx(1.0)
+        np.testing.assert_allclose(fbx["scale"], 1.0)
+        assert abs(fbx["rotation_w"]) == pytest.approx(1.0)
         np.testing.assert_allclose(fbx["vertices"], mesh.vertices, atol=1e-5)
-        assert fbx["record"]["vertices"] == mesh.n_vertices  # what the import script checks the order with
-        for index, *position in fbx["record"]["probe"]:
+        record = json.loads(str(fbx["record"]))  # what the import script checks the vertex order with
+        assert record["vertices"] == mesh.n_vertices
+        for index, *position in record["probe"]:
             np.testing.assert_allclose(fbx["vertices"][index], position, atol=1e-5)
-        offsets = np.zeros((len(fbx["shapes"]), mesh.n_vertices, 3))
-        for k, (where, offset) in enumerate(fbx["shapes"]):
-            offsets[k, where] = offset
-        positions = fbx["vertices"] + np.tensordot(fbx["weights"], offsets, axes=1)
+        positions = fbx["vertices"] + np.tensordot(fbx["weights"], fbx["offsets"], axes=1)
         assert np.linalg.norm(positions - exact, axis=2).max() <= tolerance, take
         np.testing.assert_allclose(fbx["corner_uv"], mesh.uv[mesh.face_uv[used]], atol=1e-6)
 
