@@ -3,8 +3,9 @@
     python tests/export/ufbx_read.py TAKE.fbx N_FRAMES OUT.npz
 
 In a process of its own: ufbx's Python objects point into their scene's memory without
-holding it, and a garbage collection that frees the scene first crashes the interpreter, so
-the reader drops every object before the scene and leaves with os._exit, past any teardown.
+holding it, and freeing the scene before them crashes the interpreter (seen in one of three
+benchmark runs). So nothing is freed here: the garbage collector is off, the scene and its
+objects stay alive, and the process leaves with os._exit once the NPZ is written.
 """
 
 from __future__ import annotations
@@ -15,6 +16,9 @@ import sys
 
 import numpy as np
 import ufbx
+
+
+_KEPT = []  # the scene and its objects, never freed before the process ends
 
 
 def read(path: str, n_frames: int) -> dict:
@@ -39,13 +43,12 @@ def read(path: str, n_frames: int) -> dict:
                  record=ufbx.find_prop(node.props, "facedrive").value_str,
                  names=np.array([c.name for c in channels]),
                  corner_uv=np.array(uv.values, copy=True)[np.array(uv.indices, copy=True)])
-    del uv, channels, channel, transform, node, fbx_mesh, stack, settings
-    gc.collect()
-    del scene
+    _KEPT.extend([scene, settings, stack, fbx_mesh, node, transform, channels, uv])
     return found
 
 
 if __name__ == "__main__":
+    gc.disable()
     fbx, count, out = sys.argv[1:4]
     np.savez(out, **read(fbx, int(count)))
     sys.stdout.flush()
