@@ -243,12 +243,17 @@ def test_animate_option_errors_name_the_flag_before_reading_the_take(files, caps
         (["-o", d / "x.glb", "--glb-targets", "-1"], "--glb-targets"),
         (["-o", d / "x.glb", "--glb-targets", "80"], "--glb-max-targets 64"),
         (["-o", d / "x.glb", "--glb-error-scale", "-2"], "--glb-error-scale"),
-        (["-o", d / "x.npz", "--glb-targets", "3"], "--glb-targets: applies to GLB output only"),
+        (["-o", d / "x.npz", "--glb-targets", "3"], "--glb-targets: applies to GLB and FBX output only"),
+        (["-o", d / "x.fbx", "--glb-encoding", "float"], "--glb-encoding: applies to GLB output only"),
         (["-o", d / "x.csv"], "needs --rig"),
         (["-o", d / "x.npz", "--rig", d / "rig.npz"], "--rig"),
         (["-o", d / "x.npz", "--frame-format", "obj"], "--frame-format"),
         (["-o", d / "x.glb", "--preview", d / "x.avi"], "unknown output format"),
-        (["-o", d / "x.fbx"], "unknown output"),
+        (["-o", d / "x.abc"], "unknown output"),
+        (["-o", d / "x.fbx", "--blender", d / "no-blender"], "--blender"),
+        (["-o", d / "x.glb", "--blender", d / "no-blender"], "--blender: applies to FBX output only"),
+        (["-o", d / "x.glb", "--curves", "livelink"], "--curves: applies to a rig's weights CSV"),
+        (["-o", d / "x.csv", "--rig", d / "rig.npz", "--curves-map", d / "m.json"], "--curves-map"),
     ]
     for argv, match in cases:
         before = sorted(p.name for p in d.iterdir())

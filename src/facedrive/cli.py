@@ -230,7 +230,9 @@ def _animate_job(args):
     output = OutputConfig(Path(args.output), frame_format=args.frame_format,
                           preview=Path(args.preview) if args.preview else None, glb_targets=args.glb_targets,
                           glb_max_targets=args.glb_max_targets, glb_error_scale=args.glb_error_scale,
-                          glb_encoding=args.glb_encoding, rig=Path(args.rig) if args.rig else None)
+                          glb_encoding=args.glb_encoding, rig=Path(args.rig) if args.rig else None,
+                          blender=Path(args.blender) if args.blender else None, curves=args.curves,
+                          curves_map=Path(args.curves_map) if args.curves_map else None)
     params = driver_param_values(args)
     return TakeJob(TakeInputs(Path(args.mesh), Path(args.motion), Path(args.map), units=args.units,
                               up_axis=args.up_axis, frame_rate=args.frame_rate, clean=args.clean),
@@ -566,9 +568,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preview", metavar="FILE", help="also render a preview: .mp4 (every frame, true rate), .gif "
                    "(true duration) or .png (contact sheet)")
     p.add_argument("--quiet", action="store_true", help="no progress bars and no timing lines (errors still shown)")
-    g = p.add_argument_group("GLB and rig output")
+    g = p.add_argument_group("GLB, FBX and rig output")
     g.add_argument("--glb-targets", type=int, default=None, metavar="K",
-                   help="keep exactly K motion modes (K + 1 targets with the offset) instead of choosing them")
+                   help="keep exactly K motion modes (K + 1 targets with the offset) instead of choosing them "
+                        "(GLB and FBX, which share the basis)")
     g.add_argument("--glb-max-targets", type=int, default=GLB_MAX_TARGETS,
                    help=f"most morph targets when they are chosen (default {GLB_MAX_TARGETS})")
     g.add_argument("--glb-error-scale", type=float, default=None, metavar="D",
@@ -580,7 +583,19 @@ def build_parser() -> argparse.ArgumentParser:
                         f"EXT_meshopt_compression: smaller, for the web; three.js reads it, Blender 3.4 cannot; "
                         f"needs pip install meshopt) (default {GLB_ENCODINGS[0]})")
     g.add_argument("--rig", metavar="RIG.npz", help="fit the user's blendshape rig (names (K,), deltas (K, N, 3)) with "
-                   "weights in [0, 1]: OUT.glb gets the rig's named targets and weight curves, OUT.csv the weights")
+                   "weights in [0, 1]: OUT.glb and OUT.fbx get the rig's named shapes and weight curves, OUT.csv "
+                   "the weights")
+    from .export.registry import CURVES_LAYOUTS
+    from .pipeline import OutputConfig
+
+    g.add_argument("--curves", choices=CURVES_LAYOUTS, default=OutputConfig.curves,
+                   help="layout of a rig's OUT.csv: weights (frame, time_s, one column a shape) or livelink (Live "
+                        "Link Face's Timecode, BlendShapeCount, ARKit's 52 curves, head and eye columns; "
+                        "ARKit-style shape names map by themselves) (default weights)")
+    g.add_argument("--curves-map", metavar="JSON", help="for --curves livelink: a JSON object rig shape name -> "
+                   "ARKit name (null leaves a shape out), over the automatic mapping")
+    g.add_argument("--blender", metavar="PATH", help="Blender executable for OUT.fbx (default: blender on PATH; "
+                   "Debian: apt-get install blender python3-numpy)")
     g = _motion_file_options(p)
     g.add_argument("--max-gap", type=int, default=TakePreparation.max_gap_frames,
                    help=f"report gaps of a marker longer than this many frames (default {TakePreparation.max_gap_frames})")

@@ -32,7 +32,7 @@ import numpy as np
 from .animate import UP_AXES, DriverConfig, TakePreparation, build_take_driver, drive_take, prepare_take
 from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer
 from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
-from .export.registry import FOLDER, output_writer
+from .export.registry import CURVES_LAYOUTS, FOLDER, output_writer
 from .motion.io import UNITS
 
 __all__ = ["TakeInputs", "OutputConfig", "TakeJob", "run_take", "job_from_fields", "check_output", "read_regions"]
@@ -97,16 +97,28 @@ class OutputConfig:
     glb_encoding: str | None = constrained(None, check=choice(GLB_ENCODINGS, allow_none=True),
                                            help="GLB vertex data")
     rig: Path | None = constrained(None, check=_path, help="a blendshape rig to fit")
+    blender: Path | None = constrained(None, check=_path, help="the Blender that writes OUT.fbx")
+    curves: str = constrained(CURVES_LAYOUTS[0], check=choice(CURVES_LAYOUTS), help="layout of a rig's weights CSV")
+    curves_map: Path | None = constrained(None, check=_path, help="rig shape -> ARKit name, for livelink curves")
 
     def __post_init__(self) -> None:
         check_fields(self)
         kind = output_writer(self.output).key
-        glb_only = {"glb_targets": self.glb_targets, "glb_error_scale": self.glb_error_scale,
-                    "glb_encoding": self.glb_encoding}
-        if kind != ".glb":
-            given = [f"--{k.replace('_', '-')}" for k, value in glb_only.items() if value is not None]
+        # the morph basis options apply to the GLB and to the FBX, which shares its basis
+        basis_only = {"glb_targets": self.glb_targets, "glb_error_scale": self.glb_error_scale}
+        if kind not in (".glb", ".fbx"):
+            given = [f"--{k.replace('_', '-')}" for k, value in basis_only.items() if value is not None]
             if given:
-                raise FaceDriveError(f"{given[0]}: applies to GLB output only, not -o {self.output}")
+                raise FaceDriveError(f"{given[0]}: applies to GLB and FBX output only, not -o {self.output}")
+        if kind != ".glb" and self.glb_encoding is not None:
+            raise FaceDriveError(f"--glb-encoding: applies to GLB output only, not -o {self.output}")
+        if self.blender is not None and kind != ".fbx":
+            raise FaceDriveError(f"--blender: applies to FBX output only, not -o {self.output}")
+        if self.curves != CURVES_LAYOUTS[0] and kind != ".csv":
+            raise FaceDriveError(f"--curves: applies to a rig's weights CSV (-o OUT.csv --rig RIG), not -o "
+                                 f"{self.output}")
+        if self.curves_map is not None and self.curves != "livelink":
+            raise FaceDriveError("--curves-map: maps rig shapes to ARKit curves for --curves livelink only")
         if self.glb_targets is not None:
             if self.glb_targets + 1 > self.glb_max_targets:
                 raise FaceDriveError(f"--glb-targets: {self.glb_targets} motion targets plus the offset exceed "
@@ -116,7 +128,8 @@ class OutputConfig:
         if kind == ".csv" and not self.rig:
             raise FaceDriveError(f"-o {self.output}: a weights table needs --rig RIG.npz")
         if self.rig and not output_writer(self.output).rig:
-            raise FaceDriveError(f"--rig: writes GLB morph targets or a weights CSV, not -o {self.output}")
+            raise FaceDriveError(f"--rig: writes GLB morph targets, FBX blend shapes or a weights CSV, not -o "
+                                 f"{self.output}")
         if self.frame_format and kind != FOLDER:
             raise FaceDriveError(f"--frame-format: applies to a folder of frames only, not -o {self.output}")
 
@@ -280,6 +293,27 @@ def check_job(job: TakeJob) -> None:
         raise FaceDriveError(f"-o {out}: the folder holds files other than frames; refusing to replace it")
     if job.output.preview:
         check_output(job.output.preview, paths + [out], PREVIEW_SUFFIXES + (".png",), option="--preview")
+    if kind == ".fbx":  # Blender (and its numpy) found before any work, not after the whole take
+        from .export.fbx import find_blender
+
+        find_blender(job.output.blender, check_numpy=True)
+
+
+def check_curves(job: TakeJob, rig) -> None:
+    """A rig whose shape names map to no ARKit curve is refused by name before the take is driven (livelink)."""
+    if job.output.curves != "livelink" or rig is None:
+        return
+    from .export.livelink import arkit_mapping, read_curves_map
+
+    overrides = read_curves_map(job.output.curves_map) if job.output.curves_map else None
+    mapping = arkit_mapping(rig.names, overrides, source=f"--rig {job.output.rig}")
+    if mapping.unmapped:
+        shown = ", ".join(f"'{n}'" for n in mapping.unmapped[:5]) + (" ..." if len(mapping.unmapped) > 5 else "")
+        _info(f"warning: --rig {job.output.rig}: shape {shown} maps to no ARKit curve and is left out "
+              f"(map it with --curves-map)")
+    if mapping.undriven:
+        shown = ", ".join(f"'{n}'" for n in mapping.undriven[:5]) + (" ..." if len(mapping.undriven) > 5 else "")
+        _info(f"Live Link curves no rig shape drives (written as 0): {shown}")
 
 
 # ----------------------------------------------------------------------------- the run
@@ -326,6 +360,7 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     out, options = job.output.output, job.output
     mesh, take, mapping = read_job_inputs(job, mesh=driver.mesh if driver is not None else None)
     rig = load_rig(options.rig, mesh.n_vertices) if options.rig else None
+    check_curves(job, rig)
     units, up_axis = job.preparation.mesh_units, job.preparation.mesh_up_axis
     say = (lambda msg: None) if quiet else _info
     config = job_driver_config(job, mesh) if driver is None else None  # a bad prior file refused before any work
@@ -373,7 +408,9 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
             lines = write_animation(out, mesh, result.frames, result.frame_rate, units=units, up_axis=up_axis,
                                     frame_format=options.frame_format, rig=rig, glb_targets=options.glb_targets,
                                     glb_max_targets=options.glb_max_targets, glb_error_scale=options.glb_error_scale,
-                                    glb_encoding=options.glb_encoding,
+                                    glb_encoding=options.glb_encoding, blender=options.blender,
+                                    curves=options.curves, curves_map=options.curves_map,
+                                    rig_source=f"--rig {options.rig}",
                                     progress=lambda label, done, total: bar.update(task, description=label,
                                                                                    completed=done, total=total))
         for line in lines:

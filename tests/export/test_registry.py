@@ -11,11 +11,11 @@ from facedrive.export.registry import FOLDER, OUTPUT_WRITERS, open_frame_writer,
 
 
 def test_every_kind_has_one_writer_and_unknown_suffixes_are_refused(tmp_path):
-    assert set(OUTPUT_WRITERS) == {".glb", ".usdc", ".usda", ".npz", ".raw", ".csv", FOLDER}
+    assert set(OUTPUT_WRITERS) == {".glb", ".fbx", ".usdc", ".usda", ".npz", ".raw", ".csv", FOLDER}
     assert all((w.stream is None) != (w.whole is None) for w in OUTPUT_WRITERS.values())
     assert output_writer(tmp_path / "a.NPZ").key == ".npz" and output_writer(tmp_path / "frames").key == FOLDER
-    with pytest.raises(FaceDriveError, match="unknown output '.fbx'"):
-        output_writer(tmp_path / "a.fbx")
+    with pytest.raises(FaceDriveError, match="unknown output '.abc'"):
+        output_writer(tmp_path / "a.abc")
     with pytest.raises(FaceDriveError, match="cannot stream frames to '.glb'"):
         open_frame_writer(tmp_path / "a.glb", None, 1, 30.0)
 

@@ -20,7 +20,7 @@ from ..mesh import Mesh
 from .stream import FrameFolderWriter, FrameWriter, NpzFrameWriter, RawFrameWriter
 
 __all__ = ["OutputWriter", "OUTPUT_WRITERS", "FOLDER", "output_writer", "open_frame_writer", "write_animation",
-           "METERS_PER_UNIT"]
+           "METERS_PER_UNIT", "CURVES_LAYOUTS"]
 
 #: Key of a folder of per-frame files.
 FOLDER = "folder"
@@ -84,14 +84,51 @@ def _rig_line(fit, rig, units: str) -> str:
             f"the driven frames: RMS {fit.rms_error:.4g} {units}, largest {fit.max_error:.4g} {units}")
 
 
-def _weights_csv(path, mesh, frames, frame_rate, *, units="cm", rig=None, **_) -> list[str]:
+#: Layouts of a rig's weights CSV (``--curves``): facedrive's own (frame, time, one column a shape) or Live Link
+#: Face's (ARKit's 52 curves; :mod:`facedrive.export.livelink`).
+CURVES_LAYOUTS = ("weights", "livelink")
+
+
+def _weights_csv(path, mesh, frames, frame_rate, *, units="cm", rig=None, curves="weights", curves_map=None,
+                 rig_source="rig", **_) -> list[str]:
     from .rig import fit_rig, write_weights_csv
 
     if rig is None:
         raise FaceDriveError(f"-o {path}: a weights table needs --rig RIG.npz")
     fit = fit_rig(rig, mesh, frames)
-    write_weights_csv(path, fit, frame_rate)
-    return [_rig_line(fit, rig, units)]
+    lines = [_rig_line(fit, rig, units)]
+    if curves == "livelink":
+        from .livelink import read_curves_map, write_livelink_csv
+
+        overrides = read_curves_map(curves_map) if curves_map else None
+        mapping = write_livelink_csv(path, fit.weights, rig.names, frame_rate, overrides=overrides, source=rig_source)
+        lines.append(f"Live Link Face CSV: {len(mapping.sources)} of 52 ARKit curves from {len(rig.names)} rig shapes")
+    else:
+        write_weights_csv(path, fit, frame_rate)
+    return lines
+
+
+def _fbx(path, mesh, frames, frame_rate, *, units="cm", up_axis="y", rig=None, glb_targets=None,
+         glb_max_targets=None, glb_error_scale=None, blender=None, progress=None, **_) -> list[str]:
+    from .fbx import write_fbx, write_morph_fbx
+    from .gltf import GLB_MAX_TARGETS
+
+    scale = METERS_PER_UNIT[units]
+    if rig is not None:
+        from .rig import fit_rig
+
+        fit = fit_rig(rig, mesh, frames)
+        report = write_morph_fbx(path, mesh, rig.deltas, fit.weights, frame_rate, target_names=rig.names,
+                                 meters_per_unit=scale, up_axis=up_axis, blender=blender, progress=progress)
+        return [_rig_line(fit, rig, units),
+                f"FBX: {report.n_targets} rig blend shapes, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s"]
+    cap = GLB_MAX_TARGETS if glb_max_targets is None else glb_max_targets
+    report = write_fbx(path, mesh, frames, frame_rate, targets=glb_targets, max_targets=cap,
+                       error_scale=glb_error_scale, meters_per_unit=scale, up_axis=up_axis, blender=blender,
+                       progress=progress)
+    return [f"FBX: {report.n_targets} blend shapes (the GLB's basis), {report.file_bytes / 1e6:.2f} MB in "
+            f"{report.seconds:.2f} s; error against the exact frames: RMS {report.rms_error:.4g} {units}, "
+            f"largest {report.max_error:.4g} {units}"]
 
 
 @dataclass(frozen=True)
@@ -131,7 +168,10 @@ OUTPUT_WRITERS = {w.key: w for w in (
     OutputWriter(".usda", "USD point cache (text)", stream=_usd_writer),
     OutputWriter(".npz", "NPZ point cache", stream=_npz_writer),
     OutputWriter(".raw", "raw float32 point cache with a JSON header (memory-mappable)", stream=_raw_writer),
-    OutputWriter(".csv", "rig weight curves (needs --rig)", whole=_weights_csv, rig=True),
+    OutputWriter(".fbx", "FBX with blend shapes and their curves, written by Blender (the rig's with --rig)",
+                 whole=_fbx, rig=True),
+    OutputWriter(".csv", "rig weight curves (needs --rig; --curves livelink: Live Link Face's layout)",
+                 whole=_weights_csv, rig=True),
     OutputWriter(FOLDER, "one OBJ or PLY file per frame", stream=_folder_writer),
 )}
 
@@ -205,7 +245,8 @@ def write_animation(path, mesh: Mesh, frames, frame_rate: float, **options) -> l
     frame_rate : float
     **options
         ``units``, ``up_axis``, ``frame_format``, ``rig``, ``glb_targets``,
-        ``glb_max_targets``, ``glb_error_scale``, ``glb_encoding``, ``progress``.
+        ``glb_max_targets``, ``glb_error_scale``, ``glb_encoding``, ``blender`` (FBX),
+        ``curves``, ``curves_map``, ``rig_source`` (a weights CSV), ``progress``.
 
     Returns
     -------
