@@ -35,10 +35,12 @@ def test_each_preparation_field_is_checked_where_it_is_declared(fields, match):
 
 
 @pytest.mark.parametrize(("fields", "match"), [
-    (dict(output=Path("o.npz"), glb_targets=3), "--glb-targets: applies to GLB output only"),
+    (dict(output=Path("o.npz"), glb_targets=3), "--glb-targets: applies to GLB and FBX output only"),
     (dict(output=Path("o.csv")), "needs --rig"),
     (dict(output=Path("o.glb"), glb_targets=80), "exceed --glb-max-targets 64"),
-    (dict(output=Path("o.fbx")), "unknown output '.fbx'"),
+    (dict(output=Path("o.abc")), "unknown output '.abc'"),
+    (dict(output=Path("o.npz"), blender=Path("blender")), "--blender: applies to FBX output only"),
+    (dict(output=Path("o.glb"), curves="livelink"), "--curves: applies to a rig's weights CSV"),
     (dict(output=Path("o.npz"), frame_format="obj"), "--frame-format: applies to a folder"),
 ])
 def test_output_options_are_checked_against_the_writer_registry(fields, match):

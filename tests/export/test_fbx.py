@@ -219,3 +219,16 @@ def test_animate_without_blender_exits_2_before_the_take_is_driven(tmp_path, mon
     code = main(["animate", str(sample["neutral.obj"]), str(sample["take.c3d"]), "--map",
                  str(sample["marker-map.json"]), "-o", str(tmp_path / "take.glb"), "--blender", "/x"])
     assert code == 2 and "--blender: applies to FBX output only" in capsys.readouterr().err
+
+
+@needs_blender
+def test_a_relative_output_path_lands_where_it_was_asked(tmp_path, monkeypatch):
+    # Blender runs in a scratch folder: the output it is given must not be relative to it (README writes -o take.fbx)
+    from tests.helpers import tri_grid
+
+    mesh = tri_grid(4, 3)
+    frames = np.stack([mesh.vertices + [0.0, 0.01 * i, 0.0] for i in range(3)])
+    monkeypatch.chdir(tmp_path)
+    write_fbx("relative.fbx", mesh, frames, 30.0)
+    assert (tmp_path / "relative.fbx").stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["relative.fbx"]

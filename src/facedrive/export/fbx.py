@@ -254,7 +254,7 @@ def write_morph_fbx(path, mesh: Mesh, targets, weights, frame_rate: float, *, ta
         def export(tmp: Path) -> None:
             with resources.as_file(resources.files("facedrive") / "export" / _SCRIPT) as script:
                 run = subprocess.run([executable, "-b", "--factory-startup", "--python-exit-code", "2", "--python",
-                                      str(script), "--", str(take_file), str(tmp)],
+                                      str(script), "--", str(take_file), os.path.abspath(tmp)],  # Blender runs in scratch
                                      capture_output=True, text=True, cwd=scratch)
             if run.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
                 why = _last_line(run)

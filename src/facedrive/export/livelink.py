@@ -28,13 +28,13 @@ and eye columns are zero: a rig fit knows no head or eye rotation.
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..limits import load_json
 from ..errors import FaceDriveError, positive_number
 from ..files import atomic_write
 from ._frames import _checked_suffix
@@ -110,10 +110,7 @@ def read_curves_map(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise FaceDriveError(f"--curves-map {path}: no such file")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FaceDriveError(f"--curves-map {path}: not valid JSON ({exc})") from None
+    data = load_json(path, f"--curves-map {path}")
     if not isinstance(data, dict) or not all(v is None or isinstance(v, str) for v in data.values()):
         raise FaceDriveError(f"--curves-map {path}: expected a JSON object rig shape name -> ARKit name (or null)")
     for shape, target in data.items():
