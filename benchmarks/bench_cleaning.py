@@ -75,13 +75,16 @@ def fixed_choices(mesh, take, mapping):
     Corruption may move the automatic choices (a gap over the whole neutral window stops the
     take); the neutral window is also kept free of injected events.
     """
-    from facedrive.animate import animate_take
-    from facedrive.motion import resolve_marker_map
+    from facedrive.animate import TakePreparation, prepare_take
+    from facedrive.motion import resolve_marker_map, stabilise
     from facedrive.motion.auto import choose_neutral_frames
 
-    prepared = animate_take(mesh, take, mapping, prepare_only=True)
+    preparation = TakePreparation()
+    prepared = prepare_take(mesh, take, mapping, preparation)
     columns, _ = resolve_marker_map(take, mapping, mesh)
-    stabilised = prepared.stabilisation.positions[:, columns]
+    # the stabilisation animate did (the prepared take keeps its head poses, not its positions)
+    converted = take.to_units(preparation.mesh_units).to_up_axis(preparation.mesh_up_axis)
+    stabilised = stabilise(converted, stable_markers=list(prepared.stabilisation.stable_markers)).positions[:, columns]
     neutral = choose_neutral_frames(stabilised, take.frame_rate).frames
     return {"neutral_frames": f"{neutral.start}:{neutral.stop}",
             "stable_markers": list(prepared.stabilisation.stable_markers)}, neutral
@@ -89,10 +92,11 @@ def fixed_choices(mesh, take, mapping):
 
 def _head_rotations(mesh, take, mapping, options):
     """Per-frame rotations taking an offset in the head's frame to the take's frame (take units and axes)."""
-    from facedrive.animate import animate_take
+    from facedrive.animate import TakePreparation, prepare_take
     from facedrive.motion import Take
 
-    prepared = animate_take(mesh, take, mapping, prepare_only=True, **options)
+    names = TakePreparation.field_names()
+    prepared = prepare_take(mesh, take, mapping, TakePreparation(**{k: v for k, v in options.items() if k in names}))
     eye = Take(np.eye(3)[None], ["x", "y", "z"], take.frame_rate, units=take.units, up_axis=take.up_axis)
     C = eye.to_units(options.get("mesh_units", "cm")).to_up_axis(options.get("mesh_up_axis", "y")).positions[0].T
     C = C / np.cbrt(np.linalg.det(C))  # the axes' rotation only

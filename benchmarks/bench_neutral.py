@@ -103,7 +103,7 @@ def _makehuman_head():
 
 
 def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman")) -> list[dict]:
-    from facedrive.animate import animate_take, build_driver
+    from facedrive.animate import DriverConfig, TakePreparation, animate_take, build_take_driver, prepare_take
     from facedrive.datasets import load_face_model
     from facedrive.motion.auto import DEFAULT_NEUTRAL_POLICY, choose_neutral_frames
     from facedrive.motion.synthetic import NEUTRAL_PLACES
@@ -129,9 +129,9 @@ def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman
             synthetic, truth_of = _makehuman_case(makehuman, fraction, place, seed, duration)
             mesh = makehuman["mesh"]
         if head not in drivers:  # one driver per head, shared by its takes
-            prepared = animate_take(mesh, synthetic.take, synthetic.marker_map, prepare_only=True,
-                                    neutral_frames=synthetic.neutral_frames)
-            drivers[head] = (mesh, build_driver("sslpa-ltsa", mesh, prepared.binding, prepared.anchors, {}))
+            prepared = prepare_take(mesh, synthetic.take, synthetic.marker_map,
+                                    TakePreparation(neutral_frames=synthetic.neutral_frames))
+            drivers[head] = (mesh, build_take_driver(DriverConfig("sslpa-ltsa"), prepared))
         driver = drivers[head][1]
         truth = truth_of()
         positions, mesh_points = _stabilised_driving_positions(synthetic.take, synthetic.marker_map, mesh)
@@ -149,7 +149,7 @@ def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman
             row["rms"][name] = driven[window.start, window.stop]
             row["hit"][name] = _in_rest(synthetic.expression_weights[window])
         # the bench's stabilisation must be animate's: its automatic choice is the default candidate
-        auto = animate_take(mesh, synthetic.take, synthetic.marker_map, prepare_only=True)
+        auto = prepare_take(mesh, synthetic.take, synthetic.marker_map)
         default_text = next(c for c in auto.choices if c.startswith("neutral frames"))
         chosen = choice.candidates[DEFAULT_NEUTRAL_POLICY]
         assert f": {chosen.start}:{chosen.stop} by " in default_text, (default_text, chosen)
