@@ -92,11 +92,10 @@ def fixed_choices(mesh, take, mapping):
 
 def _head_rotations(mesh, take, mapping, options):
     """Per-frame rotations taking an offset in the head's frame to the take's frame (take units and axes)."""
-    from facedrive.animate import TakePreparation, prepare_take
+    from facedrive.animate import prepare_take, split_options
     from facedrive.motion import Take
 
-    names = TakePreparation.field_names()
-    prepared = prepare_take(mesh, take, mapping, TakePreparation(**{k: v for k, v in options.items() if k in names}))
+    prepared = prepare_take(mesh, take, mapping, split_options(options)[0])
     eye = Take(np.eye(3)[None], ["x", "y", "z"], take.frame_rate, units=take.units, up_axis=take.up_axis)
     C = eye.to_units(options.get("mesh_units", "cm")).to_up_axis(options.get("mesh_up_axis", "y")).positions[0].T
     C = C / np.cbrt(np.linalg.det(C))  # the axes' rotation only

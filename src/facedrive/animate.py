@@ -48,7 +48,7 @@ from .motion.io import UNITS
 
 __all__ = ["AnimationResult", "animate_take", "prepare_take", "drive_take", "build_take_driver", "TakePreparation",
            "DriverConfig", "PreparedTake", "ANCHORS_AUTO", "ANCHORS_NONE", "STABLE_AUTO", "REGIONS_AUTO",
-           "IN_MEMORY_LIMIT", "EMPTY_FRAMES", "UP_AXES"]
+           "IN_MEMORY_LIMIT", "EMPTY_FRAMES", "UP_AXES", "split_options"]
 
 #: ``stable_markers=`` / ``--stable-markers`` value for the automatic choice.
 STABLE_AUTO = "auto"
@@ -557,6 +557,23 @@ def _check_in_memory(source: str, n_frames: int, n_vertices: int) -> None:
         )
 
 
+def split_options(options: dict, method: str = DEFAULT_DRIVER, batch_size: int = 500):
+    """Flat keyword options as a take's preparation and its driver's configuration.
+
+    :class:`TakePreparation`'s fields go to the preparation; every other key is a driver
+    parameter (for SSLPA: dim, beta, patches, ...), checked by :class:`DriverConfig`.
+
+    Examples
+    --------
+    >>> preparation, config = split_options({"neutral_frames": "0:30", "beta": 5.0})
+    >>> preparation.neutral_frames, config.method, config.params
+    ('0:30', 'sslpa-ltsa', {'beta': 5.0})
+    """
+    names = TakePreparation.field_names()
+    preparation = TakePreparation(**{k: v for k, v in options.items() if k in names})
+    return preparation, DriverConfig(method, {k: v for k, v in options.items() if k not in names}, batch_size)
+
+
 def animate_take(mesh, take: Take, marker_map: dict, *, method: str = DEFAULT_DRIVER, batch_size: int = 500,
                  progress=None, report=None, writer=None, driver=None, **options) -> AnimationResult:
     """Drive a mesh with a whole take in one call: :func:`prepare_take`, then :func:`drive_take`.
@@ -604,9 +621,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, method: str = DEFAULT_DR
     >>> result.frames.shape
     (60, 11248, 3)
     """
-    names = TakePreparation.field_names()
-    preparation = TakePreparation(**{k: v for k, v in options.items() if k in names})
-    config = DriverConfig(method, {k: v for k, v in options.items() if k not in names}, batch_size)
+    preparation, config = split_options(options, method, batch_size)
     if driver is not None and config.params:
         raise FaceDriveError("driver: a prebuilt driver takes no driver options")
     if writer is None and isinstance(take, Take):  # refused before any work, not after the preparation

@@ -234,16 +234,14 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     """
     import time
 
-    from .animate import DriverConfig, TakePreparation, build_take_driver, prepare_take
+    from .animate import DriverConfig, build_take_driver, prepare_take, split_options
     from .loo import LeaveOneOut
     from .motion import resolve_marker_map
 
     threshold = positive_number(threshold, "threshold")
     max_spike_frames = positive_int(max_spike_frames, "max_spike_frames")
-    names = TakePreparation.field_names()
-    preparation = TakePreparation(**{k: v for k, v in animate_options.items() if k in names})
-    config = DriverConfig(animate_options.get("method", DEFAULT_DRIVER),
-                          {k: v for k, v in animate_options.items() if k not in names and k != "method"})
+    preparation, config = split_options({k: v for k, v in animate_options.items() if k != "method"},
+                                        animate_options.get("method", DEFAULT_DRIVER))
     if not config.method.startswith("sslpa-"):
         raise FaceDriveError(f"method: cleaning needs an SSLPA driver (sslpa-ltsa or sslpa-lle), got {config.method}")
     # float64: the leave-one-out downdates divide by small differences of the label model

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .animate import DriverConfig, TakePreparation, prepare_take
+from .animate import TakePreparation, prepare_take, split_options
 from .drivers import DEFAULT_DRIVER, make_driver
 from .errors import FaceDriveError, positive_int
 from .loo import LeaveOneOut
@@ -109,10 +109,8 @@ def leave_one_out(mesh, take, marker_map, *, method: str = DEFAULT_DRIVER, frame
     """
     frame_step = positive_int(frame_step, "frame_step")
     frames = np.arange(0, take.n_frames, frame_step)
-    names = TakePreparation.field_names()
-    if preparation is None:
-        preparation = TakePreparation(**{k: v for k, v in options.items() if k in names})
-    config = DriverConfig(method, {k: v for k, v in options.items() if k not in names})
+    given, config = split_options(options, method)
+    preparation = given if preparation is None else preparation
     method = config.method
     # the pipeline of animate up to the driver: positions, binding and anchors as animating
     prepared = prepare_take(mesh, take, marker_map, preparation, report=report)

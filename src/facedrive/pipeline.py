@@ -308,12 +308,10 @@ def check_curves(job: TakeJob, rig) -> None:
     overrides = read_curves_map(job.output.curves_map) if job.output.curves_map else None
     mapping = arkit_mapping(rig.names, overrides, source=f"--rig {job.output.rig}")
     if mapping.unmapped:
-        shown = ", ".join(f"'{n}'" for n in mapping.unmapped[:5]) + (" ..." if len(mapping.unmapped) > 5 else "")
-        _info(f"warning: --rig {job.output.rig}: shape {shown} maps to no ARKit curve and is left out "
-              f"(map it with --curves-map)")
+        _info(f"warning: --rig {job.output.rig}: shape {_quoted(mapping.unmapped)} maps to no ARKit curve and is "
+              f"left out (map it with --curves-map)")
     if mapping.undriven:
-        shown = ", ".join(f"'{n}'" for n in mapping.undriven[:5]) + (" ..." if len(mapping.undriven) > 5 else "")
-        _info(f"Live Link curves no rig shape drives (written as 0): {shown}")
+        _info(f"Live Link curves no rig shape drives (written as 0): {_quoted(mapping.undriven)}")
 
 
 # ----------------------------------------------------------------------------- the run
