@@ -559,19 +559,10 @@ def synthesize_take(seed: int = 0, duration_s: float = 10.0, fps: float = 30.0, 
     ((60, 100, 3), 'mm')
     """
     model = load_face_model() if model is None else model
-    checks = {"duration_s": duration_s, "fps": fps, "actor_scale": actor_scale}
-    for name, value in checks.items():
-        positive_number(value, name)
-    for name, value in {"noise_mm": noise_mm, "neutral_s": neutral_s, "max_head_degrees": max_head_degrees,
-                        "max_head_shift_mm": max_head_shift_mm}.items():
-        if not np.isfinite(value) or value < 0:
-            raise FaceDriveError(f"{name}: must be >= 0, got {value!r}")
-    if not 0 <= dropout_rate < 1:
-        raise FaceDriveError(f"dropout_rate: must be in [0, 1), got {dropout_rate!r}")
+    _check_take_options({"duration_s": duration_s, "fps": fps, "actor_scale": actor_scale},
+                        {"noise_mm": noise_mm, "neutral_s": neutral_s, "max_head_degrees": max_head_degrees,
+                         "max_head_shift_mm": max_head_shift_mm}, dropout_rate, neutral_at, neutral_fraction)
     one_of(performance, ("talk", "expressive"), "performance")
-    one_of(neutral_at, NEUTRAL_PLACES, "neutral_at")
-    if not 0 < neutral_fraction <= 1:
-        raise FaceDriveError(f"neutral_fraction: must be in (0, 1], got {neutral_fraction!r}")
     n_frames = int(round(duration_s * fps))
     if n_frames < 1:
         raise FaceDriveError(f"duration_s: {duration_s} s at {fps} fps is no frame")
@@ -767,17 +758,9 @@ max_head_degrees, max_head_shift_mm
     vertices = np.asarray(marker_vertices, dtype=np.int64)
     if vertices.ndim != 1 or len(vertices) < 4 or (vertices < 0).any() or (vertices >= len(neutral)).any():
         raise FaceDriveError(f"marker_vertices: expected at least 4 vertex indices below {len(neutral)}")
-    for name, value in {"duration_s": duration_s, "fps": fps, "actor_scale": actor_scale}.items():
-        positive_number(value, name)
-    for name, value in {"noise_mm": noise_mm, "actor_warp_cm": actor_warp_cm, "max_head_degrees": max_head_degrees,
-                        "max_head_shift_mm": max_head_shift_mm}.items():
-        if not np.isfinite(value) or value < 0:
-            raise FaceDriveError(f"{name}: must be >= 0, got {value!r}")
-    if not 0 <= dropout_rate < 1:
-        raise FaceDriveError(f"dropout_rate: must be in [0, 1), got {dropout_rate!r}")
-    one_of(neutral_at, NEUTRAL_PLACES, "neutral_at")
-    if not 0 < neutral_fraction <= 1:
-        raise FaceDriveError(f"neutral_fraction: must be in (0, 1], got {neutral_fraction!r}")
+    _check_take_options({"duration_s": duration_s, "fps": fps, "actor_scale": actor_scale},
+                        {"noise_mm": noise_mm, "actor_warp_cm": actor_warp_cm, "max_head_degrees": max_head_degrees,
+                         "max_head_shift_mm": max_head_shift_mm}, dropout_rate, neutral_at, neutral_fraction)
     n_frames = int(round(duration_s * fps))
     if n_frames < 1:
         raise FaceDriveError(f"duration_s: {duration_s} s at {fps} fps is no frame")
@@ -905,3 +888,17 @@ def write_bundled_take(synthetic: SyntheticTake, folder) -> dict[str, Path]:
 
     atomic_write(paths["truth"], write_truth)
     return paths
+
+
+def _check_take_options(positive: dict, non_negative: dict, dropout_rate, neutral_at, neutral_fraction) -> None:
+    """The options every synthetic take generator shares, each refused by name."""
+    for name, value in positive.items():
+        positive_number(value, name)
+    for name, value in non_negative.items():
+        if not np.isfinite(value) or value < 0:
+            raise FaceDriveError(f"{name}: must be >= 0, got {value!r}")
+    if not 0 <= dropout_rate < 1:
+        raise FaceDriveError(f"dropout_rate: must be in [0, 1), got {dropout_rate!r}")
+    one_of(neutral_at, NEUTRAL_PLACES, "neutral_at")
+    if not 0 < neutral_fraction <= 1:
+        raise FaceDriveError(f"neutral_fraction: must be in (0, 1], got {neutral_fraction!r}")
