@@ -42,8 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from timing import best_time  # noqa: E402
 # ../shared next to the checkout (or next to the folder of worktrees it sits in)
-SHARED = next((p / "shared" / "data" for p in (ROOT.parent, ROOT.parent.parent) if (p / "shared").is_dir()),
-              ROOT.parent / "shared" / "data")
+SHARED = ROOT.parent / "shared" / "data"
 JAW = SHARED / "animface" / "jaw.c3d"
 MAKEHUMAN = SHARED / "makehuman" / "head_neutral.obj"
 KINDS = ("swap", "spike", "slip", "gap", "relabelled")

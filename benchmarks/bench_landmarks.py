@@ -32,8 +32,6 @@ from facedrive.mesh import Mesh, load_mesh
 
 DATA = Path(__file__).parent / "data"
 MAKEHUMAN = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman" / "head_neutral.obj"
-if not MAKEHUMAN.exists():
-    MAKEHUMAN = Path("/work/shared/data/makehuman/head_neutral.obj")
 
 #: the project's landmark files name the take's markers; these are the six landmarks they stand for
 MARKER_LANDMARK = {"NoseHead": "nose_tip", "Chin": "chin", "Mouth_Lend": "mouth_left", "Mouth_Rend": "mouth_right",

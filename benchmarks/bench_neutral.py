@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -40,8 +39,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-# ../shared/data beside the clone; FACEDRIVE_SHARED_DATA names another place (a git worktree's clone)
-SHARED = Path(os.environ.get("FACEDRIVE_SHARED_DATA", ROOT.parent / "shared" / "data"))
+SHARED = ROOT.parent / "shared" / "data"
 JAW_TAKE = SHARED / "animface" / "jaw.c3d"
 MAKEHUMAN = SHARED / "makehuman" / "head_neutral.obj"
 MAKEHUMAN_MODEL = SHARED / "makehuman" / "makehuman_head.npz"

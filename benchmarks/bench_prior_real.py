@@ -23,8 +23,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
-if not SHARED.exists():
-    SHARED = Path("/work/shared/data")
 TAKE = SHARED / "animface" / "jaw.c3d"
 MAKEHUMAN = SHARED / "makehuman"
 

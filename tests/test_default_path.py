@@ -10,8 +10,8 @@ or the median-pose neutral on a take where the face rarely rests).
 
 Takes: the bundled one (``facedrive sample-data``), expressive ICT takes (held smiles,
 brow raises and lip purses, at rest only in one hold, actor identity != mesh, head motion,
-0.1 mm noise, 5 % dropouts), and one such take on the MakeHuman head (../shared, or
-``FACEDRIVE_SHARED_DATA``; skipped with a message when absent). Figures and how they were
+0.1 mm noise, 5 % dropouts), and one such take on the MakeHuman head (../shared; skipped
+with a message when absent). Figures and how they were
 chosen: docs/animation.md, benchmarks/bench_neutral.py.
 """
 
@@ -32,7 +32,7 @@ from tests.test_readme import README, readme_shell_blocks
 #: The README's animate command may give at most this times the best configuration's error.
 FACTOR = 1.25
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("FACEDRIVE_SHARED_DATA", ROOT.parent / "shared" / "data"))
+SHARED = ROOT.parent / "shared" / "data"
 MAKEHUMAN = SHARED / "makehuman" / "makehuman_head.npz"
 
 
@@ -206,7 +206,7 @@ def test_the_default_command_on_an_expressive_ict_take(tmp_path, face_model, pla
                    "0.101 cm, 1.85x; strict: remove the mark when the default reaches 1.25x")
 def test_the_default_command_on_an_expressive_makehuman_take(tmp_path):
     if not MAKEHUMAN.is_file():
-        pytest.skip(f"the MakeHuman head {MAKEHUMAN} is not present (../shared, or set FACEDRIVE_SHARED_DATA)")
+        pytest.skip(f"the MakeHuman head {MAKEHUMAN} is not present (../shared)")
     from facedrive.datasets.sampling import farthest_point_sample
     from facedrive.mesh import Mesh
     from facedrive.motion.synthetic import blendshape_marker_vertices, synthesize_blendshape_take
