@@ -93,6 +93,19 @@ def _is_number(tok: str) -> bool:
         return False
 
 
+def _preparation_options(p: argparse.ArgumentParser) -> None:
+    """The take-preparation options that evaluate, clean and view take as animate does (its defaults)."""
+    from .animate import TakePreparation
+    from .motion import SCALINGS
+
+    p.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|POLICY|A:B",
+                   help=f"the actor's neutral frames, as for animate (default {TakePreparation.neutral_frames})")
+    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
+    p.add_argument("--no-stabilise", action="store_true", help="as for animate")
+    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
+                   help=f"as for animate (default {TakePreparation.retarget})")
+
+
 def _motion_file_options(p: argparse.ArgumentParser):
     """The "motion file" option group that animate, register and evaluate share; returns the group."""
     from .motion.io import UNITS
@@ -673,11 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", required=True, metavar="MAP", help="marker map (JSON or CSV), e.g. from facedrive register")
     _method_option(p, several=True, aliases=("--methods",))
     p.add_argument("--frame-step", type=int, default=10, help="use every N-th frame (default 10)")
-    p.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|POLICY|A:B",
-                   help="as for animate (default auto)")
-    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
-    p.add_argument("--no-stabilise", action="store_true", help="as for animate")
-    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default="global", help="as for animate")
+    _preparation_options(p)
     _anchors_argument(p)
     _motion_file_options(p)
     p.set_defaults(func=cmd_evaluate)
@@ -701,14 +710,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-spike-frames", type=int, default=3, help="longest spike in frames (default 3)")
     p.add_argument("--no-fill", action="store_true", help="leave the take's gaps missing")
     p.add_argument("--seed", type=int, default=0, help="seed of the held-out fills that estimate each fill's error")
-    p.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|POLICY|A:B",
-                   help="as for animate (default auto)")
-    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as for animate")
-    p.add_argument("--no-stabilise", action="store_true", help="as for animate")
-    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
-                   help="as for animate")
-    p.add_argument("--anchors", default=TakePreparation.anchors, metavar="auto|none|FILE",
-                   help="as for animate (default auto)")
+    _preparation_options(p)
+    _anchors_argument(p)
     _motion_file_options(p)
     p.set_defaults(func=cmd_clean)
 
@@ -746,12 +749,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", metavar="MAP", help="its marker map (marker name -> mesh vertex or surface point)")
     p.add_argument("--mesh", metavar="MESH", help="the mesh the take was animated on: needed for a map of surface "
                                                   "points, as facedrive register writes")
-    p.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="A:B|auto",
-                   help="the actor's neutral frames, as given to animate (default auto, as animate's)")
-    p.add_argument("--stable-markers", metavar="auto|A,B,C", help="as given to animate")
-    p.add_argument("--no-stabilise", action="store_true", help="as given to animate")
-    p.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
-                   help="as given to animate")
+    _preparation_options(p)
     p.add_argument("-o", "--output", metavar="PAGE.html", help="output page (default: GLB with .html)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_view)
