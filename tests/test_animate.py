@@ -350,3 +350,64 @@ def test_animate_command_region_scaling_and_a_baseline_method(tmp_path, syntheti
                  str(tmp_path / "regions.json")]) == 0
     assert main([*base, "-o", str(tmp_path / "c.npz"), "--regions", str(tmp_path / "regions.json")]) == 2
     assert not (tmp_path / "c.npz").exists()
+
+
+def _long_take(synthetic, n_frames, names, up_axis="y", seed=0):
+    """The bundled take's markers ``names``, repeated to ``n_frames``, with 2 % of samples missing."""
+    base = synthetic.take.select(markers=names)
+    positions = np.tile(base.positions, (-(-n_frames // base.n_frames), 1, 1))[:n_frames].copy()
+    positions[np.random.default_rng(seed).random(positions.shape[:2]) < 0.02] = np.nan
+    return Take(positions, list(names), frame_rate=base.frame_rate, units=base.units, up_axis=up_axis)
+
+
+@pytest.mark.parametrize("in_take, up_axis, retarget, stable", [(41, "z", "region", "auto"),
+                                                                 (100, "y", "global", slice(17, 23))])
+def test_a_consumed_take_is_prepared_in_place_to_the_same_bits(synthetic, target_mesh, in_take, up_axis, retarget,
+                                                               stable):
+    """consume=True converts, stabilises and retargets in the take's own array; nothing else changes."""
+    from facedrive.animate import TakePreparation, prepare_take
+
+    names = synthetic.take.marker_names
+    mapping = {n: synthetic.marker_map[n] for n in names[:41]}  # every marker of the take, or a subset
+    take = _long_take(synthetic, 8193, names[:in_take], up_axis)  # a block of frames and one more
+    kept = take.positions.copy()
+    preparation = TakePreparation(neutral_frames="0:30", retarget=retarget,
+                                  stable_markers=stable if stable == "auto" else names[stable])
+    plain = prepare_take(target_mesh, take, mapping, preparation)
+    assert np.array_equal(take.positions, kept, equal_nan=True)  # not consumed: left as it was
+    consumed = prepare_take(target_mesh, take, mapping, preparation, consume=True)
+    assert np.array_equal(consumed.positions, plain.positions, equal_nan=True)
+    assert consumed.gaps.gaps == plain.gaps.gaps and consumed.choices == plain.choices
+    assert np.array_equal(consumed.gaps.missing_fraction, plain.gaps.missing_fraction)
+    assert np.array_equal(consumed.shown, plain.shown)
+    assert np.shares_memory(consumed.positions, take.positions) == (in_take == 41)  # all mapped: no copy at all
+    assert consumed.stabilisation is None and plain.stabilisation is not None
+
+
+@pytest.mark.heavy
+def test_preparing_a_consumed_take_holds_no_second_copy_of_it(synthetic, target_mesh):
+    """Peak memory of prepare_take(consume=True) grows with the take by its head poses, not by a copy.
+
+    numpy reports its buffers to tracemalloc. The take exists before tracing starts, so the
+    traced peak is what the preparation adds; its growth per frame between two lengths must
+    stay under a quarter of the take's own bytes plus the per-frame head pose and frame index
+    (about 115 bytes); any whole-take copy (984 bytes a frame here) fails it.
+    """
+    import tracemalloc
+
+    from facedrive.animate import TakePreparation, prepare_take
+
+    names = synthetic.take.marker_names[:41]
+    mapping = {n: synthetic.marker_map[n] for n in names}
+    peaks = {}
+    for n_frames in (8192, 24576):
+        take = _long_take(synthetic, n_frames, names)
+        tracemalloc.start()
+        try:
+            prepare_take(target_mesh, take, mapping, TakePreparation(neutral_frames="0:30"), consume=True)
+            peaks[n_frames] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    growth = (peaks[24576] - peaks[8192]) / (24576 - 8192)
+    take_bytes = len(names) * 3 * 8
+    assert growth < 0.25 * take_bytes + 128, f"{growth:.0f} bytes/frame against the take's {take_bytes}"

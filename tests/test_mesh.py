@@ -81,7 +81,7 @@ def test_missing_unknown_and_binary_files(tmp_path):
         fd.load_mesh(tmp_path / "nope.obj")
     unknown = tmp_path / "mesh.xyz123"
     unknown.write_text("hello")
-    with pytest.raises(fd.FaceDriveError, match="unknown or unreadable"):
+    with pytest.raises(fd.FaceDriveError, match="unknown mesh format"):
         fd.load_mesh(unknown)
     binary = tmp_path / "garbage.obj"
     binary.write_bytes(b"\xff\xfe\x00\x81" * 100)

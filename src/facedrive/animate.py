@@ -305,7 +305,7 @@ class AnimationResult:
 
 
 def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparation | None = None, *,
-                 report=None) -> PreparedTake:
+                 report=None, consume: bool = False) -> PreparedTake:
     """Everything before the driver: units, stabilisation, neutral, retargeting, anchors, held frames.
 
     Parameters
@@ -322,6 +322,12 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
         The options (default: every default).
     report : callable, optional
         ``report(text)`` for each automatic choice, as it is made.
+    consume : bool
+        The caller gives the take up: its positions array is converted, stabilised and
+        retargeted in place and becomes the driving positions, so that preparing a long take
+        holds no second copy of it; the take's positions must not be used afterwards. The
+        stabilisation's head poses are then kept only where the drive needs them
+        (``repose_head``). Default False: the take is left as it was.
 
     Returns
     -------
@@ -354,7 +360,8 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
     timings: dict = {}
     t0 = time.perf_counter()
     columns, binding = resolve_marker_map(take, marker_map, mesh)
-    take = take.to_units(options.mesh_units).to_up_axis(options.mesh_up_axis)
+    consume = boolean(consume, "consume")
+    take = take.to_units(options.mesh_units, in_place=consume).to_up_axis(options.mesh_up_axis, in_place=consume)
     names = [take.marker_names[c] for c in columns]
 
     valid_pose = np.ones(take.n_frames, dtype=bool)
@@ -368,12 +375,14 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
             stable = choose_stable_markers(take)
             chose(str(stable))
             stable_markers = stable.names
-        stabilisation = stabilise_take(take, stable_markers=stable_markers)
+        # consumed, in the take's own array (the gaps are the take's, so they are measured first)
+        gaps = gap_report(take, options.max_gap_frames, markers=None if everything else names)
+        stabilisation = stabilise_take(take, stable_markers=stable_markers, out=take.positions if consume else None)
         valid_pose = stabilisation.valid
         positions = stabilisation.positions if everything else stabilisation.positions[:, columns]
     else:
+        gaps = gap_report(take, options.max_gap_frames, markers=None if everything else names)
         positions = take.positions if everything else take.positions[:, columns]
-    gaps = gap_report(take if everything else take.select(markers=names), options.max_gap_frames)
     # from here on only the driving positions and the take's description are needed: a
     # converted copy of a long take is let go (the positions driven are their own array)
     source, frame_rate, n_frames_in_take = take.source, take.frame_rate, take.n_frames
@@ -407,10 +416,12 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
         retargeter = Retargeter(actor_neutral, binding.points(mesh.vertices), scaling=options.retarget,
                                 regions=regions if options.retarget == "region" else None, align=options.align,
                                 marker_names=names)
-        positions = retargeter.apply(positions)
+        # consumed, or a column subset of the take (already a copy): retargeted where it is
+        positions = retargeter.apply(positions, out=positions if consume or not everything else None)
     if stabilisation is not None and not options.repose_head:
-        # its copy of the positions is no longer needed (the head poses are: cleaning maps samples through them)
-        stabilisation = dataclasses.replace(stabilisation, take=None)
+        # its copy of the positions is no longer needed (the head poses are: cleaning maps samples through them,
+        # unless the caller gave the take up to drive it)
+        stabilisation = None if consume else dataclasses.replace(stabilisation, take=None)
     timings["prepare"] = time.perf_counter() - t0
 
     solvable = valid_pose & np.isfinite(positions).all(axis=2).any(axis=1)
@@ -507,8 +518,7 @@ def drive_take(driver, prepared: PreparedTake, writer=None, *, batch_size: int =
             or len(getattr(driver, "anchors", ())) != len(prepared.anchors)):
         raise FaceDriveError("driver: must be built for this mesh, the take's binding and anchors "
                              "(build_take_driver(config, prepare_take(...)))")
-    todo = prepared.solved_frames
-    if not getattr(driver, "solves_missing", False) and not np.isfinite(positions[todo]).all():
+    if not getattr(driver, "solves_missing", False) and not np.isfinite(positions[prepared.solved_frames]).all():
         raise FaceDriveError(f"method: {getattr(driver, 'name', type(driver).__name__)} cannot solve frames with "
                              f"missing markers; use {DEFAULT_DRIVER}, which does")
     t2 = time.perf_counter()

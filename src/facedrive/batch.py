@@ -57,6 +57,10 @@ from .pipeline import job_from_fields
 __all__ = ["BatchTake", "TakeOutcome", "read_manifest", "run_batch", "scheduler_address", "MANIFEST_SUFFIXES"]
 
 MANIFEST_SUFFIXES = (".json", ".csv")
+#: Times a take runs again when the worker holding its shared driver dies (Dask itself reruns a task whose
+#: own worker died, up to ``distributed.scheduler.allowed-failures`` times, then reports ``KilledWorker``).
+LOST_WORKER_RETRIES = 2
+
 #: Workers of the default LocalCluster: this machine's two cores.
 DEFAULT_WORKERS = 2
 #: Seconds to wait for a ``--scheduler`` to answer, and then for its first worker.
@@ -316,6 +320,7 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
         spent shipping it to the workers).
     """
     from distributed import Client, LocalCluster, as_completed
+    from distributed.client import FutureCancelledError
 
     workers = positive_int(workers, "workers")
     if scheduler is not None:
@@ -346,7 +351,7 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
     stats["cluster_start_s"] = time.perf_counter() - t_start
     t_tasks = time.perf_counter()
     try:
-        futures = {}
+        futures, shared_drivers = {}, {}
         for key, (members, recipe) in _driver_groups(todo, outcomes, progress).items():
             try:
                 driver, seconds = _build_driver(*recipe)
@@ -359,14 +364,30 @@ def run_batch(takes, outdir, *, scheduler: str | None = None, workers: int = DEF
             t0 = time.perf_counter()
             shared = client.scatter(_SharedDriver(driver, recipe), broadcast=True)  # once per worker, not once per task
             shipped = time.perf_counter() - t0
+            # kept here: a worker that dies takes its scattered copy with it, and the takes waiting on it are
+            # cancelled; the driver is then scattered again and those takes run again
+            shared_drivers[key] = [driver, recipe, shared]
             for j, t in enumerate(members):
                 future = client.submit(_drive_one, t, shared, key=f"take-{t.index}-{key[:8]}", pure=False)
-                futures[future] = (t, seconds if j == 0 else 0.0, shipped if j == 0 else None)
+                futures[future] = (t, seconds if j == 0 else 0.0, shipped if j == 0 else None, key, 0)
             del driver
-        for future in as_completed(list(futures)):
-            t, setup, shipped = futures[future]
+        finished = as_completed(list(futures))
+        for future in finished:
+            t, setup, shipped, key, attempt = futures.pop(future)
             try:
                 outcome = future.result()
+            except FutureCancelledError as exc:  # the worker holding the shared driver (or running the take) died
+                if attempt < LOST_WORKER_RETRIES:
+                    entry = shared_drivers[key]
+                    if entry[2].status != "finished":
+                        entry[2] = client.scatter(_SharedDriver(entry[0], entry[1]), broadcast=True)
+                    again = client.submit(_drive_one, t, entry[2], key=f"take-{t.index}-{key[:8]}-{attempt + 1}",
+                                          pure=False)
+                    futures[again] = (t, setup, shipped, key, attempt + 1)
+                    finished.add(again)
+                    continue
+                outcome = TakeOutcome(t, error=f"the Dask worker driving it was lost {attempt + 1} times "
+                                               f"({type(exc).__name__}: {exc})", bad_input=False)
             except Exception as exc:  # a worker lost or a result that would not come back: this take only
                 outcome = TakeOutcome(t, error=f"{type(exc).__name__}: {exc}", bad_input=False)
             outcome.setup_seconds = setup

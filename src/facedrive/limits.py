@@ -125,7 +125,7 @@ def _array_header(handle, where: str) -> tuple[tuple[int, ...], np.dtype, bool, 
     return tuple(int(n) for n in shape), dtype, fortran, handle.tell() - start
 
 
-_READ_SLICE = 16 * 2**20
+_READ_SLICE = 1 << 22
 
 
 def _checked_array(handle, where: str, available: int) -> np.ndarray:

@@ -15,6 +15,7 @@ size, shorter polygons padded with -1 at the end (the layout of the ICT model it
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -475,12 +476,27 @@ def _first_bad_row(rows: list[str], pattern, numeric: bool = False) -> int:
     return 1
 
 
+#: Formats read through meshio: only those whose stated sizes are checked first (:func:`_check_stated_counts`).
+MESHIO_READ_SUFFIXES = (".ply", ".off", ".stl", ".vtk", ".vtu")
+
+
 def _read_meshio(path: Path) -> Mesh:
     import meshio
+    import meshio.off
+    import meshio.ply
+    import meshio.stl
+    import meshio.vtk
+    import meshio.vtu
 
+    suffix = path.suffix.lower()
+    readers = {".ply": meshio.ply.read, ".off": meshio.off.read, ".stl": meshio.stl.read, ".vtk": meshio.vtk.read,
+               ".vtu": meshio.vtu.read}
+    if suffix not in readers:
+        raise FaceDriveError(f"{path}: unknown mesh format '{path.suffix}' (facedrive reads .obj, "
+                             f"{', '.join(MESHIO_READ_SUFFIXES[:-1])} and {MESHIO_READ_SUFFIXES[-1]})")
     _check_stated_counts(path)
-    try:
-        m = meshio.read(str(path))
+    try:  # the format's own reader: meshio.read prints its errors and calls sys.exit
+        m = readers[suffix](str(path))
     except meshio.ReadError as exc:
         raise FaceDriveError(f"{path}: unknown or unreadable mesh format ({exc})") from None
     except Exception as exc:  # meshio raises many types on corrupt files
@@ -539,6 +555,23 @@ def _check_stated_counts(path: Path) -> None:
             return
         elements = [["vertex", float(numbers[0]), 6, 3], ["face", float(numbers[1]), 8, 4]]
         body = size
+    elif path.suffix.lower() == ".stl":
+        # no count can outgrow the file (meshio reads a binary count only when it matches the size exactly):
+        # at least 50 bytes a triangle (binary), decoded to its points, their unique copy and the corners
+        if size >= 84:
+            count = int.from_bytes(head[80:84], "little")
+            # meshio compares 84 + 50 count with the size in 32 bits: a count that wraps would be believed
+            if (84 + 50 * count) % 2**32 == size and 84 + 50 * count != size:
+                raise FaceDriveError(f"{where}: the header states {count} triangles, more than the file's {size} "
+                                     "bytes can hold")
+        check_allocation(size / 50 * 9 * 8 * 3, where, f"the triangles of its {size} bytes")
+        return
+    elif path.suffix.lower() == ".vtk":
+        _check_vtk_counts(path, size)
+        return
+    elif path.suffix.lower() == ".vtu":
+        _check_vtu_sizes(path, size)
+        return
     else:
         return
     least = sum(count * each for _, count, each, _ in elements)
@@ -547,6 +580,164 @@ def _check_stated_counts(path: Path) -> None:
         raise FaceDriveError(f"{where}: the header states {stated} elements, more than the file's {size} bytes can hold")
     check_allocation(sum(count * max(numbers, 1) * 8 for _, count, _, numbers in elements), where,
                      "the elements its header states")
+
+
+_VTK_BYTES = {"bit": 0.125, "unsigned_char": 1, "char": 1, "unsigned_short": 2, "short": 2, "unsigned_int": 4,
+              "int": 4, "unsigned_long": 8, "long": 8, "float": 4, "double": 8, "vtktypeint64": 8,
+              "vtktypeuint64": 8, "vtkidtype": 8}
+_VTK_LINE = re.compile(rb"^[ \t]*([A-Za-z_]+)[ \t]+([^\r\n]*?)[ \t]*\r?$", re.M)
+
+
+def _vtk_number(word: bytes) -> float:
+    return float(word) if word.isdigit() else 0.0
+
+
+def _check_vtk_counts(path: Path, size: int) -> None:
+    """Refuse a legacy VTK file whose counts state more numbers than its bytes hold, or than the budget.
+
+    Every section that reads a counted run of numbers (``POINTS n``, ``CELLS n size``,
+    ``CELL_TYPES n``, ``*_COORDINATES n``, the attributes of ``POINT_DATA n`` / ``CELL_DATA n``
+    and each ``FIELD`` array's ``name components tuples type`` line) needs at least two bytes a
+    number in ASCII, its type's size in binary; ``DIMENSIONS`` generates its points, so only
+    the budget bounds it.
+    """
+    where = str(path)
+    with open(path, "rb") as handle:
+        head = handle.read(4096).split(b"\n", 3)
+    binary = len(head) > 2 and head[2].strip().upper() == b"BINARY"
+    with open(path, "rb") as handle:
+        text = handle.read()
+    stated, least, generated, per_item = [], 0.0, 0.0, 0.0
+    for name, rest in _VTK_LINE.findall(text):
+        keyword, words = name.upper(), rest.split()
+        type_bytes = _VTK_BYTES.get(words[-1].decode("ascii", "replace").lower(), 1) if words else 1
+        count = 0.0
+        if keyword == b"POINTS" and words:
+            count = 3 * _vtk_number(words[0])
+        elif keyword in (b"CELLS", b"POLYGONS", b"TRIANGLE_STRIPS", b"LINES", b"VERTICES") and len(words) >= 2:
+            count, type_bytes = max(_vtk_number(words[0]), _vtk_number(words[1])), 4
+        elif keyword in (b"CELL_TYPES", b"X_COORDINATES", b"Y_COORDINATES", b"Z_COORDINATES") and words:
+            count = _vtk_number(words[0])
+            type_bytes = 4 if keyword == b"CELL_TYPES" else type_bytes
+        elif keyword in (b"POINT_DATA", b"CELL_DATA") and words:
+            per_item = _vtk_number(words[0])
+        elif keyword == b"SCALARS" and len(words) >= 2:
+            count = per_item * (_vtk_number(words[2]) if len(words) >= 3 else 1)
+            type_bytes = _VTK_BYTES.get(words[1].decode("ascii", "replace").lower(), 1)
+        elif keyword in (b"VECTORS", b"NORMALS"):
+            count = 3 * per_item
+        elif keyword == b"TENSORS":
+            count = 9 * per_item
+        elif keyword in (b"TEXTURE_COORDINATES", b"COLOR_SCALARS") and len(words) >= 2:
+            count = per_item * _vtk_number(words[1])
+        elif keyword == b"LOOKUP_TABLE" and len(words) >= 2:
+            count = 4 * _vtk_number(words[1])
+        elif keyword == b"DIMENSIONS" and len(words) >= 3:
+            generated += math.prod(_vtk_number(w) + 1 for w in words[:3]) * 3
+        elif len(words) == 3 and words[2].decode("ascii", "replace").lower() in _VTK_BYTES:  # a FIELD array
+            count = _vtk_number(words[0]) * _vtk_number(words[1])
+        if count:
+            stated.append((count, f"{name.decode()} {rest.decode('ascii', 'replace')}"))
+            least += count * (type_bytes if binary else 2)
+            generated += count
+    if least > size:
+        largest = "; ".join(line for _, line in sorted(stated, key=lambda item: -item[0])[:2])
+        raise FaceDriveError(f"{where}: its counts ({largest}) state more numbers than the file's "
+                             f"{size} bytes can hold")
+    check_allocation(generated * 8 * 2, where, "the numbers its counts state")
+
+
+def _check_vtu_sizes(path: Path, size: int) -> None:
+    """Refuse a VTU file whose stated or inflated sizes exceed the read budget, before meshio inflates it.
+
+    The piece's ``NumberOfPoints`` and ``NumberOfCells`` are checked against the budget. A
+    compressed data array states each block's size in its header; every block is inflated
+    here, a slice at a time and thrown away, and refused as soon as it holds more than its
+    header states or the arrays together more than the budget (a ZIP bomb is never
+    inflated whole).
+    """
+    import base64
+    import binascii
+    import lzma
+    import xml.etree.ElementTree as ET
+    import zlib
+
+    where = str(path)
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise FaceDriveError(f"{where}: not a readable VTU file ({exc})") from None
+    for piece in root.iter("Piece"):
+        n_points = _vtk_number(piece.get("NumberOfPoints", "0").encode())
+        n_cells = _vtk_number(piece.get("NumberOfCells", "0").encode())
+        check_allocation((n_points * 3 + n_cells * 10) * 8, where,
+                         f"a piece of {piece.get('NumberOfPoints')} points and {piece.get('NumberOfCells')} cells")
+    compressor = root.get("compressor")
+    if compressor is None:
+        return  # every number is in the file's own bytes
+    header = np.dtype(np.uint64 if root.get("header_type") == "UInt64" else np.uint32).newbyteorder(
+        ">" if root.get("byte_order") == "BigEndian" else "<")
+    appended = root.find("AppendedData")
+    appended_text = (appended.text or "").strip()[1:] if appended is not None else ""
+    stated_total = 0.0
+    for array in root.iter("DataArray"):
+        fmt = array.get("format", "ascii")
+        if fmt == "binary":
+            data = (array.text or "").strip()
+        elif fmt == "appended":
+            data = appended_text[int(_vtk_number(array.get("offset", "0").encode())):]
+        else:
+            continue
+        try:
+            first = np.frombuffer(base64.b64decode(data[:_b64_chars(header.itemsize)])[:header.itemsize], header)
+            n_blocks = int(first[0]) if len(first) else 0
+            check_allocation(float(n_blocks) * 8, where, f"a data array of {n_blocks} compressed blocks")
+            n_header = _b64_chars((3 + n_blocks) * header.itemsize)
+            stated = np.frombuffer(base64.b64decode(data[:n_header])[:(3 + n_blocks) * header.itemsize], header)
+            if len(stated) < 3 + n_blocks:
+                raise FaceDriveError(f"{where}: a data array's compression header is cut short")
+            block, last, sizes = int(stated[1]), int(stated[2]) or int(stated[1]), stated[3:].astype(np.int64)
+            stated_total += float(block) * max(n_blocks - 1, 0) + (last if n_blocks else 0)
+            check_allocation(stated_total, where, "the sizes its compressed data arrays state")
+            blob = base64.b64decode(data[n_header:n_header + _b64_chars(int(sizes.sum()))])
+        except FaceDriveError:
+            raise
+        except (binascii.Error, ValueError) as exc:
+            raise FaceDriveError(f"{where}: not a readable VTU file ({exc})") from None
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        for k in range(n_blocks):  # a loop over compressed blocks, each inflated a slice at a time
+            allowed = last if k == n_blocks - 1 else block
+            inflater = zlib.decompressobj() if compressor == "vtkZLibDataCompressor" else lzma.LZMADecompressor()
+            try:
+                held = _inflated_size(inflater, blob[offsets[k]:offsets[k + 1]], allowed)
+            except (zlib.error, lzma.LZMAError) as exc:
+                raise FaceDriveError(f"{where}: a compressed data block is corrupt ({exc})") from None
+            if held > allowed:
+                raise FaceDriveError(f"{where}: a compressed data block inflates to more than the {allowed} bytes "
+                                     "its header states")
+
+
+def _inflated_size(inflater, data: bytes, limit: int) -> int:
+    """Bytes ``data`` inflates to, counted a slice at a time and no further than ``limit`` + 1 MiB."""
+    held = len(inflater.decompress(data, 1 << 20))
+    while held <= limit:
+        if hasattr(inflater, "unconsumed_tail"):  # zlib keeps the input it has not inflated yet
+            if not inflater.unconsumed_tail:
+                break
+            piece = inflater.decompress(inflater.unconsumed_tail, 1 << 20)
+        else:  # lzma keeps it inside
+            if inflater.eof or inflater.needs_input:
+                break
+            piece = inflater.decompress(b"", 1 << 20)
+        if not piece:
+            break
+        held += len(piece)
+    return held
+
+
+def _b64_chars(n_bytes: int) -> int:
+    """Base64 characters that encode ``n_bytes`` bytes."""
+    return -(-n_bytes // 3) * 4
 
 
 # ----------------------------------------------------------------------------- writing

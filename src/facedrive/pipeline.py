@@ -261,7 +261,7 @@ def check_markers_seen(take, mapping: dict, preparation: TakePreparation) -> Non
     from .animate import STABLE_AUTO
     from .motion.stabilise import DEFAULT_STABLE_MARKERS
 
-    never = [take.marker_names[j] for j in np.flatnonzero(~take.present.any(axis=0))]
+    never = [take.marker_names[j] for j in np.flatnonzero(take.present_counts() == 0)]
     if not never:
         return
     stable = preparation.stable_markers
@@ -364,7 +364,8 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     config = job_driver_config(job, mesh) if driver is None else None  # a bad prior file refused before any work
     if job.inputs.clean:
         take = clean_job_take(job, mesh, take, mapping, say)
-    prepared = prepare_take(mesh, take, mapping, job.preparation, report=say)
+    # the take read here is given up to the preparation (prepared in place: no second copy of a long take)
+    prepared = prepare_take(mesh, take, mapping, job.preparation, report=say, consume=True)
     t0 = time.perf_counter()
     if driver is None:
         with stderr_progress("{task.description}", disable=quiet) as bar:

@@ -390,3 +390,67 @@ def test_a_full_disk_in_a_clipped_usd_take_leaves_no_clip_folder(animate_case, m
     with pytest.raises(fd.FaceDriveError, match=r"out\.usdc: cannot write \(No space left"):
         writer.write(mesh.vertices[None].repeat(12, axis=0))
     assert sorted(p.name for p in folder.iterdir()) == before
+
+
+def _kill_worker_before_publishing(flag_folder: str, every_time: bool):
+    """A Dask worker plugin: the worker SIGKILLs itself as a take's temporary is about to be renamed into place.
+
+    Once (the first worker to get there leaves a flag file; its restarted successor runs
+    normally) or every time. Built here so that cloudpickle ships it by value.
+    """
+    from distributed import WorkerPlugin
+
+    class KillBeforePublishing(WorkerPlugin):
+        def setup(self, worker):
+            real_replace, real_rename = os.replace, os.rename
+
+            def die_before(real):
+                def move(a, b):
+                    flag = pathlib.Path(flag_folder) / "killed-once"
+                    if ".facedrive-partial" in str(a) and (every_time or not flag.exists()):
+                        flag.touch()
+                        os.kill(os.getpid(), signal.SIGKILL)  # the temporary complete, the lock held
+                    return real(a, b)
+                return move
+
+            os.replace, os.rename = die_before(real_replace), die_before(real_rename)
+
+    return KillBeforePublishing()
+
+
+@pytest.mark.heavy  # a LocalCluster of worker processes, a killed worker restarted: 15 to 25 s on a loaded machine
+@pytest.mark.parametrize("every_time", [False, True])
+def test_a_dask_worker_killed_mid_batch_is_retried_or_its_row_named_and_the_rerun_leaves_nothing(
+        animate_case, capsys, every_time):
+    """SIGKILL of one worker process while it writes: Dask retries the task on its restarted
+    worker and the batch completes, or (the worker dies every time) the row is reported
+    failed by name with exit 1 and the other row is written; a rerun completes and no
+    temporary or lock of the killed worker is left."""
+    pytest.importorskip("distributed")
+    import dask
+    from distributed import Client, LocalCluster
+
+    folder, out = animate_case["dir"], animate_case["dir"] / "out"
+    rows = [{"take": "take.trc", "mesh": "grid.obj", "map": "map.json", "output": name, "stabilise": False,
+             "align": False, "retarget": "off"} for name in ("a.npz", "b.raw")]
+    manifest = folder / "manifest.json"
+    manifest.write_text(json.dumps({"takes": rows}))
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        client.register_plugin(_kill_worker_before_publishing(str(folder), every_time))
+        batch = run_python("import sys; from facedrive.cli import main; sys.exit(main(sys.argv[1:]))", "batch",
+                           str(manifest), "-o", str(out), "--scheduler", cluster.scheduler_address, timeout=120)
+        code, err = batch.returncode, batch.stderr
+    assert "Traceback" not in err, err
+    if every_time:
+        assert code == 1, err  # a lost worker is not bad input
+        failed = [line for line in err.splitlines() if line.startswith("facedrive: error: take ")]
+        assert len(failed) == 2 and all("take.trc" in line and "lost" in line for line in failed), err
+        assert _ours(out), "the killed worker's temporaries are there to be cleaned"
+    else:
+        assert code == 0, err
+        assert sorted(p.name for p in out.iterdir()) == ["a.npz", "b.raw"]
+    code, _, err = run_cli(capsys, "batch", manifest, "-o", out, "--workers", "1")
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == ["a.npz", "b.raw"]  # nothing of the killed worker's left

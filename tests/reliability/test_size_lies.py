@@ -175,3 +175,99 @@ def test_a_glb_accessor_that_claims_more_rows_than_its_bytes_is_refused(tmp_path
         with pytest.raises(fd.FaceDriveError) as info:
             read_glb(path)
         assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def _vtu_with_points_array(folder, name, header_words, payload: bytes):
+    """A valid VTU of one triangle (written by save_mesh, zlib-compressed) whose points array is replaced."""
+    import base64
+    import re
+
+    path = folder / name
+    fd.save_mesh(path, fd.Mesh(np.eye(3), [[0, 1, 2]]))
+    text = path.read_text()
+    header = base64.b64encode(np.array(header_words, dtype="<u4").tobytes()).decode()
+    blob = base64.b64encode(payload).decode()
+    points = re.search(r'(<Points>\s*<DataArray[^>]*>)([^<]*)(</DataArray>)', text)
+    assert points, text[:400]
+    path.write_text(text[:points.start(2)] + header + blob + text[points.end(2):])
+    return path
+
+
+def _lying_meshio_meshes(folder):
+    """Legacy VTK, VTU and STL files whose counts, attributes or compressed blocks state sizes they do not hold."""
+    import zlib
+
+    cases = []
+    grid = ("CELLS 1 4\n3 0 1 2\nCELL_TYPES 1\n5\n")
+    for kind, body in (("ascii", "0 0 0 1 0 0 0 1 0\n"), ("binary", None)):
+        path = folder / f"billion_points_{kind}.vtk"
+        head = f"# vtk DataFile Version 4.2\nx\n{kind.upper()}\nDATASET UNSTRUCTURED_GRID\nPOINTS 4000000000 float\n"
+        path.write_bytes(head.encode() + (body.encode() if body else np.eye(3, dtype=">f4").tobytes() + b"\n")
+                         + grid.encode())
+        cases.append(path)
+    field = folder / "billion_field_tuples.vtk"  # a FIELD array's own "name components tuples type" line
+    field.write_text("# vtk DataFile Version 4.2\nx\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS 3 float\n"
+                     "0 0 0 1 0 0 0 1 0\n" + grid + "POINT_DATA 3\nFIELD attributes 1\nweights 1 3000000000 float\n"
+                     "0 0 0\n")
+    cases.append(field)
+    dims = folder / "generated_grid.vtk"  # structured points: DIMENSIONS makes meshio build every point itself
+    dims.write_text("# vtk DataFile Version 4.2\nx\nASCII\nDATASET STRUCTURED_POINTS\nDIMENSIONS 100000 100000 1\n"
+                    "ORIGIN 0 0 0\nSPACING 1 1 1\n")
+    cases.append(dims)
+    piece = folder / "billion_points.vtu"
+    fd.save_mesh(piece, fd.Mesh(np.eye(3), [[0, 1, 2]]))
+    piece.write_text(piece.read_text().replace('NumberOfPoints="3"', 'NumberOfPoints="4000000000"'))
+    cases.append(piece)
+    zeros = zlib.compress(bytes(64 * 2**20), 9)  # 64 MiB of zeros in about 64 KiB
+    cases.append(_vtu_with_points_array(folder, "bomb_small_header.vtu", [1, 72, 72, len(zeros)], zeros))
+    cases.append(_vtu_with_points_array(folder, "bomb_stated.vtu", [64, 2**25, 2**25] + [len(zeros)] * 64,
+                                        zeros * 64))
+    wrapped = folder / "wrapped_count.stl"  # 84 + 50 n equals the size only in 32-bit arithmetic
+    count = (2**32 + 100 * 50) // 50
+    wrapped.write_bytes(bytes(80) + count.to_bytes(4, "little") + bytes((84 + 50 * count) % 2**32 - 84))
+    cases.append(wrapped)
+    return cases
+
+
+def test_every_meshio_format_refuses_a_stated_size_it_cannot_hold(tmp_path, capsys, animate_case, monkeypatch):
+    """VTK counts, VTU piece sizes and compressed blocks: refused by file name, exit 2, nothing inflated whole."""
+    monkeypatch.setenv(limits.READ_BUDGET_ENV, "256")  # the bombs state 2 GiB, so a small budget shows the class
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    for path in _lying_meshio_meshes(tmp_path):
+        resource.setrlimit(resource.RLIMIT_AS, (4 * 2**30, hard))  # believing any of them would need far more
+        try:
+            with pytest.raises(fd.FaceDriveError) as info:
+                fd.load_mesh(path)
+        finally:
+            resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+        assert str(info.value).startswith(str(path)), str(info.value)
+        code, _, err = run_cli(capsys, "animate", path, animate_case["take"], "--map", animate_case["map"],
+                               "-o", tmp_path / "out.npz")
+        assert_refused(code, err, path)
+    assert not (tmp_path / "out.npz").exists()
+
+
+def test_meshio_formats_that_hold_what_they_state_still_read(tmp_path):
+    """The checks refuse lies only: every written format, compressed VTU included, reads back whole."""
+    mesh = fd.Mesh(np.random.default_rng(0).normal(size=(40, 3)), np.arange(60).reshape(20, 3) % 40)
+    for suffix in (".ply", ".stl", ".vtk", ".vtu"):
+        path = tmp_path / f"mesh{suffix}"
+        fd.save_mesh(path, mesh)
+        back = fd.load_mesh(path)
+        assert back.n_faces == mesh.n_faces, suffix
+
+
+def test_a_mesh_format_without_a_size_check_or_a_corrupt_one_is_a_one_line_refusal(tmp_path, capsys, animate_case):
+    """No format reaches meshio unchecked, and meshio's own print-and-exit never reaches the user."""
+    gmsh = tmp_path / "head.msh"
+    gmsh.write_text("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n4000000000\n")
+    corrupt = tmp_path / "corrupt.vtk"  # a dataset meshio does not read: it would print, then sys.exit(1)
+    corrupt.write_text("# vtk DataFile Version 4.2\nx\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\n")
+    for path in (gmsh, corrupt):
+        with pytest.raises(fd.FaceDriveError) as info:
+            fd.load_mesh(path)
+        assert str(info.value).startswith(str(path)), str(info.value)
+        code, out, err = run_cli(capsys, "animate", path, animate_case["take"], "--map", animate_case["map"],
+                                 "-o", tmp_path / "out.npz")
+        assert_refused(code, err, path)
+        assert out == ""

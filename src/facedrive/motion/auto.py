@@ -124,22 +124,35 @@ class NeutralChoice:
                 f"{others}); check the face is at rest there or pass --neutral-frames A:B")
 
 
-def _pair_variation(positions: np.ndarray) -> np.ndarray:
-    """(M, M) RMS deviation of each marker pair's distance from its median over the frames.
+#: Bytes of one (frames x markers) float64 block that the pair variation holds (it holds about nine).
+_PAIR_BLOCK_BYTES = 1 << 22
 
-    One marker's row at a time: all pairs at once would hold (F, M, M, 3) differences, 4 GB
-    for a 100,000-frame take of 41 markers; a row holds one (F, M, 3) block.
+
+def _pair_variation(positions: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """(k, k) RMS deviation of each pair's distance (markers ``columns`` of ``positions``) from its median.
+
+    One marker's row at a time, and that row's partners a few at a time: all pairs at once
+    would hold (F, k, k, 3) differences, 4 GB for a 100,000-frame take of 41 markers, and a
+    whole row (F, k) blocks of eight bytes a sample. Each block keeps at least two partners,
+    so that its sums over the frames run in the same order as a whole row's (an (F, 1)
+    column would be summed pairwise) and the result is the same to the bit.
     """
-    variation = np.empty((positions.shape[1], positions.shape[1]))
+    k, n_frames = len(columns), positions.shape[0]
+    per_block = max(2, _PAIR_BLOCK_BYTES // (8 * max(n_frames, 1)))
+    groups = np.array_split(columns, max(1, k // per_block))  # each of at least per_block markers (or all k)
+    variation = np.empty((k, k))
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a pair never seen together: inf below
-        for i in range(positions.shape[1]):  # a loop over markers, never over frames
-            squared = np.zeros(positions.shape[:2])
-            for axis in range(3):  # (F, M) blocks only, no (F, M, 3) difference
-                squared += (positions[:, i:i + 1, axis] - positions[:, :, axis]) ** 2
-            distances = np.sqrt(squared)  # (F, M)
-            deviation = distances - np.nanmedian(distances, axis=0)
-            variation[i] = np.sqrt(np.nanmean(deviation**2, axis=0))
+        for i, marker in enumerate(columns):  # a loop over markers, never over frames
+            done = 0
+            for group in groups:
+                squared = np.zeros((n_frames, len(group)))
+                for axis in range(3):  # (F, g) blocks only, no (F, g, 3) difference
+                    squared += (positions[:, marker:marker + 1, axis] - positions[:, group, axis]) ** 2
+                distances = np.sqrt(squared)  # (F, g)
+                deviation = distances - np.nanmedian(distances, axis=0)
+                variation[i, done:done + len(group)] = np.sqrt(np.nanmean(deviation**2, axis=0))
+                done += len(group)
     return np.where(np.isfinite(variation), variation, np.inf)
 
 
@@ -180,21 +193,21 @@ def choose_stable_markers(take: Take, count: int = 6, *, minimum: int = 4) -> St
     count = positive_int(count, "count", minimum=3)
     minimum = positive_int(minimum, "minimum", minimum=3)
     allowed = np.array([not _NEVER_STABLE.search(n) for n in take.marker_names])
-    seen = take.present.mean(axis=0) >= 0.5
+    seen = take.present_counts() / take.n_frames >= 0.5
     usable = np.flatnonzero(allowed & seen)
     if len(usable) < minimum:
         raise FaceDriveError(
             f"{take.source}: only {len(usable)} markers are neither jaw / lip markers nor mostly missing; "
             f"at least {minimum} are needed to choose stable markers (pass --stable-markers)"
         )
-    positions = take.positions if len(usable) == take.n_markers else take.positions[:, usable]
-    variation = _pair_variation(positions)
+    variation = _pair_variation(take.positions, usable)  # no (F, k, 3) copy of the usable markers
     favour = np.array([_FAVOUR if _FAVOURED.search(take.marker_names[c]) else 1.0 for c in usable])
     score = variation * np.sqrt(favour[:, None] * favour[None, :])
     np.fill_diagonal(score, np.inf)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        typical = np.nanmedian(positions, axis=0)  # (k, 3), for the spread test
+        # (k, 3), for the spread test; a marker at a time (nanmedian copies what it is given)
+        typical = np.array([np.nanmedian(take.positions[:, c], axis=0) for c in usable]).reshape(-1, 3)
     a, b = np.unravel_index(int(np.argmin(score)), score.shape)
     chosen = [int(a), int(b)]
     while len(chosen) < min(count, len(usable)):

@@ -71,6 +71,10 @@ class GapReport:
         return "\n".join(lines)
 
 
+#: Bytes of (frames x markers) masks gap_report holds at once.
+_MASK_BYTES = 1 << 22
+
+
 def _runs(missing: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Runs of True down each column of an (F, m) mask: (column, start, length), column-major."""
     padded = np.zeros((missing.shape[0] + 2, missing.shape[1]), dtype=np.int8)
@@ -81,7 +85,7 @@ def _runs(missing: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return column, start, end - start
 
 
-def gap_report(take: Take, max_gap_frames: int = 0) -> GapReport:
+def gap_report(take: Take, max_gap_frames: int = 0, *, markers=None) -> GapReport:
     """List the runs of missing samples longer than ``max_gap_frames``, and the empty frames.
 
     Parameters
@@ -89,6 +93,9 @@ def gap_report(take: Take, max_gap_frames: int = 0) -> GapReport:
     take : Take
     max_gap_frames : int
         Longest tolerated run of missing frames per marker (0 reports every gap).
+    markers : sequence of str, optional
+        Report on these markers only (default: all), as ``take.select(markers=...)`` would,
+        without its copy of the positions.
 
     Returns
     -------
@@ -106,16 +113,25 @@ def gap_report(take: Take, max_gap_frames: int = 0) -> GapReport:
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
     max_gap_frames = non_negative_int(max_gap_frames, "max_gap_frames")
-    missing = ~take.present
-    column, start, length = _runs(missing)
-    keep = length > max_gap_frames
-    gaps = [Gap(take.marker_names[c], int(s), int(n))
-            for c, s, n in zip(column[keep], start[keep], length[keep], strict=True)]
+    columns = np.arange(take.n_markers) if markers is None else take.marker_index(markers)
+    names = [take.marker_names[c] for c in columns]
+    n_frames = take.n_frames
+    # a few markers' (F, k) masks at a time: the whole take's would be several bytes per sample beside it
+    group = max(1, _MASK_BYTES // max(n_frames, 1))
+    gaps, empty, fraction = [], np.ones(n_frames, dtype=bool), np.empty(len(columns))
+    for first in range(0, len(columns), group):  # a loop over groups of markers, never over frames
+        missing = np.isnan(take.positions[:, columns[first:first + group], 0])
+        column, start, length = _runs(missing)
+        keep = length > max_gap_frames
+        gaps += [Gap(names[first + c], int(s), int(n))
+                 for c, s, n in zip(column[keep], start[keep], length[keep], strict=True)]
+        empty &= missing.all(axis=1)
+        fraction[first:first + group] = missing.mean(axis=0)
     return GapReport(
         gaps=gaps,
-        empty_frames=np.flatnonzero(missing.all(axis=1)),
-        missing_fraction=missing.mean(axis=0),
-        marker_names=list(take.marker_names),
+        empty_frames=np.flatnonzero(empty),
+        missing_fraction=fraction,
+        marker_names=names,
         max_gap_frames=int(max_gap_frames),
-        n_frames=take.n_frames,
+        n_frames=n_frames,
     )

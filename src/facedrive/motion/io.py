@@ -159,15 +159,23 @@ class Take:
             raise FaceDriveError(
                 f"{where}: empty take ({positions.shape[0]} frames, {positions.shape[1]} markers)"
             )
-        if np.isinf(positions).any():
-            raise FaceDriveError(f"{where}: marker positions hold infinite values (use NaN for missing)")
-        # a sample is missing as a whole: one NaN coordinate makes the marker missing in that frame
-        nan = np.isnan(positions)
-        partial = nan.any(axis=2) & ~nan.all(axis=2)
-        if partial.any():
+        # in blocks of frames: whole-take masks would be (F, m, 3) more bytes beside a long take
+        partial_blocks, empty = [], True
+        for block in frame_blocks(positions.shape[0]):
+            if np.isinf(positions[block]).any():
+                raise FaceDriveError(f"{where}: marker positions hold infinite values (use NaN for missing)")
+            nan = np.isnan(positions[block])
+            missing = nan.all(axis=2)
+            empty = empty and bool(missing.all())
+            if (nan.any(axis=2) & ~missing).any():
+                partial_blocks.append(block)
+        if partial_blocks:
+            # a sample is missing as a whole: one NaN coordinate makes the marker missing in that frame
             positions = positions.copy()
-            positions[partial] = np.nan
-        if nan.all():
+            for block in partial_blocks:
+                part = positions[block]
+                part[np.isnan(part).any(axis=2)] = np.nan
+        if empty:
             raise FaceDriveError(f"{where}: empty take (every marker is missing in every frame)")
         names = [str(n) for n in self.marker_names]
         if len(names) != positions.shape[1]:
@@ -211,6 +219,21 @@ class Take:
         """(F, m) bool mask: True where the marker was seen in that frame."""
         return ~np.isnan(self.positions[..., 0])
 
+    def present_counts(self) -> np.ndarray:
+        """(m,) int64: in how many frames each marker was seen (``present.sum(axis=0)`` without the mask).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> positions = np.zeros((3, 2, 3)); positions[1:, 1] = np.nan
+        >>> Take(positions, ["a", "b"], frame_rate=30.0).present_counts().tolist()
+        [3, 1]
+        """
+        counts = np.zeros(self.n_markers, dtype=np.int64)
+        for block in frame_blocks(self.n_frames):
+            counts += (~np.isnan(self.positions[block, :, 0])).sum(axis=0)
+        return counts
+
     def marker_index(self, names) -> np.ndarray:
         """Column indices (k,) of the named markers; FaceDriveError naming any the take lacks."""
         lookup = {n: i for i, n in enumerate(self.marker_names)}
@@ -232,26 +255,60 @@ class Take:
             positions = positions[frames]
         return replace(self, positions=positions, marker_names=list(names))
 
-    def to_units(self, units: str) -> "Take":
-        """The same take in another length unit ('mm', 'cm' or 'm')."""
+    def to_units(self, units: str, *, in_place: bool = False) -> "Take":
+        """The same take in another length unit ('mm', 'cm' or 'm').
+
+        With ``in_place`` the numbers are converted in this take's own positions array (no
+        copy of a long take): the take this is called on must not be used afterwards.
+        """
         units = _normalised_units(units, "units")
         if units == self.units:  # shares the positions: no copy of a long take
             return replace(self)
         factor = UNITS[self.units] / UNITS[units]
-        return replace(self, positions=self.positions * factor, units=units)
+        if not in_place:
+            return replace(self, positions=self.positions * factor, units=units)
+        positions = _writeable(self.positions)
+        for block in frame_blocks(self.n_frames):
+            positions[block] *= factor
+        return replace(self, positions=positions, units=units)
 
-    def to_up_axis(self, up_axis: str) -> "Take":
+    def to_up_axis(self, up_axis: str, *, in_place: bool = False) -> "Take":
         """The same take rotated so that ``up_axis`` ('y' or 'z') points up.
 
         Z-up to Y-up is the proper (right-handed) rotation ``(x, y, z) -> (x, z, -y)``, the
         usual lab-frame (x right, y forward, z up) to graphics-frame (y up, z toward the
-        viewer) change; Y-up to Z-up is its inverse.
+        viewer) change; Y-up to Z-up is its inverse. ``in_place`` as for :meth:`to_units`.
         """
         up_axis = _normalised_up_axis(up_axis, "up_axis")
         if up_axis == self.up_axis:  # shares the positions: no copy of a long take
             return replace(self)
         rotation = _Z_UP_TO_Y_UP if up_axis == "y" else _Z_UP_TO_Y_UP.T
-        return replace(self, positions=self.positions @ rotation.T, up_axis=up_axis)
+        if not in_place:
+            return replace(self, positions=self.positions @ rotation.T, up_axis=up_axis)
+        positions = _writeable(self.positions)
+        for block in frame_blocks(self.n_frames):
+            positions[block] = positions[block] @ rotation.T
+        return replace(self, positions=positions, up_axis=up_axis)
+
+
+#: Frames a whole-take step handles at once: bounds its temporaries beside a long take.
+FRAME_BLOCK = 8192
+
+
+def frame_blocks(n_frames: int, block: int = FRAME_BLOCK):
+    """Slices of ``block`` frames covering ``range(n_frames)``: a loop over blocks, never over frames.
+
+    Examples
+    --------
+    >>> list(frame_blocks(5, 2))
+    [slice(0, 2, None), slice(2, 4, None), slice(4, 6, None)]
+    """
+    return [slice(start, start + block) for start in range(0, n_frames, block)]
+
+
+def _writeable(positions: np.ndarray) -> np.ndarray:
+    """The array itself where it may be overwritten, else a copy (a read-only buffer)."""
+    return positions if positions.flags.writeable else positions.copy()
 
 
 def _name_list(names, limit: int = 5) -> str:

@@ -45,13 +45,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import FaceDriveError, one_of
-from .io import Take, _name_list
+from .io import Take, _name_list, frame_blocks
 from .stabilise import _procrustes
 
 __all__ = ["Retargeter", "neutral_pose", "SCALINGS"]
-
-#: Frames retargeted at once (bounds the temporaries beside the result).
-_FRAME_BLOCK = 8192
 
 #: The displacement scalings :class:`Retargeter` offers.
 SCALINGS = ("none", "global", "region")
@@ -230,13 +227,16 @@ class Retargeter:
             raise FaceDriveError(f"regions: region '{region}' has marker indices outside 0..{n_markers - 1}")
         return columns.astype(np.int64)
 
-    def apply(self, positions) -> np.ndarray:
+    def apply(self, positions, *, out=None) -> np.ndarray:
         """Retargeted feature-vertex positions ``x_j + s_j R (p_fj - a_j)``.
 
         Parameters
         ----------
         positions : (m, 3) or (F, m, 3) array
             Stabilised actor marker positions; NaN (missing) stays NaN.
+        out : (F, m, 3) float64 array, optional
+            Where an (F, m, 3) result goes; may be ``positions`` itself (retargeted in place,
+            no second copy of a long take). Default: a new array.
 
         Returns
         -------
@@ -248,10 +248,14 @@ class Retargeter:
             raise FaceDriveError(f"positions: expected shape ({m}, 3) or (F, {m}, 3), got {positions.shape}")
         if positions.ndim == 2:
             return self._retargeted(positions)
+        if out is None:
+            out = np.empty_like(positions)
+        elif not (isinstance(out, np.ndarray) and out.shape == positions.shape and out.dtype == np.float64
+                  and out.flags.writeable):
+            raise FaceDriveError(f"out: expected a writeable float64 array of shape {positions.shape}")
         # in blocks of frames: the whole take's temporaries would be three more copies of it
-        out = np.empty_like(positions)
-        for start in range(0, len(positions), _FRAME_BLOCK):  # a loop over blocks, never over frames
-            out[start:start + _FRAME_BLOCK] = self._retargeted(positions[start:start + _FRAME_BLOCK])
+        for block in frame_blocks(len(positions)):
+            out[block] = self._retargeted(positions[block])
         return out
 
     def _retargeted(self, positions: np.ndarray) -> np.ndarray:

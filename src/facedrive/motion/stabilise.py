@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import FaceDriveError
-from .io import Take, _name_list
+from .io import Take, _name_list, frame_blocks
 
 __all__ = [
     "DEFAULT_STABLE_MARKERS",
@@ -43,10 +43,6 @@ DEFAULT_STABLE_MARKERS = ("forehead_c", "forehead_l", "forehead_r", "nose_bridge
 
 # relative size of the second singular value below which the points are taken as collinear
 _COLLINEAR_TOLERANCE = 1e-9
-
-
-#: Frames stabilised at once (bounds the temporary beside the result).
-_FRAME_BLOCK = 8192
 
 
 def _procrustes(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None, with_scale: bool):
@@ -204,7 +200,7 @@ class Stabilisation:
         return self.take.positions
 
 
-def stabilise(take: Take, stable_markers=None, reference=None) -> Stabilisation:
+def stabilise(take: Take, stable_markers=None, reference=None, *, out=None) -> Stabilisation:
     """Remove rigid head motion from a take with a per-frame Kabsch fit of stable markers.
 
     Parameters
@@ -217,6 +213,9 @@ def stabilise(take: Take, stable_markers=None, reference=None) -> Stabilisation:
         The head pose to stabilise into: a frame index, or positions of all m markers (e.g.
         the actor's neutral, NaN allowed for markers not used). Default: the first frame in
         which every stable marker is present.
+    out : (F, m, 3) float64 array, optional
+        Where the stabilised positions go; may be ``take.positions`` itself (stabilised in
+        place, no second copy of a long take). Default: a new array.
 
     Returns
     -------
@@ -249,18 +248,21 @@ def stabilise(take: Take, stable_markers=None, reference=None) -> Stabilisation:
         if len(set(names)) < 3:
             raise FaceDriveError(f"stable_markers: at least 3 distinct markers are needed, got {len(set(names))}")
     columns = take.marker_index(names)
-    stable = take.positions[:, columns]
+    n_frames = take.n_frames
     if reference is None:
-        complete = np.flatnonzero(np.isfinite(stable).all(axis=(1, 2)))
-        if not len(complete):
+        # the first frame holding every stable marker, found a block at a time (no (F, k, 3) copy)
+        complete = next((block.start + found[0] for block in frame_blocks(n_frames)
+                         if len(found := np.flatnonzero(np.isfinite(take.positions[block, columns]).all(axis=(1, 2))))),
+                        None)
+        if complete is None:
             raise FaceDriveError(
                 f"{take.source}: no frame holds all stable markers ({_name_list(names)}); pass reference="
             )
-        ref = stable[complete[0]]
+        ref = take.positions[complete, columns]
     elif isinstance(reference, (int, np.integer)) and not isinstance(reference, bool):
-        if not -take.n_frames <= reference < take.n_frames:
-            raise FaceDriveError(f"reference: frame {reference} is outside the take's {take.n_frames} frames")
-        ref = stable[reference]
+        if not -n_frames <= reference < n_frames:
+            raise FaceDriveError(f"reference: frame {reference} is outside the take's {n_frames} frames")
+        ref = take.positions[reference, columns]
     else:
         ref_all = np.asarray(reference, dtype=np.float64)
         if ref_all.shape != (take.n_markers, 3):
@@ -270,25 +272,33 @@ def stabilise(take: Take, stable_markers=None, reference=None) -> Stabilisation:
         ref = ref_all[columns]
     if np.isfinite(ref).all(axis=1).sum() < 3:
         raise FaceDriveError("reference: fewer than 3 stable markers are present in the reference pose")
-    _, rotations, translations, valid = _procrustes(ref, stable, None, with_scale=False)
-    # in blocks of frames: the whole take's (p - t) would be a second full copy held beside the result
-    stabilised = np.empty_like(take.positions)
-    for start in range(0, take.n_frames, _FRAME_BLOCK):  # a loop over blocks, never over frames
-        block = slice(start, start + _FRAME_BLOCK)
-        stabilised[block] = np.einsum("fji,fmj->fmi", rotations[block],
-                                      take.positions[block] - translations[block, None, :])
-    fitted = np.einsum("fij,kj->fki", rotations, ref) + translations[:, None, :]
-    error = ((fitted - stable) ** 2).sum(axis=-1)
-    used = np.isfinite(error)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        residual = np.sqrt(np.where(used, error, 0.0).sum(axis=1) / used.sum(axis=1))
+    if out is None:
+        out = np.empty_like(take.positions)
+    elif not (isinstance(out, np.ndarray) and out.shape == take.positions.shape and out.dtype == np.float64
+              and out.flags.writeable):
+        raise FaceDriveError(f"out: expected a writeable float64 array of shape {take.positions.shape}")
+    rotations = np.empty((n_frames, 3, 3))
+    translations = np.empty((n_frames, 3))
+    valid = np.empty(n_frames, dtype=bool)
+    residual = np.empty(n_frames)
+    # in blocks of frames: the fit's temporaries and the whole take's (p - t) would be more full copies of
+    # the take beside the result; each block is fitted before it is overwritten (out may be the take itself)
+    for block in frame_blocks(n_frames):
+        stable = take.positions[block, columns]
+        _, rotations[block], translations[block], valid[block] = _procrustes(ref, stable, None, with_scale=False)
+        fitted = np.einsum("fij,kj->fki", rotations[block], ref) + translations[block, None, :]
+        error = ((fitted - stable) ** 2).sum(axis=-1)
+        used = np.isfinite(error)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            residual[block] = np.sqrt(np.where(used, error, 0.0).sum(axis=1) / used.sum(axis=1))
+        out[block] = np.einsum("fji,fmj->fmi", rotations[block], take.positions[block] - translations[block, None, :])
     residual = np.where(valid, residual, np.nan)
     if not valid.any():
         raise FaceDriveError(
             f"{take.source}: no frame has 3 non-collinear stable markers present; cannot stabilise"
         )
     return Stabilisation(
-        take=replace(take, positions=stabilised, source=f"{take.source} (stabilised)"),
+        take=replace(take, positions=out, source=f"{take.source} (stabilised)"),
         rotations=rotations,
         translations=translations,
         valid=valid,
