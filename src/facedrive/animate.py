@@ -39,7 +39,7 @@ import numpy as np
 from .anchors import ANCHORS_AUTO, ANCHORS_NONE, resolve_anchors
 from .drivers import DEFAULT_DRIVER, driver_spec, make_driver
 from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer
-from .mesh import Mesh, as_mesh
+from .mesh import MAX_COORDINATE, Mesh, as_mesh
 from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
                      resolve_marker_map, stabilise as stabilise_take)
 from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, marker_regions
@@ -304,6 +304,12 @@ class AnimationResult:
     driving_positions: np.ndarray | None = None
 
 
+#: Largest mesh coordinate a take is prepared for: squared distances and areas of the mesh (neutral
+#: choice, retargeting, anchors) stay finite in float64 below it. The SSLPA driver itself normalises
+#: its mesh (make_driver is exact to 1e100); the baselines stop at :data:`facedrive.mesh.MAX_COORDINATE`.
+MAX_PREPARED_MESH_COORDINATE = 1e150
+
+
 def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparation | None = None, *,
                  report=None, consume: bool = False) -> PreparedTake:
     """Everything before the driver: units, stabilisation, neutral, retargeting, anchors, held frames.
@@ -362,6 +368,14 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
     columns, binding = resolve_marker_map(take, marker_map, mesh)
     consume = boolean(consume, "consume")
     take = take.to_units(options.mesh_units, in_place=consume).to_up_axis(options.mesh_up_axis, in_place=consume)
+    mesh_largest = float(np.max(np.abs(mesh.vertices)))
+    if mesh_largest > MAX_PREPARED_MESH_COORDINATE:  # distances and areas square it: they would overflow
+        raise FaceDriveError(f"{mesh.source}: a vertex coordinate of {mesh_largest:.3g}, beyond the "
+                             f"{MAX_PREPARED_MESH_COORDINATE:.0e} a take can be prepared for; rescale the mesh")
+    largest = take.largest_coordinate()
+    if largest > MAX_COORDINATE:  # finite, but the fits' squares and products overflow: no capture is that large
+        raise FaceDriveError(f"{take.source}: a marker coordinate of {largest:.3g} {options.mesh_units}, beyond the "
+                             f"{MAX_COORDINATE:.0e} a take may reach to be driven (check its units and numbers)")
     names = [take.marker_names[c] for c in columns]
 
     valid_pose = np.ones(take.n_frames, dtype=bool)
@@ -377,7 +391,9 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
             stable_markers = stable.names
         # consumed, in the take's own array (the gaps are the take's, so they are measured first)
         gaps = gap_report(take, options.max_gap_frames, markers=None if everything else names)
-        stabilisation = stabilise_take(take, stable_markers=stable_markers, out=take.positions if consume else None)
+        # consumed and never reposed: no per-frame head pose is kept beside the positions
+        stabilisation = stabilise_take(take, stable_markers=stable_markers, out=take.positions if consume else None,
+                                       poses=not consume or options.repose_head)
         valid_pose = stabilisation.valid
         positions = stabilisation.positions if everything else stabilisation.positions[:, columns]
     else:

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FaceDriveError, positive_int, positive_number
+from .errors import FaceDriveError, positive_int, positive_number, quoted
 from .files import confined_output, remove_leftovers
 from .limits import load_json
 from .pipeline import job_from_fields
@@ -170,7 +170,7 @@ def read_manifest(path, outdir) -> list[BatchTake]:
             if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
                 raise FaceDriveError(f'{path}: expected {{"takes": [{{"take": ..., "mesh": ..., ...}}, ...]}}')
         else:
-            with open(path, newline="") as handle:
+            with open(path, newline="", encoding="utf-8-sig") as handle:  # a spreadsheet's byte-order mark
                 rows = [{k.strip(): v.strip() for k, v in row.items() if k is not None and v is not None and v.strip()}
                         for row in csv.DictReader(handle)]
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, csv.Error) as exc:
@@ -185,6 +185,10 @@ def read_manifest(path, outdir) -> list[BatchTake]:
         if absent:
             raise FaceDriveError(f"{where}: no {', '.join(absent)}")
         values = {k.replace("-", "_"): v for k, v in row.items()}
+        for key in (*_REQUIRED, *OUTPUT_FILE_OPTIONS, "rig", "prior"):  # a file and nothing else: never a number
+            if key in values and not isinstance(values[key], str):
+                raise FaceDriveError(f"{where}: {key}: expected a file name (a string), got "
+                                     f"{type(values[key]).__name__} {quoted(values[key])}")
         outputs = {"output": confined_output(out, row["output"], what=f"{where}: output")}
         for key in OUTPUT_FILE_OPTIONS:
             if values.get(key) not in (None, ""):

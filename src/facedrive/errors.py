@@ -34,6 +34,7 @@ __all__ = [
     "choice",
     "integer",
     "boolean",
+    "quoted",
 ]
 
 
@@ -42,6 +43,18 @@ class FaceDriveError(ValueError):
 
     Subclasses ``ValueError`` so that callers who already catch ``ValueError`` keep working.
     """
+
+
+def quoted(value, limit: int = 60) -> str:
+    """A user's string as a one-line message shows it: quoted, control characters escaped, cut to ``limit``.
+
+    Examples
+    --------
+    >>> quoted("jaw\nleft"), quoted("x" * 100, limit=5)
+    ("'jaw\\nleft'", "'xxxxx...'")
+    """
+    text = repr(str(value))[1:-1]
+    return f"'{text[:limit]}...'" if len(text) > limit else f"'{text}'"
 
 
 def one_of(value, choices, name: str):

@@ -612,8 +612,9 @@ class _Lock:
             try:
                 fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | _NO_FOLLOW, 0o666)
             except OSError as exc:
-                if exc.errno == errno.ELOOP:
-                    raise FaceDriveError(f"{path}: its lock {lock_path} is a symbolic link (not facedrive's); "
+                if exc.errno in (errno.ELOOP, errno.EISDIR):
+                    kind = "a symbolic link" if exc.errno == errno.ELOOP else "a folder"
+                    raise FaceDriveError(f"{path}: its lock {lock_path} is {kind} (not facedrive's); "
                                          f"remove it") from None
                 raise FaceDriveError(f"{path}: cannot write in {lock_path.parent} ({exc.strerror})") from None
             info = os.fstat(fd)

@@ -247,8 +247,9 @@ def _info(msg: str) -> None:
 
 
 def _quoted(names, limit: int = 5) -> str:
-    shown = ", ".join(f"'{n}'" for n in names[:limit])
-    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+    from .motion.io import _name_list
+
+    return _name_list(names, limit)
 
 
 def _frame_list(frames, limit: int = 10) -> str:

@@ -561,11 +561,12 @@ class FaceDriver:
                                 else np.concatenate([marker_vertices, self.anchors]))
 
         # ---- composition
-        self._centre, self._scale = _normalisation(self.mesh.vertices)
+        self._centre, self._scale = _normalisation(self.mesh.vertices, self.mesh.source)
         largest = float(np.max(np.abs(self.mesh.vertices)))
         if self.dtype == np.float32 and not (_FLOAT32_RANGE[0] <= self._scale and largest <= _FLOAT32_RANGE[1]):
-            raise FaceDriveError(f"dtype: float32 cannot hold this mesh's coordinates (extent {self._scale:.3g}, "
-                                 f"largest {largest:.3g}); use float64")
+            raise FaceDriveError(f"{self.mesh.source}: float32 cannot hold the mesh's coordinates (extent "
+                                 f"{self._scale:.3g}, largest {largest:.3g}; the driver's dtype); scale the mesh, or "
+                                 "pass dtype='float64'")
         x_n = (self.mesh.vertices - self._centre) / self._scale
         self.patches: Patches = (make_patches(self.mesh, patches, k=k) if isinstance(patches, str)
                                  else as_patches(patches, n))
@@ -1035,15 +1036,16 @@ def _is_dtype(value) -> bool:
     return True
 
 
-def _normalisation(x: np.ndarray) -> tuple[np.ndarray, float]:
+def _normalisation(x: np.ndarray, where: str = "mesh") -> tuple[np.ndarray, float]:
     """Centre (bounding-box middle) and extent (largest side) that map the face into [-1/2, 1/2]^3."""
     with np.errstate(over="ignore", invalid="ignore"):
         low, high = x.min(axis=0), x.max(axis=0)
         centre = low / 2 + high / 2
         extent = float(np.max(high - low))
     if not math.isfinite(extent):
-        raise FaceDriveError("mesh: its extent does not fit in float64; scale the mesh down")
+        raise FaceDriveError(f"{where}: the mesh's extent does not fit in float64; scale the mesh down")
     if extent < _SMALLEST_EXTENT:
-        raise FaceDriveError(f"mesh: its extent {extent:.3g} is too small for float64 (every vertex at one point?)")
+        raise FaceDriveError(f"{where}: the mesh's extent {extent:.3g} is too small for float64 (every vertex at one "
+                             "point?)")
     return centre, extent
 

@@ -33,8 +33,12 @@ def snapshot(folder: Path) -> dict[str, str]:
     state = {}
     for path in sorted(folder.rglob("*")):
         key = str(path.relative_to(folder))
-        if path.is_dir():
+        if path.is_symlink():
+            state[key] = f"link to {os.readlink(path)}"
+        elif path.is_dir():
             state[key] = f"dir {oct(path.stat().st_mode & 0o777)}"
+        elif not path.is_file():  # a FIFO or a device: reading it would block or never end
+            state[key] = f"special {oct(path.lstat().st_mode)}"
         else:
             state[key] = hashlib.sha256(path.read_bytes()).hexdigest() + f" {oct(path.stat().st_mode & 0o777)}"
     return state

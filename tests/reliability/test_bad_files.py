@@ -6,10 +6,13 @@ or type, or not a file at all.
 
 from __future__ import annotations
 
+import json
+import os
+
 import numpy as np
 import pytest
 
-from tests.reliability.conftest import BUNDLED_C3D, assert_refused, run_cli, snapshot
+from tests.reliability.conftest import BUNDLED_C3D, MARKER_VERTICES, assert_refused, run_cli, snapshot
 
 
 def _garbage(n=4096, seed=0):
@@ -40,6 +43,13 @@ MOTION_CASES = {
     "bad-rate.npz": lambda p: _npz(p, positions=np.zeros((2, 1, 3)), frame_rate=np.array("fast"), units="mm"),
     "zero-frames.npz": lambda p: _npz(p, positions=np.zeros((0, 1, 3)), frame_rate=30.0, units="mm"),
     "folder.trc": lambda p: p.mkdir(),
+    # not regular files: a size check reads st_size 0, a read would block (FIFO) or never end (device)
+    "fifo.trc": lambda p: os.mkfifo(p),
+    "device.trc": lambda p: p.symlink_to("/dev/zero"),
+    "device.npz": lambda p: p.symlink_to("/dev/urandom"),
+    # finite numbers too large to drive (the fits' squares overflow); reading and writing them stays exact
+    "huge.npz": lambda p: _npz(p, positions=np.full((4, 6, 3), 1e300), marker_names=np.array(list("abcdef")),
+                               frame_rate=np.array(30.0), units=np.array("mm")),
 }
 
 MESH_CASES = {
@@ -52,6 +62,21 @@ MESH_CASES = {
     "nan.obj": lambda p: p.write_text("v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
     "unknown.xyz": lambda p: p.write_text("0 0 0\n"),
     "folder.obj": lambda p: p.mkdir(),
+    "fifo.obj": lambda p: os.mkfifo(p),
+    "device.ply": lambda p: p.symlink_to("/dev/zero"),
+    # formats meshio reads but facedrive does not pre-check, and one meshio would print-and-exit on
+    "gmsh.msh": lambda p: p.write_text("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n4000000000\n"),
+    "polydata.vtk": lambda p: p.write_text("# vtk DataFile Version 4.2\nx\nASCII\nDATASET POLYDATA\n"
+                                           "POINTS 3 float\n0 0 0 1 0 0 0 1 0\n"),
+}
+
+MAP_CASES = {
+    "fifo.json": lambda p: os.mkfifo(p),
+    "device.json": lambda p: p.symlink_to("/dev/zero"),
+    "beyond-mesh.json": lambda p: p.write_text(json.dumps({**MARKER_VERTICES, "a": 10**20})),
+    "not-in-take.json": lambda p: p.write_text(json.dumps({**MARKER_VERTICES, "x\u2028\n<y>": 3})),
+    "long-string.json": lambda p: p.write_text(json.dumps({**MARKER_VERTICES, "a": "[" * 100_000})),
+    "long-name.json": lambda p: p.write_text(json.dumps({**MARKER_VERTICES, "n" * 100_000: 3})),
 }
 
 
@@ -79,3 +104,27 @@ def test_bad_mesh_file(animate_case, capsys, name):
     code, _, err = run_cli(capsys, "animate", path, *animate_case["common"][1:], "-o", out)
     assert_refused(code, err, path)
     assert snapshot(animate_case["dir"]) == before
+
+
+@pytest.mark.parametrize("name", list(MAP_CASES))
+def test_bad_marker_map(animate_case, capsys, name):
+    """A map that is not a regular file, or whose entries cannot drive the mesh: one short line naming the map."""
+    path = animate_case["dir"] / name
+    MAP_CASES[name](path)
+    before = snapshot(animate_case["dir"])
+    code, _, err = run_cli(capsys, "animate", animate_case["mesh_path"], animate_case["take"], "--map", path,
+                           *animate_case["common"][4:], "-o", animate_case["dir"] / "out.npz")
+    assert_refused(code, err, path)
+    assert len(err) < 400, err  # a user's string is cut and escaped, never echoed whole
+    assert snapshot(animate_case["dir"]) == before
+
+
+@pytest.mark.parametrize("vertices", ["v 1 1 1\n" * 56, "v 1e300 1e300 1e300\n" + "v 1 1 1\n" * 55])
+def test_a_mesh_the_driver_cannot_normalise_is_refused_naming_the_file(animate_case, capsys, vertices):
+    """Found at the driver's set-up (every vertex at one point, or beyond float32): the file is named, not 'mesh'."""
+    path = animate_case["dir"] / "degenerate.obj"
+    path.write_text(vertices + "".join(f"f {i} {i + 1} {i + 8}\n" for i in range(1, 40)))
+    code, _, err = run_cli(capsys, "animate", path, *animate_case["common"][1:], "-o", animate_case["dir"] / "o.npz",
+                           "--quiet")
+    assert_refused(code, err, path)
+    assert not (animate_case["dir"] / "o.npz").exists()

@@ -87,6 +87,17 @@ def test_a_link_planted_at_the_lock_creates_nothing_where_it_points(animate_case
     assert (folder / lock_name.format(output)).is_symlink()  # the planted link itself is not removed either
 
 
+@pytest.mark.parametrize("planted", ["fifo", "folder"])
+def test_a_fifo_or_a_folder_at_the_lock_is_refused_by_name_without_blocking(tmp_path, planted):
+    """Not a link, yet not facedrive's either: a FIFO (opening it must not wait for a reader) or a folder."""
+    lock = tmp_path / ".out.npz.facedrive-lock"
+    os.mkfifo(lock) if planted == "fifo" else lock.mkdir()
+    with pytest.raises(fd.FaceDriveError, match=r"out.npz: its lock .* is (not a plain file|a folder)"):
+        files.atomic_write(tmp_path / "out.npz", lambda tmp: tmp.write_bytes(b"x"))
+    assert not (tmp_path / "out.npz").exists() and (lock.is_dir() or lock.is_fifo())
+    assert _ours(tmp_path) == [lock.name]  # nothing of ours beside what was planted
+
+
 def test_a_hard_link_at_the_lock_is_refused_not_written(tmp_path):
     precious = tmp_path / "precious.txt"
     precious.write_text("keep me")

@@ -172,3 +172,27 @@ def test_a_symlink_planted_in_a_commands_output_folder_is_refused(tmp_path, caps
         assert main([command, "-o", str(folder)]) == 2
         assert "symbolic link" in capsys.readouterr().err
     assert victim.read_text() == "precious"
+
+
+@pytest.mark.parametrize("key", ["take", "mesh", "map", "output", *batch.OUTPUT_FILE_OPTIONS, "rig", "prior"])
+@pytest.mark.parametrize("value", [5, 2.5, True, None, ["a.npz"], {"path": "a.npz"}])
+def test_a_manifest_file_field_that_is_not_a_string_is_refused_by_name(tmp_path, key, value):
+    """JSON gives numbers, lists and objects too: a file field takes a string, never str(5) as a folder '5'."""
+    manifest = _write_manifest(tmp_path, [_row(), {**_row(output="second.npz"), key: value}])
+    if value is None and key in ("take", "mesh", "map", "output"):
+        match = rf"take 1: no {key}"
+    elif value is None:
+        match = rf"take 1: {key}: expected a file name"
+    else:
+        match = rf"take 1: {key}: expected a file name \(a string\), got {type(value).__name__}"
+    with pytest.raises(fd.FaceDriveError, match=match):
+        batch.read_manifest(manifest, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_csv_manifest_saved_with_a_byte_order_mark_reads(tmp_path):
+    """Spreadsheets save UTF-8 CSV with a BOM: the first column is still 'take', not '\\ufefftake'."""
+    manifest = tmp_path / "manifest.csv"
+    manifest.write_text("\ufefftake,mesh,map,output\na.c3d,head.obj,map.json,ok.npz\n", encoding="utf-8")
+    (take,) = batch.read_manifest(manifest, tmp_path / "out")
+    assert take.take == tmp_path / "a.c3d" and take.output.name == "ok.npz"

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FaceDriveError, one_of, positive_number
+from ..errors import quoted, FaceDriveError, one_of, positive_number
 from ..files import atomic_write
 from ..limits import check_allocation, load_npy, load_npz
 
@@ -219,6 +219,21 @@ class Take:
         """(F, m) bool mask: True where the marker was seen in that frame."""
         return ~np.isnan(self.positions[..., 0])
 
+    def largest_coordinate(self) -> float:
+        """The largest ``|coordinate|`` of a present sample (0 when none), a block of frames at a time.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> Take(np.array([[[1.0, -7.0, np.nan]]]), ["a"], frame_rate=30.0).largest_coordinate()
+        0.0
+        """
+        largest = 0.0
+        for block in frame_blocks(self.n_frames):
+            part = np.abs(self.positions[block])
+            largest = max(largest, float(part.max(initial=0.0, where=~np.isnan(part))))
+        return largest
+
     def present_counts(self) -> np.ndarray:
         """(m,) int64: in how many frames each marker was seen (``present.sum(axis=0)`` without the mask).
 
@@ -312,7 +327,7 @@ def _writeable(positions: np.ndarray) -> np.ndarray:
 
 
 def _name_list(names, limit: int = 5) -> str:
-    shown = ", ".join(f"'{n}'" for n in list(names)[:limit])
+    shown = ", ".join(quoted(n) for n in list(names)[:limit])
     more = len(names) - limit
     return shown + (f" and {more} more" if more > 0 else "")
 
@@ -362,8 +377,10 @@ def read_take(path, *, units: str | None = None, up_axis: str | None = None,
         raise FaceDriveError(
             f"{path}: unknown take format '{path.suffix}' (expected one of {', '.join(TAKE_SUFFIXES)})"
         )
-    if not path.is_file():
+    if not path.exists():
         raise FaceDriveError(f"{path}: no such file")
+    if not path.is_file():  # a folder, a FIFO or a device: its size says nothing about what a read would take
+        raise FaceDriveError(f"{path}: not a regular file")
     if path.stat().st_size == 0:
         raise FaceDriveError(f"{path}: the file is empty")
     where = str(path)

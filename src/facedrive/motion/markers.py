@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, quoted
 from ..files import atomic_write
 from ..limits import load_json
 from ..surface_points import WEIGHT_TOLERANCE, SurfacePoints
@@ -90,7 +90,8 @@ def _integer_entry(value, where: str, label: str) -> int:
         if cell.lstrip("+-").isdigit():
             value = int(cell)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise FaceDriveError(f"{where}: {label}: index {value!r} is not an integer")
+        raise FaceDriveError(f"{where}: {label}: index {quoted(value) if isinstance(value, str) else value!r} "
+                             "is not an integer")
     value = int(value)
     if value < 0:
         raise FaceDriveError(f"{where}: {label}: index {value} is negative")
@@ -178,7 +179,7 @@ def read_index_file(path, *, what: str = "vertex indices", surface_points: bool 
         for value in raw:
             if isinstance(value, str):  # JSON has real integers: a quoted one is a mistake
                 label = names[raw.index(value)] if names else f"entry {raw.index(value)}"
-                raise FaceDriveError(f"{where}: {label}: index {value!r} is not an integer")
+                raise FaceDriveError(f"{where}: {label}: index {quoted(value)} is not an integer")
     else:
         rows = [row for row in csv.reader(io.StringIO(text)) if row]
         rows = [[c.split("#", 1)[0].strip() for c in row] for row in rows]
@@ -235,7 +236,21 @@ def read_marker_map(path) -> dict[str, int | SurfacePoint]:
     {'nose_tip': 4275, 'chin': SurfacePoint(face=7, weights=(0.5, 0.5, 0.0))}
     """
     names, values = read_index_file(path, what="marker map", surface_points=True, names_required=True)
-    return dict(zip(names, values, strict=True))
+    return MarkerMap(zip(names, values, strict=True), source=str(path))
+
+
+class MarkerMap(dict):
+    """A marker map read from a file: a dict that also names its file (``source``) in messages.
+
+    Examples
+    --------
+    >>> MarkerMap({"chin": 4}, source="map.json").source
+    'map.json'
+    """
+
+    def __init__(self, *args, source: str = "marker map", **kwargs):
+        super().__init__(*args, **kwargs)
+        self.source = source
 
 
 def write_marker_map(path, mapping: dict) -> None:
@@ -380,9 +395,10 @@ def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, Mar
 
     if not isinstance(take, Take):
         raise FaceDriveError(f"take: expected a facedrive.motion.Take, got {type(take).__name__}")
+    where = getattr(mapping, "source", "marker map")
     mapping = dict(mapping)
     if not mapping:
-        raise FaceDriveError("marker map: empty (it must name at least one marker)")
+        raise FaceDriveError(f"{where}: empty (it must name at least one marker)")
     faces = mesh.faces if isinstance(mesh, Mesh) else None
     n_vertices = mesh.n_vertices if isinstance(mesh, Mesh) else int(mesh)
     exact = {n: i for i, n in enumerate(take.marker_names)}
@@ -400,30 +416,30 @@ def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, Mar
             absent.append(name)
     if absent:
         raise FaceDriveError(
-            f"marker map: {len(absent)} mapped markers are not in {take.source}: {_name_list(absent)}"
+            f"{where}: {len(absent)} mapped markers are not in {take.source}: {_name_list(absent)}"
         )
     names = list(mapping)
     m = len(names)
     surface = [j for j, v in enumerate(mapping.values()) if isinstance(v, SurfacePoint)]
     if surface and faces is None:
-        raise FaceDriveError(f"marker map: marker '{names[surface[0]]}' is a surface point; pass the mesh, "
+        raise FaceDriveError(f"{where}: marker {quoted(names[surface[0]])} is a surface point; pass the mesh, "
                              "not a count")
     vertex_of = np.full(m, -1, dtype=np.int64)
     for j, (name, value) in enumerate(mapping.items()):
         if isinstance(value, SurfacePoint):
             if not 0 <= value.face < len(faces):
-                raise FaceDriveError(f"marker map: marker '{name}' names face {value.face}, outside the mesh's "
+                raise FaceDriveError(f"{where}: marker {quoted(name)} names face {value.face}, outside the mesh's "
                                      f"{len(faces)} faces")
             size = int(np.count_nonzero(faces[value.face] >= 0))
             if len(value.weights) != size:
-                raise FaceDriveError(f"marker map: marker '{name}' gives {len(value.weights)} weights for face "
+                raise FaceDriveError(f"{where}: marker {quoted(name)} gives {len(value.weights)} weights for face "
                                      f"{value.face}, which has {size} corners")
             continue
-        index = _integer_entry(value, "marker map", f"marker '{name}'")
+        index = _integer_entry(value, where, f"marker {quoted(name)}")
         if index >= n_vertices:
             outside = sum(1 for v in mapping.values() if not isinstance(v, SurfacePoint) and int(v) >= n_vertices)
             raise FaceDriveError(
-                f"marker map: marker '{name}' maps to vertex {index}, outside the mesh's "
+                f"{where}: marker {quoted(name)} maps to vertex {index}, outside the mesh's "
                 f"{n_vertices} vertices ({outside} such markers)"
             )
         vertex_of[j] = index
@@ -463,7 +479,7 @@ def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, Mar
         b = int(np.flatnonzero(np.arange(m) != first[inverse])[0])
         a = int(first[inverse[b]])
         place = where or f"vertex {vertex_of[a]}"
-        raise FaceDriveError(f"marker map: markers '{names[a]}' and '{names[b]}' both map to {place}")
+        raise FaceDriveError(f"{where}: markers '{names[a]}' and '{names[b]}' both map to {place}")
     columns_arr = np.array(columns, dtype=np.int64)
     if len(np.unique(columns_arr)) != len(columns_arr):
         raise FaceDriveError("marker map: two map names match the same take marker")

@@ -200,7 +200,7 @@ class Stabilisation:
         return self.take.positions
 
 
-def stabilise(take: Take, stable_markers=None, reference=None, *, out=None) -> Stabilisation:
+def stabilise(take: Take, stable_markers=None, reference=None, *, out=None, poses: bool = True) -> Stabilisation:
     """Remove rigid head motion from a take with a per-frame Kabsch fit of stable markers.
 
     Parameters
@@ -216,6 +216,10 @@ def stabilise(take: Take, stable_markers=None, reference=None, *, out=None) -> S
     out : (F, m, 3) float64 array, optional
         Where the stabilised positions go; may be ``take.positions`` itself (stabilised in
         place, no second copy of a long take). Default: a new array.
+    poses : bool
+        Keep the per-frame head poses and residuals (default). False keeps only ``valid``
+        (``rotations``, ``translations`` and ``residual`` are None): a take stabilised
+        to be driven, and never reposed, then holds no per-frame array beside its positions.
 
     Returns
     -------
@@ -277,26 +281,30 @@ def stabilise(take: Take, stable_markers=None, reference=None, *, out=None) -> S
     elif not (isinstance(out, np.ndarray) and out.shape == take.positions.shape and out.dtype == np.float64
               and out.flags.writeable):
         raise FaceDriveError(f"out: expected a writeable float64 array of shape {take.positions.shape}")
-    rotations = np.empty((n_frames, 3, 3))
-    translations = np.empty((n_frames, 3))
+    # without poses, each block's are let go once the block is stabilised
+    block_rows = n_frames if poses else min(n_frames, frame_blocks(n_frames)[0].stop)
+    rotations, translations, residual = np.empty((block_rows, 3, 3)), np.empty((block_rows, 3)), np.empty(block_rows)
     valid = np.empty(n_frames, dtype=bool)
-    residual = np.empty(n_frames)
     # in blocks of frames: the fit's temporaries and the whole take's (p - t) would be more full copies of
     # the take beside the result; each block is fitted before it is overwritten (out may be the take itself)
     for block in frame_blocks(n_frames):
+        rows = block if poses else slice(0, min(block.stop, n_frames) - block.start)
         stable = take.positions[block, columns]
-        _, rotations[block], translations[block], valid[block] = _procrustes(ref, stable, None, with_scale=False)
-        fitted = np.einsum("fij,kj->fki", rotations[block], ref) + translations[block, None, :]
+        _, rotations[rows], translations[rows], valid[block] = _procrustes(ref, stable, None, with_scale=False)
+        fitted = np.einsum("fij,kj->fki", rotations[rows], ref) + translations[rows, None, :]
         error = ((fitted - stable) ** 2).sum(axis=-1)
         used = np.isfinite(error)
         with np.errstate(invalid="ignore", divide="ignore"):
-            residual[block] = np.sqrt(np.where(used, error, 0.0).sum(axis=1) / used.sum(axis=1))
-        out[block] = np.einsum("fji,fmj->fmi", rotations[block], take.positions[block] - translations[block, None, :])
-    residual = np.where(valid, residual, np.nan)
+            residual[rows] = np.sqrt(np.where(used, error, 0.0).sum(axis=1) / used.sum(axis=1))
+        out[block] = np.einsum("fji,fmj->fmi", rotations[rows], take.positions[block] - translations[rows, None, :])
     if not valid.any():
         raise FaceDriveError(
             f"{take.source}: no frame has 3 non-collinear stable markers present; cannot stabilise"
         )
+    if poses:
+        residual = np.where(valid, residual, np.nan)
+    else:
+        rotations = translations = residual = None
     return Stabilisation(
         take=replace(take, positions=out, source=f"{take.source} (stabilised)"),
         rotations=rotations,
