@@ -50,8 +50,8 @@ def quoted(value, limit: int = 60) -> str:
 
     Examples
     --------
-    >>> quoted("jaw\nleft"), quoted("x" * 100, limit=5)
-    ("'jaw\\nleft'", "'xxxxx...'")
+    >>> print(quoted("jaw" + chr(10) + "left"), quoted("x" * 100, limit=5))
+    'jaw\\nleft' 'xxxxx...'
     """
     text = repr(str(value))[1:-1]
     return f"'{text[:limit]}...'" if len(text) > limit else f"'{text}'"

@@ -6,8 +6,9 @@ made for the source still fit the result. The two general mesh libraries do not 
 for real face OBJ files: on the ICT-FaceKit OBJ, ``trimesh`` splits vertices along UV
 seams (26,719 become 257,701) and triangulates the quads, and ``meshio`` refuses the file
 because it holds more texture coordinates than vertices. OBJ is therefore read and written
-here (vectorised with numpy, texture coordinates kept); every other format (PLY, OFF, STL,
-VTK, ...) goes through ``meshio``, whose cell blocks are concatenated in file order.
+here (vectorised with numpy, texture coordinates kept); PLY, OFF, STL, VTK and VTU go through
+``meshio``, whose cell blocks are concatenated in file order, after their stated sizes are
+checked (no other meshio format is read: each would be a parser whose counts nobody checked).
 
 Polygons are stored as one integer array ``faces`` of shape (F, K), K the largest polygon
 size, shorter polygons padded with -1 at the end (the layout of the ICT model itself).
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,7 +41,7 @@ __all__ = [
     "MESH_SUFFIXES",
 ]
 
-#: File suffixes that :func:`save_mesh` writes (STL triangulates); :func:`load_mesh` also reads what meshio reads.
+#: File suffixes that :func:`save_mesh` writes (STL triangulates); :func:`load_mesh` also reads .off.
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".vtk", ".vtu")  # meshio writes OFF as triangles only: not offered
 
 
@@ -298,8 +300,8 @@ def load_mesh(path) -> Mesh:
     Parameters
     ----------
     path : str or Path
-        ``.obj`` (read here, texture coordinates kept) or any format ``meshio`` reads
-        (``.ply``, ``.off``, ``.stl``, ``.vtk``, ...).
+        ``.obj`` (read here, texture coordinates kept), or ``.ply``, ``.off``, ``.stl``,
+        ``.vtk`` or ``.vtu`` (read by ``meshio`` once their stated sizes are checked).
 
     Returns
     -------
@@ -496,7 +498,9 @@ def _read_meshio(path: Path) -> Mesh:
                              f"{', '.join(MESHIO_READ_SUFFIXES[:-1])} and {MESHIO_READ_SUFFIXES[-1]})")
     _check_stated_counts(path)
     try:  # the format's own reader: meshio.read prints its errors and calls sys.exit
-        m = readers[suffix](str(path))
+        with warnings.catch_warnings():  # e.g. STL's 32-bit count test overflows on every text file
+            warnings.simplefilter("ignore", RuntimeWarning)
+            m = readers[suffix](str(path))
     except meshio.ReadError as exc:
         raise FaceDriveError(f"{path}: unknown or unreadable mesh format ({exc})") from None
     except Exception as exc:  # meshio raises many types on corrupt files

@@ -168,3 +168,16 @@ def test_one_reader_same_formats_and_refusals(tmp_path):
     (tmp_path / "sp.json").write_text('{"a": {"face": 1, "weights": [1, 0, 0]}}')
     with pytest.raises(FaceDriveError, match="expected a vertex index, got a surface point"):
         read_index_file(tmp_path / "sp.json")
+
+
+def test_a_gap_report_lists_a_bounded_number_of_gaps_and_keeps_them_all():
+    """A long take has thousands of gaps: its text (printed on stderr) names the first few and counts the rest."""
+    from facedrive.motion import Take, gap_report
+
+    positions = np.zeros((3000, 2, 3))
+    positions[5::10, 1] = np.nan  # 300 one-frame gaps
+    positions[7::20] = np.nan  # 150 empty frames
+    report = gap_report(Take(positions, ["a", "b"], frame_rate=30.0))
+    text = str(report)
+    assert len(report.gaps) == 600 and len(text.splitlines()) < 30, text  # 150 + 450
+    assert "and 580 more gaps" in text and "and 130 more runs" in text

@@ -247,6 +247,7 @@ def test_every_meshio_format_refuses_a_stated_size_it_cannot_hold(tmp_path, caps
     assert not (tmp_path / "out.npz").exists()
 
 
+@pytest.mark.filterwarnings("error")  # and without a raw warning (meshio's STL count test overflows on text files)
 def test_meshio_formats_that_hold_what_they_state_still_read(tmp_path):
     """The checks refuse lies only: every written format, compressed VTU included, reads back whole."""
     mesh = fd.Mesh(np.random.default_rng(0).normal(size=(40, 3)), np.arange(60).reshape(20, 3) % 40)

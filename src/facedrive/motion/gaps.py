@@ -64,12 +64,20 @@ class GapReport:
         ]
         if len(self.empty_frames):
             starts, lengths = _runs(np.isin(np.arange(self.n_frames), self.empty_frames)[:, None])[1:]
+            more = len(starts) - _LISTED_GAPS
             lines.append("  empty frames: " + ", ".join(
-                f"{s}" if n == 1 else f"{s}-{s + n - 1}" for s, n in zip(starts, lengths, strict=True)))
-        for gap in self.gaps:
+                f"{s}" if n == 1 else f"{s}-{s + n - 1}"
+                for s, n in zip(starts[:_LISTED_GAPS], lengths[:_LISTED_GAPS], strict=True))
+                + (f" and {more} more runs" if more > 0 else ""))
+        for gap in self.gaps[:_LISTED_GAPS]:  # a long take has thousands: they are all in .gaps
             lines.append(f"  {gap.marker}: frames {gap.start}-{gap.start + gap.length - 1} ({gap.length})")
+        if len(self.gaps) > _LISTED_GAPS:
+            lines.append(f"  ... and {len(self.gaps) - _LISTED_GAPS} more gaps")
         return "\n".join(lines)
 
+
+#: Gaps a report lists in its text (all of them stay in ``GapReport.gaps``).
+_LISTED_GAPS = 20
 
 #: Bytes of (frames x markers) masks gap_report holds at once.
 _MASK_BYTES = 1 << 22
