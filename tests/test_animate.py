@@ -369,7 +369,7 @@ def test_a_consumed_take_is_prepared_in_place_to_the_same_bits(synthetic, target
 
     names = synthetic.take.marker_names
     mapping = {n: synthetic.marker_map[n] for n in names[:41]}  # every marker of the take, or a subset
-    take = _long_take(synthetic, 8193, names[:in_take], up_axis)  # a block of frames and one more
+    take = _long_take(synthetic, 8193, names[:in_take], up_axis)  # whole blocks of frames and one more
     kept = take.positions.copy()
     preparation = TakePreparation(neutral_frames="0:30", retarget=retarget,
                                   stable_markers=stable if stable == "auto" else names[stable])

@@ -125,7 +125,7 @@ class NeutralChoice:
 
 
 #: Bytes of one (frames x markers) float64 block that the pair variation holds (it holds about nine).
-_PAIR_BLOCK_BYTES = 1 << 22
+_PAIR_BLOCK_BYTES = 1 << 20
 
 
 def _pair_variation(positions: np.ndarray, columns: np.ndarray) -> np.ndarray:

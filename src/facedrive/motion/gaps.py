@@ -80,7 +80,7 @@ class GapReport:
 _LISTED_GAPS = 20
 
 #: Bytes of (frames x markers) masks gap_report holds at once.
-_MASK_BYTES = 1 << 22
+_MASK_BYTES = 1 << 20
 
 
 def _runs(missing: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -307,7 +307,7 @@ class Take:
 
 
 #: Frames a whole-take step handles at once: bounds its temporaries beside a long take.
-FRAME_BLOCK = 8192
+FRAME_BLOCK = 2048
 
 
 def frame_blocks(n_frames: int, block: int = FRAME_BLOCK):
