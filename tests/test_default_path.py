@@ -201,9 +201,6 @@ def test_the_default_command_on_an_expressive_ict_take(tmp_path, face_model, pla
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="MISSED (issue 16): on this MakeHuman take the automatic neutral picks a held lip "
-                   "purse (the mesh residual and the pose density cannot tell it from rest); measured 0.188 cm against "
-                   "0.101 cm, 1.85x; strict: remove the mark when the default reaches 1.25x")
 def test_the_default_command_on_an_expressive_makehuman_take(tmp_path):
     if not MAKEHUMAN.is_file():
         pytest.skip(f"the MakeHuman head {MAKEHUMAN} is not present (../shared)")

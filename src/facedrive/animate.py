@@ -40,9 +40,10 @@ from .anchors import ANCHORS_AUTO, ANCHORS_NONE, resolve_anchors
 from .drivers import DEFAULT_DRIVER, driver_spec, make_driver
 from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer
 from .mesh import Mesh, as_mesh
-from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
+from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, repose,
                      resolve_marker_map, stabilise as stabilise_take)
-from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, marker_regions
+from .motion.auto import (NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, held_pose,
+                          marker_regions)
 from .motion.frames import parse_frame_range
 from .motion.io import UNITS
 
@@ -116,10 +117,13 @@ class TakePreparation:
         the automatic choice (:func:`facedrive.motion.auto.choose_stable_markers`).
     neutral_frames : "auto", str or slice
         The actor's neutral (``"A:B"``, averaged, NaN-aware): displacements are measured
-        from it when retargeting. ``"auto"``: chosen by the default policy of
-        :func:`facedrive.motion.auto.choose_neutral_frames` (the held pose closest to the
-        mesh's marker layout), or by the one named (one of ``NEUTRAL_POLICIES``); a
-        disagreement among the policies is passed to ``report`` as a warning.
+        from it when retargeting; a marker missing in every one of them takes its neutral
+        from the take's other frames of the same pose (:func:`facedrive.motion.auto.held_pose`).
+        ``"auto"``: chosen by the default policy of
+        :func:`facedrive.motion.auto.choose_neutral_frames` (the held pose whose marker
+        layout a smooth warp of the mesh's reaches best), or by the one named (one of
+        ``NEUTRAL_POLICIES``); a disagreement among the policies is passed to ``report``
+        as a warning.
     retarget : {"global", "region", "none"} or None
         Carry each marker's displacement from the actor's neutral onto its mesh point,
         scaled globally, per region or not at all (``"none"``: the take is already in the
@@ -391,14 +395,21 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
 
     retargeter = None
     if options.retarget is not None:
-        seen = np.isfinite(positions[neutral_slice]).all(axis=2).any(axis=0)
-        if not seen.all():  # checked here, before neutral_pose, to name the markers, the take and the option
+        # a marker missing over the whole neutral hold takes its neutral from the frames of the same pose elsewhere
+        actor_neutral = held_pose(positions, neutral_slice)
+        seen = np.isfinite(actor_neutral).all(axis=1)
+        in_frames = np.isfinite(positions[neutral_slice]).all(axis=2).any(axis=0)
+        if not seen.all():  # checked here to name the markers, the take and the option
             absent = [n for n, ok in zip(names, seen, strict=True) if not ok]
             raise FaceDriveError(
                 f"{source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
-                f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
+                f"{neutral_slice.start}:{neutral_slice.stop} and in every other frame of that pose; choose other "
+                f"--neutral-frames"
             )
-        actor_neutral = neutral_pose(positions, neutral_slice, marker_names=names)
+        if not in_frames.all():
+            filled = [n for n, ok in zip(names, in_frames, strict=True) if not ok]
+            chose(f"neutral of {', '.join(filled[:5])}{' ...' if len(filled) > 5 else ''} (missing in the neutral "
+                  f"frames): from the take's other frames of the same pose")
         regions = options.regions
         if options.retarget == "region" and (regions is None or (isinstance(regions, str)
                                                                  and regions == REGIONS_AUTO)):

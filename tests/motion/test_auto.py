@@ -97,11 +97,12 @@ def test_the_median_pose_is_an_expression_when_the_face_rarely_rests():
     assert median.frames.start >= 15 and "by median," in str(median)
 
 
-def test_without_mesh_points_the_mesh_term_is_left_out():
+def test_without_mesh_points_the_mesh_terms_are_left_out():
     _, positions, _ = _expressive("start")
     choice = choose_neutral_frames(positions, 30.0)
-    assert choice.policy == "density" and not any("mesh" in c for c in choice.candidates)
-    assert choose_neutral_frames(positions, 30.0, policy="mesh").policy == "density+median"
+    assert choice.policy == "density" and not any("mesh" in c or "shape" in c for c in choice.candidates)
+    assert choose_neutral_frames(positions, 30.0, policy="shape+median").policy == "median"
+    assert choose_neutral_frames(positions, 30.0, policy="mesh").policy == "density"
 
 
 def test_neutral_choice_refuses_bad_arguments():

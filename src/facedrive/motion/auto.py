@@ -9,10 +9,11 @@ and a user can override it.
 * :func:`choose_stable_markers`: the most rigid subset, the markers whose pairwise
   distances vary least over the take (at least four, spread out; forehead and nose bridge
   favoured; jaw, lip, mouth and chin markers never chosen).
-* :func:`choose_neutral_frames`: after stabilisation, the held pose closest to the mesh's
-  own marker layout (a similarity-fit residual plus a pose-density score), or, by policy,
-  the window closest to the per-marker median pose; the candidates' disagreement is
-  reported.
+* :func:`choose_neutral_frames`: after stabilisation, the held pose whose marker layout the
+  mesh's own marker points reach by the smoothest warp (the residual of a fit of smooth
+  warps of the mesh's layout), or, by policy, a similarity-fit residual, a pose-density
+  score or the window closest to the per-marker median pose; the candidates' disagreement
+  is reported. :func:`held_pose` averages the chosen frames into the actor's neutral.
 * :func:`marker_regions`: regions of the marker layout by Ward clustering of the neutral
   positions, for per-region displacement scaling.
 """
@@ -28,8 +29,8 @@ import numpy as np
 from ..errors import FaceDriveError, positive_int
 from .io import Take
 
-__all__ = ["StableChoice", "NeutralChoice", "choose_stable_markers", "choose_neutral_frames", "marker_regions",
-           "NEUTRAL_AUTO", "NEUTRAL_POLICIES", "NEUTRAL_TERMS", "DEFAULT_NEUTRAL_POLICY"]
+__all__ = ["StableChoice", "NeutralChoice", "choose_stable_markers", "choose_neutral_frames", "held_pose",
+           "marker_regions", "NEUTRAL_AUTO", "NEUTRAL_POLICIES", "NEUTRAL_TERMS", "DEFAULT_NEUTRAL_POLICY"]
 
 #: The value of ``neutral_frames`` / ``--neutral-frames`` that asks for the automatic choice.
 NEUTRAL_AUTO = "auto"
@@ -60,19 +61,22 @@ class StableChoice:
         return f"stable markers (auto): {', '.join(self.names)}; rigidity residual {self.residual:.3g}"
 
 
-#: How :func:`choose_neutral_frames` scores a window (see its docstring); the first is the default.
 #: The scores a neutral policy adds up (see :func:`choose_neutral_frames`).
-NEUTRAL_TERMS = ("mesh", "density", "median")
-NEUTRAL_POLICIES = ("mesh+density", "mesh+density+median", "mesh+median", "density+median", "mesh", "density",
-                    "median")
+NEUTRAL_TERMS = ("shape", "mesh", "density", "median")
+#: The policies ``--neutral-frames`` takes by name; any sum of :data:`NEUTRAL_TERMS` joined by ``+`` also runs.
+NEUTRAL_POLICIES = ("shape", "shape+density", "mesh+density", "mesh", "density", "median")
 #: The policy of ``neutral_frames="auto"``, chosen by benchmarks/bench_neutral.py (docs/animation.md).
-DEFAULT_NEUTRAL_POLICY = "mesh+density"
+DEFAULT_NEUTRAL_POLICY = "shape"
 
 _HOLD_NOISE = 2.0  # a frame is still in the held pose within this many times the window's scatter
 _NEIGHBOURHOOD_S = 0.5  # density: distance to the k-th nearest frame, k = half a second of frames
 _MAX_DENSITY_FRAMES = 2000  # density on at most this many (evenly strided) frames: O(F^2) memory and time
 _DISAGREE_TYPICAL = 0.5  # candidates disagree when their poses are this far apart, as a fraction of
 _DISAGREE_SPREAD = 0.01  # ... a typical frame's distance from the neutral, or of the layout's size
+_SHAPE_MODES = 0.4  # shape: the smooth warps are affine plus this fraction of the layout graph's smoothest modes
+_SHAPE_NEIGHBOURS = 8  # ... of a graph joining each of the mesh's marker points to this many nearest ones
+_SHAPE_CHUNK = 4096  # shape: frames fitted at once (bounds the (chunk, m, k) block)
+_MESH_TERMS = ("shape", "mesh")  # the scores that need the mesh's marker points
 
 
 @dataclass(frozen=True)
@@ -230,30 +234,37 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
                           policy: str = DEFAULT_NEUTRAL_POLICY) -> NeutralChoice:
     """The held pose most likely to be the actor's rest pose.
 
-    Three scores rate every frame (lower: more like rest):
+    Four scores rate every frame (lower: more like rest):
 
-    * ``"median"``: RMS distance from the per-marker median pose. Right when the face
-      rests for most of the take, or when its expressions move different markers (the
-      median of each marker is then its rest position); wrong when one expression holds
-      for most of it.
-    * ``"mesh"``: the residual of a similarity fit (Umeyama) of the frame's markers onto
-      ``mesh_points``, the mesh's own marker points: the neutral mesh is the best evidence
-      of what neutral looks like. The actor is not the mesh, so the residual never reaches
-      zero, and an expression that moves the markers towards the mesh's proportions can
-      undercut the rest pose. A marker missing from a frame counts at its median residual,
-      so dropouts do not make a frame look better.
+    * ``"shape"`` (the default): the RMS residual of the best fit of the frame's markers by
+      a smooth warp of ``mesh_points``, the mesh's own marker points: an affine map plus
+      the smoothest modes (40 % of the markers' count) of a graph joining each mesh point
+      to its 8 nearest. The neutral mesh is the best evidence of what neutral looks like,
+      and the actor's face differs from it smoothly (size, proportions), while an
+      expression bends the layout locally (lips purse, brows lift), which no smooth warp
+      follows. How often a pose is held does not enter, so a take that rests for 10 % of
+      its length is scored as one that rests for 90 %.
+    * ``"mesh"``: the residual of a similarity fit (Umeyama) onto ``mesh_points``; the
+      identity difference that a smooth warp would absorb stays in it and can outweigh an
+      expression.
     * ``"density"``: the RMS distance to the k-th nearest frame in pose (k: half a second of
       frames): a held pose is dense. The rest pose is held, but so is a held expression.
+    * ``"median"``: RMS distance from the per-marker median pose. Right when the face
+      rests for most of the take; wrong when one expression holds for most of it.
 
-    A policy names one score or a sum of them (the default ``"mesh+density"``: the held
-    pose closest to the mesh's layout), each divided by its median window score; it picks the window (``window_seconds``) of lowest mean, which
+    A marker missing from a frame counts at its median residual, so dropouts do not make a
+    frame look better. A policy names one score or a sum of them, each divided by its
+    median window score; it picks the window (``window_seconds``) of lowest mean, which
     then grows to the whole held pose around it (the frames whose distance from its pose
     stays within twice the window's own scatter), so that the neutral averages the hold.
-    Without ``mesh_points`` the ``mesh`` term is left out. The held pose of each policy of
-    :data:`NEUTRAL_POLICIES` that can run is returned in ``candidates``; the single-score
-    candidates whose mean pose lies farther from the chosen one than half a typical frame's
-    distance from it (and than 1 % of the marker layout's RMS size) are listed in
-    ``disagreeing``. ``docs/animation.md`` has the measurements that chose the default
+    A marker the chosen frames never see takes its neutral from the take's other frames of
+    the same pose (:func:`held_pose`); only when there are none is the choice made again
+    among the windows that see every marker. Without ``mesh_points`` the ``shape`` and
+    ``mesh`` terms are left out. The held pose of each policy of :data:`NEUTRAL_POLICIES`
+    that can run is returned in ``candidates``; the single-score candidates whose mean
+    pose lies farther from the chosen one than half a typical frame's distance from it
+    (and than 1 % of the marker layout's RMS size) are listed in ``disagreeing``.
+    ``docs/animation.md`` has the measurements that chose the default
     (``benchmarks/bench_neutral.py``).
 
     Parameters
@@ -301,7 +312,9 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     if not enough.any():
         raise FaceDriveError("positions: no frame has 80 % of the markers present; cannot choose a neutral")
     if mesh_points is None:
-        terms = [t for t in terms if t != "mesh"] or ["density", "median"]
+        # without the mesh, the pose density (bench_neutral.py: worst take 1.60x the exact neutral's error, the
+        # median's 4.08x)
+        terms = [t for t in terms if t not in _MESH_TERMS] or ["density"]
     policy = "+".join(terms)
 
     scores = {"median": _window_means(_median_scores(positions, enough), window),
@@ -309,23 +322,28 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
                                                        max(1, int(round(_NEIGHBOURHOOD_S * frame_rate)))), window)}
     if mesh_points is not None:
         scores["mesh"] = _window_means(_mesh_scores(positions, present, enough, mesh_points), window)
-    # a window must see every marker at least once: its mean is the neutral of each (a marker the take never
-    # sees has no neutral anywhere; the caller warns that it is not driven)
-    seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
-    blind = ((seen[window:] - seen[:-window]) == 0)[:, present.any(axis=0)].any(axis=1)
-    if blind.all():
-        raise FaceDriveError(f"positions: no window of {window} frames sees every marker; cannot choose a neutral "
-                             f"(pass the neutral frames)")
-    for values in scores.values():
-        values[blind] = np.inf
+        scores["shape"] = _window_means(_shape_scores(positions, present, enough, mesh_points), window)
     if not np.isfinite(scores["median"]).any():
         raise FaceDriveError(f"positions: no window of {window} frames in which every frame has 80 % of the markers; "
                              f"cannot choose a neutral (pass the neutral frames)")
     normalised = {name: _normalised(values) for name, values in scores.items()}
     runnable = [p for p in dict.fromkeys([policy, *NEUTRAL_POLICIES]) if set(_policy_terms(p)) <= set(scores)]
     combined = {p: sum(normalised[t] for t in _policy_terms(p)) for p in runnable}
-    starts = {p: int(np.argmin(values)) for p, values in combined.items()}
-    candidates = {p: _held_run(positions, enough, slice(start, start + window)) for p, start in starts.items()}
+    # a window may miss a marker when the take's other frames of its pose see it (held_pose); when they do
+    # not, the choice is made again among the windows that see every marker (one the take never sees aside)
+    seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
+    blind = ((seen[window:] - seen[:-window]) == 0)[:, present.any(axis=0)].any(axis=1)
+    starts, candidates = {}, {}
+    for name, values in combined.items():
+        start = int(np.argmin(values))
+        frames = _held_run(positions, enough, slice(start, start + window))
+        if blind[start] and not np.isfinite(held_pose(positions, frames)[:, 0][present.any(axis=0)]).all():
+            if blind.all():
+                raise FaceDriveError(f"positions: no window of {window} frames sees every marker, nor do the frames "
+                                     f"of its pose; cannot choose a neutral (pass the neutral frames)")
+            start = int(np.argmin(np.where(blind, np.inf, values)))
+            frames = _held_run(positions, enough, slice(start, start + window))
+        starts[name], candidates[name] = start, frames
     chosen = candidates[policy]
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in a whole window: left out
@@ -345,6 +363,101 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     margin = float(np.median(rival) - best[starts[policy]]) if len(rival) else 0.0
     confidence = float(np.clip((rival.min() - best[starts[policy]]) / margin, 0.0, 1.0)) if margin > 0 else 1.0
     return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing)
+
+
+def held_pose(positions, frames) -> np.ndarray:
+    """The actor's neutral from its frames: their NaN-aware mean, gaps filled from the same pose elsewhere.
+
+    A marker that none of ``frames`` sees (a dropout over the whole hold) takes the mean of
+    the take's other frames that see it and hold the same pose: whose RMS distance from the
+    frames' mean pose, over the markers both have, is within twice the frames' own scatter
+    (capture noise). A marker no such frame sees stays NaN.
+
+    Parameters
+    ----------
+    positions : (F, m, 3) array
+        Head-stabilised marker positions (NaN where missing).
+    frames : slice or (k,) int array
+        The neutral frames.
+
+    Returns
+    -------
+    (m, 3) float64
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rest = np.arange(12.0).reshape(1, 4, 3)
+    >>> take = np.concatenate([rest] * 10 + [rest + 5.0] * 10 + [rest] * 10)
+    >>> take[:10, 3] = np.nan                 # marker 3 missing over the first hold
+    >>> bool(np.allclose(held_pose(take, slice(0, 10)), rest[0]))
+    True
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing from every frame: NaN
+        pose = np.nanmean(positions[frames], axis=0)
+        missing = ~np.isfinite(pose).all(axis=1)
+        if not missing.any():
+            return pose
+        distance = np.sqrt(np.nanmean(((positions - pose) ** 2).sum(axis=2), axis=1))  # (F,) over the seen markers
+        scatter = float(np.nanmedian(distance[frames]))
+        same = np.isfinite(distance) & (distance <= _HOLD_NOISE * max(scatter, 0.0))
+        if scatter > 0 and same.any():
+            pose[missing] = np.nanmean(positions[same][:, missing], axis=0)
+    return pose
+
+
+def _shape_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray, mesh_points: np.ndarray) -> np.ndarray:
+    """(F,) RMS residual of each frame's fit by a smooth warp of the mesh's points (see choose_neutral_frames).
+
+    The warps are linear in a basis of the mesh's points (an affine map and the graph's
+    smoothest modes), so each frame's fit is one weighted least-squares solve over the
+    markers it has; frames are fitted in chunks of batched normal equations.
+    """
+    basis = _smooth_basis(mesh_points)  # (m, k)
+    n_frames, n_markers = positions.shape[:2]
+    squared = np.full((n_frames, n_markers), np.nan)
+    ridge = 1e-9 * np.eye(basis.shape[1])
+    for start in range(0, n_frames, _SHAPE_CHUNK):  # chunks of frames, each chunk one batched solve
+        block = slice(start, min(start + _SHAPE_CHUNK, n_frames))
+        weights = present[block].astype(np.float64)  # (c, m)
+        values = np.where(present[block][..., None], positions[block], 0.0)  # (c, m, 3)
+        weighted = weights[:, :, None] * basis  # (c, m, k)
+        normal = np.swapaxes(weighted, 1, 2) @ basis + ridge  # (c, k, k)
+        coefficients = np.linalg.solve(normal, np.swapaxes(weighted, 1, 2) @ values)  # (c, k, 3)
+        fitted = basis @ coefficients  # (c, m, 3)
+        squared[block] = ((fitted - positions[block]) ** 2).sum(axis=2)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typical = np.nanmedian(np.where(enough[:, None], squared, np.nan), axis=0)  # (m,)
+    squared = np.where(present, squared, np.where(np.isfinite(typical), typical, 0.0))
+    return np.where(enough, np.sqrt(squared.mean(axis=1)), np.inf)
+
+
+def _smooth_basis(points: np.ndarray) -> np.ndarray:
+    """(m, k) basis of smooth warps of a marker layout: x, y, z and the layout graph's smoothest modes.
+
+    The graph joins each point to its ``_SHAPE_NEIGHBOURS`` nearest (Gaussian weights at the
+    median neighbour distance); its Laplacian's first eigenvectors are the smoothest functions
+    on the layout (the first is the constant, so with x, y, z the basis holds every affine map).
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    centred = points - points.mean(axis=0)
+    centred = centred / max(float(np.sqrt((centred**2).sum(axis=1).mean())), np.finfo(float).tiny)
+    neighbours = min(_SHAPE_NEIGHBOURS, n - 1)
+    distance, index = cKDTree(centred).query(centred, neighbours + 1)
+    scale = float(np.median(distance[:, 1:])) or 1.0
+    weights = np.zeros((n, n))
+    rows = np.repeat(np.arange(n), neighbours)
+    weights[rows, index[:, 1:].ravel()] = np.exp(-((distance[:, 1:].ravel() / scale) ** 2))
+    weights = np.maximum(weights, weights.T)
+    laplacian = np.diag(weights.sum(axis=1)) - weights
+    _, modes = np.linalg.eigh(laplacian)
+    count = min(n, max(4, int(round(_SHAPE_MODES * n))))
+    return np.hstack([centred, modes[:, :count]])
 
 
 def _policy_terms(policy) -> list[str]:
