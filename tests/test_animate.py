@@ -79,6 +79,23 @@ def test_missing_markers_and_empty_frames(synthetic, short, target_mesh):
         animate_take(target_mesh, holed, synthetic.marker_map, neutral_frames="0:5", empty_frames="error")
 
 
+def test_a_marker_missing_over_the_whole_neutral_takes_its_neutral_from_the_same_pose(synthetic, short, target_mesh):
+    positions = short.positions.copy()
+    positions[0:5, 7] = np.nan  # marker 7 gone over the neutral frames, seen in the rest of the opening hold
+    holed = replace(short, positions=positions)
+    reports = []
+    result = animate_take(target_mesh, holed, synthetic.marker_map, neutral_frames="0:5", report=reports.append)
+    whole = animate_take(target_mesh, short, synthetic.marker_map, neutral_frames="0:5")
+    assert any(short.marker_names[7] in r and "same pose" in r for r in reports), reports
+    # the hold's other frames give marker 7's neutral to within the capture noise: RMS under 0.1 mm (measured 0.03)
+    assert np.sqrt(((result.frames[20:] - whole.frames[20:]) ** 2).sum(axis=2).mean()) < 0.01
+    centre = np.nanmean(short.positions[30:], axis=1, keepdims=True)
+    positions[30:] = centre + 1.1 * (short.positions[30:] - centre)  # another pose (not a rigid motion)
+    positions[:30, 7] = np.nan  # marker 7 seen only there
+    with pytest.raises(fd.FaceDriveError, match="every other frame of that pose"):
+        animate_take(target_mesh, replace(short, positions=positions), synthetic.marker_map, neutral_frames="0:5")
+
+
 def test_gaps_longer_than_allowed_are_reported(synthetic, target_mesh):
     result = animate_take(target_mesh, synthetic.take, synthetic.marker_map, neutral_frames="0:30", max_gap_frames=15)
     assert not result.gaps.ok and all(g.length > 15 for g in result.gaps.gaps)
@@ -254,6 +271,8 @@ def test_animate_option_errors_name_the_flag_before_reading_the_take(files, caps
         (["-o", d / "x.glb", "--blender", d / "no-blender"], "--blender: applies to FBX output only"),
         (["-o", d / "x.glb", "--curves", "livelink"], "--curves: applies to a rig's weights CSV"),
         (["-o", d / "x.csv", "--rig", d / "rig.npz", "--curves-map", d / "m.json"], "--curves-map"),
+        # the accepted forms are listed: auto, the policies by name, frames
+        (["-o", d / "x.npz", "--neutral-frames", "banana"], "expected auto, a policy (shape, shape+density"),
     ]
     for argv, match in cases:
         before = sorted(p.name for p in d.iterdir())

@@ -125,8 +125,21 @@ def test_registration_without_landmarks_finds_them_on_both_sides(face_model):
     # the user names some of the take's markers: the same registration
     named = register_markers(mesh, take, landmark_markers={"nose_tip": take.marker_names[0]})
     np.testing.assert_allclose(named.points, reg.points, atol=1e-6)
-    with pytest.raises(FaceDriveError, match="not in the take"):
+    with pytest.raises(FaceDriveError, match="'absent' is not among the markers"):
         register_markers(mesh, take, landmark_markers={"chin": "absent"})
+
+
+def test_register_command_refuses_an_unknown_landmark_marker_before_any_work(tmp_path, capsys):
+    from facedrive.motion import synthesize_take, write_c3d
+
+    take, mesh = tmp_path / "take.c3d", tmp_path / "mesh.obj"
+    write_c3d(take, synthesize_take(seed=0, duration_s=0.2).take)
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    out = tmp_path / "map.json"
+    assert main(["register", str(mesh), str(take), "--landmark-markers", "chin=NoSuch",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'NoSuch' is not among the markers" in err and not out.exists()
 
 
 def test_a_left_right_swap_is_diagnosed_by_name(face_model):

@@ -31,6 +31,7 @@ listed in the result's report.
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
 from dataclasses import dataclass, field, fields
 
@@ -72,11 +73,16 @@ def _stable_markers(value, name):
     return tuple(value)
 
 
+_FRAME_RANGE = re.compile(r"-?\d+|-?\d*\s*:\s*-?\d*")  # "A", "A:B", ":B", "A:" (motion.frames.parse_frame_range)
+
+
 def _neutral_frames(value, name):
-    if isinstance(value, (str, slice)):
+    if isinstance(value, slice) or (isinstance(value, str) and value in (NEUTRAL_AUTO, *NEUTRAL_POLICIES)):
         return value
-    raise FaceDriveError(f"{name} must be {NEUTRAL_AUTO!r}, a policy ({', '.join(NEUTRAL_POLICIES)}), 'A:B' or a "
-                         f"slice, got {value!r}")
+    if isinstance(value, str) and _FRAME_RANGE.fullmatch(value.strip()):  # its bounds are checked on the take
+        return value
+    raise FaceDriveError(f"{name}: expected {NEUTRAL_AUTO}, a policy ({', '.join(NEUTRAL_POLICIES)}), frames A:B or A, "
+                         f"or a slice, got {value!r}")
 
 
 def _regions(value, name):

@@ -404,7 +404,7 @@ def cmd_landmarks(args) -> int:
 def cmd_register(args) -> int:
     from .mesh import load_mesh
     from .motion import read_take, write_marker_map
-    from .register import register_markers, render_registration
+    from .register import check_landmark_markers, register_markers, render_registration
 
     mesh_path, motion_path, out = Path(args.mesh), Path(args.motion), Path(args.output)
     landmarks_path = Path(args.landmarks) if args.landmarks else None
@@ -414,6 +414,7 @@ def cmd_register(args) -> int:
         _check_output(Path(args.preview), [mesh_path, motion_path, landmarks_path, out], (".png", ".pdf", ".svg"))
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
+    check_landmark_markers(landmark_markers, take)  # before any work is announced
     landmarks = head_landmarks = None
     if landmarks_path is not None:
         from .landmarks import LANDMARK_NAMES
@@ -621,8 +622,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"markers on rigid parts of the head (default: {', '.join(DEFAULT_STABLE_MARKERS)} where "
                         f"present, else {STABLE_AUTO}: the most rigid subset of the take)")
     g.add_argument("--neutral-frames", default=TakePreparation.neutral_frames, metavar="auto|POLICY|A:B",
-                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the held pose closest to the mesh's "
-                        f"marker layout; or a policy: {', '.join(NEUTRAL_POLICIES)}; see docs/animation.md)")
+                   help=f"the actor's neutral frames (default {NEUTRAL_AUTO}: the held pose whose marker layout a smooth "
+                        f"warp of the mesh's reaches best; or a policy: {', '.join(NEUTRAL_POLICIES)}; see "
+                        f"docs/animation.md)")
     g.add_argument("--scaling", choices=[*SCALINGS, SCALING_OFF], default=TakePreparation.retarget,
                    help=f"retarget displacements with global, per-region or no scaling; '{SCALING_OFF}' uses the "
                         "marker positions as they are (they must sit on the mesh) (default global)")

@@ -50,7 +50,7 @@ from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_mark
 from .motion.markers import SurfacePoint
 from .motion.stabilise import _procrustes
 
-__all__ = ["Registration", "register_markers", "render_registration", "front_skin", "SNAPS"]
+__all__ = ["Registration", "register_markers", "render_registration", "front_skin", "check_landmark_markers", "SNAPS"]
 
 #: How :func:`register_markers` binds a marker: to its closest surface point, or to a vertex.
 SNAPS = ("surface", "vertex")
@@ -366,6 +366,32 @@ def _mirror_pairs(actor, lm_rows, spacing):
     return pairs
 
 
+def check_landmark_markers(landmark_markers, take: Take) -> dict | None:
+    """``landmark_markers`` (landmark name -> the take's marker) checked against the take, before any work.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.motion import Take
+    >>> take = Take(np.zeros((2, 2, 3)), ["Nose", "Chin"], 30.0)
+    >>> check_landmark_markers({"chin": "Chin"}, take)
+    {'chin': 'Chin'}
+    """
+    from .landmarks import LANDMARK_NAMES
+
+    if landmark_markers is None:
+        return None
+    named = dict(landmark_markers)
+    unknown = [n for n in named if n not in LANDMARK_NAMES]
+    if unknown:
+        raise FaceDriveError(f"--landmark-markers: unknown landmark name {unknown[0]!r}; the names are "
+                             f"{', '.join(LANDMARK_NAMES)}")
+    absent = [m for m in named.values() if m not in take.marker_names]
+    if absent:
+        raise FaceDriveError(f"--landmark-markers: marker {absent[0]!r} is not among the markers of {take.source}")
+    return named
+
+
 def _automatic_landmarks(mesh, names, actor, stabilised, mesh_up_axis, landmark_markers, head_landmarks):
     """Marker -> vertex for the landmarks found (or named) on both sides, their left/right pairs, and warnings."""
     from .landmarks import LANDMARK_NAMES, find_landmark_markers, find_landmarks
@@ -478,6 +504,7 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
     automatic = landmarks is None
     if landmarks is not None:
         landmarks = _check_landmarks(landmarks, take, mesh.n_vertices)
+    landmark_markers = check_landmark_markers(landmark_markers, take)
     take = take.to_units(mesh_units).to_up_axis(mesh_up_axis)
     neutral, seen, frames, stabilised = _neutral(take, neutral_frames, stable_markers)
     names = [n for n, ok in zip(take.marker_names, seen, strict=True) if ok]
