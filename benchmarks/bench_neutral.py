@@ -18,7 +18,13 @@ and shared) with the neutral each policy chooses and with the exact neutral fram
 oracle); the score is the mean over frames of the per-frame RMS (cm) over all vertices
 against the ground truth. "at rest" counts the takes where the policy's frames lie in the
 true hold (every expression weight under 0.15: the first frames of a fade are within the
-noise).
+noise). The grid tables give the default's worst ratio to the oracle per neutral fraction
+and place, per head.
+
+Leave-one-marker-out against the truth: on each synthetic take the leave-one-marker-out
+RMS (cm, every 10th frame) of SSLPA-LTSA with the oracle's, the default's and the median's
+neutral, beside their error against the truth: whether the only figure a real take gives
+ranks neutrals as the truth does.
 
 The real jaw take (../shared/data/animface/jaw.c3d, skipped with a message when absent) is
 registered on the ICT and MakeHuman heads as benchmarks/bench_real_captures.py does; it has
@@ -26,6 +32,7 @@ no truth, so the table gives each policy's window, the RMS distance (mm) of its 
 the default's, and the leave-one-marker-out RMS (cm) of SSLPA-LTSA with that neutral.
 
     nice -n 10 python benchmarks/bench_neutral.py [--seeds 2] [--duration 10] [--heads ict,makehuman] [--no-real]
+        [--no-loo]
 """
 
 from __future__ import annotations
@@ -100,9 +107,15 @@ def _makehuman_head():
     return head
 
 
-def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman")) -> list[dict]:
+def _loo_rms(cv) -> float:
+    """RMS over the markers that have a prediction (a marker missing in every sampled frame has none: NaN)."""
+    return float(np.sqrt(np.nanmean(cv.errors**2)))
+
+
+def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman"), loo: bool = True) -> list[dict]:
     from facedrive.animate import DriverConfig, TakePreparation, animate_take, build_take_driver, prepare_take
     from facedrive.datasets import load_face_model
+    from facedrive.evaluate import leave_one_out
     from facedrive.motion.auto import DEFAULT_NEUTRAL_POLICY, choose_neutral_frames
     from facedrive.motion.synthetic import NEUTRAL_PLACES
 
@@ -153,6 +166,10 @@ def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman
         assert f": {chosen.start}:{chosen.stop} by " in default_text, (default_text, chosen)
         row["disagree"] = bool(choice.disagreeing)
         row["confidence"] = choice.confidence
+        if loo:  # the leave-one-marker-out figure of the oracle's, the default's and the median's neutral
+            row["loo"] = {name: _loo_rms(leave_one_out(mesh, synthetic.take, synthetic.marker_map, frame_step=10,
+                                                       neutral_frames=windows[name]))
+                          for name in ("oracle", DEFAULT_NEUTRAL_POLICY, "median")}
         rows.append(row)
         report(f"{head} {performance} {fraction} {place} seed {seed}: " + ", ".join(
             f"{k} {v:.4f}" for k, v in row["rms"].items()))
@@ -182,7 +199,7 @@ def real_rows(report) -> list[dict]:
             cv = leave_one_out(mesh, take, mapping, frame_step=20, neutral_frames=window)
             rows.append({"head": head, "policy": name, "window": [window.start, window.stop],
                          "apart_mm": 10.0 * float(np.sqrt(((pose - default_pose) ** 2).sum(axis=1).mean())),
-                         "loo": float(cv.rms), "confidence": choice.confidence if name == choice.policy else None})
+                         "loo": _loo_rms(cv), "confidence": choice.confidence if name == choice.policy else None})
             report(f"jaw on {head}: {rows[-1]}")
     return rows
 
@@ -193,15 +210,16 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=float, default=10.0, help="seconds per synthetic take")
     parser.add_argument("--heads", default="ict,makehuman", help="heads of the synthetic takes (default %(default)s)")
     parser.add_argument("--no-real", action="store_true", help="skip the real jaw take")
+    parser.add_argument("--no-loo", action="store_true", help="skip leave-one-marker-out on the synthetic takes")
     parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
-    from facedrive.motion.auto import NEUTRAL_POLICIES
+    from facedrive.motion.auto import DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES
 
     def report(text):
         print(f"  {text}", file=sys.stderr, flush=True)
 
     t0 = time.perf_counter()
-    rows = synthetic_rows(args.seeds, args.duration, report, heads=tuple(args.heads.split(",")))
+    rows = synthetic_rows(args.seeds, args.duration, report, heads=tuple(args.heads.split(",")), loo=not args.no_loo)
     policies = [*NEUTRAL_POLICIES, "oracle"]
     print(f"Synthetic takes ({args.duration:g} s at 30 fps; ICT: {args.seeds} actor identities per case on mesh "
           f"identity {MESH_IDENTITY}; MakeHuman: one warped actor per case): mean per-frame RMS against the truth "
@@ -231,6 +249,42 @@ def main(argv=None) -> int:
         mean_ratio = np.mean([r["rms"][p] / r["rms"]["oracle"] for r in rows])
         print(f"| {p} | {hits[p]} of {len(rows)} | {worst[p]:.2f}x | {mean_ratio:.2f}x |")
     print()
+    default = DEFAULT_NEUTRAL_POLICY
+    for head, label in (("ict", "ICT"), ("makehuman", "MakeHuman")):
+        grid = [r for r in rows if r["head"] == head and r["performance"] == "expressive"]
+        if not grid:
+            continue
+        print(f"{label}: the default ({default}) against the oracle per neutral fraction and place, worst take "
+              f"(mean per-frame RMS ratio)")
+        print()
+        print("| neutral fraction | start | middle | end |")
+        print("|---|---|---|---|")
+        for fraction in FRACTIONS:
+            cells = []
+            for place in ("start", "middle", "end"):
+                ratios = [r["rms"][default] / r["rms"]["oracle"] for r in grid
+                          if r["fraction"] == fraction and r["place"] == place]
+                cells.append(f"{max(ratios):.2f}x" if ratios else "-")
+            print(f"| {int(100 * fraction)} % | " + " | ".join(cells) + " |")
+        print()
+    if all("loo" in r for r in rows):
+        print("Leave-one-marker-out RMS (cm, every 10th frame) against the truth (mean per-frame RMS, cm), with the "
+              "oracle's, the default's and the median's neutral:")
+        print()
+        print("| take | oracle: truth / LOO | " + f"{default}: truth / LOO | median: truth / LOO |")
+        print("|---|---|---|---|")
+        misled = 0
+        for r in rows:
+            if r["rms"]["median"] > 1.25 * r["rms"]["oracle"]:  # the median's neutral is wrong on this take
+                misled += r["loo"]["median"] < r["loo"]["oracle"]
+                label = f"{r['head']} {r['performance']} {r['fraction'] or ''} {r['place'] or ''} seed {r['seed']}"
+                print(f"| {label} | " + " | ".join(f"{r['rms'][k]:.4f} / {r['loo'][k]:.4f}"
+                                                  for k in ("oracle", default, "median")) + " |")
+        wrong = sum(r["rms"]["median"] > 1.25 * r["rms"]["oracle"] for r in rows)
+        print()
+        print(f"(the takes where the median's neutral is over 1.25x the oracle's error against the truth: {wrong}; "
+              f"on {misled} of them leave-one-out scores the median's neutral better than the exact one)")
+        print()
     flagged = [r for r in rows if r["disagree"]]
     print(f"The candidates disagreed (warning printed) on {len(flagged)} of {len(rows)} takes; confidence of the "
           f"default's choice: median {np.median([r['confidence'] for r in rows]):.2f}, lowest "

@@ -7,7 +7,7 @@ import pytest
 
 from facedrive.errors import FaceDriveError
 from facedrive.motion import Take
-from facedrive.motion.auto import (DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES, choose_neutral_frames,
+from facedrive.motion.auto import (DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES, choose_neutral_frames, held_pose,
                                    choose_stable_markers, marker_regions)
 
 
@@ -126,3 +126,34 @@ def test_a_window_must_see_every_marker():
     take[::2, 3] = 0.0  # every other frame lacks a quarter of the markers: no window is whole
     with pytest.raises(FaceDriveError, match="80 %"):
         choose_neutral_frames(take, frame_rate=40.0)
+
+
+def test_the_shape_score_sees_a_local_expression_through_a_smooth_identity_difference():
+    rng = np.random.default_rng(1)
+    # 60 markers on a face-like cap; the actor: an affine map of the mesh's layout plus a smooth warp larger
+    # than the expression, which moves 6 neighbouring markers (a local bulge) and is held for 85 % of the take
+    angles = rng.uniform([-1.0, -1.0], [1.0, 1.0], size=(60, 2))
+    mesh_points = np.column_stack([np.sin(angles[:, 0]), np.sin(angles[:, 1]), np.cos(angles).prod(axis=1)]) * 8.0
+    affine = np.array([[1.1, 0.1, 0.0], [-0.05, 0.95, 0.1], [0.0, 0.05, 1.0]])
+    rest = mesh_points @ affine.T + 3.0 + 0.6 * np.sin(mesh_points[:, [1, 2, 0]] / 8.0 * np.pi)
+    bulge = np.argsort(np.linalg.norm(mesh_points - mesh_points[0], axis=1))[:6]
+    expression = rest.copy()
+    expression[bulge] += [0.0, 0.0, 0.4]
+    take = np.concatenate([np.repeat(rest[None], 15, 0), np.repeat(expression[None], 85, 0)])
+    take += rng.normal(size=take.shape) * 0.01
+    shape = choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points)
+    assert shape.policy == "shape" and shape.frames.stop <= 15, shape
+    assert shape.candidates["median"].start >= 15 and "median" in shape.disagreeing
+    assert choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points, policy="median").frames.start >= 15
+
+
+def test_a_window_may_miss_a_marker_that_the_same_pose_elsewhere_sees():
+    rest = np.zeros((1, 5, 3)) + np.arange(5)[None, :, None]
+    take = np.concatenate([rest] * 20 + [rest + 0.5] * 30 + [rest] * 30)  # rest at 0..19 and 50..79
+    take += np.random.default_rng(0).normal(size=take.shape) * 0.001
+    take[:20, 4] = np.nan  # marker 4 missing over the first rest hold only
+    choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
+    assert choice.frames.stop <= 20 or choice.frames.start >= 50
+    pose = held_pose(take, slice(0, 20))
+    np.testing.assert_allclose(pose, rest[0], atol=0.01)  # marker 4 from frames 50..79, not the 0.5 pose
+    assert not np.isfinite(held_pose(take[:50], slice(0, 20))[4]).any()  # seen only in another pose: NaN
