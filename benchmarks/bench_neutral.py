@@ -11,7 +11,7 @@ ICT identity than the mesh (identity seeds 3, 4, ... against the mesh's 2), head
 * the same expressive takes on the MakeHuman head (../shared; its own blendshapes, held
   expressions from benchmarks/data/held_expressions_makehuman.json, 60 markers from
   :func:`facedrive.motion.synthetic.blendshape_marker_vertices`), the actor the head 5 %
-  larger under a seeded smooth 0.3 cm warp.
+  larger under a seeded smooth 0.3 cm warp (one warp and motion per seed).
 
 Each take is animated on the mesh (SSLPA-LTSA, automatic anchors, one driver built once
 and shared) with the neutral each policy chooses and with the exact neutral frames (the
@@ -128,7 +128,8 @@ def synthetic_rows(seeds: int, duration: float, report, heads=("ict", "makehuman
     if "makehuman" in heads:
         if MAKEHUMAN_MODEL.exists():
             makehuman = _makehuman_head()
-            cases += [("makehuman", "expressive", f, at, 0) for f in FRACTIONS for at in NEUTRAL_PLACES]
+            cases += [("makehuman", "expressive", f, at, s) for f in FRACTIONS for at in NEUTRAL_PLACES
+                      for s in range(seeds)]
         else:
             report(f"MakeHuman takes skipped: needs {MAKEHUMAN_MODEL} (../shared)")
     rows, drivers = [], {}
@@ -206,7 +207,8 @@ def real_rows(report) -> list[dict]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=2, help="actor identities (and motion seeds) per case")
+    parser.add_argument("--seeds", type=int, default=2, help="actors (ICT identities, MakeHuman warps) and motion "
+                        "seeds per case")
     parser.add_argument("--duration", type=float, default=10.0, help="seconds per synthetic take")
     parser.add_argument("--heads", default="ict,makehuman", help="heads of the synthetic takes (default %(default)s)")
     parser.add_argument("--no-real", action="store_true", help="skip the real jaw take")
@@ -222,7 +224,7 @@ def main(argv=None) -> int:
     rows = synthetic_rows(args.seeds, args.duration, report, heads=tuple(args.heads.split(",")), loo=not args.no_loo)
     policies = [*NEUTRAL_POLICIES, "oracle"]
     print(f"Synthetic takes ({args.duration:g} s at 30 fps; ICT: {args.seeds} actor identities per case on mesh "
-          f"identity {MESH_IDENTITY}; MakeHuman: one warped actor per case): mean per-frame RMS against the truth "
+          f"identity {MESH_IDENTITY}; MakeHuman: {args.seeds} warped actors per case): mean per-frame RMS against the truth "
           f"(cm), SSLPA-LTSA, automatic anchors; (n) = takes")
     print()
     print("| case | " + " | ".join(policies) + " |")

@@ -88,7 +88,7 @@ class NeutralChoice:
     frames : slice
     policy : str
         The policy that chose ``frames`` (scores joined by ``+``, as run: without mesh
-        points the ``mesh`` term is left out).
+        points the ``shape`` and ``mesh`` terms are left out).
     confidence : float
         In [0, 1]: ``(rival - chosen) / (typical rival - chosen)`` of the policy's window
         scores, where the rivals are the windows of another pose (as far from the chosen one
@@ -402,8 +402,8 @@ def held_pose(positions, frames) -> np.ndarray:
             return pose
         distance = np.sqrt(np.nanmean(((positions - pose) ** 2).sum(axis=2), axis=1))  # (F,) over the seen markers
         scatter = float(np.nanmedian(distance[frames]))
-        same = np.isfinite(distance) & (distance <= _HOLD_NOISE * max(scatter, 0.0))
-        if scatter > 0 and same.any():
+        same = np.isfinite(distance) & (distance <= _HOLD_NOISE * scatter)  # noise-free: the exact pose only
+        if same.any():
             pose[missing] = np.nanmean(positions[same][:, missing], axis=0)
     return pose
 
