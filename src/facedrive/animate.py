@@ -391,7 +391,8 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
 
     if isinstance(options.neutral_frames, str) and options.neutral_frames in (NEUTRAL_AUTO, *NEUTRAL_POLICIES):
         policy = {} if options.neutral_frames == NEUTRAL_AUTO else {"policy": options.neutral_frames}
-        neutral = choose_neutral_frames(positions, frame_rate, mesh_points=binding.points(mesh.vertices), **policy)
+        neutral = choose_neutral_frames(positions, frame_rate, mesh_points=binding.points(mesh.vertices),
+                                        units=options.mesh_units, **policy)
         chose(str(neutral))
         if neutral.warning and report is not None:
             report(neutral.warning)

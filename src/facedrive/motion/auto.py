@@ -102,6 +102,8 @@ class NeutralChoice:
         The held pose each policy of :data:`NEUTRAL_POLICIES` that could run would choose.
     disagreeing : tuple of str
         Single-score candidates whose pose is far from the chosen one's (see :func:`choose_neutral_frames`).
+    units : str
+        The positions' units, for the printed distances ("" when not known).
     """
 
     frames: slice
@@ -111,11 +113,13 @@ class NeutralChoice:
     median_distance: float
     candidates: dict = field(default_factory=dict)
     disagreeing: tuple = ()
+    units: str = ""
 
     def __str__(self) -> str:
+        unit = f" {self.units}" if self.units else ""
         return (f"neutral frames (auto): {self.frames.start}:{self.frames.stop} by {self.policy}, confidence "
-                f"{self.confidence:.2f}; {self.distance:.3g} from the median pose (a typical frame is "
-                f"{self.median_distance:.3g} from this neutral)")
+                f"{self.confidence:.2f}; {self.distance:.3g}{unit} RMS from the median pose (a typical frame is "
+                f"{self.median_distance:.3g}{unit} from this neutral)")
 
     @property
     def warning(self) -> str | None:
@@ -231,7 +235,7 @@ def _spread(points: np.ndarray) -> bool:
 
 
 def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 0.25, *, mesh_points=None,
-                          policy: str = DEFAULT_NEUTRAL_POLICY) -> NeutralChoice:
+                          policy: str = DEFAULT_NEUTRAL_POLICY, units: str = "") -> NeutralChoice:
     """The held pose most likely to be the actor's rest pose.
 
     Four scores rate every frame (lower: more like rest):
@@ -279,6 +283,8 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
         The mesh's points the markers drive (in marker order, any frame and units).
     policy : str
         Scores of :data:`NEUTRAL_TERMS` joined by ``+`` (e.g. one of :data:`NEUTRAL_POLICIES`).
+    units : str
+        The positions' units, for the choice's printed distances.
 
     Returns
     -------
@@ -362,7 +368,7 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     rival = best[other_pose & np.isfinite(best)]
     margin = float(np.median(rival) - best[starts[policy]]) if len(rival) else 0.0
     confidence = float(np.clip((rival.min() - best[starts[policy]]) / margin, 0.0, 1.0)) if margin > 0 else 1.0
-    return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing)
+    return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing, str(units))
 
 
 def held_pose(positions, frames) -> np.ndarray:
