@@ -75,7 +75,6 @@ _DISAGREE_TYPICAL = 0.5  # candidates disagree when their poses are this far apa
 _DISAGREE_SPREAD = 0.01  # ... a typical frame's distance from the neutral, or of the layout's size
 _SHAPE_MODES = 0.4  # shape: the smooth warps are affine plus this fraction of the layout graph's smoothest modes
 _SHAPE_NEIGHBOURS = 8  # ... of a graph joining each of the mesh's marker points to this many nearest ones
-_SHAPE_CHUNK = 4096  # shape: frames fitted at once (bounds the (chunk, m, k) block)
 _MESH_TERMS = ("shape", "mesh")  # the scores that need the mesh's marker points
 
 
@@ -417,23 +416,29 @@ def held_pose(positions, frames) -> np.ndarray:
 def _shape_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray, mesh_points: np.ndarray) -> np.ndarray:
     """(F,) RMS residual of each frame's fit by a smooth warp of the mesh's points (see choose_neutral_frames).
 
-    The warps are linear in a basis of the mesh's points (an affine map and the graph's
-    smoothest modes), so each frame's fit is one weighted least-squares solve over the
-    markers it has; frames are fitted in chunks of batched normal equations.
+    The warps are linear in a basis ``B`` of the mesh's points (an affine map and the graph's
+    smoothest modes), so the fit of a whole frame is the hat matrix ``H = B B^+`` applied to
+    it, one (m, m) product for every frame. A frame missing the markers M is fitted on the
+    others exactly: the missing values that the fit reproduces solve
+    ``(I - H_MM) x_M = H_MO x_O``, one |M| x |M| system per frame, batched over the frames
+    that miss the same number of markers.
     """
     basis = _smooth_basis(mesh_points)  # (m, k)
-    n_frames, n_markers = positions.shape[:2]
-    squared = np.full((n_frames, n_markers), np.nan)
-    ridge = 1e-9 * np.eye(basis.shape[1])
-    for start in range(0, n_frames, _SHAPE_CHUNK):  # chunks of frames, each chunk one batched solve
-        block = slice(start, min(start + _SHAPE_CHUNK, n_frames))
-        weights = present[block].astype(np.float64)  # (c, m)
-        values = np.where(present[block][..., None], positions[block], 0.0)  # (c, m, 3)
-        weighted = weights[:, :, None] * basis  # (c, m, k)
-        normal = np.swapaxes(weighted, 1, 2) @ basis + ridge  # (c, k, k)
-        coefficients = np.linalg.solve(normal, np.swapaxes(weighted, 1, 2) @ values)  # (c, k, 3)
-        fitted = basis @ coefficients  # (c, m, 3)
-        squared[block] = ((fitted - positions[block]) ** 2).sum(axis=2)
+    hat = basis @ np.linalg.pinv(basis)  # (m, m)
+    n_markers = positions.shape[1]
+    n_frames = positions.shape[0]
+    filled = np.where(present[..., None], positions, 0.0).transpose(1, 0, 2).reshape(n_markers, -1)  # (m, 3F)
+    once = hat @ filled  # H x of every frame in one product; with x_M = 0, its missing rows are H_MO x_O
+    missing = n_markers - present.sum(axis=1)
+    view = filled.reshape(n_markers, n_frames, 3)
+    for count in np.unique(missing[enough & (missing > 0)]):  # a loop over missing-marker counts, not frames
+        frames = np.flatnonzero(enough & (missing == count))
+        index = np.argsort(present[frames], axis=1, kind="stable")[:, :count]  # (f, c) the missing markers
+        block = hat[index[:, :, None], index[:, None, :]]  # (f, c, c) H_MM
+        rhs = once.reshape(n_markers, n_frames, 3)[index, frames[:, None]]  # (f, c, 3)
+        view[index, frames[:, None]] = np.linalg.solve(np.eye(count) - block + 1e-12 * np.eye(count), rhs)
+    residual = (filled - hat @ filled).reshape(n_markers, n_frames, 3).transpose(1, 0, 2)  # (F, m, 3)
+    squared = np.where(present, (residual**2).sum(axis=2), np.nan)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         typical = np.nanmedian(np.where(enough[:, None], squared, np.nan), axis=0)  # (m,)
