@@ -86,13 +86,11 @@ def test_a_marker_missing_over_the_whole_neutral_takes_its_neutral_from_the_same
     reports = []
     result = animate_take(target_mesh, holed, synthetic.marker_map, neutral_frames="0:5", report=reports.append)
     whole = animate_take(target_mesh, short, synthetic.marker_map, neutral_frames="0:5")
-    assert any(short.marker_names[7] in r and "same pose" in r for r in reports), reports
+    assert any(short.marker_names[7] in r and "nearest that pose" in r for r in reports), reports
     # the hold's other frames give marker 7's neutral to within the capture noise: RMS under 0.1 mm (measured 0.03)
     assert np.sqrt(((result.frames[20:] - whole.frames[20:]) ** 2).sum(axis=2).mean()) < 0.01
-    centre = np.nanmean(short.positions[30:], axis=1, keepdims=True)
-    positions[30:] = centre + 1.1 * (short.positions[30:] - centre)  # another pose (not a rigid motion)
-    positions[:30, 7] = np.nan  # marker 7 seen only there
-    with pytest.raises(fd.FaceDriveError, match="every other frame of that pose"):
+    positions[:, 7] = np.nan
+    with pytest.raises(fd.FaceDriveError, match="missing in every frame of the take"):
         animate_take(target_mesh, replace(short, positions=positions), synthetic.marker_map, neutral_frames="0:5")
 
 

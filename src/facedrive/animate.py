@@ -402,21 +402,18 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
 
     retargeter = None
     if options.retarget is not None:
-        # a marker missing over the whole neutral hold takes its neutral from the frames of the same pose elsewhere
-        actor_neutral = held_pose(positions, neutral_slice)
-        seen = np.isfinite(actor_neutral).all(axis=1)
-        in_frames = np.isfinite(positions[neutral_slice]).all(axis=2).any(axis=0)
-        if not seen.all():  # checked here to name the markers, the take and the option
-            absent = [n for n, ok in zip(names, seen, strict=True) if not ok]
-            raise FaceDriveError(
-                f"{source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
-                f"{neutral_slice.start}:{neutral_slice.stop} and in every other frame of that pose; choose other "
-                f"--neutral-frames"
-            )
-        if not in_frames.all():
-            filled = [n for n, ok in zip(names, in_frames, strict=True) if not ok]
-            chose(f"neutral of {', '.join(filled[:5])}{' ...' if len(filled) > 5 else ''} (missing in the neutral "
-                  f"frames): from the take's other frames of the same pose")
+        # a marker missing over the whole neutral hold takes its neutral from the frames of that pose (or the
+        # nearest pose) that see it
+        actor_neutral, apart = held_pose(positions, neutral_slice)
+        if not np.isfinite(actor_neutral).all():  # checked here to name the markers, the take and the option
+            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
+            raise FaceDriveError(f"{source}: markers {', '.join(absent[:5])} are missing in every frame of the take; "
+                                 f"remove them from the map")
+        if (apart > 0).any():
+            filled = [n for n, a in zip(names, apart, strict=True) if a > 0]
+            chose(f"neutral of {', '.join(filled[:5])}{' ...' if len(filled) > 5 else ''} (missing in every neutral "
+                  f"frame): from the take's frames nearest that pose that see them (at most {apart.max():.3g} "
+                  f"{options.mesh_units} RMS from it)")
         regions = options.regions
         if options.retarget == "region" and (regions is None or (isinstance(regions, str)
                                                                  and regions == REGIONS_AUTO)):

@@ -115,13 +115,16 @@ def test_neutral_choice_refuses_bad_arguments():
         choose_neutral_frames(positions, 30.0, mesh_points=mesh_points[:-1])
 
 
-def test_a_window_must_see_every_marker():
-    rest = np.zeros((1, 4, 3)) + np.arange(4)[None, :, None]
+def test_a_window_need_not_see_every_marker():
+    rest = np.zeros((1, 10, 3)) + np.arange(10)[None, :, None]
     take = np.concatenate([rest] * 40)
-    take[:30, 3] = np.nan  # marker 3 is missing from frames 0..29: no window there has its neutral
+    take[:30, 3] = np.nan  # marker 3 is missing from the rest hold 0..29
     take[30:] += 0.5
     choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
-    assert np.isfinite(take[choice.frames]).all(axis=2).any(axis=0).all() and choice.frames.stop > 30
+    assert choice.frames.stop <= 30  # the rest hold, not the other pose that sees marker 3
+    pose, apart = held_pose(take, choice.frames)  # marker 3 from the nearest pose that sees it, and said so
+    assert pose[3] == pytest.approx(rest[0, 3] + 0.5) and apart[3] > 0 and (np.delete(apart, 3) == 0).all()
+    take = take[:, :4].copy()
     take[:, 3] = np.nan
     take[::2, 3] = 0.0  # every other frame lacks a quarter of the markers: no window is whole
     with pytest.raises(FaceDriveError, match="80 %"):
@@ -154,6 +157,11 @@ def test_a_window_may_miss_a_marker_that_the_same_pose_elsewhere_sees():
     take[:20, 4] = np.nan  # marker 4 missing over the first rest hold only
     choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
     assert choice.frames.stop <= 20 or choice.frames.start >= 50
-    pose = held_pose(take, slice(0, 20))
+    pose, apart = held_pose(take, slice(0, 20))
     np.testing.assert_allclose(pose, rest[0], atol=0.01)  # marker 4 from frames 50..79, not the 0.5 pose
-    assert not np.isfinite(held_pose(take[:50], slice(0, 20))[4]).any()  # seen only in another pose: NaN
+    assert apart[4] < 0.01 and (apart[:4] == 0).all()
+    pose, apart = held_pose(take[:50], slice(0, 20))  # seen only in the other pose: from there, and said so
+    np.testing.assert_allclose(pose[4], rest[0, 4] + 0.5, atol=0.01)
+    assert apart[4] == pytest.approx(0.5 * np.sqrt(3 * 4 / 4), rel=0.05)
+    take[:, 4] = np.nan
+    assert np.isnan(held_pose(take, slice(0, 20))[0][4]).all()

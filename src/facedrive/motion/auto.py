@@ -260,9 +260,8 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     median window score; it picks the window (``window_seconds``) of lowest mean, which
     then grows to the whole held pose around it (the frames whose distance from its pose
     stays within twice the window's own scatter), so that the neutral averages the hold.
-    A marker the chosen frames never see takes its neutral from the take's other frames of
-    the same pose (:func:`held_pose`); only when there are none is the choice made again
-    among the windows that see every marker. Without ``mesh_points`` the ``shape`` and
+    A marker the chosen frames never see takes its neutral from the take's frames nearest
+    their pose that see it (:func:`held_pose`). Without ``mesh_points`` the ``shape`` and
     ``mesh`` terms are left out. The held pose of each policy of :data:`NEUTRAL_POLICIES`
     that can run is returned in ``candidates``; the single-score candidates whose mean
     pose lies farther from the chosen one than half a typical frame's distance from it
@@ -334,21 +333,10 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     normalised = {name: _normalised(values) for name, values in scores.items()}
     runnable = [p for p in dict.fromkeys([policy, *NEUTRAL_POLICIES]) if set(_policy_terms(p)) <= set(scores)]
     combined = {p: sum(normalised[t] for t in _policy_terms(p)) for p in runnable}
-    # a window may miss a marker when the take's other frames of its pose see it (held_pose); when they do
-    # not, the choice is made again among the windows that see every marker (one the take never sees aside)
-    seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
-    blind = ((seen[window:] - seen[:-window]) == 0)[:, present.any(axis=0)].any(axis=1)
-    starts, candidates = {}, {}
-    for name, values in combined.items():
-        start = int(np.argmin(values))
-        frames = _held_run(positions, enough, slice(start, start + window))
-        if blind[start] and not np.isfinite(held_pose(positions, frames)[:, 0][present.any(axis=0)]).all():
-            if blind.all():
-                raise FaceDriveError(f"positions: no window of {window} frames sees every marker, nor do the frames "
-                                     f"of its pose; cannot choose a neutral (pass the neutral frames)")
-            start = int(np.argmin(np.where(blind, np.inf, values)))
-            frames = _held_run(positions, enough, slice(start, start + window))
-        starts[name], candidates[name] = start, frames
+    # a window may miss a marker: its neutral comes from the take's frames nearest that pose that see it
+    # (held_pose); refusing such windows sent short holds, which a dropout easily covers, to an expression
+    starts = {name: int(np.argmin(values)) for name, values in combined.items()}
+    candidates = {name: _held_run(positions, enough, slice(start, start + window)) for name, start in starts.items()}
     chosen = candidates[policy]
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in a whole window: left out
@@ -370,13 +358,14 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing, str(units))
 
 
-def held_pose(positions, frames) -> np.ndarray:
-    """The actor's neutral from its frames: their NaN-aware mean, gaps filled from the same pose elsewhere.
+def held_pose(positions, frames) -> tuple[np.ndarray, np.ndarray]:
+    """The actor's neutral from its frames: their NaN-aware mean, gaps filled from the nearest poses.
 
     A marker that none of ``frames`` sees (a dropout over the whole hold) takes the mean of
     the take's other frames that see it and hold the same pose: whose RMS distance from the
     frames' mean pose, over the markers both have, is within twice the frames' own scatter
-    (capture noise). A marker no such frame sees stays NaN.
+    (capture noise). When no such frame sees it, the frames nearest that pose which see it
+    (as many as ``frames`` holds) give it, and how far they are is returned.
 
     Parameters
     ----------
@@ -387,7 +376,11 @@ def held_pose(positions, frames) -> np.ndarray:
 
     Returns
     -------
-    (m, 3) float64
+    pose : (m, 3) float64
+        NaN for a marker no frame of the take sees.
+    apart : (m,) float64
+        0 for the markers ``frames`` sees; for a filled one, the mean RMS pose distance of the
+        frames that gave it (within the noise when they hold the same pose); NaN if unseen.
 
     Examples
     --------
@@ -395,22 +388,36 @@ def held_pose(positions, frames) -> np.ndarray:
     >>> rest = np.arange(12.0).reshape(1, 4, 3)
     >>> take = np.concatenate([rest] * 10 + [rest + 5.0] * 10 + [rest] * 10)
     >>> take[:10, 3] = np.nan                 # marker 3 missing over the first hold
-    >>> bool(np.allclose(held_pose(take, slice(0, 10)), rest[0]))
-    True
+    >>> pose, apart = held_pose(take, slice(0, 10))
+    >>> bool(np.allclose(pose, rest[0])), apart.tolist()
+    (True, [0.0, 0.0, 0.0, 0.0])
     """
     positions = np.asarray(positions, dtype=np.float64)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing from every frame: NaN
-        pose = np.nanmean(positions[frames], axis=0)
-        missing = ~np.isfinite(pose).all(axis=1)
-        if not missing.any():
-            return pose
+        chosen = positions[frames]
+        pose = np.nanmean(chosen, axis=0)
+        missing = np.flatnonzero(~np.isfinite(pose).all(axis=1))
+        apart = np.zeros(positions.shape[1])
+        if not len(missing):
+            return pose, apart
         distance = np.sqrt(np.nanmean(((positions - pose) ** 2).sum(axis=2), axis=1))  # (F,) over the seen markers
-        scatter = float(np.nanmedian(distance[frames]))
-        same = np.isfinite(distance) & (distance <= _HOLD_NOISE * scatter)  # noise-free: the exact pose only
-        if same.any():
-            pose[missing] = np.nanmean(positions[same][:, missing], axis=0)
-    return pose
+        scatter = float(np.nanmedian(np.sqrt(np.nanmean(((chosen - pose) ** 2).sum(axis=2), axis=1))))
+        sees = np.isfinite(positions[:, missing]).all(axis=2) & np.isfinite(distance)[:, None]  # (F, k)
+        ranked = np.where(sees, distance[:, None], np.inf)  # (F, k)
+        same = ranked <= _HOLD_NOISE * scatter  # noise-free: the exact pose only
+        nearest = np.argsort(ranked, axis=0, kind="stable")[:max(1, len(chosen))]  # (n, k) nearest frames that see it
+        use = np.zeros_like(same)
+        np.put_along_axis(use, nearest, True, axis=0)
+        use = np.where(same.any(axis=0), same, use & sees)  # (F, k): the same pose, else the nearest
+        weights = use.astype(np.float64)
+        counts = weights.sum(axis=0)  # (k,)
+        values = np.nan_to_num(positions[:, missing])  # (F, k, 3)
+        pose[missing] = np.where(counts[:, None] > 0, np.einsum("fk,fkd->kd", weights, values)
+                                 / np.maximum(counts, 1)[:, None], np.nan)
+        apart[missing] = np.where(counts > 0, (weights * np.where(use, ranked, 0.0)).sum(axis=0)
+                                  / np.maximum(counts, 1), np.nan)
+    return pose, apart
 
 
 def _shape_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray, mesh_points: np.ndarray) -> np.ndarray:
