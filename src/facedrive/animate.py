@@ -407,8 +407,8 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
         actor_neutral, apart = held_pose(positions, neutral_slice)
         if not np.isfinite(actor_neutral).all():  # checked here to name the markers, the take and the option
             absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
-            raise FaceDriveError(f"{source}: markers {', '.join(absent[:5])} are missing in every frame of the take; "
-                                 f"remove them from the map")
+            raise FaceDriveError(f"{source}: markers {', '.join(absent[:5])} are missing in every frame of the take, "
+                                 f"so no neutral frames give them a neutral; remove them from --map")
         if (apart > 0).any():
             filled = [n for n, a in zip(names, apart, strict=True) if a > 0]
             chose(f"neutral of {', '.join(filled[:5])}{' ...' if len(filled) > 5 else ''} (missing in every neutral "

@@ -121,7 +121,8 @@ def test_a_marker_missing_from_every_neutral_frame_is_named_by_name(tmp_path, ca
     # the warning that the marker is never seen comes first; the refusal is the last line
     assert code == 2 and "Traceback" not in err
     last = err.strip().splitlines()[-1]
-    assert last.startswith("facedrive: error: ") and str(take) in last and "--neutral-frames" in last
+    assert last.startswith("facedrive: error: ") and str(take) in last and "no neutral frames" in last
+    assert "--map" in last
     assert f"markers {lost} " in last and "marker 2" not in err
     assert json.loads(animate_case["map"].read_text())[lost] == MARKER_VERTICES[lost]
 
