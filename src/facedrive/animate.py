@@ -31,6 +31,7 @@ listed in the result's report.
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
 from dataclasses import dataclass, field, fields
 
@@ -40,9 +41,10 @@ from .anchors import ANCHORS_AUTO, ANCHORS_NONE, resolve_anchors
 from .drivers import DEFAULT_DRIVER, driver_spec, make_driver
 from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer
 from .mesh import MAX_COORDINATE, Mesh, as_mesh
-from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, neutral_pose, repose,
+from .motion import (DEFAULT_STABLE_MARKERS, SCALINGS, GapReport, Retargeter, Take, gap_report, repose,
                      resolve_marker_map, stabilise as stabilise_take)
-from .motion.auto import NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, marker_regions
+from .motion.auto import (NEUTRAL_AUTO, NEUTRAL_POLICIES, choose_neutral_frames, choose_stable_markers, held_pose,
+                          marker_regions)
 from .motion.frames import parse_frame_range
 from .motion.io import UNITS
 
@@ -71,11 +73,16 @@ def _stable_markers(value, name):
     return tuple(value)
 
 
+_FRAME_RANGE = re.compile(r"-?\d+|-?\d*\s*:\s*-?\d*")  # "A", "A:B", ":B", "A:" (motion.frames.parse_frame_range)
+
+
 def _neutral_frames(value, name):
-    if isinstance(value, (str, slice)):
+    if isinstance(value, slice) or (isinstance(value, str) and value in (NEUTRAL_AUTO, *NEUTRAL_POLICIES)):
         return value
-    raise FaceDriveError(f"{name} must be {NEUTRAL_AUTO!r}, a policy ({', '.join(NEUTRAL_POLICIES)}), 'A:B' or a "
-                         f"slice, got {value!r}")
+    if isinstance(value, str) and _FRAME_RANGE.fullmatch(value.strip()):  # its bounds are checked on the take
+        return value
+    raise FaceDriveError(f"{name}: expected {NEUTRAL_AUTO}, a policy ({', '.join(NEUTRAL_POLICIES)}), frames A:B or A, "
+                         f"or a slice, got {value!r}")
 
 
 def _regions(value, name):
@@ -116,10 +123,13 @@ class TakePreparation:
         the automatic choice (:func:`facedrive.motion.auto.choose_stable_markers`).
     neutral_frames : "auto", str or slice
         The actor's neutral (``"A:B"``, averaged, NaN-aware): displacements are measured
-        from it when retargeting. ``"auto"``: chosen by the default policy of
-        :func:`facedrive.motion.auto.choose_neutral_frames` (the held pose closest to the
-        mesh's marker layout), or by the one named (one of ``NEUTRAL_POLICIES``); a
-        disagreement among the policies is passed to ``report`` as a warning.
+        from it when retargeting; a marker missing in every one of them takes its neutral
+        from the take's other frames of the same pose (:func:`facedrive.motion.auto.held_pose`).
+        ``"auto"``: chosen by the default policy of
+        :func:`facedrive.motion.auto.choose_neutral_frames` (the held pose whose marker
+        layout a smooth warp of the mesh's reaches best), or by the one named (one of
+        ``NEUTRAL_POLICIES``); a disagreement among the policies is passed to ``report``
+        as a warning.
     retarget : {"global", "region", "none"} or None
         Carry each marker's displacement from the actor's neutral onto its mesh point,
         scaled globally, per region or not at all (``"none"``: the take is already in the
@@ -406,7 +416,8 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
 
     if isinstance(options.neutral_frames, str) and options.neutral_frames in (NEUTRAL_AUTO, *NEUTRAL_POLICIES):
         policy = {} if options.neutral_frames == NEUTRAL_AUTO else {"policy": options.neutral_frames}
-        neutral = choose_neutral_frames(positions, frame_rate, mesh_points=binding.points(mesh.vertices), **policy)
+        neutral = choose_neutral_frames(positions, frame_rate, mesh_points=binding.points(mesh.vertices),
+                                        units=options.mesh_units, **policy)
         chose(str(neutral))
         if neutral.warning and report is not None:
             report(neutral.warning)
@@ -416,14 +427,18 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
 
     retargeter = None
     if options.retarget is not None:
-        seen = np.isfinite(positions[neutral_slice]).all(axis=2).any(axis=0)
-        if not seen.all():  # checked here, before neutral_pose, to name the markers, the take and the option
-            absent = [n for n, ok in zip(names, seen, strict=True) if not ok]
-            raise FaceDriveError(
-                f"{source}: markers {', '.join(absent[:5])} are missing in every neutral frame "
-                f"{neutral_slice.start}:{neutral_slice.stop}; choose other --neutral-frames"
-            )
-        actor_neutral = neutral_pose(positions, neutral_slice, marker_names=names)
+        # a marker missing over the whole neutral hold takes its neutral from the frames of that pose (or the
+        # nearest pose) that see it
+        actor_neutral, apart = held_pose(positions, neutral_slice)
+        if not np.isfinite(actor_neutral).all():  # checked here to name the markers, the take and the option
+            absent = [n for n, ok in zip(names, np.isfinite(actor_neutral).all(axis=1), strict=True) if not ok]
+            raise FaceDriveError(f"{source}: markers {', '.join(absent[:5])} are missing in every frame of the take, "
+                                 f"so no neutral frames give them a neutral; remove them from --map")
+        if (apart > 0).any():
+            filled = [n for n, a in zip(names, apart, strict=True) if a > 0]
+            chose(f"neutral of {', '.join(filled[:5])}{' ...' if len(filled) > 5 else ''} (missing in every neutral "
+                  f"frame): from the take's frames nearest that pose that see them (at most {apart.max():.3g} "
+                  f"{options.mesh_units} RMS from it)")
         regions = options.regions
         if options.retarget == "region" and (regions is None or (isinstance(regions, str)
                                                                  and regions == REGIONS_AUTO)):

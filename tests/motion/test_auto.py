@@ -7,7 +7,7 @@ import pytest
 
 from facedrive.errors import FaceDriveError
 from facedrive.motion import Take
-from facedrive.motion.auto import (DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES, choose_neutral_frames,
+from facedrive.motion.auto import (DEFAULT_NEUTRAL_POLICY, NEUTRAL_POLICIES, choose_neutral_frames, held_pose,
                                    choose_stable_markers, marker_regions)
 
 
@@ -97,11 +97,12 @@ def test_the_median_pose_is_an_expression_when_the_face_rarely_rests():
     assert median.frames.start >= 15 and "by median," in str(median)
 
 
-def test_without_mesh_points_the_mesh_term_is_left_out():
+def test_without_mesh_points_the_mesh_terms_are_left_out():
     _, positions, _ = _expressive("start")
     choice = choose_neutral_frames(positions, 30.0)
-    assert choice.policy == "density" and not any("mesh" in c for c in choice.candidates)
-    assert choose_neutral_frames(positions, 30.0, policy="mesh").policy == "density+median"
+    assert choice.policy == "density" and not any("mesh" in c or "shape" in c for c in choice.candidates)
+    assert choose_neutral_frames(positions, 30.0, policy="shape+median").policy == "median"
+    assert choose_neutral_frames(positions, 30.0, policy="mesh").policy == "density"
 
 
 def test_neutral_choice_refuses_bad_arguments():
@@ -114,14 +115,53 @@ def test_neutral_choice_refuses_bad_arguments():
         choose_neutral_frames(positions, 30.0, mesh_points=mesh_points[:-1])
 
 
-def test_a_window_must_see_every_marker():
-    rest = np.zeros((1, 4, 3)) + np.arange(4)[None, :, None]
+def test_a_window_need_not_see_every_marker():
+    rest = np.zeros((1, 10, 3)) + np.arange(10)[None, :, None]
     take = np.concatenate([rest] * 40)
-    take[:30, 3] = np.nan  # marker 3 is missing from frames 0..29: no window there has its neutral
+    take[:30, 3] = np.nan  # marker 3 is missing from the rest hold 0..29
     take[30:] += 0.5
     choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
-    assert np.isfinite(take[choice.frames]).all(axis=2).any(axis=0).all() and choice.frames.stop > 30
+    assert choice.frames.stop <= 30  # the rest hold, not the other pose that sees marker 3
+    pose, apart = held_pose(take, choice.frames)  # marker 3 from the nearest pose that sees it, and said so
+    assert pose[3] == pytest.approx(rest[0, 3] + 0.5) and apart[3] > 0 and (np.delete(apart, 3) == 0).all()
+    take = take[:, :4].copy()
     take[:, 3] = np.nan
     take[::2, 3] = 0.0  # every other frame lacks a quarter of the markers: no window is whole
     with pytest.raises(FaceDriveError, match="80 %"):
         choose_neutral_frames(take, frame_rate=40.0)
+
+
+def test_the_shape_score_sees_a_local_expression_through_a_smooth_identity_difference():
+    rng = np.random.default_rng(1)
+    # 60 markers on a face-like cap; the actor: an affine map of the mesh's layout plus a smooth warp larger
+    # than the expression, which moves 6 neighbouring markers (a local bulge) and is held for 85 % of the take
+    angles = rng.uniform([-1.0, -1.0], [1.0, 1.0], size=(60, 2))
+    mesh_points = np.column_stack([np.sin(angles[:, 0]), np.sin(angles[:, 1]), np.cos(angles).prod(axis=1)]) * 8.0
+    affine = np.array([[1.1, 0.1, 0.0], [-0.05, 0.95, 0.1], [0.0, 0.05, 1.0]])
+    rest = mesh_points @ affine.T + 3.0 + 0.6 * np.sin(mesh_points[:, [1, 2, 0]] / 8.0 * np.pi)
+    bulge = np.argsort(np.linalg.norm(mesh_points - mesh_points[0], axis=1))[:6]
+    expression = rest.copy()
+    expression[bulge] += [0.0, 0.0, 0.4]
+    take = np.concatenate([np.repeat(rest[None], 15, 0), np.repeat(expression[None], 85, 0)])
+    take += rng.normal(size=take.shape) * 0.01
+    shape = choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points)
+    assert shape.policy == "shape" and shape.frames.stop <= 15, shape
+    assert shape.candidates["median"].start >= 15 and "median" in shape.disagreeing
+    assert choose_neutral_frames(take, frame_rate=20.0, mesh_points=mesh_points, policy="median").frames.start >= 15
+
+
+def test_a_window_may_miss_a_marker_that_the_same_pose_elsewhere_sees():
+    rest = np.zeros((1, 5, 3)) + np.arange(5)[None, :, None]
+    take = np.concatenate([rest] * 20 + [rest + 0.5] * 30 + [rest] * 30)  # rest at 0..19 and 50..79
+    take += np.random.default_rng(0).normal(size=take.shape) * 0.001
+    take[:20, 4] = np.nan  # marker 4 missing over the first rest hold only
+    choice = choose_neutral_frames(take, frame_rate=40.0, policy="median")
+    assert choice.frames.stop <= 20 or choice.frames.start >= 50
+    pose, apart = held_pose(take, slice(0, 20))
+    np.testing.assert_allclose(pose, rest[0], atol=0.01)  # marker 4 from frames 50..79, not the 0.5 pose
+    assert apart[4] < 0.01 and (apart[:4] == 0).all()
+    pose, apart = held_pose(take[:50], slice(0, 20))  # seen only in the other pose: from there, and said so
+    np.testing.assert_allclose(pose[4], rest[0, 4] + 0.5, atol=0.01)
+    assert apart[4] == pytest.approx(0.5 * np.sqrt(3 * 4 / 4), rel=0.05)
+    take[:, 4] = np.nan
+    assert np.isnan(held_pose(take, slice(0, 20))[0][4]).all()

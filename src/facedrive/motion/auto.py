@@ -9,10 +9,11 @@ and a user can override it.
 * :func:`choose_stable_markers`: the most rigid subset, the markers whose pairwise
   distances vary least over the take (at least four, spread out; forehead and nose bridge
   favoured; jaw, lip, mouth and chin markers never chosen).
-* :func:`choose_neutral_frames`: after stabilisation, the held pose closest to the mesh's
-  own marker layout (a similarity-fit residual plus a pose-density score), or, by policy,
-  the window closest to the per-marker median pose; the candidates' disagreement is
-  reported.
+* :func:`choose_neutral_frames`: after stabilisation, the held pose whose marker layout the
+  mesh's own marker points reach by the smoothest warp (the residual of a fit of smooth
+  warps of the mesh's layout), or, by policy, a similarity-fit residual, a pose-density
+  score or the window closest to the per-marker median pose; the candidates' disagreement
+  is reported. :func:`held_pose` averages the chosen frames into the actor's neutral.
 * :func:`marker_regions`: regions of the marker layout by Ward clustering of the neutral
   positions, for per-region displacement scaling.
 """
@@ -28,8 +29,8 @@ import numpy as np
 from ..errors import FaceDriveError, positive_int
 from .io import Take
 
-__all__ = ["StableChoice", "NeutralChoice", "choose_stable_markers", "choose_neutral_frames", "marker_regions",
-           "NEUTRAL_AUTO", "NEUTRAL_POLICIES", "NEUTRAL_TERMS", "DEFAULT_NEUTRAL_POLICY"]
+__all__ = ["StableChoice", "NeutralChoice", "choose_stable_markers", "choose_neutral_frames", "held_pose",
+           "marker_regions", "NEUTRAL_AUTO", "NEUTRAL_POLICIES", "NEUTRAL_TERMS", "DEFAULT_NEUTRAL_POLICY"]
 
 #: The value of ``neutral_frames`` / ``--neutral-frames`` that asks for the automatic choice.
 NEUTRAL_AUTO = "auto"
@@ -60,19 +61,21 @@ class StableChoice:
         return f"stable markers (auto): {', '.join(self.names)}; rigidity residual {self.residual:.3g}"
 
 
-#: How :func:`choose_neutral_frames` scores a window (see its docstring); the first is the default.
 #: The scores a neutral policy adds up (see :func:`choose_neutral_frames`).
-NEUTRAL_TERMS = ("mesh", "density", "median")
-NEUTRAL_POLICIES = ("mesh+density", "mesh+density+median", "mesh+median", "density+median", "mesh", "density",
-                    "median")
+NEUTRAL_TERMS = ("shape", "mesh", "density", "median")
+#: The policies ``--neutral-frames`` takes by name; any sum of :data:`NEUTRAL_TERMS` joined by ``+`` also runs.
+NEUTRAL_POLICIES = ("shape", "shape+density", "mesh+density", "mesh", "density", "median")
 #: The policy of ``neutral_frames="auto"``, chosen by benchmarks/bench_neutral.py (docs/animation.md).
-DEFAULT_NEUTRAL_POLICY = "mesh+density"
+DEFAULT_NEUTRAL_POLICY = "shape"
 
 _HOLD_NOISE = 2.0  # a frame is still in the held pose within this many times the window's scatter
 _NEIGHBOURHOOD_S = 0.5  # density: distance to the k-th nearest frame, k = half a second of frames
 _MAX_DENSITY_FRAMES = 2000  # density on at most this many (evenly strided) frames: O(F^2) memory and time
 _DISAGREE_TYPICAL = 0.5  # candidates disagree when their poses are this far apart, as a fraction of
 _DISAGREE_SPREAD = 0.01  # ... a typical frame's distance from the neutral, or of the layout's size
+_SHAPE_MODES = 0.4  # shape: the smooth warps are affine plus this fraction of the layout graph's smoothest modes
+_SHAPE_NEIGHBOURS = 8  # ... of a graph joining each of the mesh's marker points to this many nearest ones
+_MESH_TERMS = ("shape", "mesh")  # the scores that need the mesh's marker points
 
 
 @dataclass(frozen=True)
@@ -84,7 +87,7 @@ class NeutralChoice:
     frames : slice
     policy : str
         The policy that chose ``frames`` (scores joined by ``+``, as run: without mesh
-        points the ``mesh`` term is left out).
+        points the ``shape`` and ``mesh`` terms are left out).
     confidence : float
         In [0, 1]: ``(rival - chosen) / (typical rival - chosen)`` of the policy's window
         scores, where the rivals are the windows of another pose (as far from the chosen one
@@ -98,6 +101,8 @@ class NeutralChoice:
         The held pose each policy of :data:`NEUTRAL_POLICIES` that could run would choose.
     disagreeing : tuple of str
         Single-score candidates whose pose is far from the chosen one's (see :func:`choose_neutral_frames`).
+    units : str
+        The positions' units, for the printed distances ("" when not known).
     """
 
     frames: slice
@@ -107,11 +112,13 @@ class NeutralChoice:
     median_distance: float
     candidates: dict = field(default_factory=dict)
     disagreeing: tuple = ()
+    units: str = ""
 
     def __str__(self) -> str:
+        unit = f" {self.units}" if self.units else ""
         return (f"neutral frames (auto): {self.frames.start}:{self.frames.stop} by {self.policy}, confidence "
-                f"{self.confidence:.2f}; {self.distance:.3g} from the median pose (a typical frame is "
-                f"{self.median_distance:.3g} from this neutral)")
+                f"{self.confidence:.2f}; {self.distance:.3g}{unit} RMS from the median pose (a typical frame is "
+                f"{self.median_distance:.3g}{unit} from this neutral)")
 
     @property
     def warning(self) -> str | None:
@@ -240,33 +247,39 @@ def _spread(points: np.ndarray) -> bool:
 
 
 def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 0.25, *, mesh_points=None,
-                          policy: str = DEFAULT_NEUTRAL_POLICY) -> NeutralChoice:
+                          policy: str = DEFAULT_NEUTRAL_POLICY, units: str = "") -> NeutralChoice:
     """The held pose most likely to be the actor's rest pose.
 
-    Three scores rate every frame (lower: more like rest):
+    Four scores rate every frame (lower: more like rest):
 
-    * ``"median"``: RMS distance from the per-marker median pose. Right when the face
-      rests for most of the take, or when its expressions move different markers (the
-      median of each marker is then its rest position); wrong when one expression holds
-      for most of it.
-    * ``"mesh"``: the residual of a similarity fit (Umeyama) of the frame's markers onto
-      ``mesh_points``, the mesh's own marker points: the neutral mesh is the best evidence
-      of what neutral looks like. The actor is not the mesh, so the residual never reaches
-      zero, and an expression that moves the markers towards the mesh's proportions can
-      undercut the rest pose. A marker missing from a frame counts at its median residual,
-      so dropouts do not make a frame look better.
+    * ``"shape"`` (the default): the RMS residual of the best fit of the frame's markers by
+      a smooth warp of ``mesh_points``, the mesh's own marker points: an affine map plus
+      the smoothest modes (40 % of the markers' count) of a graph joining each mesh point
+      to its 8 nearest. The neutral mesh is the best evidence of what neutral looks like,
+      and the actor's face differs from it smoothly (size, proportions), while an
+      expression bends the layout locally (lips purse, brows lift), which no smooth warp
+      follows. How often a pose is held does not enter, so a take that rests for 10 % of
+      its length is scored as one that rests for 90 %.
+    * ``"mesh"``: the residual of a similarity fit (Umeyama) onto ``mesh_points``; the
+      identity difference that a smooth warp would absorb stays in it and can outweigh an
+      expression.
     * ``"density"``: the RMS distance to the k-th nearest frame in pose (k: half a second of
       frames): a held pose is dense. The rest pose is held, but so is a held expression.
+    * ``"median"``: RMS distance from the per-marker median pose. Right when the face
+      rests for most of the take; wrong when one expression holds for most of it.
 
-    A policy names one score or a sum of them (the default ``"mesh+density"``: the held
-    pose closest to the mesh's layout), each divided by its median window score; it picks the window (``window_seconds``) of lowest mean, which
+    A marker missing from a frame counts at its median residual, so dropouts do not make a
+    frame look better. A policy names one score or a sum of them, each divided by its
+    median window score; it picks the window (``window_seconds``) of lowest mean, which
     then grows to the whole held pose around it (the frames whose distance from its pose
     stays within twice the window's own scatter), so that the neutral averages the hold.
-    Without ``mesh_points`` the ``mesh`` term is left out. The held pose of each policy of
-    :data:`NEUTRAL_POLICIES` that can run is returned in ``candidates``; the single-score
-    candidates whose mean pose lies farther from the chosen one than half a typical frame's
-    distance from it (and than 1 % of the marker layout's RMS size) are listed in
-    ``disagreeing``. ``docs/animation.md`` has the measurements that chose the default
+    A marker the chosen frames never see takes its neutral from the take's frames nearest
+    their pose that see it (:func:`held_pose`). Without ``mesh_points`` the ``shape`` and
+    ``mesh`` terms are left out. The held pose of each policy of :data:`NEUTRAL_POLICIES`
+    that can run is returned in ``candidates``; the single-score candidates whose mean
+    pose lies farther from the chosen one than half a typical frame's distance from it
+    (and than 1 % of the marker layout's RMS size) are listed in ``disagreeing``.
+    ``docs/animation.md`` has the measurements that chose the default
     (``benchmarks/bench_neutral.py``).
 
     Parameters
@@ -281,6 +294,8 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
         The mesh's points the markers drive (in marker order, any frame and units).
     policy : str
         Scores of :data:`NEUTRAL_TERMS` joined by ``+`` (e.g. one of :data:`NEUTRAL_POLICIES`).
+    units : str
+        The positions' units, for the choice's printed distances.
 
     Returns
     -------
@@ -314,7 +329,9 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     if not enough.any():
         raise FaceDriveError("positions: no frame has 80 % of the markers present; cannot choose a neutral")
     if mesh_points is None:
-        terms = [t for t in terms if t != "mesh"] or ["density", "median"]
+        # without the mesh, the pose density (bench_neutral.py: worst take 1.60x the exact neutral's error, the
+        # median's 4.08x)
+        terms = [t for t in terms if t not in _MESH_TERMS] or ["density"]
     policy = "+".join(terms)
 
     scores = {"median": _window_means(_median_scores(positions, enough), window),
@@ -322,23 +339,17 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
                                                        max(1, int(round(_NEIGHBOURHOOD_S * frame_rate)))), window)}
     if mesh_points is not None:
         scores["mesh"] = _window_means(_mesh_scores(positions, present, enough, mesh_points), window)
-    # a window must see every marker at least once: its mean is the neutral of each (a marker the take never
-    # sees has no neutral anywhere; the caller warns that it is not driven)
-    seen = np.concatenate([np.zeros((1, n_markers)), np.cumsum(present, axis=0)])
-    blind = ((seen[window:] - seen[:-window]) == 0)[:, present.any(axis=0)].any(axis=1)
-    if blind.all():
-        raise FaceDriveError(f"positions: no window of {window} frames sees every marker; cannot choose a neutral "
-                             f"(pass the neutral frames)")
-    for values in scores.values():
-        values[blind] = np.inf
+        scores["shape"] = _window_means(_shape_scores(positions, present, enough, mesh_points), window)
     if not np.isfinite(scores["median"]).any():
         raise FaceDriveError(f"positions: no window of {window} frames in which every frame has 80 % of the markers; "
                              f"cannot choose a neutral (pass the neutral frames)")
     normalised = {name: _normalised(values) for name, values in scores.items()}
     runnable = [p for p in dict.fromkeys([policy, *NEUTRAL_POLICIES]) if set(_policy_terms(p)) <= set(scores)]
     combined = {p: sum(normalised[t] for t in _policy_terms(p)) for p in runnable}
-    starts = {p: int(np.argmin(values)) for p, values in combined.items()}
-    candidates = {p: _held_run(positions, enough, slice(start, start + window)) for p, start in starts.items()}
+    # a window may miss a marker: its neutral comes from the take's frames nearest that pose that see it
+    # (held_pose); refusing such windows sent short holds, which a dropout easily covers, to an expression
+    starts = {name: int(np.argmin(values)) for name, values in combined.items()}
+    candidates = {name: _held_run(positions, enough, slice(start, start + window)) for name, start in starts.items()}
     chosen = candidates[policy]
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in a whole window: left out
@@ -357,7 +368,127 @@ def choose_neutral_frames(positions, frame_rate: float, window_seconds: float = 
     rival = best[other_pose & np.isfinite(best)]
     margin = float(np.median(rival) - best[starts[policy]]) if len(rival) else 0.0
     confidence = float(np.clip((rival.min() - best[starts[policy]]) / margin, 0.0, 1.0)) if margin > 0 else 1.0
-    return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing)
+    return NeutralChoice(chosen, policy, confidence, distance, typical, candidates, disagreeing, str(units))
+
+
+def held_pose(positions, frames) -> tuple[np.ndarray, np.ndarray]:
+    """The actor's neutral from its frames: their NaN-aware mean, gaps filled from the nearest poses.
+
+    A marker that none of ``frames`` sees (a dropout over the whole hold) takes the mean of
+    the take's other frames that see it and hold the same pose: whose RMS distance from the
+    frames' mean pose, over the markers both have, is within twice the frames' own scatter
+    (capture noise). When no such frame sees it, the frames nearest that pose which see it
+    (as many as ``frames`` holds) give it, and how far they are is returned.
+
+    Parameters
+    ----------
+    positions : (F, m, 3) array
+        Head-stabilised marker positions (NaN where missing).
+    frames : slice or (k,) int array
+        The neutral frames.
+
+    Returns
+    -------
+    pose : (m, 3) float64
+        NaN for a marker no frame of the take sees.
+    apart : (m,) float64
+        0 for the markers ``frames`` sees; for a filled one, the mean RMS pose distance of the
+        frames that gave it (within the noise when they hold the same pose); NaN if unseen.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rest = np.arange(12.0).reshape(1, 4, 3)
+    >>> take = np.concatenate([rest] * 10 + [rest + 5.0] * 10 + [rest] * 10)
+    >>> take[:10, 3] = np.nan                 # marker 3 missing over the first hold
+    >>> pose, apart = held_pose(take, slice(0, 10))
+    >>> bool(np.allclose(pose, rest[0])), apart.tolist()
+    (True, [0.0, 0.0, 0.0, 0.0])
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing from every frame: NaN
+        chosen = positions[frames]
+        pose = np.nanmean(chosen, axis=0)
+        missing = np.flatnonzero(~np.isfinite(pose).all(axis=1))
+        apart = np.zeros(positions.shape[1])
+        if not len(missing):
+            return pose, apart
+        distance = np.sqrt(np.nanmean(((positions - pose) ** 2).sum(axis=2), axis=1))  # (F,) over the seen markers
+        scatter = float(np.nanmedian(np.sqrt(np.nanmean(((chosen - pose) ** 2).sum(axis=2), axis=1))))
+        sees = np.isfinite(positions[:, missing]).all(axis=2) & np.isfinite(distance)[:, None]  # (F, k)
+        ranked = np.where(sees, distance[:, None], np.inf)  # (F, k)
+        same = ranked <= _HOLD_NOISE * scatter  # noise-free: the exact pose only
+        nearest = np.argsort(ranked, axis=0, kind="stable")[:max(1, len(chosen))]  # (n, k) nearest frames that see it
+        use = np.zeros_like(same)
+        np.put_along_axis(use, nearest, True, axis=0)
+        use = np.where(same.any(axis=0), same, use & sees)  # (F, k): the same pose, else the nearest
+        weights = use.astype(np.float64)
+        counts = weights.sum(axis=0)  # (k,)
+        values = np.nan_to_num(positions[:, missing])  # (F, k, 3)
+        pose[missing] = np.where(counts[:, None] > 0, np.einsum("fk,fkd->kd", weights, values)
+                                 / np.maximum(counts, 1)[:, None], np.nan)
+        apart[missing] = np.where(counts > 0, (weights * np.where(use, ranked, 0.0)).sum(axis=0)
+                                  / np.maximum(counts, 1), np.nan)
+    return pose, apart
+
+
+def _shape_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray, mesh_points: np.ndarray) -> np.ndarray:
+    """(F,) RMS residual of each frame's fit by a smooth warp of the mesh's points (see choose_neutral_frames).
+
+    The warps are linear in a basis ``B`` of the mesh's points (an affine map and the graph's
+    smoothest modes), so the fit of a whole frame is the hat matrix ``H = B B^+`` applied to
+    it, one (m, m) product for every frame. A frame missing the markers M is fitted on the
+    others exactly: the missing values that the fit reproduces solve
+    ``(I - H_MM) x_M = H_MO x_O``, one |M| x |M| system per frame, batched over the frames
+    that miss the same number of markers.
+    """
+    basis = _smooth_basis(mesh_points)  # (m, k)
+    hat = basis @ np.linalg.pinv(basis)  # (m, m)
+    n_markers = positions.shape[1]
+    n_frames = positions.shape[0]
+    filled = np.where(present[..., None], positions, 0.0).transpose(1, 0, 2).reshape(n_markers, -1)  # (m, 3F)
+    once = hat @ filled  # H x of every frame in one product; with x_M = 0, its missing rows are H_MO x_O
+    missing = n_markers - present.sum(axis=1)
+    view = filled.reshape(n_markers, n_frames, 3)
+    for count in np.unique(missing[enough & (missing > 0)]):  # a loop over missing-marker counts, not frames
+        frames = np.flatnonzero(enough & (missing == count))
+        index = np.argsort(present[frames], axis=1, kind="stable")[:, :count]  # (f, c) the missing markers
+        block = hat[index[:, :, None], index[:, None, :]]  # (f, c, c) H_MM
+        rhs = once.reshape(n_markers, n_frames, 3)[index, frames[:, None]]  # (f, c, 3)
+        view[index, frames[:, None]] = np.linalg.solve(np.eye(count) - block + 1e-12 * np.eye(count), rhs)
+    residual = (filled - hat @ filled).reshape(n_markers, n_frames, 3).transpose(1, 0, 2)  # (F, m, 3)
+    squared = np.where(present, (residual**2).sum(axis=2), np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typical = np.nanmedian(np.where(enough[:, None], squared, np.nan), axis=0)  # (m,)
+    squared = np.where(present, squared, np.where(np.isfinite(typical), typical, 0.0))
+    return np.where(enough, np.sqrt(squared.mean(axis=1)), np.inf)
+
+
+def _smooth_basis(points: np.ndarray) -> np.ndarray:
+    """(m, k) basis of smooth warps of a marker layout: x, y, z and the layout graph's smoothest modes.
+
+    The graph joins each point to its ``_SHAPE_NEIGHBOURS`` nearest (Gaussian weights at the
+    median neighbour distance); its Laplacian's first eigenvectors are the smoothest functions
+    on the layout (the first is the constant, so with x, y, z the basis holds every affine map).
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    centred = points - points.mean(axis=0)
+    centred = centred / max(float(np.sqrt((centred**2).sum(axis=1).mean())), np.finfo(float).tiny)
+    neighbours = min(_SHAPE_NEIGHBOURS, n - 1)
+    distance, index = cKDTree(centred).query(centred, neighbours + 1)
+    scale = float(np.median(distance[:, 1:])) or 1.0
+    weights = np.zeros((n, n))
+    rows = np.repeat(np.arange(n), neighbours)
+    weights[rows, index[:, 1:].ravel()] = np.exp(-((distance[:, 1:].ravel() / scale) ** 2))
+    weights = np.maximum(weights, weights.T)
+    laplacian = np.diag(weights.sum(axis=1)) - weights
+    _, modes = np.linalg.eigh(laplacian)
+    count = min(n, max(4, int(round(_SHAPE_MODES * n))))
+    return np.hstack([centred, modes[:, :count]])
 
 
 def _policy_terms(policy) -> list[str]:
