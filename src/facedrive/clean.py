@@ -88,6 +88,9 @@ _CHI3_MEDIAN_OVER_QUARTILE = 1.396
 _PERSISTS = 0.8  # a slip's span: at least this fraction on the step's side, and explained by it
 _SLIP_SECONDS = 0.5  # shortest span a slip is measured over
 _SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_others)
+# a labeller exchanges markers that come close: each marker is tested against its nearest few
+_SWAP_NEIGHBOURS = 4
+_MIN_SCALE_SAMPLES = 20  # samples a robust scale is measured on, at least
 
 
 @dataclass
@@ -313,46 +316,48 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
         e = np.linalg.norm(r, axis=2)
 
     # ---- 2. suspects, left out of every prediction
-    present = np.isfinite(Y).all(axis=2)
-    suspect = np.zeros((n, m), dtype=bool)
-    for _ in range(_MAX_SUSPECT_ROUNDS):
-        Yc = np.where(suspect[..., None], np.nan, Y)
-        predicted, r = residuals(Yc)
-        r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
-        e = np.linalg.norm(r, axis=2)
-        t = _normalised(e, scale, suspect)
-        candidate = np.where(present & ~suspect & np.isfinite(t), t, -np.inf)
-        worst = np.argmax(candidate, axis=1)
-        new = candidate[every_frame, worst] > threshold
-        if not new.any():
-            break
-        suspect[every_frame[new], worst[new]] = True
-    t = _normalised(e, scale, suspect)
+    def find_suspects(Y):
+        present = np.isfinite(Y).all(axis=2)
+        suspect = np.zeros((n, m), dtype=bool)
+        for _ in range(_MAX_SUSPECT_ROUNDS):
+            Yc = np.where(suspect[..., None], np.nan, Y)
+            predicted, r = residuals(Yc)
+            r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
+            e = np.linalg.norm(r, axis=2)
+            t = _normalised(e, scale, suspect)
+            candidate = np.where(present & ~suspect & np.isfinite(t), t, -np.inf)
+            worst = np.argmax(candidate, axis=1)
+            new = candidate[every_frame, worst] > threshold
+            if not new.any():
+                break
+            suspect[every_frame[new], worst[new]] = True
+        return present, suspect, predicted, r, e, _normalised(e, scale, suspect)
 
-    # ---- 3. classify runs, 4. repair
-    suspected = suspect.copy()
+    present, suspect, predicted, r, e, t = find_suspects(Y)
+
+    # ---- 3. swaps (first: a long swap is also a step in both residuals), then detect again on the repaired take
     handled = np.zeros((n, m), dtype=bool)
-    shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
     explained = np.zeros((n, m), dtype=bool)  # suspect samples a swap or a slip accounts for
-    for j in range(m):  # swaps first: a long swap is also a step in both residuals
-        for a, b in _runs(suspect[:, j], _MERGE_FRAMES):
-            if handled[a : b + 1, j].all():
-                continue
-            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo, centre)
-            if event is None:
-                continue
-            i, frames = event
-            ci, cj = columns[i], columns[j]
-            P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
-            for marker, column in ((i, ci), (j, cj)):  # each marker's own retargeting, not its partner's
-                Y[frames, marker] = frames_map.to_mesh(P_take[frames, column], frames, np.full(len(frames), marker))
-            changed[frames, ci] = changed[frames, cj] = True
-            handled[frames, i] = handled[frames, j] = explained[frames, i] = explained[frames, j] = True
-            size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
-                                                  axis=1))) * UNITS[take.units] / UNITS["mm"]
-            events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
-                           "partner": names[i], "size_mm": size,
-                           "confidence": float(np.mean(suspect[frames, i] & suspect[frames, j]))})
+    margin = max(max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
+    swaps = _swaps(Y, P_take, suspect, present, _frame_scale(e, scale, suspect), frames_map, loo, scale, threshold,
+                   max_spike_frames, columns, margin)
+    for i, j, frames, confidence in swaps:
+        ci, cj = columns[i], columns[j]
+        P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
+        for marker, column in ((i, ci), (j, cj)):  # each marker's own retargeting, not its partner's
+            Y[frames, marker] = frames_map.to_mesh(P_take[frames, column], frames, np.full(len(frames), marker))
+        changed[frames, ci] = changed[frames, cj] = True
+        explained[frames, i] = explained[frames, j] = True
+        size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
+                                              axis=1))) * UNITS[take.units] / UNITS["mm"]
+        events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
+                       "partner": names[i], "size_mm": size, "confidence": confidence})
+    if swaps:  # a swapped pair polluted its neighbours' predictions: find the suspects again
+        present, suspect, predicted, r, e, t = find_suspects(Y)
+
+    # ---- 4. slips, 5. spikes
+    suspected = suspect.copy()
+    shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
     slipped = np.zeros(m, dtype=bool)
     for _ in range(m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
         found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip)) for j in np.flatnonzero(~slipped)]
@@ -417,58 +422,100 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     return CleanResult(cleaned, events, np.linalg.norm(final_r, axis=2), names, changed, timings)
 
 
-def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
-    """``e / (s_j c_f)``: c_f the median over the frame's unsuspected markers of ``e / s``, at least 1."""
-    ratio = e / scale[None, :]
+def _frame_scale(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
+    """``c_f`` (F,): the median over the frame's unsuspected markers of ``e / s``, at least 1."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        frame_scale = np.nanmedian(np.where(suspect, np.nan, ratio), axis=1)
-    frame_scale = np.where(np.isfinite(frame_scale), np.maximum(frame_scale, 1.0), 1.0)
-    return ratio / frame_scale[:, None]
+        frame_scale = np.nanmedian(np.where(suspect, np.nan, e / scale[None, :]), axis=1)
+    return np.where(np.isfinite(frame_scale), np.maximum(frame_scale, 1.0), 1.0)
 
 
-def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo, centre):
-    """The partner i and frames where exchanging markers i and j explains both, or None."""
-    frames = np.arange(a, b + 1)
-    overlap = suspect[frames].sum(axis=0)
-    overlap[j] = 0
-    best = None
-    for i in np.flatnonzero(overlap >= max(1, 0.5 * len(frames))):
-        both = frames[suspect[frames, i] & suspect[frames, j]]
-        if not len(both):
-            continue
-        direct = Y[both][:, [i, j]] - predicted[both][:, [i, j]]
-        exchanged = Y[both][:, [j, i]] - predicted[both][:, [i, j]]
+def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
+    """``e / (s_j c_f)``: c_f the median over the frame's unsuspected markers of ``e / s``, at least 1."""
+    return e / scale[None, :] / _frame_scale(e, scale, suspect)[:, None]
+
+
+def _dilate(mask: np.ndarray, frames: int) -> np.ndarray:
+    """A (F, ...) boolean mask grown by ``frames`` frames each way in time."""
+    cum = np.concatenate([np.zeros((1, *mask.shape[1:]), dtype=np.int64), np.cumsum(mask, axis=0)])
+    n = len(mask)
+    hi = np.minimum(np.arange(n) + frames + 1, n)
+    lo = np.maximum(np.arange(n) - frames, 0)
+    return (cum[hi] - cum[lo]) > 0
+
+
+def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, threshold, shortest, columns, margin):
+    """Pairs of neighbouring markers whose labels were exchanged over a frame range: ``[(i, j, frames, confidence)]``.
+
+    Candidates: a marker with a suspect run longer than ``shortest`` frames and each of its
+    ``_SWAP_NEIGHBOURS`` nearest markers (median positions). For a pair (i, j), over its
+    suspect frames and ``margin`` frames around them, both are predicted from the rest with
+    both left out (and the frame's other suspects): ``d`` is the sum of their squared
+    normalised residuals as labelled, ``x`` exchanged. The normalisation is the pair's own
+    robust scale, measured on the window's frames where neither is suspect: two neighbours
+    left out together are predicted less well than one, and a fixed allowance for that
+    (twice the threshold) missed the pairs of the cheeks. A frame *shows* the exchange when it
+    removes both residuals: one was past the threshold as labelled, both are under it
+    exchanged, and ``x <= d / 4`` (the exchange at least halves the pair's residual); it
+    *favours* the exchange when ``x < d`` (the likelihood ratio of the two labellings under
+    Gaussian residuals). A swap is a run of favouring frames that holds a showing one
+    (hysteresis: the exchange ends where the labelling stops being the likelier), longer than
+    ``shortest`` (shorter ones are spikes of two markers). Overlapping candidates: the one
+    with the larger evidence ``sum(d - x)`` wins.
+    """
+    n, m, _ = Y.shape
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rest = np.nanmedian(Y, axis=0)
+    distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
+    distance[~np.isfinite(distance)] = np.inf
+    np.fill_diagonal(distance, np.inf)
+    neighbours = np.argsort(distance, axis=1)[:, :_SWAP_NEIGHBOURS]
+    long_run = np.array([any(b - a + 1 > shortest for a, b in _runs(suspect[:, j], _MERGE_FRAMES)) for j in range(m)])
+    pairs = sorted({(min(j, int(i)), max(j, int(i))) for j in np.flatnonzero(long_run) for i in neighbours[j]
+                    if np.isfinite(distance[j, i])})
+    found = []
+    for i, j in pairs:
         k = np.array([i, j])
-        direct_t = np.linalg.norm(_pair_mm(frames_map, direct, k) - centre[k], axis=2) / scale[k]
-        swapped_t = np.linalg.norm(_pair_mm(frames_map, exchanged, k) - centre[k], axis=2) / scale[k]
-        explained = _exchange_explains(direct_t, swapped_t, threshold)
-        if explained.mean() > 0.8 and (best is None or explained.sum() > best[2]):
-            best = (int(i), both[explained], int(explained.sum()))
-    if best is None:
-        return None
-    i, run = best[0], best[1]
-    k = np.array([i, j])
-
-    def exchange_helps(f):  # the labels were exchanged in frame f too: the exchange lowers both residuals' sum
-        if not np.isfinite(Y[f, k]).all():
-            return False
-        others = np.where(suspect[f, :, None], np.nan, Y[f])
-        others[k] = np.nan  # both predicted from the rest: neither pulls the other's prediction
-        pair = loo.predict(others)[k]
-        if not np.isfinite(pair).all():
-            return False
-        direct = np.linalg.norm(_pair_mm(frames_map, (Y[f, k] - pair)[None], k)[0] - centre[k], axis=1) / scale[k]
-        swapped = np.linalg.norm(_pair_mm(frames_map, (Y[f, k[::-1]] - pair)[None], k)[0] - centre[k],
-                                 axis=1) / scale[k]
-        return bool(_exchange_explains(direct[None], swapped[None], threshold)[0])
-
-    start, stop = int(run[0]), int(run[-1])
-    while start > 0 and exchange_helps(start - 1):
-        start -= 1
-    while stop + 1 < len(Y) and exchange_helps(stop + 1):
-        stop += 1
-    return i, np.arange(start, stop + 1)
+        window = _dilate(suspect[:, i] | suspect[:, j], margin) & present[:, i] & present[:, j]
+        frames = np.flatnonzero(window)
+        if len(frames) <= shortest:
+            continue
+        others = np.where(suspect[frames][..., None], np.nan, Y[frames])
+        others[:, k] = np.nan
+        pair = loo.predict(others)[:, k]  # (f, 2, 3): both from the rest
+        exchanged = np.stack([frames_map.to_mesh(P_take[frames, columns[b]], frames, np.full(len(frames), a))
+                              for a, b in ((i, j), (j, i))], axis=1)
+        direct_mm = _pair_mm(frames_map, Y[frames][:, k] - pair, k)
+        exchanged_mm = _pair_mm(frames_map, exchanged - pair, k)
+        clean = ~suspect[frames][:, k].any(axis=1) & np.isfinite(direct_mm).all(axis=(1, 2))
+        if clean.sum() >= _MIN_SCALE_SAMPLES:
+            offset = np.median(direct_mm[clean], axis=0)
+            pair_scale = np.maximum(np.percentile(np.linalg.norm(direct_mm[clean] - offset, axis=2), 25, axis=0)
+                                    * _CHI3_MEDIAN_OVER_QUARTILE, scale[k])
+        else:
+            offset, pair_scale = np.zeros((2, 3)), scale[k]
+        norm = pair_scale[None, :] * frame_scale[frames, None]
+        direct_t = np.linalg.norm(direct_mm - offset, axis=2) / norm
+        exchanged_t = np.linalg.norm(exchanged_mm - offset, axis=2) / norm
+        d, x = (direct_t**2).sum(axis=1), (exchanged_t**2).sum(axis=1)
+        shows = np.zeros(n, dtype=bool)
+        favours = np.zeros(n, dtype=bool)
+        gain = np.zeros(n)
+        shows[frames] = (exchanged_t.max(axis=1) < threshold) & (direct_t.max(axis=1) > threshold) & (x <= 0.25 * d)
+        favours[frames] = x < d
+        gain[frames] = np.nan_to_num(d - x)
+        for a, b in _runs(favours):
+            if b - a + 1 > shortest and shows[a : b + 1].any():
+                found.append((float(gain[a : b + 1].sum()), i, j, a, b, float(shows[a : b + 1].mean())))
+    used = np.zeros((n, m), dtype=bool)
+    swaps = []
+    for _, i, j, a, b, confidence in sorted(found, reverse=True):
+        if used[a : b + 1, [i, j]].any():
+            continue
+        used[a : b + 1, [i, j]] = True
+        swaps.append((i, j, np.arange(a, b + 1), confidence))
+    return swaps
 
 
 def _slip(j, present, r, scale, threshold, shortest):
@@ -571,16 +618,6 @@ def _moves_with_others(j, frames, suspected, r) -> bool:
                 own) < 2.0:
             return True
     return False
-
-
-def _exchange_explains(direct_t, swapped_t, threshold):
-    """Per frame (rows of (F, 2) normalised residuals): exchanging the pair removes both residuals.
-
-    Each residual at least halves, and both end within twice the threshold: the two are
-    predicted from the rest only (two neighbours left out together are predicted less well
-    than one), so the exchanged pair is held to a looser bound than a single marker.
-    """
-    return (swapped_t <= 0.5 * direct_t).all(axis=1) & (swapped_t < 2 * threshold).all(axis=1)
 
 
 def _pair_mm(frames_map, r, k):

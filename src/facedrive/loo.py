@@ -150,7 +150,7 @@ class LeaveOneOut:
         complete = np.flatnonzero(n_missing == 0)
         if len(complete):
             zc = z[complete]
-            residual = (np.einsum("ij,fjc->fic", self._H, zc) + self._anchor_term) / self._diagonal[:, None]
+            residual = (self._H @ zc + self._anchor_term) / self._diagonal[:, None]  # matmul: BLAS, not einsum's loop
             predicted[complete] = zc - residual
         for k in np.unique(n_missing[(n_missing > 0) & (n_missing < m)]):
             frames = np.flatnonzero(n_missing == k)
@@ -178,13 +178,13 @@ class LeaveOneOut:
         solvable = (np.abs(gains) < _GAIN_LIMIT).all(axis=(1, 2))
         z0 = np.where(gone[..., None], 0.0, z)
         # z^_M = -H_MM^-1 (H_MO z_O + H_Ma z_a): the imputed missing labels
-        rhs = np.einsum("fkj,fjc->fkc", rows, z0) + self._anchor_term[miss]
+        rhs = rows @ z0 + self._anchor_term[miss]
         imputed = z0.copy()
         imputed[np.arange(f)[:, None], miss] = -np.linalg.solve(np.where(solvable[:, None, None], system,
                                                                            np.eye(k)), rhs)
-        numerator = np.einsum("ij,fjc->fic", H, imputed) + self._anchor_term  # (H z^)_j, zero on M
+        numerator = H @ imputed + self._anchor_term  # (H z^)_j, zero on M
         # H_O's diagonal: H_jj - H_jM H_MM^-1 H_Mj = H_jj - sum_k H_{j,M_k} W_{k,j}
-        coupling = np.einsum("fjk,fkj->fj", H[:, miss].transpose(1, 0, 2), gains)
+        coupling = np.sum(H[:, miss].transpose(1, 0, 2) * gains.transpose(0, 2, 1), axis=2)
         denominator = self._diagonal[None, :] - coupling
         with np.errstate(divide="ignore", invalid="ignore"):
             residual = np.where((denominator > self._tolerance)[..., None], numerator / denominator[..., None], np.nan)
