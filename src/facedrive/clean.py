@@ -88,8 +88,8 @@ _CHI3_MEDIAN_OVER_QUARTILE = 1.396
 _PERSISTS = 0.8  # a slip's span: at least this fraction on the step's side, and explained by it
 _SLIP_SECONDS = 0.5  # shortest span a slip is measured over
 _SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_others)
-# a labeller exchanges markers that come close: each marker is tested against its nearest few
-_SWAP_NEIGHBOURS = 4
+# a marker's neighbourhood: a labeller exchanges markers that come close; a fast motion moves them together
+_NEIGHBOURS = 4
 _MIN_SCALE_SAMPLES = 20  # samples a robust scale is measured on, at least
 
 
@@ -339,8 +339,9 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     handled = np.zeros((n, m), dtype=bool)
     explained = np.zeros((n, m), dtype=bool)  # suspect samples a swap or a slip accounts for
     margin = max(max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
+    neighbours = _neighbours(Y)
     swaps = _swaps(Y, P_take, suspect, present, _frame_scale(e, scale, suspect), frames_map, loo, scale, threshold,
-                   max_spike_frames, columns, margin)
+                   max_spike_frames, columns, margin, neighbours)
     for i, j, frames, confidence in swaps:
         ci, cj = columns[i], columns[j]
         P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
@@ -376,6 +377,7 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                        "size_mm": float(np.linalg.norm(offset_mm)), "confidence": confidence})
         predicted, r = residuals(np.where(suspect[..., None] & ~handled[..., None], np.nan, Y))
         r = np.where(suspect[..., None] & ~handled[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
+    frame_scale = _frame_scale(e, scale, suspect)
     for j in range(m):
         for a, b in _runs(suspect[:, j] & ~handled[:, j], _MERGE_FRAMES):
             if b - a + 1 > max_spike_frames:
@@ -383,8 +385,9 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                 continue
             frames = np.arange(a, b + 1)
             frames = frames[suspect[frames, j]]
-            if _moves_with_others(j, frames, suspected, r) or not _leaves_own_path(j, a, b, Y, suspected, frames_map,
-                                                                                  threshold):
+            if (_moves_with_others(j, frames, suspected, r) or not _residual_jumps(j, a, b, r, scale, frame_scale,
+                                                                                     threshold)
+                    or not _leaves_own_path(j, a, b, Y, suspected, frames_map, threshold, neighbours[j])):
                 suspect[frames, j] = False  # real motion (a blink; or the marker's own path is smooth there)
                 continue
             events.append({"marker": names[j], "kind": "spike", "start": a, "end": b,
@@ -444,11 +447,24 @@ def _dilate(mask: np.ndarray, frames: int) -> np.ndarray:
     return (cum[hi] - cum[lo]) > 0
 
 
-def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, threshold, shortest, columns, margin):
+def _neighbours(Y: np.ndarray) -> list:
+    """Each marker's ``_NEIGHBOURS`` nearest markers (median positions over the take), nearest first."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rest = np.nanmedian(Y, axis=0)
+    distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
+    distance[~np.isfinite(distance)] = np.inf
+    np.fill_diagonal(distance, np.inf)
+    order = np.argsort(distance, axis=1)[:, :_NEIGHBOURS]
+    return [[int(i) for i in row if np.isfinite(distance[j, i])] for j, row in enumerate(order)]
+
+
+def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, threshold, shortest, columns, margin,
+           neighbours):
     """Pairs of neighbouring markers whose labels were exchanged over a frame range: ``[(i, j, frames, confidence)]``.
 
     Candidates: a marker with a suspect run longer than ``shortest`` frames and each of its
-    ``_SWAP_NEIGHBOURS`` nearest markers (median positions). For a pair (i, j), over its
+    nearest markers (:func:`_neighbours`). For a pair (i, j), over its
     suspect frames and ``margin`` frames around them, both are predicted from the rest with
     both left out (and the frame's other suspects): ``d`` is the sum of their squared
     normalised residuals as labelled, ``x`` exchanged. The normalisation is the pair's own
@@ -464,16 +480,8 @@ def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, thr
     with the larger evidence ``sum(d - x)`` wins.
     """
     n, m, _ = Y.shape
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        rest = np.nanmedian(Y, axis=0)
-    distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
-    distance[~np.isfinite(distance)] = np.inf
-    np.fill_diagonal(distance, np.inf)
-    neighbours = np.argsort(distance, axis=1)[:, :_SWAP_NEIGHBOURS]
     long_run = np.array([any(b - a + 1 > shortest for a, b in _runs(suspect[:, j], _MERGE_FRAMES)) for j in range(m)])
-    pairs = sorted({(min(j, int(i)), max(j, int(i))) for j in np.flatnonzero(long_run) for i in neighbours[j]
-                    if np.isfinite(distance[j, i])})
+    pairs = sorted({(min(j, int(i)), max(j, int(i))) for j in np.flatnonzero(long_run) for i in neighbours[j]})
     found = []
     for i, j in pairs:
         k = np.array([i, j])
@@ -576,28 +584,70 @@ def _slip(j, present, r, scale, threshold, shortest):
     return None
 
 
-def _leaves_own_path(j, a, b, Y, suspect, frames_map, threshold) -> bool:
-    """Whether samples a..b of marker j leave the line between its own samples a-1 and b+1.
+def _path_off(path, k, a, b, usable, frames_map):
+    """How far samples a..b of a path (F, 3) leave the chord between its samples a-1 and b+1.
+
+    In the robust scale of the same statistic (the largest distance from the chord over a
+    window of the same length, every window of the path whose samples are ``usable`` (F,):
+    lower quartile in median units; a smooth path curves away from a longer chord more); mm by
+    marker k's map. NaN without both ends or enough windows for the scale.
+    """
+    n, length = len(path), b - a + 1
+    if a == 0 or b + 1 >= n or not (np.isfinite(path[a - 1]).all() and np.isfinite(path[b + 1]).all()):
+        return np.nan
+
+    def off(first, last, inside):  # (W, 3) chord ends, (W, length, 3) samples -> (W,) largest distance, mm
+        w = np.arange(1, length + 1) / (length + 1)
+        chord = (1 - w)[None, :, None] * first[:, None] + w[None, :, None] * last[:, None]
+        return np.linalg.norm(frames_map.residual_mm((inside - chord).reshape(-1, 3), k), axis=1).reshape(
+            len(first), length).max(axis=1)
+
+    starts = np.arange(n - length - 1)  # window frames s .. s + length + 1
+    ok = np.convolve((usable & np.isfinite(path).all(axis=1)).astype(float), np.ones(length + 2), "valid") \
+        == length + 2
+    starts = starts[ok[: len(starts)]]
+    if len(starts) < _MIN_SCALE_SAMPLES:
+        return np.nan
+    inside = path[starts[:, None] + 1 + np.arange(length)[None, :]]
+    scale = np.percentile(off(path[starts], path[starts + length + 1], inside), 25) * _CHI3_MEDIAN_OVER_QUARTILE
+    value = off(path[a - 1][None], path[b + 1][None], path[a : b + 1][None])[0]
+    return float(value / max(scale, 1e-12))
+
+
+def _residual_jumps(j, a, b, r, scale, frame_scale, threshold) -> bool:
+    """Whether marker j's residual (F, m, 3) mm over a..b jumps off the chord of its residuals at a-1 and b+1.
+
+    By more than the threshold in the detection's own scale ``s_j c_f``: a spike is a jump,
+    while the model's own error (an expression the patches do not predict) grows and fades
+    over many frames, so that the residual either side is nearly as large. True without a
+    residual on each side.
+    """
+    n = len(r)
+    if a == 0 or b + 1 >= n or not (np.isfinite(r[a - 1, j]).all() and np.isfinite(r[b + 1, j]).all()):
+        return True
+    w = (np.arange(a, b + 1) - (a - 1)) / (b + 2 - a)
+    chord = (1 - w)[:, None] * r[a - 1, j] + w[:, None] * r[b + 1, j]
+    off = np.linalg.norm(r[a : b + 1, j] - chord, axis=1) / (scale[j] * frame_scale[a : b + 1])
+    return bool(off.max() > threshold)
+
+
+def _leaves_own_path(j, a, b, Y, suspect, frames_map, threshold, neighbours=()) -> bool:
+    """Whether samples a..b of marker j leave its own path, relative to its neighbourhood.
 
     A spike is short *and* large: besides disagreeing with the face, it jumps off the
-    marker's own trajectory and back. Measured against the marker's robust scale of the same
-    statistic on its unsuspected samples (the distance of a sample from the midpoint of its
-    two neighbours, lower quartile in median units). Without a sample on each side there is
-    nothing to compare with: True.
+    marker's own trajectory and back. The trajectory is taken relative to the mean of its
+    nearest ``neighbours`` (those present and unsuspected there): a fast motion of the mouth takes every mouth
+    marker off its line together, a reflection takes one. It leaves the path when it is off
+    the line between the samples either side by more than the threshold in the robust scale
+    of that statistic (:func:`_path_off`). Without a sample on each side there is nothing to
+    compare with: True.
     """
-    n = len(Y)
-    if a == 0 or b + 1 >= n or not (np.isfinite(Y[a - 1, j]).all() and np.isfinite(Y[b + 1, j]).all()):
-        return True
-    middle = 0.5 * (Y[:-2, j] + Y[2:, j]) - Y[1:-1, j]
-    usable = ~(suspect[:-2, j] | suspect[1:-1, j] | suspect[2:, j]) & np.isfinite(middle).all(axis=1)
-    if usable.sum() < 10:
-        return True
-    deviation = np.linalg.norm(frames_map.residual_mm(middle[usable], j), axis=1)
-    scale = np.percentile(deviation, 25) * _CHI3_MEDIAN_OVER_QUARTILE
-    w = (np.arange(a, b + 1) - (a - 1)) / (b + 1 - (a - 1))
-    line = (1 - w)[:, None] * Y[a - 1, j] + w[:, None] * Y[b + 1, j]
-    off = np.linalg.norm(frames_map.residual_mm(Y[a : b + 1, j] - line, j), axis=1)
-    return bool(off.max() > threshold * max(scale, 1e-12))
+    around = [k for k in neighbours if np.isfinite(Y[a - 1 : b + 2, k]).all() and not suspect[a - 1 : b + 2, k].any()
+              ] if a > 0 else []  # neighbours measured and unsuspected there (one spiking would move the mean)
+    path = Y[:, j] - Y[:, around].mean(axis=1) if around else Y[:, j]
+    usable = ~suspect[:, j] & (~suspect[:, around].any(axis=1) if around else True)
+    off = _path_off(path, j, a, b, usable, frames_map)
+    return bool(not np.isfinite(off) or off > threshold)
 
 
 def _moves_with_others(j, frames, suspected, r) -> bool:
