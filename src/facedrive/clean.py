@@ -82,7 +82,7 @@ _MAX_SUSPECT_ROUNDS = 8  # markers left out per frame at most (one per round)
 _MERGE_FRAMES = 2  # suspect runs of a marker this close are one run
 _MOST = 0.5  # a marker suspect in more than this fraction of its frames is too corrupt
 _MIN_CLEAN = 4  # clean markers a frame needs
-_HELD_OUT_TRIALS = 4  # held-out windows per fill estimate
+_HELD_OUT_TRIALS = 8  # held-out windows per fill estimate (and per weight of its two fills)
 # chi(3)'s median over its lower quartile (1.538 / 1.102): a quartile of Gaussian residual norms in median units
 _CHI3_MEDIAN_OVER_QUARTILE = 1.396
 _PERSISTS = 0.8  # a slip's span: at least this fraction on the step's side, and explained by it
@@ -91,6 +91,8 @@ _SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_
 # a marker's neighbourhood: a labeller exchanges markers that come close; a fast motion moves them together
 _NEIGHBOURS = 4
 _MIN_SCALE_SAMPLES = 20  # samples a robust scale is measured on, at least
+_SCALE_FRAMES = 400  # frames a relabelling's scale is measured on, at most
+_RIGID_NEIGHBOURS = 4  # markers a rigid-neighbour fill carries the gap's marker with
 
 
 @dataclass
@@ -301,20 +303,6 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
             f"check their labels or the marker map")
     scale = np.where(np.isfinite(scale), np.maximum(scale, typical), typical)
 
-    # ---- 1. relabel unlabelled trajectories
-    stable = set(prepared.stabilisation.stable_markers) if prepared.stabilisation is not None else set()
-    mapped = set(int(c) for c in columns)
-    candidates = [c for c in range(take.n_markers) if c not in mapped and take.marker_names[c] not in stable]
-    segments = []  # (column, start, end)
-    for c in candidates:
-        present = np.isfinite(take.positions[:, c]).all(axis=1) & pose_ok
-        segments += [(c, a, b) for a, b in _runs(present)]
-    if segments:
-        events += _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed,
-                           columns)
-        predicted, r = residuals(Y)
-        e = np.linalg.norm(r, axis=2)
-
     # ---- 2. suspects, left out of every prediction
     def find_suspects(Y):
         present = np.isfinite(Y).all(axis=2)
@@ -377,6 +365,25 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                        "size_mm": float(np.linalg.norm(offset_mm)), "confidence": confidence})
         predicted, r = residuals(np.where(suspect[..., None] & ~handled[..., None], np.nan, Y))
         r = np.where(suspect[..., None] & ~handled[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
+    if slipped.any():  # detect again on the repaired take (a slip pulled its neighbours' predictions)
+        present, suspect, predicted, r, e, t = find_suspects(Y)
+        handled[:] = False  # the slipped samples are repaired: a spike among them is found like any other
+        suspected = suspect.copy()
+    # ---- relabel unlabelled trajectories (after swaps and slips, which would pull their predictions), against
+    # predictions from the unsuspected markers
+    stable = set(prepared.stabilisation.stable_markers) if prepared.stabilisation is not None else set()
+    mapped = set(int(c) for c in columns)
+    candidates = [c for c in range(take.n_markers) if c not in mapped and take.marker_names[c] not in stable]
+    segments = []  # (column, start, end)
+    for c in candidates:
+        seen = np.isfinite(take.positions[:, c]).all(axis=1) & pose_ok
+        segments += [(c, a, b) for a, b in _runs(seen)]
+    if segments:
+        events += _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed,
+                           columns, loo, suspect)
+        present, suspect, predicted, r, e, t = find_suspects(Y)
+        suspected = suspect.copy()
+
     frame_scale = _frame_scale(e, scale, suspect)
     for j in range(m):
         for a, b in _runs(suspect[:, j] & ~handled[:, j], _MERGE_FRAMES):
@@ -407,14 +414,17 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                                    "confidence": 1.0})
     else:
         to_fill &= present
-    filled = _fill(Y, to_fill, loo, suspect, blend)
+    filled, expected = _fill_all(Y, to_fill, loo, suspect, frames_map, _neighbours(Y, None), seed, blend)
     fill_frames, fill_markers = np.nonzero(to_fill & np.isfinite(filled).all(axis=2))
     Y[fill_frames, fill_markers] = filled[fill_frames, fill_markers]
     P_take[fill_frames, columns[fill_markers]] = frames_map.to_take(filled[fill_frames, fill_markers], fill_frames,
                                                                     fill_markers)
     changed[fill_frames, columns[fill_markers]] = True
     events += gap_events
-    _expected_errors(events, names, Y, suspect | ~present, loo, frames_map, seed, blend)
+    index = {name: j for j, name in enumerate(names)}
+    for event in events:
+        if event["kind"] in ("spike", "gap"):
+            event["expected_error_mm"] = expected.get((index[event["marker"]], event["end"] - event["start"] + 1))
     _check_corruption(suspect & ~explained, present, names, take.source, threshold)
 
     final_pred, final_r = residuals(Y)
@@ -447,15 +457,15 @@ def _dilate(mask: np.ndarray, frames: int) -> np.ndarray:
     return (cum[hi] - cum[lo]) > 0
 
 
-def _neighbours(Y: np.ndarray) -> list:
-    """Each marker's ``_NEIGHBOURS`` nearest markers (median positions over the take), nearest first."""
+def _neighbours(Y: np.ndarray, count: int | None = _NEIGHBOURS) -> list:
+    """Each marker's ``count`` nearest markers (median positions over the take; None: all), nearest first."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         rest = np.nanmedian(Y, axis=0)
     distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
     distance[~np.isfinite(distance)] = np.inf
     np.fill_diagonal(distance, np.inf)
-    order = np.argsort(distance, axis=1)[:, :_NEIGHBOURS]
+    order = np.argsort(distance, axis=1)[:, :count]
     return [[int(i) for i in row if np.isfinite(distance[j, i])] for j, row in enumerate(order)]
 
 
@@ -697,48 +707,135 @@ def _fill(Y, to_fill, loo, suspect, blend=True):
     return out
 
 
-def _expected_errors(events, names, Y, unusable, loo, frames_map, seed, blend):
-    """Each fill's expected error: the same fill on hidden real samples of its marker (RMS, mm)."""
+def _relational(Y, j, a, b, order, usable):
+    """Rigid-neighbour ("relational") fill of marker j over frames a..b: (b - a + 1, 3), or None.
+
+    From each end frame (a - 1, b + 1) where j is measured, the rigid motion (Kabsch, batched
+    over the frames) of its ``_RIGID_NEIGHBOURS`` nearest markers usable there and over the
+    whole run carries j's end sample; the two ends are blended linearly across the run.
+    """
+    n, length = len(Y), b - a + 1
+    t = (np.arange(a, b + 1) - (a - 1)) / (length + 1)
+    total, weight = np.zeros((length, 3)), np.zeros(length)
+    for f, w in ((a - 1, 1 - t), (b + 1, t)):
+        if not (0 <= f < n and usable[f, j]):
+            continue
+        ok = [k for k in order if usable[f, k] and usable[a : b + 1, k].all()][:_RIGID_NEIGHBOURS]
+        if len(ok) < 3:
+            continue
+        src, dst = Y[f, ok], Y[a : b + 1][:, ok]  # (k, 3), (L, k, 3)
+        cs, cd = src.mean(axis=0), dst.mean(axis=1)
+        U, _, Vt = np.linalg.svd(np.einsum("ki,lkj->lij", src - cs, dst - cd[:, None]))
+        V, Ut = Vt.transpose(0, 2, 1), U.transpose(0, 2, 1)
+        flip = np.ones((length, 3))
+        flip[:, 2] = np.sign(np.linalg.det(V @ Ut))
+        R = (V * flip[:, None, :]) @ Ut
+        total += w[:, None] * (R @ (Y[f, j] - cs) + cd)
+        weight += w
+    if not weight.any():
+        return None
+    return total / weight[:, None]
+
+
+def _fill_all(Y, to_fill, loo, suspect, frames_map, order, seed, blend=True):
+    """Fill the True samples of ``to_fill``; returns the fills (F, m, 3) and ``{(j, length): expected error, mm}``.
+
+    Each run: the model's fill (:func:`_fill`) and, with ``blend``, the rigid-neighbour fill
+    (:func:`_relational`), combined with inverse mean-square-error weights. Both errors are
+    measured on the take itself: ``_HELD_OUT_TRIALS`` seeded windows of the marker's clean
+    samples of the same length, hidden and refilled both ways (their RMS against the hidden
+    samples); so is the combination's, which is the run's expected error. Which fill is
+    better depends on the take and the marker (the rigid neighbours win where the skin
+    around a marker moves rigidly over the run, the face model where it deforms).
+    """
     rng = np.random.default_rng(seed)
     n = len(Y)
-    index = {name: j for j, name in enumerate(names)}
-    cache = {}
-    for event in events:
-        if event["kind"] not in ("spike", "gap"):
-            continue
-        j, length = index[event["marker"]], event["end"] - event["start"] + 1
-        if (j, length) not in cache:
-            clean = ~unusable[:, j]
-            # windows of clean samples with a clean sample on each side
-            window_ok = np.convolve(clean.astype(float), np.ones(length + 2), "valid") == length + 2
-            starts = np.flatnonzero(window_ok) + 1
-            errors = []
-            for s in rng.choice(starts, size=min(_HELD_OUT_TRIALS, len(starts)), replace=False) if len(starts) else []:
-                lo, hi = max(0, s - 1), min(n, s + length + 1)
-                hide = np.zeros((hi - lo, Y.shape[1]), dtype=bool)
-                hide[s - lo : s - lo + length, j] = True
-                part = Y[lo:hi]
-                refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide, blend)
-                diff = refilled[hide] - part[hide]
-                errors.append(frames_map.residual_mm(diff, j))
-            cache[j, length] = (float(np.sqrt(np.mean(np.sum(np.concatenate(errors) ** 2, axis=1))))
-                                if errors else None)
-        event["expected_error_mm"] = cache[j, length]
+    unusable = suspect | ~np.isfinite(Y).all(axis=2)
+    model = _fill(Y, to_fill, loo, suspect, blend)
+    usable = ~(unusable | to_fill)
+    stats = {}
+
+    def held_out(j, length):
+        clean = ~unusable[:, j]
+        window_ok = np.convolve(clean.astype(float), np.ones(length + 2), "valid") == length + 2
+        starts = np.flatnonzero(window_ok) + 1
+        errors = []  # (model, relational) mm per hidden sample
+        for s in rng.choice(starts, size=min(_HELD_OUT_TRIALS, len(starts)), replace=False) if len(starts) else []:
+            lo, hi = max(0, s - 1), min(n, s + length + 1)
+            hide = np.zeros((hi - lo, Y.shape[1]), dtype=bool)
+            hide[s - lo : s - lo + length, j] = True
+            part = Y[lo:hi]
+            truth = part[s - lo : s - lo + length, j]
+            refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide, blend)[s - lo : s - lo + length, j]
+            hidden = ~unusable
+            hidden[s : s + length, j] = False
+            rigid = _relational(Y, j, s, s + length - 1, order[j], hidden) if blend else None
+            rigid = truth + np.nan if rigid is None else rigid
+            errors.append(np.stack([frames_map.residual_mm(refilled - truth, j),
+                                    frames_map.residual_mm(rigid - truth, j)], axis=1))
+        if not errors:
+            return 1.0, None
+        errors = np.concatenate(errors)  # (samples, 2, 3)
+        mse = np.mean(np.sum(errors**2, axis=2), axis=0)
+        w = 1.0 if not np.isfinite(mse[1]) else float(mse[1] / max(mse[0] + mse[1], 1e-300))
+        combined = w * errors[:, 0] + (1 - w) * np.nan_to_num(errors[:, 1]) if w < 1 else errors[:, 0]
+        return w, float(np.sqrt(np.mean(np.sum(combined**2, axis=1))))
+
+    out = model.copy()
+    for j in range(Y.shape[1]):
+        for a, b in _runs(to_fill[:, j]):
+            key = (j, b - a + 1)
+            if key not in stats:
+                stats[key] = held_out(*key)
+            w = stats[key][0]
+            if w < 1 and np.isfinite(model[a : b + 1, j]).all():
+                rigid = _relational(Y, j, a, b, order[j], usable)
+                if rigid is not None:
+                    out[a : b + 1, j] = w * model[a : b + 1, j] + (1 - w) * rigid
+    return out, {key: value[1] for key, value in stats.items()}
 
 
-def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed, columns):
-    """Give unlabelled runs back to the missing markers they continue (Hungarian within overlapping runs)."""
+def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed, columns, loo,
+             suspect):
+    """Give unlabelled runs back to the missing markers they continue (Hungarian within overlapping runs).
+
+    The cost of continuing marker j is the run's median distance from j's prediction over the
+    scale of that prediction *with the markers the run's frames lack*: a neighbour missing or
+    suspect over the same frames (a gap beside it) predicts j less well than the take's
+    leave-one-out scale says. That scale is measured like the others (lower quartile of the
+    residual norms in median units, about its median offset) on up to ``_SCALE_FRAMES``
+    frames where j is measured, with those markers hidden.
+    """
     from scipy.optimize import linear_sum_assignment
 
     m = len(names)
     missing = ~np.isfinite(Y).all(axis=2)
+    lacking = missing | suspect
+    measured = np.flatnonzero(~missing.any(axis=1) & ~suspect.any(axis=1))
+    sample = measured[np.linspace(0, len(measured) - 1, min(_SCALE_FRAMES, len(measured))).astype(int)] \
+        if len(measured) else measured
     cost = np.full((len(segments), m), np.inf)
+    distance = np.full((len(segments), m), np.nan)  # median distance from the prediction, mm
     for s, (c, a, b) in enumerate(segments):
         frames = np.arange(a, b + 1)
+        gone = lacking[frames].mean(axis=0) > 0.5
         for j in np.flatnonzero(missing[frames].all(axis=0)):
             y = frames_map.to_mesh(take.positions[frames, c], frames, np.full(len(frames), j))
             d = frames_map.residual_mm(y - predicted[frames, j], j)
-            cost[s, j] = float(np.median(np.linalg.norm(d, axis=1))) / scale[j]
+            own = scale[j]
+            hidden = gone.copy()
+            hidden[j] = False
+            if hidden.any() and len(sample) >= _MIN_SCALE_SAMPLES:
+                Yc = Y[sample].copy()
+                Yc[:, hidden] = np.nan
+                Yc[:, j] = np.nan  # j from the others: its imputation is its prediction
+                residual = frames_map.residual_mm(Y[sample, j] - loo.predict(Yc)[:, j], j)
+                residual = residual[np.isfinite(residual).all(axis=1)]
+                if len(residual) >= _MIN_SCALE_SAMPLES:
+                    spread = np.linalg.norm(residual - np.median(residual, axis=0), axis=1)
+                    own = max(own, float(np.percentile(spread, 25)) * _CHI3_MEDIAN_OVER_QUARTILE)
+            distance[s, j] = float(np.median(np.linalg.norm(d, axis=1)))
+            cost[s, j] = distance[s, j] / own
     order = sorted(range(len(segments)), key=lambda s: segments[s][1])
     groups, end = [], -1
     for s in order:  # runs overlapping in time compete
@@ -761,7 +858,7 @@ def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, 
             P_take[frames, c] = np.nan
             changed[frames, columns[j]] = changed[frames, c] = True
             events.append({"marker": names[j], "kind": "relabelled", "start": a, "end": b,
-                           "partner": take.marker_names[c], "size_mm": float(sub[row, j] * scale[j]),
+                           "partner": take.marker_names[c], "size_mm": float(distance[group[row], j]),
                            "confidence": float(np.clip(1 - sub[row, j] / threshold, 0, 1))})
     return events
 
