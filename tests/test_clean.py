@@ -141,3 +141,39 @@ def test_animate_clean_drives_the_cleaned_take(tmp_path, bundled, capsys):
     assert main(["animate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json"),
                  "--neutral-frames", "0:30", "-o", str(tmp_path / "out.npz"), "--clean"]) == 0
     assert "cleaned" in capsys.readouterr().err and (tmp_path / "out.npz").exists()
+
+
+def test_a_swap_is_exchanged_back_over_exactly_its_frames(bundled):
+    mesh, take, mapping = bundled
+    names = take.marker_names
+    a, b = names.index("lm_mouth_03"), names.index("lm_mouth_04")
+    original = take.positions
+    p = original.copy()
+    p[40:52, a], p[40:52, b] = original[40:52, b], original[40:52, a]
+    result = clean_take(mesh, _with(take, p), mapping, **OPTIONS)
+    swaps = [e for e in result.events if e["kind"] == "swap"]
+    assert [(e["start"], e["end"], {e["marker"], e["partner"]}) for e in swaps] == [
+        (40, 51, {"lm_mouth_03", "lm_mouth_04"})]
+    np.testing.assert_array_equal(result.take.positions[:, [a, b]], original[:, [a, b]])
+
+
+def test_fast_motion_of_a_region_is_no_spike(bundled):
+    # the bundled take's mouth moves fast in places (its markers leave their lines together): no corruption
+    mesh, take, mapping = bundled
+    result = clean_take(mesh, take, mapping, fill_gaps=False, **OPTIONS)
+    assert [e for e in result.events if e["kind"] in ("spike", "swap", "slip")] == []
+
+
+def test_the_rigid_neighbour_fill_carries_a_rigidly_moving_marker_exactly():
+    from facedrive.clean import _relational
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    shape = rng.normal(size=(6, 3))
+    rotations = Rotation.from_rotvec(np.linspace(0, 0.6, 40)[:, None] * [0.2, 1.0, 0.3]).as_matrix()
+    Y = np.einsum("fij,kj->fki", rotations, shape) + np.linspace(0, 2, 40)[:, None, None]
+    usable = np.ones(Y.shape[:2], dtype=bool)
+    usable[10:30, 0] = False
+    fill = _relational(Y, 0, 10, 29, [1, 2, 3, 4, 5], usable)
+    np.testing.assert_allclose(fill, Y[10:30, 0], atol=1e-9)
+    assert _relational(Y, 0, 10, 29, [1, 2], usable) is None  # two points fix no rotation

@@ -8,43 +8,53 @@ the sample is suspect; how the suspicion runs in time says what went wrong.
 Pipeline (all in the driver's frame, as :func:`facedrive.animate.animate_take` prepares the
 take; residuals are measured in mm in the actor's stabilised head frame)
 
-1. **Relabel.** Trajectories the map does not name (C3D's ``*12``, ``Unlabeled 1004``; not
-   the stable head markers) are cut into runs of present frames; each run may continue a
-   mapped marker that is missing over all of its frames. Cost: the median distance of the
-   run from that marker's prediction, in units of the marker's robust scale; runs that
-   overlap in time compete for markers through a Hungarian assignment
-   (:func:`scipy.optimize.linear_sum_assignment`), and an assignment is kept only when its
-   cost is under the threshold. The relabelled samples are the measured points, unchanged.
-2. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
+1. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
    norm of the residual less the marker's median residual over the take (a constant offset,
    such as a marker glued beside its mesh point, is no corruption; the scale takes the
    smaller quartile with and without that offset, as a step over half the take puts the
-   median between its levels) over the marker's scale ``s_j`` (median over the take of its residual
-   norms) and the frame's scale ``c_f`` (median over the frame's markers of ``e/s``, at least
-   1: a fast expression raises every residual of its frame). Per frame, the marker with the
-   largest ``t`` above the threshold becomes a suspect and is left out of every prediction;
-   repeated until no marker of any frame is above it (a corrupted marker also pulls its
-   neighbours' predictions: leaving it out removes that).
-3. **Classify runs** of suspect frames per marker. A *swap*: a partner suspect over the
-   same frames such that exchanging the two samples at least halves both residuals against
-   the pair's predictions from the rest, and leaves both within twice the threshold, in
-   80 % of the frames; the range then grows while the exchange still does so. A *spike*: a run of at most ``max_spike_frames`` that also
-   leaves the marker's own path (its distance from the line between the samples either side
-   beyond the threshold in the marker's scale of that statistic), unless another suspect of
-   the same frames has about the same residual (one motion of several markers, such as a
-   blink, is real). A *slip* (after swaps, per marker): a step in the
-   residual from some frame to the marker's last sample (medians over at least 0.5 s on
-   each side), at least the threshold in the marker's scale, persisting (80 % of the
-   frames after it on its side) and explaining them (80 % within the threshold once
-   removed). The step is a difference, so a slip before the neutral frames (which then hold
-   the slipped position) is found and undone the same way. Other long runs are real motion the patches do not predict (an eyelid
-   closing): left as measured, and not reported.
-4. **Repair.** Swaps exchanged back (the measured samples, moved). Spikes and gaps filled with the prediction plus the residual at the run's two ends interpolated
-   linearly across it, so the fill meets the marker's own neighbouring samples
-   continuously. Slips: the offset subtracted. Untouched samples are copied bit for bit.
-5. **Expected error.** For each fill, the same fill is made on held-out real samples of
-   the same marker and length (seeded windows of its clean frames, hidden and refilled):
-   their RMS against the hidden samples is the fill's ``expected_error_mm``.
+   median between its levels) over the marker's scale ``s_j`` (lower quartile over the take
+   of its residual norms, in median units) and the frame's scale ``c_f`` (median over the
+   frame's markers of ``e/s``, at least 1: a fast expression raises every residual of its
+   frame). Per frame, the marker with the largest ``t`` above the threshold becomes a
+   suspect and is left out of every prediction; repeated until no marker of any frame is
+   above it (a corrupted marker also pulls its neighbours' predictions: leaving it out
+   removes that). The suspects are found again after each repair below (detect, repair,
+   detect again).
+2. **Swaps** (:func:`_swaps`): each marker with a suspect run longer than a spike, against
+   its 4 nearest markers; both predicted from the rest with both left out, residuals in the
+   *pair's* robust scale (two neighbours left out together are predicted less well than
+   one); a swap is a run of frames where the exchanged labelling is the likelier (smaller
+   sum of squared normalised residuals) holding a frame where the exchange removes both
+   residuals (one past the threshold, both under it exchanged). Repair: the measured samples
+   exchanged back.
+3. **Slips** (:func:`_slip`, per marker, largest first): a step in the residual from some
+   frame to the marker's last sample (medians over at least 0.5 s on each side), at least
+   the threshold in the marker's scale, persisting (80 % of the frames after it on its side)
+   and explaining them (80 % within the threshold once removed). The step is a difference,
+   so a slip before the neutral frames is found and undone the same way. Repair: the offset
+   subtracted.
+4. **Relabel.** Trajectories the map does not name (C3D's ``*12``, ``Unlabeled 1004``; not
+   the stable head markers) are cut into runs of present frames; each run may continue a
+   mapped marker that is missing over all of its frames. Cost: the median distance of the
+   run from that marker's prediction (from the unsuspected markers, after the swaps and
+   slips are repaired) over the scale of that prediction with the markers the run's frames
+   lack; runs that overlap in time compete through a Hungarian assignment
+   (:func:`scipy.optimize.linear_sum_assignment`), kept when the cost is under the
+   threshold. The relabelled samples are the measured points, unchanged.
+5. **Spikes**: a suspect run of at most ``max_spike_frames`` whose residual jumps off the
+   chord of its residuals either side by more than the threshold (the model's own error
+   grows and fades over many frames), and whose path relative to its unsuspected neighbours
+   leaves its chord by more than the threshold in the robust scale of that statistic over
+   windows of the same length (a fast motion of the mouth moves all its markers; a
+   reflection one), unless another suspect of the same frames has about the same residual
+   (one motion of several markers, such as a blink, is real). Other long runs are real
+   motion the patches do not predict (an eyelid closing): left as measured, not reported.
+6. **Fills** (spikes and gaps): the model's fill (the prediction plus the residual at the
+   run's two ends interpolated linearly across it, so that it meets the marker's own
+   samples) and a rigid-neighbour fill, combined with inverse mean-square-error weights
+   measured on held-out windows of the same marker and length (seeded windows of its clean
+   frames, hidden and refilled both ways); the combination's RMS there is the fill's
+   ``expected_error_mm``. Untouched samples are copied bit for bit.
 
 Threshold
     ``threshold`` (default 4) is in units of the robust scales above. For a residual that
