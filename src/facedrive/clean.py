@@ -701,8 +701,8 @@ def _fill(Y, to_fill, loo, suspect, blend=True):
     predicted = loo.predict(Yc)
     offset = Yc - predicted  # the marker's own residual where it is measured
     out = np.full_like(Y, np.nan)
-    n, m, _ = Y.shape
-    for j in range(m):
+    n = len(Y)
+    for j in np.flatnonzero(to_fill.any(axis=0)):
         for a, b in _runs(to_fill[:, j]):
             before = offset[a - 1, j] if a > 0 and np.isfinite(offset[a - 1, j]).all() else None
             after = offset[b + 1, j] if b + 1 < n and np.isfinite(offset[b + 1, j]).all() else None
@@ -730,7 +730,8 @@ def _relational(Y, j, a, b, order, usable):
     for f, w in ((a - 1, 1 - t), (b + 1, t)):
         if not (0 <= f < n and usable[f, j]):
             continue
-        ok = [k for k in order if usable[f, k] and usable[a : b + 1, k].all()][:_RIGID_NEIGHBOURS]
+        order = np.asarray(order, dtype=int)
+        ok = order[usable[f, order] & usable[a : b + 1][:, order].all(axis=0)][:_RIGID_NEIGHBOURS]
         if len(ok) < 3:
             continue
         src, dst = Y[f, ok], Y[a : b + 1][:, ok]  # (k, 3), (L, k, 3)
@@ -792,7 +793,7 @@ def _fill_all(Y, to_fill, loo, suspect, frames_map, order, seed, blend=True):
         return w, float(np.sqrt(np.mean(np.sum(combined**2, axis=1))))
 
     out = model.copy()
-    for j in range(Y.shape[1]):
+    for j in np.flatnonzero(to_fill.any(axis=0)):
         for a, b in _runs(to_fill[:, j]):
             key = (j, b - a + 1)
             if key not in stats:
