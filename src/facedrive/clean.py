@@ -591,6 +591,18 @@ def _slip(j, present, r, scale, threshold, shortest):
     if not len(fine):
         return None
     start = int(fine[np.argmax([np.linalg.norm(step_at(i)) for i in fine])])
+    # the frame it starts on: the split that puts each sample with the nearer of the two levels (least squares with
+    # the levels fixed, each sample's cost capped at the threshold so that a spike does not move it); twice, the
+    # levels measured again about the new split (the medians' step is flat near the true start)
+    cap = (threshold * scale[j]) ** 2
+    splits = np.arange(shortest, len(seen) - shortest + 1)
+    for _ in range(2):
+        low, high = np.median(values[:start], axis=0), np.median(values[start:], axis=0)
+        to_low = np.minimum(np.sum((values - low) ** 2, axis=1), cap)
+        to_high = np.minimum(np.sum((values - high) ** 2, axis=1), cap)
+        cost = np.concatenate([[0.0], np.cumsum(to_low)])[splits] + (
+            np.sum(to_high) - np.concatenate([[0.0], np.cumsum(to_high)])[splits])
+        start = int(splits[np.argmin(cost)])
     step = step_at(start)
     size = float(np.linalg.norm(step))
     if size < threshold * scale[j]:
