@@ -359,7 +359,7 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
     slipped = np.zeros(m, dtype=bool)
     for _ in range(m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
-        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip)) for j in np.flatnonzero(~slipped)]
+        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip, typical)) for j in np.flatnonzero(~slipped)]
         found = [(j, slip) for j, slip in found if slip is not None]
         if not found:
             break
@@ -546,7 +546,7 @@ def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, thr
     return swaps
 
 
-def _slip(j, present, r, scale, threshold, shortest):
+def _slip(j, present, r, scale, threshold, shortest, floor=0.0):
     """A persistent step in marker j's residual, from some frame to its last sample, or None.
 
     The step at a candidate start is the median residual (mm) after it minus the median
@@ -605,14 +605,19 @@ def _slip(j, present, r, scale, threshold, shortest):
         start = int(splits[np.argmin(cost)])
     step = step_at(start)
     size = float(np.linalg.norm(step))
-    if size < threshold * scale[j]:
-        return None
     level = np.median(values[:start], axis=0)
+    # the scale about the two levels: a slip over much of the take inflates the marker's scale about one median
+    # (the smaller of the two; never under the take's typical marker scale)
+    within = np.concatenate([np.linalg.norm(values[:start] - level, axis=1),
+                             np.linalg.norm(values[start:] - level - step, axis=1)])
+    own = min(scale[j], max(float(np.percentile(within, 25)) * _CHI3_MEDIAN_OVER_QUARTILE, floor))
+    if size < threshold * own:
+        return None
     along = (values[start:] - level) @ (step / size)
     persists = float(np.mean(along > 0.5 * size))
-    explained = float(np.mean(np.linalg.norm(values[start:] - level - step, axis=1) / scale[j] < threshold))
+    explained = float(np.mean(np.linalg.norm(values[start:] - level - step, axis=1) / own < threshold))
     if persists >= _PERSISTS and explained >= _PERSISTS:
-        return seen[start:], step, min(persists, explained), size / scale[j]
+        return seen[start:], step, min(persists, explained), size / own
     return None
 
 
