@@ -358,13 +358,17 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     suspected = suspect.copy()
     shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
     slipped = np.zeros(m, dtype=bool)
-    for _ in range(m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
-        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip, typical)) for j in np.flatnonzero(~slipped)]
+    for _ in range(2 * m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
+        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip, typical))
+                 for j in np.flatnonzero(~slipped)]
         found = [(j, slip) for j, slip in found if slip is not None]
         if not found:
             break
-        j, (span, offset_mm, confidence, _) = max(found, key=lambda item: item[1][3])
+        j, (span, offset_mm, confidence, units) = max(found, key=lambda item: item[1][3])
         slipped[j] = True
+        if _step_from_a_neighbour(j, span, offset_mm, np.linalg.norm(offset_mm) / units * threshold, Y,
+                                  suspect & ~handled, present & ~handled, neighbours[j], loo, frames_map, centre):
+            continue  # a neighbour's slip pulled this marker's prediction: that neighbour is found in its turn
         # the offset back in the driver's frame: the inverse of residual_mm's linear map
         offset = (offset_mm / frames_map.mm * frames_map.s[j]) @ frames_map.Rr.T
         Y[span, j] -= offset
@@ -619,6 +623,30 @@ def _slip(j, present, r, scale, threshold, shortest, floor=0.0):
     if persists >= _PERSISTS and explained >= _PERSISTS:
         return seen[start:], step, min(persists, explained), size / own
     return None
+
+
+def _step_from_a_neighbour(j, span, step_mm, bound_mm, Y, hidden, present, neighbours, loo, frames_map, centre):
+    """Whether marker j's step vanishes (under ``bound_mm``) once one of its neighbours is left out too.
+
+    A slipped marker is below suspicion, so it stays in its neighbours' predictions and
+    steps their residuals as well as its own; the step that belongs to j survives leaving out
+    any one neighbour, one that a neighbour causes does not.
+    """
+    after = np.zeros(len(Y), dtype=bool)
+    after[span] = True
+    before = present[:, j] & ~after
+    after &= present[:, j]
+    for k in neighbours:
+        Yc = np.where(hidden[..., None], np.nan, Y)
+        Yc[:, k] = np.nan
+        residual = frames_map.residual_mm(Y[:, j] - loo.predict(Yc)[:, j], j) - centre[j]
+        ok = np.isfinite(residual).all(axis=1)
+        if (before & ok).sum() < _MIN_SCALE_SAMPLES or (after & ok).sum() < _MIN_SCALE_SAMPLES:
+            continue
+        step = np.median(residual[after & ok], axis=0) - np.median(residual[before & ok], axis=0)
+        if np.linalg.norm(step) < bound_mm and np.linalg.norm(step - step_mm) > np.linalg.norm(step):
+            return True
+    return False
 
 
 def _path_off(path, k, a, b, usable, frames_map):
