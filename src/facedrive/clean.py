@@ -720,17 +720,19 @@ def _moves_with_others(j, frames, suspected, r) -> bool:
 
     A labelling error or a reflection corrupts one marker; an eyelid closing moves several
     neighbouring markers together in a way the patches do not predict. Residual vectors (mm)
-    averaged over the shared frames that agree within 45 degrees and a factor of 2 in size
-    are one motion.
+    that agree within 45 degrees and a factor of 2 in size in every shared frame are one
+    motion (frame by frame: a reflection's direction changes from frame to frame, and an
+    average over frames could match anything).
     """
     for i in np.flatnonzero(suspected[frames].mean(axis=0) >= 0.5):
         if i == j:
             continue
         shared = frames[suspected[frames, i]]
-        other, own = r[shared, i].mean(axis=0), r[shared, j].mean(axis=0)
-        size = np.linalg.norm(other) * np.linalg.norm(own)
-        if size > 0 and other @ own / size > _SAME_DIRECTION and 0.5 < np.linalg.norm(other) / np.linalg.norm(
-                own) < 2.0:
+        other, own = r[shared, i], r[shared, j]
+        a, b = np.linalg.norm(other, axis=1), np.linalg.norm(own, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            same = (np.sum(other * own, axis=1) / (a * b) > _SAME_DIRECTION) & (a / b > 0.5) & (a / b < 2.0)
+        if len(shared) and same.all():
             return True
     return False
 
