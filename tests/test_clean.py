@@ -177,3 +177,17 @@ def test_the_rigid_neighbour_fill_carries_a_rigidly_moving_marker_exactly():
     fill = _relational(Y, 0, 10, 29, [1, 2, 3, 4, 5], usable)
     np.testing.assert_allclose(fill, Y[10:30, 0], atol=1e-9)
     assert _relational(Y, 0, 10, 29, [1, 2], usable) is None  # two points fix no rotation
+
+
+def test_a_slip_over_most_of_the_take_starts_on_its_frame_and_is_nobody_elses(bundled):
+    # three quarters of the take slipped: the marker's scale about one median is inflated, and the first slipped
+    # frames must not be left over as spikes; its neighbours' predictions step too, but they did not slip
+    mesh, take, mapping = bundled
+    j = take.marker_names.index("cheek_r_1")
+    p = take.positions.copy()
+    p[40:, j] += [0.0, 4.0, 2.0]  # 4.5 mm
+    result = clean_take(mesh, _with(take, p), mapping, **OPTIONS)
+    assert [(e["kind"], e["marker"], e["start"]) for e in result.events if e["kind"] != "gap"] == [
+        ("slip", "cheek_r_1", 40)]
+    slip = next(e for e in result.events if e["kind"] == "slip")
+    assert abs(slip["size_mm"] - 4.47) < 0.5
