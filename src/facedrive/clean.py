@@ -406,8 +406,8 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                 continue
             frames = np.arange(a, b + 1)
             frames = frames[suspect[frames, j]]
-            if (_moves_with_others(j, frames, suspected, r) or not _residual_jumps(j, a, b, r, scale, frame_scale,
-                                                                                     threshold)
+            if (_moves_with_others(j, frames, suspected, r, neighbours[j], max_spike_frames)
+                    or not _residual_jumps(j, a, b, r, scale, frame_scale, threshold)
                     or not _leaves_own_path(j, a, b, Y, suspected, frames_map, threshold, neighbours[j])):
                 suspect[frames, j] = False  # real motion (a blink; or the marker's own path is smooth there)
                 continue
@@ -684,14 +684,19 @@ def _residual_jumps(j, a, b, r, scale, frame_scale, threshold) -> bool:
 
     By more than the threshold in the detection's own scale ``s_j c_f``: a spike is a jump,
     while the model's own error (an expression the patches do not predict) grows and fades
-    over many frames, so that the residual either side is nearly as large. True without a
-    residual on each side.
+    over many frames, so that the residual either side is nearly as large. With a residual on
+    one side only (the take's end, a gap), against that one; True with none.
     """
     n = len(r)
-    if a == 0 or b + 1 >= n or not (np.isfinite(r[a - 1, j]).all() and np.isfinite(r[b + 1, j]).all()):
+    before = a > 0 and np.isfinite(r[a - 1, j]).all()
+    after = b + 1 < n and np.isfinite(r[b + 1, j]).all()
+    if before and after:
+        w = (np.arange(a, b + 1) - (a - 1)) / (b + 2 - a)
+        chord = (1 - w)[:, None] * r[a - 1, j] + w[:, None] * r[b + 1, j]
+    elif before or after:  # at the take's end or beside a gap: against the one neighbouring residual
+        chord = r[a - 1, j] if before else r[b + 1, j]
+    else:
         return True
-    w = (np.arange(a, b + 1) - (a - 1)) / (b + 2 - a)
-    chord = (1 - w)[:, None] * r[a - 1, j] + w[:, None] * r[b + 1, j]
     off = np.linalg.norm(r[a : b + 1, j] - chord, axis=1) / (scale[j] * frame_scale[a : b + 1])
     return bool(off.max() > threshold)
 
@@ -715,17 +720,26 @@ def _leaves_own_path(j, a, b, Y, suspect, frames_map, threshold, neighbours=()) 
     return bool(not np.isfinite(off) or off > threshold)
 
 
-def _moves_with_others(j, frames, suspected, r) -> bool:
-    """Whether another suspect of these frames has about the same residual: one motion, not one bad marker.
+def _moves_with_others(j, frames, suspected, r, neighbours=None, longest=None) -> bool:
+    """Whether a neighbour suspect over these frames has about the same residual: one motion, not one bad marker.
 
     A labelling error or a reflection corrupts one marker; an eyelid closing moves several
     neighbouring markers together in a way the patches do not predict. Residual vectors (mm)
     that agree within 45 degrees and a factor of 2 in size in every shared frame are one
     motion (frame by frame: a reflection's direction changes from frame to frame, and an
-    average over frames could match anything).
+    average over frames could match anything). Only the marker's ``neighbours`` (all when
+    None) whose suspicion there is as short (a run of at most ``longest`` frames) count: a
+    marker off over a long run, or across the face, is another matter, and agreeing with it
+    in one or two frames is chance.
     """
-    for i in np.flatnonzero(suspected[frames].mean(axis=0) >= 0.5):
+    candidates = np.flatnonzero(suspected[frames].mean(axis=0) >= 0.5)
+    if neighbours is not None:
+        candidates = [i for i in candidates if i in set(neighbours)]
+    for i in candidates:
         if i == j:
+            continue
+        if longest is not None and any(a <= frames[-1] and b >= frames[0] and b - a + 1 > longest
+                                       for a, b in _runs(suspected[:, i], _MERGE_FRAMES)):
             continue
         shared = frames[suspected[frames, i]]
         other, own = r[shared, i], r[shared, j]
