@@ -191,3 +191,33 @@ def test_a_slip_over_most_of_the_take_starts_on_its_frame_and_is_nobody_elses(bu
         ("slip", "cheek_r_1", 40)]
     slip = next(e for e in result.events if e["kind"] == "slip")
     assert abs(slip["size_mm"] - 4.47) < 0.5
+
+
+def test_a_spike_is_one_motion_only_with_a_neighbour_as_short():
+    from facedrive.clean import _moves_with_others
+
+    n = 30
+    suspected = np.zeros((n, 4), dtype=bool)
+    r = np.zeros((n, 4, 3))
+    suspected[5, 0], r[5, 0] = True, [6.0, 1.0, 0.0]  # the spike
+    suspected[:, 1], r[:, 1] = True, [5.0, 0.0, 0.0]  # a neighbour off over the whole take, the same way
+    frames = np.array([5])
+    assert _moves_with_others(0, frames, suspected, r)  # the rule without neighbourhood or length
+    assert not _moves_with_others(0, frames, suspected, r, neighbours=[1, 2], longest=3)
+    suspected[5, 2], r[5, 2] = True, [5.5, 2.0, 0.5]  # a neighbour off in the same frame only: a blink
+    assert _moves_with_others(0, frames, suspected, r, neighbours=[1, 2], longest=3)
+    assert not _moves_with_others(0, frames, suspected, r, neighbours=[1, 3], longest=3)  # 2 is across the face
+
+
+def test_a_residual_that_grows_and_fades_is_no_jump():
+    from facedrive.clean import _residual_jumps
+
+    n = 40
+    t = np.arange(n)
+    r = np.zeros((n, 1, 3))
+    r[:, 0, 0] = 10.0 * np.exp(-((t - 20) / 6.0) ** 2)  # the model's own error over an expression, mm
+    scale, frame_scale = np.array([1.0]), np.ones(n)
+    assert not _residual_jumps(0, 19, 21, r, scale, frame_scale, 4.0)
+    r[20, 0] += [0.0, 8.0, 0.0]  # a reflection
+    assert _residual_jumps(0, 19, 21, r, scale, frame_scale, 4.0)
+    assert _residual_jumps(0, 38, 39, np.concatenate([r[:38], r[20:22]]), scale, frame_scale, 4.0)  # at the end
