@@ -30,7 +30,8 @@ take; residuals are measured in mm in the actor's stabilised head frame)
 3. **Slips** (:func:`_slip`, per marker, largest first): a step in the residual from some
    frame to the marker's last sample (medians over at least 0.5 s on each side), at least
    the threshold in the marker's scale, persisting (80 % of the frames after it on its side)
-   and explaining them (80 % within the threshold once removed). The step is a difference,
+   and explaining them (80 % within the threshold once removed, and 80 % of those before it
+   within the threshold of their own level). The step is a difference,
    so a slip before the neutral frames is found and undone the same way. Repair: the offset
    subtracted.
 4. **Relabel.** Trajectories the map does not name (C3D's ``*12``, ``Unlabeled 1004``; not
@@ -492,7 +493,8 @@ def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, thr
     suspect frames and ``margin`` frames around them, both are predicted from the rest with
     both left out (and the frame's other suspects): ``d`` is the sum of their squared
     normalised residuals as labelled, ``x`` exchanged. The normalisation is the pair's own
-    robust scale, measured on the window's frames where neither is suspect: two neighbours
+    robust scale, measured on the window's frames where neither is suspect (and on up to
+    ``_SCALE_FRAMES`` such frames across the take when the window has fewer): two neighbours
     left out together are predicted less well than one, and a fixed allowance for that
     (twice the threshold) missed the pairs of the cheeks. A frame *shows* the exchange when it
     removes both residuals: one was past the threshold as labelled, both are under it
@@ -510,9 +512,15 @@ def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, thr
     for i, j in pairs:
         k = np.array([i, j])
         window = _dilate(suspect[:, i] | suspect[:, j], margin) & present[:, i] & present[:, j]
-        frames = np.flatnonzero(window)
-        if len(frames) <= shortest:
+        if window.sum() <= shortest:
             continue
+        # the pair's scale: on the window's clean frames, and on clean frames across the take while the window has
+        # fewer than _SCALE_FRAMES (a marker suspect over a long stretch beside the swap leaves it few, at its edges)
+        elsewhere = np.flatnonzero(present[:, i] & present[:, j] & ~suspect[:, i] & ~suspect[:, j] & ~window)
+        extra = elsewhere[np.linspace(0, len(elsewhere) - 1, min(_SCALE_FRAMES, len(elsewhere))).astype(int)] \
+            if len(elsewhere) and (window & ~suspect[:, i] & ~suspect[:, j]).sum() < _SCALE_FRAMES else elsewhere[:0]
+        frames = np.union1d(np.flatnonzero(window), extra)
+        inside = window[frames]
         others = np.where(suspect[frames][..., None], np.nan, Y[frames])
         others[:, k] = np.nan
         pair = loo.predict(others)[:, k]  # (f, 2, 3): both from the rest
@@ -534,8 +542,9 @@ def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, thr
         shows = np.zeros(n, dtype=bool)
         favours = np.zeros(n, dtype=bool)
         gain = np.zeros(n)
-        shows[frames] = (exchanged_t.max(axis=1) < threshold) & (direct_t.max(axis=1) > threshold) & (x <= 0.25 * d)
-        favours[frames] = x < d
+        shows[frames] = inside & (exchanged_t.max(axis=1) < threshold) & (direct_t.max(axis=1) > threshold) & (
+            x <= 0.25 * d)
+        favours[frames] = inside & (x < d)
         gain[frames] = np.nan_to_num(d - x)
         for a, b in _runs(favours):
             if b - a + 1 > shortest and shows[a : b + 1].any():
@@ -620,6 +629,10 @@ def _slip(j, present, r, scale, threshold, shortest, floor=0.0):
     along = (values[start:] - level) @ (step / size)
     persists = float(np.mean(along > 0.5 * size))
     explained = float(np.mean(np.linalg.norm(values[start:] - level - step, axis=1) / own < threshold))
+    # and the samples before it hold one level too: a step out of a corrupted stretch (a swap left in place) back to
+    # the marker's own level is no slip, and subtracting it would corrupt every sample after it
+    steady = float(np.mean(np.linalg.norm(values[:start] - level, axis=1) / own < threshold))
+    explained = min(explained, steady)
     if persists >= _PERSISTS and explained >= _PERSISTS:
         return seen[start:], step, min(persists, explained), size / own
     return None
