@@ -529,12 +529,15 @@ def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, thr
         direct_mm = _pair_mm(frames_map, Y[frames][:, k] - pair, k)
         exchanged_mm = _pair_mm(frames_map, exchanged - pair, k)
         clean = ~suspect[frames][:, k].any(axis=1) & np.isfinite(direct_mm).all(axis=(1, 2))
-        if clean.sum() >= _MIN_SCALE_SAMPLES:
-            offset = np.median(direct_mm[clean], axis=0)
-            pair_scale = np.maximum(np.percentile(np.linalg.norm(direct_mm[clean] - offset, axis=2), 25, axis=0)
-                                    * _CHI3_MEDIAN_OVER_QUARTILE, scale[k])
-        else:
-            offset, pair_scale = np.zeros((2, 3)), scale[k]
+        offset, pair_scale = np.zeros((2, 3)), scale[k]
+        # the larger of the scales near the suspect stretch and across the take: near a corrupted stretch the pair is
+        # predicted less well than elsewhere, and the window alone may hold too few clean frames
+        # (each about its own offset; the offset is the window's where it has enough frames)
+        for part in (clean, clean & inside):
+            if part.sum() >= _MIN_SCALE_SAMPLES:
+                offset = np.median(direct_mm[part], axis=0)
+                pair_scale = np.maximum(pair_scale, np.percentile(np.linalg.norm(direct_mm[part] - offset, axis=2),
+                                                                  25, axis=0) * _CHI3_MEDIAN_OVER_QUARTILE)
         norm = pair_scale[None, :] * frame_scale[frames, None]
         direct_t = np.linalg.norm(direct_mm - offset, axis=2) / norm
         exchanged_t = np.linalg.norm(exchanged_mm - offset, axis=2) / norm
