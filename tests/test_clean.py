@@ -141,3 +141,83 @@ def test_animate_clean_drives_the_cleaned_take(tmp_path, bundled, capsys):
     assert main(["animate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json"),
                  "--neutral-frames", "0:30", "-o", str(tmp_path / "out.npz"), "--clean"]) == 0
     assert "cleaned" in capsys.readouterr().err and (tmp_path / "out.npz").exists()
+
+
+def test_a_swap_is_exchanged_back_over_exactly_its_frames(bundled):
+    mesh, take, mapping = bundled
+    names = take.marker_names
+    a, b = names.index("lm_mouth_03"), names.index("lm_mouth_04")
+    original = take.positions
+    p = original.copy()
+    p[40:52, a], p[40:52, b] = original[40:52, b], original[40:52, a]
+    result = clean_take(mesh, _with(take, p), mapping, **OPTIONS)
+    swaps = [e for e in result.events if e["kind"] == "swap"]
+    assert [(e["start"], e["end"], {e["marker"], e["partner"]}) for e in swaps] == [
+        (40, 51, {"lm_mouth_03", "lm_mouth_04"})]
+    np.testing.assert_array_equal(result.take.positions[:, [a, b]], original[:, [a, b]])
+
+
+def test_fast_motion_of_a_region_is_no_spike(bundled):
+    # the bundled take's mouth moves fast in places (its markers leave their lines together): no corruption
+    mesh, take, mapping = bundled
+    result = clean_take(mesh, take, mapping, fill_gaps=False, **OPTIONS)
+    assert [e for e in result.events if e["kind"] in ("spike", "swap", "slip")] == []
+
+
+def test_the_rigid_neighbour_fill_carries_a_rigidly_moving_marker_exactly():
+    from facedrive.clean import _relational
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    shape = rng.normal(size=(6, 3))
+    rotations = Rotation.from_rotvec(np.linspace(0, 0.6, 40)[:, None] * [0.2, 1.0, 0.3]).as_matrix()
+    Y = np.einsum("fij,kj->fki", rotations, shape) + np.linspace(0, 2, 40)[:, None, None]
+    usable = np.ones(Y.shape[:2], dtype=bool)
+    usable[10:30, 0] = False
+    fill = _relational(Y, 0, 10, 29, [1, 2, 3, 4, 5], usable)
+    np.testing.assert_allclose(fill, Y[10:30, 0], atol=1e-9)
+    assert _relational(Y, 0, 10, 29, [1, 2], usable) is None  # two points fix no rotation
+
+
+def test_a_slip_over_most_of_the_take_starts_on_its_frame_and_is_nobody_elses(bundled):
+    # three quarters of the take slipped: the marker's scale about one median is inflated, and the first slipped
+    # frames must not be left over as spikes; its neighbours' predictions step too, but they did not slip
+    mesh, take, mapping = bundled
+    j = take.marker_names.index("cheek_r_1")
+    p = take.positions.copy()
+    p[40:, j] += [0.0, 4.0, 2.0]  # 4.5 mm
+    result = clean_take(mesh, _with(take, p), mapping, **OPTIONS)
+    assert [(e["kind"], e["marker"], e["start"]) for e in result.events if e["kind"] != "gap"] == [
+        ("slip", "cheek_r_1", 40)]
+    slip = next(e for e in result.events if e["kind"] == "slip")
+    assert abs(slip["size_mm"] - 4.47) < 0.5
+
+
+def test_a_spike_is_one_motion_only_with_a_neighbour_as_short():
+    from facedrive.clean import _moves_with_others
+
+    n = 30
+    suspected = np.zeros((n, 4), dtype=bool)
+    r = np.zeros((n, 4, 3))
+    suspected[5, 0], r[5, 0] = True, [6.0, 1.0, 0.0]  # the spike
+    suspected[:, 1], r[:, 1] = True, [5.0, 0.0, 0.0]  # a neighbour off over the whole take, the same way
+    frames = np.array([5])
+    assert _moves_with_others(0, frames, suspected, r)  # the rule without neighbourhood or length
+    assert not _moves_with_others(0, frames, suspected, r, neighbours=[1, 2], longest=3)
+    suspected[5, 2], r[5, 2] = True, [5.5, 2.0, 0.5]  # a neighbour off in the same frame only: a blink
+    assert _moves_with_others(0, frames, suspected, r, neighbours=[1, 2], longest=3)
+    assert not _moves_with_others(0, frames, suspected, r, neighbours=[1, 3], longest=3)  # 2 is across the face
+
+
+def test_a_residual_that_grows_and_fades_is_no_jump():
+    from facedrive.clean import _residual_jumps
+
+    n = 40
+    t = np.arange(n)
+    r = np.zeros((n, 1, 3))
+    r[:, 0, 0] = 10.0 * np.exp(-((t - 20) / 6.0) ** 2)  # the model's own error over an expression, mm
+    scale, frame_scale = np.array([1.0]), np.ones(n)
+    assert not _residual_jumps(0, 19, 21, r, scale, frame_scale, 4.0)
+    r[20, 0] += [0.0, 8.0, 0.0]  # a reflection
+    assert _residual_jumps(0, 19, 21, r, scale, frame_scale, 4.0)
+    assert _residual_jumps(0, 38, 39, np.concatenate([r[:38], r[20:22]]), scale, frame_scale, 4.0)  # at the end

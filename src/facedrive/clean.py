@@ -8,43 +8,54 @@ the sample is suspect; how the suspicion runs in time says what went wrong.
 Pipeline (all in the driver's frame, as :func:`facedrive.animate.animate_take` prepares the
 take; residuals are measured in mm in the actor's stabilised head frame)
 
-1. **Relabel.** Trajectories the map does not name (C3D's ``*12``, ``Unlabeled 1004``; not
-   the stable head markers) are cut into runs of present frames; each run may continue a
-   mapped marker that is missing over all of its frames. Cost: the median distance of the
-   run from that marker's prediction, in units of the marker's robust scale; runs that
-   overlap in time compete for markers through a Hungarian assignment
-   (:func:`scipy.optimize.linear_sum_assignment`), and an assignment is kept only when its
-   cost is under the threshold. The relabelled samples are the measured points, unchanged.
-2. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
+1. **Suspects, leave-suspects-out.** Normalised residual ``t_fj = e_fj / (s_j c_f)``: the
    norm of the residual less the marker's median residual over the take (a constant offset,
    such as a marker glued beside its mesh point, is no corruption; the scale takes the
    smaller quartile with and without that offset, as a step over half the take puts the
-   median between its levels) over the marker's scale ``s_j`` (median over the take of its residual
-   norms) and the frame's scale ``c_f`` (median over the frame's markers of ``e/s``, at least
-   1: a fast expression raises every residual of its frame). Per frame, the marker with the
-   largest ``t`` above the threshold becomes a suspect and is left out of every prediction;
-   repeated until no marker of any frame is above it (a corrupted marker also pulls its
-   neighbours' predictions: leaving it out removes that).
-3. **Classify runs** of suspect frames per marker. A *swap*: a partner suspect over the
-   same frames such that exchanging the two samples at least halves both residuals against
-   the pair's predictions from the rest, and leaves both within twice the threshold, in
-   80 % of the frames; the range then grows while the exchange still does so. A *spike*: a run of at most ``max_spike_frames`` that also
-   leaves the marker's own path (its distance from the line between the samples either side
-   beyond the threshold in the marker's scale of that statistic), unless another suspect of
-   the same frames has about the same residual (one motion of several markers, such as a
-   blink, is real). A *slip* (after swaps, per marker): a step in the
-   residual from some frame to the marker's last sample (medians over at least 0.5 s on
-   each side), at least the threshold in the marker's scale, persisting (80 % of the
-   frames after it on its side) and explaining them (80 % within the threshold once
-   removed). The step is a difference, so a slip before the neutral frames (which then hold
-   the slipped position) is found and undone the same way. Other long runs are real motion the patches do not predict (an eyelid
-   closing): left as measured, and not reported.
-4. **Repair.** Swaps exchanged back (the measured samples, moved). Spikes and gaps filled with the prediction plus the residual at the run's two ends interpolated
-   linearly across it, so the fill meets the marker's own neighbouring samples
-   continuously. Slips: the offset subtracted. Untouched samples are copied bit for bit.
-5. **Expected error.** For each fill, the same fill is made on held-out real samples of
-   the same marker and length (seeded windows of its clean frames, hidden and refilled):
-   their RMS against the hidden samples is the fill's ``expected_error_mm``.
+   median between its levels) over the marker's scale ``s_j`` (lower quartile over the take
+   of its residual norms, in median units) and the frame's scale ``c_f`` (median over the
+   frame's markers of ``e/s``, at least 1: a fast expression raises every residual of its
+   frame). Per frame, the marker with the largest ``t`` above the threshold becomes a
+   suspect and is left out of every prediction; repeated until no marker of any frame is
+   above it (a corrupted marker also pulls its neighbours' predictions: leaving it out
+   removes that). The suspects are found again after each repair below (detect, repair,
+   detect again).
+2. **Swaps** (:func:`_swaps`): each marker with a suspect run longer than a spike, against
+   its 4 nearest markers; both predicted from the rest with both left out, residuals in the
+   *pair's* robust scale (two neighbours left out together are predicted less well than
+   one); a swap is a run of frames where the exchanged labelling is the likelier (smaller
+   sum of squared normalised residuals) holding a frame where the exchange removes both
+   residuals (one past the threshold, both under it exchanged). Repair: the measured samples
+   exchanged back.
+3. **Slips** (:func:`_slip`, per marker, largest first): a step in the residual from some
+   frame to the marker's last sample (medians over at least 0.5 s on each side), at least
+   the threshold in the marker's scale, persisting (80 % of the frames after it on its side)
+   and explaining them (80 % within the threshold once removed, and 80 % of those before it
+   within the threshold of their own level). The step is a difference,
+   so a slip before the neutral frames is found and undone the same way. Repair: the offset
+   subtracted.
+4. **Relabel.** Trajectories the map does not name (C3D's ``*12``, ``Unlabeled 1004``; not
+   the stable head markers) are cut into runs of present frames; each run may continue a
+   mapped marker that is missing over all of its frames. Cost: the median distance of the
+   run from that marker's prediction (from the unsuspected markers, after the swaps and
+   slips are repaired) over the scale of that prediction with the markers the run's frames
+   lack; runs that overlap in time compete through a Hungarian assignment
+   (:func:`scipy.optimize.linear_sum_assignment`), kept when the cost is under the
+   threshold. The relabelled samples are the measured points, unchanged.
+5. **Spikes**: a suspect run of at most ``max_spike_frames`` whose residual jumps off the
+   chord of its residuals either side by more than the threshold (the model's own error
+   grows and fades over many frames), and whose path relative to its unsuspected neighbours
+   leaves its chord by more than the threshold in the robust scale of that statistic over
+   windows of the same length (a fast motion of the mouth moves all its markers; a
+   reflection one), unless another suspect of the same frames has about the same residual
+   (one motion of several markers, such as a blink, is real). Other long runs are real
+   motion the patches do not predict (an eyelid closing): left as measured, not reported.
+6. **Fills** (spikes and gaps): the model's fill (the prediction plus the residual at the
+   run's two ends interpolated linearly across it, so that it meets the marker's own
+   samples) and a rigid-neighbour fill, combined with inverse mean-square-error weights
+   measured on held-out windows of the same marker and length (seeded windows of its clean
+   frames, hidden and refilled both ways); the combination's RMS there is the fill's
+   ``expected_error_mm``. Untouched samples are copied bit for bit.
 
 Threshold
     ``threshold`` (default 4) is in units of the robust scales above. For a residual that
@@ -82,12 +93,17 @@ _MAX_SUSPECT_ROUNDS = 8  # markers left out per frame at most (one per round)
 _MERGE_FRAMES = 2  # suspect runs of a marker this close are one run
 _MOST = 0.5  # a marker suspect in more than this fraction of its frames is too corrupt
 _MIN_CLEAN = 4  # clean markers a frame needs
-_HELD_OUT_TRIALS = 4  # held-out windows per fill estimate
+_HELD_OUT_TRIALS = 8  # held-out windows per fill estimate (and per weight of its two fills)
 # chi(3)'s median over its lower quartile (1.538 / 1.102): a quartile of Gaussian residual norms in median units
 _CHI3_MEDIAN_OVER_QUARTILE = 1.396
 _PERSISTS = 0.8  # a slip's span: at least this fraction on the step's side, and explained by it
 _SLIP_SECONDS = 0.5  # shortest span a slip is measured over
 _SAME_DIRECTION = np.cos(np.pi / 4)  # residuals of one motion (see _moves_with_others)
+# a marker's neighbourhood: a labeller exchanges markers that come close; a fast motion moves them together
+_NEIGHBOURS = 4
+_MIN_SCALE_SAMPLES = 20  # samples a robust scale is measured on, at least
+_SCALE_FRAMES = 400  # frames a relabelling's scale is measured on, at most
+_RIGID_NEIGHBOURS = 4  # markers a rigid-neighbour fill carries the gap's marker with
 
 
 @dataclass
@@ -298,69 +314,62 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
             f"check their labels or the marker map")
     scale = np.where(np.isfinite(scale), np.maximum(scale, typical), typical)
 
-    # ---- 1. relabel unlabelled trajectories
-    stable = set(prepared.stabilisation.stable_markers) if prepared.stabilisation is not None else set()
-    mapped = set(int(c) for c in columns)
-    candidates = [c for c in range(take.n_markers) if c not in mapped and take.marker_names[c] not in stable]
-    segments = []  # (column, start, end)
-    for c in candidates:
-        present = np.isfinite(take.positions[:, c]).all(axis=1) & pose_ok
-        segments += [(c, a, b) for a, b in _runs(present)]
-    if segments:
-        events += _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed,
-                           columns)
-        predicted, r = residuals(Y)
-        e = np.linalg.norm(r, axis=2)
-
     # ---- 2. suspects, left out of every prediction
-    present = np.isfinite(Y).all(axis=2)
-    suspect = np.zeros((n, m), dtype=bool)
-    for _ in range(_MAX_SUSPECT_ROUNDS):
-        Yc = np.where(suspect[..., None], np.nan, Y)
-        predicted, r = residuals(Yc)
-        r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
-        e = np.linalg.norm(r, axis=2)
-        t = _normalised(e, scale, suspect)
-        candidate = np.where(present & ~suspect & np.isfinite(t), t, -np.inf)
-        worst = np.argmax(candidate, axis=1)
-        new = candidate[every_frame, worst] > threshold
-        if not new.any():
-            break
-        suspect[every_frame[new], worst[new]] = True
-    t = _normalised(e, scale, suspect)
+    def find_suspects(Y):
+        present = np.isfinite(Y).all(axis=2)
+        suspect = np.zeros((n, m), dtype=bool)
+        for _ in range(_MAX_SUSPECT_ROUNDS):
+            Yc = np.where(suspect[..., None], np.nan, Y)
+            predicted, r = residuals(Yc)
+            r = np.where(suspect[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
+            e = np.linalg.norm(r, axis=2)
+            t = _normalised(e, scale, suspect)
+            candidate = np.where(present & ~suspect & np.isfinite(t), t, -np.inf)
+            worst = np.argmax(candidate, axis=1)
+            new = candidate[every_frame, worst] > threshold
+            if not new.any():
+                break
+            suspect[every_frame[new], worst[new]] = True
+        return present, suspect, predicted, r, e, _normalised(e, scale, suspect)
 
-    # ---- 3. classify runs, 4. repair
-    suspected = suspect.copy()
+    present, suspect, predicted, r, e, t = find_suspects(Y)
+
+    # ---- 3. swaps (first: a long swap is also a step in both residuals), then detect again on the repaired take
     handled = np.zeros((n, m), dtype=bool)
-    shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
     explained = np.zeros((n, m), dtype=bool)  # suspect samples a swap or a slip accounts for
-    for j in range(m):  # swaps first: a long swap is also a step in both residuals
-        for a, b in _runs(suspect[:, j], _MERGE_FRAMES):
-            if handled[a : b + 1, j].all():
-                continue
-            event = _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo, centre)
-            if event is None:
-                continue
-            i, frames = event
-            ci, cj = columns[i], columns[j]
-            P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
-            for marker, column in ((i, ci), (j, cj)):  # each marker's own retargeting, not its partner's
-                Y[frames, marker] = frames_map.to_mesh(P_take[frames, column], frames, np.full(len(frames), marker))
-            changed[frames, ci] = changed[frames, cj] = True
-            handled[frames, i] = handled[frames, j] = explained[frames, i] = explained[frames, j] = True
-            size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
-                                                  axis=1))) * UNITS[take.units] / UNITS["mm"]
-            events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
-                           "partner": names[i], "size_mm": size,
-                           "confidence": float(np.mean(suspect[frames, i] & suspect[frames, j]))})
+    margin = max(max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
+    neighbours = _neighbours(Y)
+    swaps = _swaps(Y, P_take, suspect, present, _frame_scale(e, scale, suspect), frames_map, loo, scale, threshold,
+                   max_spike_frames, columns, margin, neighbours)
+    for i, j, frames, confidence in swaps:
+        ci, cj = columns[i], columns[j]
+        P_take[frames, ci], P_take[frames, cj] = take.positions[frames, cj], take.positions[frames, ci]
+        for marker, column in ((i, ci), (j, cj)):  # each marker's own retargeting, not its partner's
+            Y[frames, marker] = frames_map.to_mesh(P_take[frames, column], frames, np.full(len(frames), marker))
+        changed[frames, ci] = changed[frames, cj] = True
+        explained[frames, i] = explained[frames, j] = True
+        size = float(np.median(np.linalg.norm(take.positions[frames, ci] - take.positions[frames, cj],
+                                              axis=1))) * UNITS[take.units] / UNITS["mm"]
+        events.append({"marker": names[j], "kind": "swap", "start": int(frames[0]), "end": int(frames[-1]),
+                       "partner": names[i], "size_mm": size, "confidence": confidence})
+    if swaps:  # a swapped pair polluted its neighbours' predictions: find the suspects again
+        present, suspect, predicted, r, e, t = find_suspects(Y)
+
+    # ---- 4. slips, 5. spikes
+    suspected = suspect.copy()
+    shortest_slip = max(2 * max_spike_frames + 1, int(round(_SLIP_SECONDS * take.frame_rate)))
     slipped = np.zeros(m, dtype=bool)
-    for _ in range(m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
-        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip)) for j in np.flatnonzero(~slipped)]
+    for _ in range(2 * m):  # the largest slip first: it also steps its neighbours' predictions, which it then leaves
+        found = [(j, _slip(j, present & ~handled, r, scale, threshold, shortest_slip, typical))
+                 for j in np.flatnonzero(~slipped)]
         found = [(j, slip) for j, slip in found if slip is not None]
         if not found:
             break
-        j, (span, offset_mm, confidence, _) = max(found, key=lambda item: item[1][3])
+        j, (span, offset_mm, confidence, units) = max(found, key=lambda item: item[1][3])
         slipped[j] = True
+        if _step_from_a_neighbour(j, span, offset_mm, np.linalg.norm(offset_mm) / units * threshold, Y,
+                                  suspect & ~handled, present & ~handled, neighbours[j], loo, frames_map, centre):
+            continue  # a neighbour's slip pulled this marker's prediction: that neighbour is found in its turn
         # the offset back in the driver's frame: the inverse of residual_mm's linear map
         offset = (offset_mm / frames_map.mm * frames_map.s[j]) @ frames_map.Rr.T
         Y[span, j] -= offset
@@ -371,6 +380,26 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                        "size_mm": float(np.linalg.norm(offset_mm)), "confidence": confidence})
         predicted, r = residuals(np.where(suspect[..., None] & ~handled[..., None], np.nan, Y))
         r = np.where(suspect[..., None] & ~handled[..., None], frames_map.residual_mm(Y - predicted) - centre, r)
+    if slipped.any():  # detect again on the repaired take (a slip pulled its neighbours' predictions)
+        present, suspect, predicted, r, e, t = find_suspects(Y)
+        handled[:] = False  # the slipped samples are repaired: a spike among them is found like any other
+        suspected = suspect.copy()
+    # ---- relabel unlabelled trajectories (after swaps and slips, which would pull their predictions), against
+    # predictions from the unsuspected markers
+    stable = set(prepared.stabilisation.stable_markers) if prepared.stabilisation is not None else set()
+    mapped = set(int(c) for c in columns)
+    candidates = [c for c in range(take.n_markers) if c not in mapped and take.marker_names[c] not in stable]
+    segments = []  # (column, start, end)
+    for c in candidates:
+        seen = np.isfinite(take.positions[:, c]).all(axis=1) & pose_ok
+        segments += [(c, a, b) for a, b in _runs(seen)]
+    if segments:
+        events += _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed,
+                           columns, loo, suspect)
+        present, suspect, predicted, r, e, t = find_suspects(Y)
+        suspected = suspect.copy()
+
+    frame_scale = _frame_scale(e, scale, suspect)
     for j in range(m):
         for a, b in _runs(suspect[:, j] & ~handled[:, j], _MERGE_FRAMES):
             if b - a + 1 > max_spike_frames:
@@ -378,8 +407,9 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                 continue
             frames = np.arange(a, b + 1)
             frames = frames[suspect[frames, j]]
-            if _moves_with_others(j, frames, suspected, r) or not _leaves_own_path(j, a, b, Y, suspected, frames_map,
-                                                                                  threshold):
+            if (_moves_with_others(j, frames, suspected, r, neighbours[j], max_spike_frames)
+                    or not _residual_jumps(j, a, b, r, scale, frame_scale, threshold)
+                    or not _leaves_own_path(j, a, b, Y, suspected, frames_map, threshold, neighbours[j])):
                 suspect[frames, j] = False  # real motion (a blink; or the marker's own path is smooth there)
                 continue
             events.append({"marker": names[j], "kind": "spike", "start": a, "end": b,
@@ -399,14 +429,17 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
                                    "confidence": 1.0})
     else:
         to_fill &= present
-    filled = _fill(Y, to_fill, loo, suspect, blend)
+    filled, expected = _fill_all(Y, to_fill, loo, suspect, frames_map, _neighbours(Y, None), seed, blend)
     fill_frames, fill_markers = np.nonzero(to_fill & np.isfinite(filled).all(axis=2))
     Y[fill_frames, fill_markers] = filled[fill_frames, fill_markers]
     P_take[fill_frames, columns[fill_markers]] = frames_map.to_take(filled[fill_frames, fill_markers], fill_frames,
                                                                     fill_markers)
     changed[fill_frames, columns[fill_markers]] = True
     events += gap_events
-    _expected_errors(events, names, Y, suspect | ~present, loo, frames_map, seed, blend)
+    index = {name: j for j, name in enumerate(names)}
+    for event in events:
+        if event["kind"] in ("spike", "gap"):
+            event["expected_error_mm"] = expected.get((index[event["marker"]], event["end"] - event["start"] + 1))
     _check_corruption(suspect & ~explained, present, names, take.source, threshold)
 
     final_pred, final_r = residuals(Y)
@@ -417,61 +450,119 @@ def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT
     return CleanResult(cleaned, events, np.linalg.norm(final_r, axis=2), names, changed, timings)
 
 
-def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
-    """``e / (s_j c_f)``: c_f the median over the frame's unsuspected markers of ``e / s``, at least 1."""
-    ratio = e / scale[None, :]
+def _frame_scale(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
+    """``c_f`` (F,): the median over the frame's unsuspected markers of ``e / s``, at least 1."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        frame_scale = np.nanmedian(np.where(suspect, np.nan, ratio), axis=1)
-    frame_scale = np.where(np.isfinite(frame_scale), np.maximum(frame_scale, 1.0), 1.0)
-    return ratio / frame_scale[:, None]
+        frame_scale = np.nanmedian(np.where(suspect, np.nan, e / scale[None, :]), axis=1)
+    return np.where(np.isfinite(frame_scale), np.maximum(frame_scale, 1.0), 1.0)
 
 
-def _swap(j, a, b, suspect, Y, predicted, scale, frames_map, threshold, loo, centre):
-    """The partner i and frames where exchanging markers i and j explains both, or None."""
-    frames = np.arange(a, b + 1)
-    overlap = suspect[frames].sum(axis=0)
-    overlap[j] = 0
-    best = None
-    for i in np.flatnonzero(overlap >= max(1, 0.5 * len(frames))):
-        both = frames[suspect[frames, i] & suspect[frames, j]]
-        if not len(both):
-            continue
-        direct = Y[both][:, [i, j]] - predicted[both][:, [i, j]]
-        exchanged = Y[both][:, [j, i]] - predicted[both][:, [i, j]]
+def _normalised(e: np.ndarray, scale: np.ndarray, suspect: np.ndarray) -> np.ndarray:
+    """``e / (s_j c_f)``: c_f the median over the frame's unsuspected markers of ``e / s``, at least 1."""
+    return e / scale[None, :] / _frame_scale(e, scale, suspect)[:, None]
+
+
+def _dilate(mask: np.ndarray, frames: int) -> np.ndarray:
+    """A (F, ...) boolean mask grown by ``frames`` frames each way in time."""
+    cum = np.concatenate([np.zeros((1, *mask.shape[1:]), dtype=np.int64), np.cumsum(mask, axis=0)])
+    n = len(mask)
+    hi = np.minimum(np.arange(n) + frames + 1, n)
+    lo = np.maximum(np.arange(n) - frames, 0)
+    return (cum[hi] - cum[lo]) > 0
+
+
+def _neighbours(Y: np.ndarray, count: int | None = _NEIGHBOURS) -> list:
+    """Each marker's ``count`` nearest markers (median positions over the take; None: all), nearest first."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rest = np.nanmedian(Y, axis=0)
+    distance = np.linalg.norm(rest[:, None] - rest[None], axis=2)
+    distance[~np.isfinite(distance)] = np.inf
+    np.fill_diagonal(distance, np.inf)
+    order = np.argsort(distance, axis=1)[:, :count]
+    return [[int(i) for i in row if np.isfinite(distance[j, i])] for j, row in enumerate(order)]
+
+
+def _swaps(Y, P_take, suspect, present, frame_scale, frames_map, loo, scale, threshold, shortest, columns, margin,
+           neighbours):
+    """Pairs of neighbouring markers whose labels were exchanged over a frame range: ``[(i, j, frames, confidence)]``.
+
+    Candidates: a marker with a suspect run longer than ``shortest`` frames and each of its
+    nearest markers (:func:`_neighbours`). For a pair (i, j), over its
+    suspect frames and ``margin`` frames around them, both are predicted from the rest with
+    both left out (and the frame's other suspects): ``d`` is the sum of their squared
+    normalised residuals as labelled, ``x`` exchanged. The normalisation is the pair's own
+    robust scale, measured on the window's frames where neither is suspect (and on up to
+    ``_SCALE_FRAMES`` such frames across the take when the window has fewer): two neighbours
+    left out together are predicted less well than one, and a fixed allowance for that
+    (twice the threshold) missed the pairs of the cheeks. A frame *shows* the exchange when it
+    removes both residuals: one was past the threshold as labelled, both are under it
+    exchanged, and ``x <= d / 4`` (the exchange at least halves the pair's residual); it
+    *favours* the exchange when ``x < d`` (the likelihood ratio of the two labellings under
+    Gaussian residuals). A swap is a run of favouring frames that holds a showing one
+    (hysteresis: the exchange ends where the labelling stops being the likelier), longer than
+    ``shortest`` (shorter ones are spikes of two markers). Overlapping candidates: the one
+    with the larger evidence ``sum(d - x)`` wins.
+    """
+    n, m, _ = Y.shape
+    long_run = np.array([any(b - a + 1 > shortest for a, b in _runs(suspect[:, j], _MERGE_FRAMES)) for j in range(m)])
+    pairs = sorted({(min(j, int(i)), max(j, int(i))) for j in np.flatnonzero(long_run) for i in neighbours[j]})
+    found = []
+    for i, j in pairs:
         k = np.array([i, j])
-        direct_t = np.linalg.norm(_pair_mm(frames_map, direct, k) - centre[k], axis=2) / scale[k]
-        swapped_t = np.linalg.norm(_pair_mm(frames_map, exchanged, k) - centre[k], axis=2) / scale[k]
-        explained = _exchange_explains(direct_t, swapped_t, threshold)
-        if explained.mean() > 0.8 and (best is None or explained.sum() > best[2]):
-            best = (int(i), both[explained], int(explained.sum()))
-    if best is None:
-        return None
-    i, run = best[0], best[1]
-    k = np.array([i, j])
+        window = _dilate(suspect[:, i] | suspect[:, j], margin) & present[:, i] & present[:, j]
+        if window.sum() <= shortest:
+            continue
+        # the pair's scale: on the window's clean frames, and on clean frames across the take while the window has
+        # fewer than _SCALE_FRAMES (a marker suspect over a long stretch beside the swap leaves it few, at its edges)
+        elsewhere = np.flatnonzero(present[:, i] & present[:, j] & ~suspect[:, i] & ~suspect[:, j] & ~window)
+        extra = elsewhere[np.linspace(0, len(elsewhere) - 1, min(_SCALE_FRAMES, len(elsewhere))).astype(int)] \
+            if len(elsewhere) and (window & ~suspect[:, i] & ~suspect[:, j]).sum() < _SCALE_FRAMES else elsewhere[:0]
+        frames = np.union1d(np.flatnonzero(window), extra)
+        inside = window[frames]
+        others = np.where(suspect[frames][..., None], np.nan, Y[frames])
+        others[:, k] = np.nan
+        pair = loo.predict(others)[:, k]  # (f, 2, 3): both from the rest
+        exchanged = np.stack([frames_map.to_mesh(P_take[frames, columns[b]], frames, np.full(len(frames), a))
+                              for a, b in ((i, j), (j, i))], axis=1)
+        direct_mm = _pair_mm(frames_map, Y[frames][:, k] - pair, k)
+        exchanged_mm = _pair_mm(frames_map, exchanged - pair, k)
+        clean = ~suspect[frames][:, k].any(axis=1) & np.isfinite(direct_mm).all(axis=(1, 2))
+        offset, pair_scale = np.zeros((2, 3)), scale[k]
+        # the larger of the scales near the suspect stretch and across the take: near a corrupted stretch the pair is
+        # predicted less well than elsewhere, and the window alone may hold too few clean frames
+        # (each about its own offset; the offset is the window's where it has enough frames)
+        for part in (clean, clean & inside):
+            if part.sum() >= _MIN_SCALE_SAMPLES:
+                offset = np.median(direct_mm[part], axis=0)
+                pair_scale = np.maximum(pair_scale, np.percentile(np.linalg.norm(direct_mm[part] - offset, axis=2),
+                                                                  25, axis=0) * _CHI3_MEDIAN_OVER_QUARTILE)
+        norm = pair_scale[None, :] * frame_scale[frames, None]
+        direct_t = np.linalg.norm(direct_mm - offset, axis=2) / norm
+        exchanged_t = np.linalg.norm(exchanged_mm - offset, axis=2) / norm
+        d, x = (direct_t**2).sum(axis=1), (exchanged_t**2).sum(axis=1)
+        shows = np.zeros(n, dtype=bool)
+        favours = np.zeros(n, dtype=bool)
+        gain = np.zeros(n)
+        shows[frames] = inside & (exchanged_t.max(axis=1) < threshold) & (direct_t.max(axis=1) > threshold) & (
+            x <= 0.25 * d)
+        favours[frames] = inside & (x < d)
+        gain[frames] = np.nan_to_num(d - x)
+        for a, b in _runs(favours):
+            if b - a + 1 > shortest and shows[a : b + 1].any():
+                found.append((float(gain[a : b + 1].sum()), i, j, a, b, float(shows[a : b + 1].mean())))
+    used = np.zeros((n, m), dtype=bool)
+    swaps = []
+    for _, i, j, a, b, confidence in sorted(found, reverse=True):
+        if used[a : b + 1, [i, j]].any():
+            continue
+        used[a : b + 1, [i, j]] = True
+        swaps.append((i, j, np.arange(a, b + 1), confidence))
+    return swaps
 
-    def exchange_helps(f):  # the labels were exchanged in frame f too: the exchange lowers both residuals' sum
-        if not np.isfinite(Y[f, k]).all():
-            return False
-        others = np.where(suspect[f, :, None], np.nan, Y[f])
-        others[k] = np.nan  # both predicted from the rest: neither pulls the other's prediction
-        pair = loo.predict(others)[k]
-        if not np.isfinite(pair).all():
-            return False
-        direct = np.linalg.norm(_pair_mm(frames_map, (Y[f, k] - pair)[None], k)[0] - centre[k], axis=1) / scale[k]
-        swapped = np.linalg.norm(_pair_mm(frames_map, (Y[f, k[::-1]] - pair)[None], k)[0] - centre[k],
-                                 axis=1) / scale[k]
-        return bool(_exchange_explains(direct[None], swapped[None], threshold)[0])
 
-    start, stop = int(run[0]), int(run[-1])
-    while start > 0 and exchange_helps(start - 1):
-        start -= 1
-    while stop + 1 < len(Y) and exchange_helps(stop + 1):
-        stop += 1
-    return i, np.arange(start, stop + 1)
-
-
-def _slip(j, present, r, scale, threshold, shortest):
+def _slip(j, present, r, scale, threshold, shortest, floor=0.0):
     """A persistent step in marker j's residual, from some frame to its last sample, or None.
 
     The step at a candidate start is the median residual (mm) after it minus the median
@@ -516,71 +607,164 @@ def _slip(j, present, r, scale, threshold, shortest):
     if not len(fine):
         return None
     start = int(fine[np.argmax([np.linalg.norm(step_at(i)) for i in fine])])
+    # the frame it starts on: the split that puts each sample with the nearer of the two levels (least squares with
+    # the levels fixed, each sample's cost capped at the threshold so that a spike does not move it); twice, the
+    # levels measured again about the new split (the medians' step is flat near the true start)
+    cap = (threshold * scale[j]) ** 2
+    splits = np.arange(shortest, len(seen) - shortest + 1)
+    for _ in range(2):
+        low, high = np.median(values[:start], axis=0), np.median(values[start:], axis=0)
+        to_low = np.minimum(np.sum((values - low) ** 2, axis=1), cap)
+        to_high = np.minimum(np.sum((values - high) ** 2, axis=1), cap)
+        cost = np.concatenate([[0.0], np.cumsum(to_low)])[splits] + (
+            np.sum(to_high) - np.concatenate([[0.0], np.cumsum(to_high)])[splits])
+        start = int(splits[np.argmin(cost)])
     step = step_at(start)
     size = float(np.linalg.norm(step))
-    if size < threshold * scale[j]:
-        return None
     level = np.median(values[:start], axis=0)
+    # the scale about the two levels: a slip over much of the take inflates the marker's scale about one median
+    # (the smaller of the two; never under the take's typical marker scale)
+    within = np.concatenate([np.linalg.norm(values[:start] - level, axis=1),
+                             np.linalg.norm(values[start:] - level - step, axis=1)])
+    own = min(scale[j], max(float(np.percentile(within, 25)) * _CHI3_MEDIAN_OVER_QUARTILE, floor))
+    if size < threshold * own:
+        return None
     along = (values[start:] - level) @ (step / size)
     persists = float(np.mean(along > 0.5 * size))
-    explained = float(np.mean(np.linalg.norm(values[start:] - level - step, axis=1) / scale[j] < threshold))
+    explained = float(np.mean(np.linalg.norm(values[start:] - level - step, axis=1) / own < threshold))
+    # and the samples before it hold one level too: a step out of a corrupted stretch (a swap left in place) back to
+    # the marker's own level is no slip, and subtracting it would corrupt every sample after it
+    steady = float(np.mean(np.linalg.norm(values[:start] - level, axis=1) / own < threshold))
+    explained = min(explained, steady)
     if persists >= _PERSISTS and explained >= _PERSISTS:
-        return seen[start:], step, min(persists, explained), size / scale[j]
+        return seen[start:], step, min(persists, explained), size / own
     return None
 
 
-def _leaves_own_path(j, a, b, Y, suspect, frames_map, threshold) -> bool:
-    """Whether samples a..b of marker j leave the line between its own samples a-1 and b+1.
+def _step_from_a_neighbour(j, span, step_mm, bound_mm, Y, hidden, present, neighbours, loo, frames_map, centre):
+    """Whether marker j's step vanishes (under ``bound_mm``) once one of its neighbours is left out too.
 
-    A spike is short *and* large: besides disagreeing with the face, it jumps off the
-    marker's own trajectory and back. Measured against the marker's robust scale of the same
-    statistic on its unsuspected samples (the distance of a sample from the midpoint of its
-    two neighbours, lower quartile in median units). Without a sample on each side there is
-    nothing to compare with: True.
+    A slipped marker is below suspicion, so it stays in its neighbours' predictions and
+    steps their residuals as well as its own; the step that belongs to j survives leaving out
+    any one neighbour, one that a neighbour causes does not.
     """
-    n = len(Y)
-    if a == 0 or b + 1 >= n or not (np.isfinite(Y[a - 1, j]).all() and np.isfinite(Y[b + 1, j]).all()):
-        return True
-    middle = 0.5 * (Y[:-2, j] + Y[2:, j]) - Y[1:-1, j]
-    usable = ~(suspect[:-2, j] | suspect[1:-1, j] | suspect[2:, j]) & np.isfinite(middle).all(axis=1)
-    if usable.sum() < 10:
-        return True
-    deviation = np.linalg.norm(frames_map.residual_mm(middle[usable], j), axis=1)
-    scale = np.percentile(deviation, 25) * _CHI3_MEDIAN_OVER_QUARTILE
-    w = (np.arange(a, b + 1) - (a - 1)) / (b + 1 - (a - 1))
-    line = (1 - w)[:, None] * Y[a - 1, j] + w[:, None] * Y[b + 1, j]
-    off = np.linalg.norm(frames_map.residual_mm(Y[a : b + 1, j] - line, j), axis=1)
-    return bool(off.max() > threshold * max(scale, 1e-12))
-
-
-def _moves_with_others(j, frames, suspected, r) -> bool:
-    """Whether another suspect of these frames has about the same residual: one motion, not one bad marker.
-
-    A labelling error or a reflection corrupts one marker; an eyelid closing moves several
-    neighbouring markers together in a way the patches do not predict. Residual vectors (mm)
-    averaged over the shared frames that agree within 45 degrees and a factor of 2 in size
-    are one motion.
-    """
-    for i in np.flatnonzero(suspected[frames].mean(axis=0) >= 0.5):
-        if i == j:
+    after = np.zeros(len(Y), dtype=bool)
+    after[span] = True
+    before = present[:, j] & ~after
+    after &= present[:, j]
+    for k in neighbours:
+        Yc = np.where(hidden[..., None], np.nan, Y)
+        Yc[:, k] = np.nan
+        residual = frames_map.residual_mm(Y[:, j] - loo.predict(Yc)[:, j], j) - centre[j]
+        ok = np.isfinite(residual).all(axis=1)
+        if (before & ok).sum() < _MIN_SCALE_SAMPLES or (after & ok).sum() < _MIN_SCALE_SAMPLES:
             continue
-        shared = frames[suspected[frames, i]]
-        other, own = r[shared, i].mean(axis=0), r[shared, j].mean(axis=0)
-        size = np.linalg.norm(other) * np.linalg.norm(own)
-        if size > 0 and other @ own / size > _SAME_DIRECTION and 0.5 < np.linalg.norm(other) / np.linalg.norm(
-                own) < 2.0:
+        step = np.median(residual[after & ok], axis=0) - np.median(residual[before & ok], axis=0)
+        if np.linalg.norm(step) < bound_mm and np.linalg.norm(step - step_mm) > np.linalg.norm(step):
             return True
     return False
 
 
-def _exchange_explains(direct_t, swapped_t, threshold):
-    """Per frame (rows of (F, 2) normalised residuals): exchanging the pair removes both residuals.
+def _path_off(path, k, a, b, usable, frames_map):
+    """How far samples a..b of a path (F, 3) leave the chord between its samples a-1 and b+1.
 
-    Each residual at least halves, and both end within twice the threshold: the two are
-    predicted from the rest only (two neighbours left out together are predicted less well
-    than one), so the exchanged pair is held to a looser bound than a single marker.
+    In the robust scale of the same statistic (the largest distance from the chord over a
+    window of the same length, every window of the path whose samples are ``usable`` (F,):
+    lower quartile in median units; a smooth path curves away from a longer chord more); mm by
+    marker k's map. NaN without both ends or enough windows for the scale.
     """
-    return (swapped_t <= 0.5 * direct_t).all(axis=1) & (swapped_t < 2 * threshold).all(axis=1)
+    n, length = len(path), b - a + 1
+    if a == 0 or b + 1 >= n or not (np.isfinite(path[a - 1]).all() and np.isfinite(path[b + 1]).all()):
+        return np.nan
+
+    def off(first, last, inside):  # (W, 3) chord ends, (W, length, 3) samples -> (W,) largest distance, mm
+        w = np.arange(1, length + 1) / (length + 1)
+        chord = (1 - w)[None, :, None] * first[:, None] + w[None, :, None] * last[:, None]
+        return np.linalg.norm(frames_map.residual_mm((inside - chord).reshape(-1, 3), k), axis=1).reshape(
+            len(first), length).max(axis=1)
+
+    starts = np.arange(n - length - 1)  # window frames s .. s + length + 1
+    ok = np.convolve((usable & np.isfinite(path).all(axis=1)).astype(float), np.ones(length + 2), "valid") \
+        == length + 2
+    starts = starts[ok[: len(starts)]]
+    if len(starts) < _MIN_SCALE_SAMPLES:
+        return np.nan
+    inside = path[starts[:, None] + 1 + np.arange(length)[None, :]]
+    scale = np.percentile(off(path[starts], path[starts + length + 1], inside), 25) * _CHI3_MEDIAN_OVER_QUARTILE
+    value = off(path[a - 1][None], path[b + 1][None], path[a : b + 1][None])[0]
+    return float(value / max(scale, 1e-12))
+
+
+def _residual_jumps(j, a, b, r, scale, frame_scale, threshold) -> bool:
+    """Whether marker j's residual (F, m, 3) mm over a..b jumps off the chord of its residuals at a-1 and b+1.
+
+    By more than the threshold in the detection's own scale ``s_j c_f``: a spike is a jump,
+    while the model's own error (an expression the patches do not predict) grows and fades
+    over many frames, so that the residual either side is nearly as large. With a residual on
+    one side only (the take's end, a gap), against that one; True with none.
+    """
+    n = len(r)
+    before = a > 0 and np.isfinite(r[a - 1, j]).all()
+    after = b + 1 < n and np.isfinite(r[b + 1, j]).all()
+    if before and after:
+        w = (np.arange(a, b + 1) - (a - 1)) / (b + 2 - a)
+        chord = (1 - w)[:, None] * r[a - 1, j] + w[:, None] * r[b + 1, j]
+    elif before or after:  # at the take's end or beside a gap: against the one neighbouring residual
+        chord = r[a - 1, j] if before else r[b + 1, j]
+    else:
+        return True
+    off = np.linalg.norm(r[a : b + 1, j] - chord, axis=1) / (scale[j] * frame_scale[a : b + 1])
+    return bool(off.max() > threshold)
+
+
+def _leaves_own_path(j, a, b, Y, suspect, frames_map, threshold, neighbours=()) -> bool:
+    """Whether samples a..b of marker j leave its own path, relative to its neighbourhood.
+
+    A spike is short *and* large: besides disagreeing with the face, it jumps off the
+    marker's own trajectory and back. The trajectory is taken relative to the mean of its
+    nearest ``neighbours`` (those present and unsuspected there): a fast motion of the mouth takes every mouth
+    marker off its line together, a reflection takes one. It leaves the path when it is off
+    the line between the samples either side by more than the threshold in the robust scale
+    of that statistic (:func:`_path_off`). Without a sample on each side there is nothing to
+    compare with: True.
+    """
+    around = [k for k in neighbours if np.isfinite(Y[a - 1 : b + 2, k]).all() and not suspect[a - 1 : b + 2, k].any()
+              ] if a > 0 else []  # neighbours measured and unsuspected there (one spiking would move the mean)
+    path = Y[:, j] - Y[:, around].mean(axis=1) if around else Y[:, j]
+    usable = ~suspect[:, j] & (~suspect[:, around].any(axis=1) if around else True)
+    off = _path_off(path, j, a, b, usable, frames_map)
+    return bool(not np.isfinite(off) or off > threshold)
+
+
+def _moves_with_others(j, frames, suspected, r, neighbours=None, longest=None) -> bool:
+    """Whether a neighbour suspect over these frames has about the same residual: one motion, not one bad marker.
+
+    A labelling error or a reflection corrupts one marker; an eyelid closing moves several
+    neighbouring markers together in a way the patches do not predict. Residual vectors (mm)
+    that agree within 45 degrees and a factor of 2 in size in every shared frame are one
+    motion (frame by frame: a reflection's direction changes from frame to frame, and an
+    average over frames could match anything). Only the marker's ``neighbours`` (all when
+    None) whose suspicion there is as short (a run of at most ``longest`` frames) count: a
+    marker off over a long run, or across the face, is another matter, and agreeing with it
+    in one or two frames is chance.
+    """
+    candidates = np.flatnonzero(suspected[frames].mean(axis=0) >= 0.5)
+    if neighbours is not None:
+        candidates = [i for i in candidates if i in set(neighbours)]
+    for i in candidates:
+        if i == j:
+            continue
+        if longest is not None and any(a <= frames[-1] and b >= frames[0] and b - a + 1 > longest
+                                       for a, b in _runs(suspected[:, i], _MERGE_FRAMES)):
+            continue
+        shared = frames[suspected[frames, i]]
+        other, own = r[shared, i], r[shared, j]
+        a, b = np.linalg.norm(other, axis=1), np.linalg.norm(own, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            same = (np.sum(other * own, axis=1) / (a * b) > _SAME_DIRECTION) & (a / b > 0.5) & (a / b < 2.0)
+        if len(shared) and same.all():
+            return True
+    return False
 
 
 def _pair_mm(frames_map, r, k):
@@ -594,8 +778,8 @@ def _fill(Y, to_fill, loo, suspect, blend=True):
     predicted = loo.predict(Yc)
     offset = Yc - predicted  # the marker's own residual where it is measured
     out = np.full_like(Y, np.nan)
-    n, m, _ = Y.shape
-    for j in range(m):
+    n = len(Y)
+    for j in np.flatnonzero(to_fill.any(axis=0)):
         for a, b in _runs(to_fill[:, j]):
             before = offset[a - 1, j] if a > 0 and np.isfinite(offset[a - 1, j]).all() else None
             after = offset[b + 1, j] if b + 1 < n and np.isfinite(offset[b + 1, j]).all() else None
@@ -610,48 +794,136 @@ def _fill(Y, to_fill, loo, suspect, blend=True):
     return out
 
 
-def _expected_errors(events, names, Y, unusable, loo, frames_map, seed, blend):
-    """Each fill's expected error: the same fill on hidden real samples of its marker (RMS, mm)."""
+def _relational(Y, j, a, b, order, usable):
+    """Rigid-neighbour ("relational") fill of marker j over frames a..b: (b - a + 1, 3), or None.
+
+    From each end frame (a - 1, b + 1) where j is measured, the rigid motion (Kabsch, batched
+    over the frames) of its ``_RIGID_NEIGHBOURS`` nearest markers usable there and over the
+    whole run carries j's end sample; the two ends are blended linearly across the run.
+    """
+    n, length = len(Y), b - a + 1
+    t = (np.arange(a, b + 1) - (a - 1)) / (length + 1)
+    total, weight = np.zeros((length, 3)), np.zeros(length)
+    for f, w in ((a - 1, 1 - t), (b + 1, t)):
+        if not (0 <= f < n and usable[f, j]):
+            continue
+        order = np.asarray(order, dtype=int)
+        ok = order[usable[f, order] & usable[a : b + 1][:, order].all(axis=0)][:_RIGID_NEIGHBOURS]
+        if len(ok) < 3:
+            continue
+        src, dst = Y[f, ok], Y[a : b + 1][:, ok]  # (k, 3), (L, k, 3)
+        cs, cd = src.mean(axis=0), dst.mean(axis=1)
+        U, _, Vt = np.linalg.svd(np.einsum("ki,lkj->lij", src - cs, dst - cd[:, None]))
+        V, Ut = Vt.transpose(0, 2, 1), U.transpose(0, 2, 1)
+        flip = np.ones((length, 3))
+        flip[:, 2] = np.sign(np.linalg.det(V @ Ut))
+        R = (V * flip[:, None, :]) @ Ut
+        total += w[:, None] * (R @ (Y[f, j] - cs) + cd)
+        weight += w
+    if not weight.any():
+        return None
+    return total / weight[:, None]
+
+
+def _fill_all(Y, to_fill, loo, suspect, frames_map, order, seed, blend=True):
+    """Fill the True samples of ``to_fill``; returns the fills (F, m, 3) and ``{(j, length): expected error, mm}``.
+
+    Each run: the model's fill (:func:`_fill`) and, with ``blend``, the rigid-neighbour fill
+    (:func:`_relational`), combined with inverse mean-square-error weights. Both errors are
+    measured on the take itself: ``_HELD_OUT_TRIALS`` seeded windows of the marker's clean
+    samples of the same length, hidden and refilled both ways (their RMS against the hidden
+    samples); so is the combination's, which is the run's expected error. Which fill is
+    better depends on the take and the marker (the rigid neighbours win where the skin
+    around a marker moves rigidly over the run, the face model where it deforms).
+    """
     rng = np.random.default_rng(seed)
     n = len(Y)
-    index = {name: j for j, name in enumerate(names)}
-    cache = {}
-    for event in events:
-        if event["kind"] not in ("spike", "gap"):
-            continue
-        j, length = index[event["marker"]], event["end"] - event["start"] + 1
-        if (j, length) not in cache:
-            clean = ~unusable[:, j]
-            # windows of clean samples with a clean sample on each side
-            window_ok = np.convolve(clean.astype(float), np.ones(length + 2), "valid") == length + 2
-            starts = np.flatnonzero(window_ok) + 1
-            errors = []
-            for s in rng.choice(starts, size=min(_HELD_OUT_TRIALS, len(starts)), replace=False) if len(starts) else []:
-                lo, hi = max(0, s - 1), min(n, s + length + 1)
-                hide = np.zeros((hi - lo, Y.shape[1]), dtype=bool)
-                hide[s - lo : s - lo + length, j] = True
-                part = Y[lo:hi]
-                refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide, blend)
-                diff = refilled[hide] - part[hide]
-                errors.append(frames_map.residual_mm(diff, j))
-            cache[j, length] = (float(np.sqrt(np.mean(np.sum(np.concatenate(errors) ** 2, axis=1))))
-                                if errors else None)
-        event["expected_error_mm"] = cache[j, length]
+    unusable = suspect | ~np.isfinite(Y).all(axis=2)
+    model = _fill(Y, to_fill, loo, suspect, blend)
+    usable = ~(unusable | to_fill)
+    stats = {}
+
+    def held_out(j, length):
+        clean = ~unusable[:, j]
+        window_ok = np.convolve(clean.astype(float), np.ones(length + 2), "valid") == length + 2
+        starts = np.flatnonzero(window_ok) + 1
+        errors = []  # (model, relational) mm per hidden sample
+        for s in rng.choice(starts, size=min(_HELD_OUT_TRIALS, len(starts)), replace=False) if len(starts) else []:
+            lo, hi = max(0, s - 1), min(n, s + length + 1)
+            hide = np.zeros((hi - lo, Y.shape[1]), dtype=bool)
+            hide[s - lo : s - lo + length, j] = True
+            part = Y[lo:hi]
+            truth = part[s - lo : s - lo + length, j]
+            refilled = _fill(part, hide, loo, unusable[lo:hi] & ~hide, blend)[s - lo : s - lo + length, j]
+            hidden = ~unusable
+            hidden[s : s + length, j] = False
+            rigid = _relational(Y, j, s, s + length - 1, order[j], hidden) if blend else None
+            rigid = truth + np.nan if rigid is None else rigid
+            errors.append(np.stack([frames_map.residual_mm(refilled - truth, j),
+                                    frames_map.residual_mm(rigid - truth, j)], axis=1))
+        if not errors:
+            return 1.0, None
+        errors = np.concatenate(errors)  # (samples, 2, 3)
+        mse = np.mean(np.sum(errors**2, axis=2), axis=0)
+        w = 1.0 if not np.isfinite(mse[1]) else float(mse[1] / max(mse[0] + mse[1], 1e-300))
+        combined = w * errors[:, 0] + (1 - w) * np.nan_to_num(errors[:, 1]) if w < 1 else errors[:, 0]
+        return w, float(np.sqrt(np.mean(np.sum(combined**2, axis=1))))
+
+    out = model.copy()
+    for j in np.flatnonzero(to_fill.any(axis=0)):
+        for a, b in _runs(to_fill[:, j]):
+            key = (j, b - a + 1)
+            if key not in stats:
+                stats[key] = held_out(*key)
+            w = stats[key][0]
+            if w < 1 and np.isfinite(model[a : b + 1, j]).all():
+                rigid = _relational(Y, j, a, b, order[j], usable)
+                if rigid is not None:
+                    out[a : b + 1, j] = w * model[a : b + 1, j] + (1 - w) * rigid
+    return out, {key: value[1] for key, value in stats.items()}
 
 
-def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed, columns):
-    """Give unlabelled runs back to the missing markers they continue (Hungarian within overlapping runs)."""
+def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, P_take, changed, columns, loo,
+             suspect):
+    """Give unlabelled runs back to the missing markers they continue (Hungarian within overlapping runs).
+
+    The cost of continuing marker j is the run's median distance from j's prediction over the
+    scale of that prediction *with the markers the run's frames lack*: a neighbour missing or
+    suspect over the same frames (a gap beside it) predicts j less well than the take's
+    leave-one-out scale says. That scale is measured like the others (lower quartile of the
+    residual norms in median units, about its median offset) on up to ``_SCALE_FRAMES``
+    frames where j is measured, with those markers hidden.
+    """
     from scipy.optimize import linear_sum_assignment
 
     m = len(names)
     missing = ~np.isfinite(Y).all(axis=2)
+    lacking = missing | suspect
+    measured = np.flatnonzero(~missing.any(axis=1) & ~suspect.any(axis=1))
+    sample = measured[np.linspace(0, len(measured) - 1, min(_SCALE_FRAMES, len(measured))).astype(int)] \
+        if len(measured) else measured
     cost = np.full((len(segments), m), np.inf)
+    distance = np.full((len(segments), m), np.nan)  # median distance from the prediction, mm
     for s, (c, a, b) in enumerate(segments):
         frames = np.arange(a, b + 1)
+        gone = lacking[frames].mean(axis=0) > 0.5
         for j in np.flatnonzero(missing[frames].all(axis=0)):
             y = frames_map.to_mesh(take.positions[frames, c], frames, np.full(len(frames), j))
             d = frames_map.residual_mm(y - predicted[frames, j], j)
-            cost[s, j] = float(np.median(np.linalg.norm(d, axis=1))) / scale[j]
+            own = scale[j]
+            hidden = gone.copy()
+            hidden[j] = False
+            if hidden.any() and len(sample) >= _MIN_SCALE_SAMPLES:
+                Yc = Y[sample].copy()
+                Yc[:, hidden] = np.nan
+                Yc[:, j] = np.nan  # j from the others: its imputation is its prediction
+                residual = frames_map.residual_mm(Y[sample, j] - loo.predict(Yc)[:, j], j)
+                residual = residual[np.isfinite(residual).all(axis=1)]
+                if len(residual) >= _MIN_SCALE_SAMPLES:
+                    spread = np.linalg.norm(residual - np.median(residual, axis=0), axis=1)
+                    own = max(own, float(np.percentile(spread, 25)) * _CHI3_MEDIAN_OVER_QUARTILE)
+            distance[s, j] = float(np.median(np.linalg.norm(d, axis=1)))
+            cost[s, j] = distance[s, j] / own
     order = sorted(range(len(segments)), key=lambda s: segments[s][1])
     groups, end = [], -1
     for s in order:  # runs overlapping in time compete
@@ -674,7 +946,7 @@ def _relabel(segments, take, Y, predicted, scale, frames_map, threshold, names, 
             P_take[frames, c] = np.nan
             changed[frames, columns[j]] = changed[frames, c] = True
             events.append({"marker": names[j], "kind": "relabelled", "start": a, "end": b,
-                           "partner": take.marker_names[c], "size_mm": float(sub[row, j] * scale[j]),
+                           "partner": take.marker_names[c], "size_mm": float(distance[group[row], j]),
                            "confidence": float(np.clip(1 - sub[row, j] / threshold, 0, 1))})
     return events
 
