@@ -267,12 +267,20 @@ def cmd_view(args) -> int:
     glb = Path(args.glb)
     out = Path(args.output) if args.output else glb.with_suffix(".html")
     inputs = [glb, Path(args.take) if args.take else None, Path(args.map) if args.map else None,
-              Path(args.mesh) if args.mesh else None]
+              Path(args.mesh) if args.mesh else None, Path(args.cleaning) if args.cleaning else None]
     _check_output(out, inputs, (".html",))
     if (args.take is None) != (args.map is None):
         raise FaceDriveError("--take and --map: give both (the markers need the take and its map) or neither")
     if args.mesh and args.map is None:
         raise FaceDriveError("--mesh: places the markers of --take and --map; give those too")
+    shown_cleaning = "--clean" if args.clean else "--cleaning" if args.cleaning else None
+    if shown_cleaning and args.take is None:
+        raise FaceDriveError(f"{shown_cleaning}: shows the cleaning of a take; give --take and --map")
+    report = None
+    if args.cleaning:
+        from .limits import load_json
+
+        report = load_json(args.cleaning, f"--cleaning {args.cleaning}")
     mesh = None
     if args.mesh:
         from .mesh import load_mesh
@@ -281,20 +289,45 @@ def cmd_view(args) -> int:
     with stderr_progress(disable=args.quiet) as bar:
         task = bar.add_task("review page", total=2)
         preparation = _preparation(args)
+        cleaned = {}
 
         def prepare(mesh, take, mapping, units):  # as the take was animated, in the GLB's units
-            from dataclasses import replace
+            from dataclasses import asdict, replace
 
             from .animate import prepare_take
 
-            return prepare_take(mesh, take, mapping, replace(preparation, mesh_units=units, anchors="none"))
+            # the leave-one-out predictions of a cleaning are the cleaning's own: with the take's anchors
+            options = replace(preparation, mesh_units=units, anchors=preparation.anchors if shown_cleaning else "none")
+            if args.clean:  # as animate --clean cleans it, in the GLB's units
+                from .clean import clean_take
 
+                flat = {k: v for k, v in asdict(options).items()
+                        if k not in ("repose_head", "max_gap_frames", "empty_frames")}  # the drive's, not the cleaning's
+                result = clean_take(mesh, take, mapping, report=None if args.quiet else _info, **flat)
+                cleaned["report"], take = result.report(), result.take
+            return prepare_take(mesh, take, mapping, options)
+
+        def predict(prepared):  # each marker from the others: the cleaning's model, SSLPA's defaults in float64
+            from .animate import DriverConfig, build_take_driver
+            from .drivers import DEFAULT_DRIVER
+            from .loo import LeaveOneOut
+
+            driver = build_take_driver(DriverConfig(DEFAULT_DRIVER, {"dtype": "float64"}), prepared)
+            return LeaveOneOut(driver).predict(prepared.positions)
+
+        cleaning = (lambda: cleaned["report"]) if args.clean else report
         page = write_review_page(out, glb, take=args.take, marker_map=args.map, mesh=mesh, prepare=prepare,
+                                 cleaning=cleaning, predict=predict if shown_cleaning else None,
+                                 cleaning_name=f"--cleaning {args.cleaning}" if args.cleaning else "--clean",
                                  progress=lambda label, done, total: bar.update(task, description=label,
                                                                                completed=done, total=total))
     if page.residual_rms is not None and not args.quiet:
         _info(f"residual, markers to driven surface points: mean RMS {np.nanmean(page.residual_rms):.4g} "
               f"mesh units, largest {np.nanmax(page.residual_rms):.4g} mesh units")
+    if page.loo_residual_mm is not None and not args.quiet:
+        _info(f"cleaning: {page.n_events} events, {int(page.repaired.sum())} repaired samples; leave-one-out "
+              f"residual median {np.nanmedian(page.loo_residual_mm):.3g} mm, largest "
+              f"{np.nanmax(page.loo_residual_mm):.3g} mm")
     print(f"wrote {out} ({page.n_frames} frames, {page.n_markers} markers, {page.file_bytes / 1e6:.1f} MB)")
     return EXIT_OK
 
@@ -750,6 +783,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh", metavar="MESH", help="the mesh the take was animated on: needed for a map of surface "
                                                   "points, as facedrive register writes")
     _preparation_options(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--clean", action="store_true",
+                   help="clean the take as animate --clean does and show the cleaning: each marker's leave-one-out "
+                        "residual over time, the events (click to jump), repaired samples in their own colour, the "
+                        "leave-one-out error spread over the face")
+    g.add_argument("--cleaning", metavar="REPORT.json", help="show the cleaning of facedrive clean --report on --take "
+                                                           "(the cleaned take), as --clean does")
     p.add_argument("-o", "--output", metavar="PAGE.html", help="output page (default: GLB with .html)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_view)

@@ -121,3 +121,33 @@ def test_the_page_runs_in_headless_chromium_whatever_the_names(tmp_path, glb_byt
     state = _report(page, tmp_path / "profile")
     assert state["errors"] == [] and state["ready"], state  # every script ran, the GLB loaded
     assert state["title"] == (title or name)  # the data parsed, the string unchanged
+
+
+# six marker names, each a piece that means something to HTML, JavaScript or the page's substitution
+HOSTILE_MARKERS = ["x<!--<script>", "</SCRIPT >", "__DATA__", "\"'`&amp;", "a\u2028\u2029b", "${alert(1)}\\"]
+
+
+def test_hostile_marker_names_in_a_cleaning_reach_the_page_as_data_unchanged(tmp_path):
+    from tests.export.test_review_cleaning import cleaned_take, report
+
+    inputs = cleaned_take(tmp_path, HOSTILE_MARKERS)
+    glb = inputs.pop("glb")
+    page = write_review_page(tmp_path / "page.html", glb, cleaning=report(HOSTILE_MARKERS), **inputs).path
+    shown = _data(page.read_text(encoding="utf-8"))["cleaning"]
+    assert shown["names"] == HOSTILE_MARKERS
+    assert [e["marker"] for e in shown["events"]] == [HOSTILE_MARKERS[i] for i in (1, 3, 0)]
+    assert shown["events"][0]["partner"] == HOSTILE_MARKERS[2]
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+def test_hostile_marker_names_are_text_in_the_marker_list_and_the_events_in_headless_chromium(tmp_path):
+    from tests.export.test_review_cleaning import CLICK_PROBE, cleaned_take, report, run_page
+
+    inputs = cleaned_take(tmp_path, HOSTILE_MARKERS)
+    glb = inputs.pop("glb")
+    page = write_review_page(tmp_path / "page.html", glb, cleaning=report(HOSTILE_MARKERS), **inputs).path
+    result = run_page(page, tmp_path / "profile", CLICK_PROBE + "\nresult.bad = window.bad || null;")
+    assert result["state"]["errors"] == [] and result["bad"] is None, result
+    assert result["names"] == HOSTILE_MARKERS  # each name is an option's text, unchanged
+    assert result["items"][0].startswith(f"swap {HOSTILE_MARKERS[1]} with {HOSTILE_MARKERS[2]}: frames 4-9")
+    assert [c["marker"] for c in result["clicked"]] == [HOSTILE_MARKERS[3], HOSTILE_MARKERS[1]]
