@@ -29,6 +29,7 @@ from .loo import LeaveOneOut, predict_left_out
 from .planning import plan_markers
 from .solve import FORMULATIONS, FaceDriver, rms
 from .surface_points import SurfacePoints
+from .tune import TuneResult, tune_driver
 
 __version__ = "0.1.0"
 
@@ -53,4 +54,6 @@ __all__ = [
     "rms",
     "save_mesh",
     "SurfacePoints",
+    "TuneResult",
+    "tune_driver",
 ]

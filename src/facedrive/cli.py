@@ -256,7 +256,7 @@ def _animate_job(args):
 def cmd_animate(args) -> int:
     from .pipeline import run_take
 
-    run_take(animate_job(args), quiet=args.quiet)
+    run_take(animate_job(args), quiet=args.quiet, tune=args.tune)
     return EXIT_OK
 
 
@@ -667,6 +667,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--clean", action="store_true",
                    help="clean the take first, as facedrive clean does (swaps, spikes, slips, gaps, unlabelled "
                         "trajectories)")
+    g.add_argument("--tune", action="store_true",
+                   help="choose the SSLPA settings (patch kind, LTSA dimension, beta, the anchors' radius) for this "
+                        "take and head by leave-one-out on a sample of its frames, starting from the given ones; "
+                        "says the gain on stderr (opt-in: it costs several set-ups; docs/benchmarks/tune.md)")
     _driver_options(p)
     p.set_defaults(func=cmd_animate)
 

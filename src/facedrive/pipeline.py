@@ -343,18 +343,23 @@ def job_driver_config(job: TakeJob, mesh) -> DriverConfig:
     return dataclasses.replace(job.driver, params={**job.driver.params, "prior": load_training(job.prior, mesh)})
 
 
-def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
+def run_take(job: TakeJob, *, driver=None, quiet: bool = False, tune: bool = False):
     """Read, prepare, drive and write one take; returns the AnimationResult.
 
     Diagnostics go to stderr (unless ``quiet``), "wrote" lines to stdout in the order the
     files are written. ``driver`` is one already built for this mesh, map and options
-    (``facedrive batch`` shares one among takes).
+    (``facedrive batch`` shares one among takes). ``tune``: choose the SSLPA driver's
+    settings (and the automatic anchors' radius) by leave-one-out on the take first
+    (:func:`facedrive.tune.tune_prepared`), the gain over the given settings said on stderr.
     """
     from .export.registry import open_frame_writer, write_animation
     from .export.rig import load_rig
     from .progress import stderr_progress
 
     check_job(job)
+    if tune and (driver is not None or not job.driver.method.startswith("sslpa-")):
+        raise FaceDriveError(f"--tune: chooses an SSLPA driver's settings by leave-one-out; not for "
+                             f"{'a prebuilt driver' if driver is not None else '--method ' + job.driver.method}")
     out, options = job.output.output, job.output
     mesh, take, mapping = read_job_inputs(job, mesh=driver.mesh if driver is not None else None)
     rig = load_rig(options.rig, mesh.n_vertices) if options.rig else None
@@ -365,6 +370,16 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
     if job.inputs.clean:
         take = clean_job_take(job, mesh, take, mapping, say)
     prepared = prepare_take(mesh, take, mapping, job.preparation, report=say)
+    if tune:
+        from .tune import tune_prepared
+
+        with stderr_progress(disable=quiet) as bar:
+            task = bar.add_task("tuning the driver by leave-one-out", total=None)
+            tuned = tune_prepared(prepared, config,
+                                  progress=lambda done, total: bar.update(task, completed=done, total=total))
+        _info(tuned.summary())  # the gain is the point of --tune: said even when quiet
+        config = dataclasses.replace(config, params=tuned.params)
+        prepared = dataclasses.replace(prepared, anchors=tuned.anchors)
     t0 = time.perf_counter()
     if driver is None:
         with stderr_progress("{task.description}", disable=quiet) as bar:
