@@ -75,7 +75,10 @@ class TuneResult:
     frames : (S,) int64
         The frames scored.
     trials : list of dict
-        Every setting tried: ``{"name", "value", "loo", "seconds"}`` (loo inf where refused).
+        Every setting tried: ``{"name", "value", "loo", "seconds", "params", "anchors"}``
+        (the setting moved, its value, the score (inf where refused), the whole setting: the
+        tuned parameters and the anchors' radius factor, ``"none"``, or None when the anchors
+        were given).
     setup_seconds : float
         One set-up of the default driver as ``animate`` builds it (its take defaults).
     seconds : float
@@ -264,7 +267,8 @@ def tune_prepared(prepared, config, *, frames: int = DEFAULT_TUNE_FRAMES, seed: 
         raise FaceDriveError(f"{prepared.source}: the starting settings cannot predict the markers from each other "
                              f"(too few markers?); nothing to tune")
     default_loo = best
-    trials.append({"name": "defaults", "value": None, "loo": best, "seconds": seconds})
+    trials.append({"name": "defaults", "value": None, "loo": best, "seconds": seconds, "params": dict(current),
+                   "anchors": factor})
     for _ in range(_PASSES):  # coordinate descent: again while a pass moves something
         moved = False
         plan = _plan(registry, current, auto, default_factor, spec.name)
@@ -281,7 +285,8 @@ def tune_prepared(prepared, config, *, frames: int = DEFAULT_TUNE_FRAMES, seed: 
                 fresh = (tuple(sorted((k, str(v)) for k, v in params.items())), str(trial_factor)) not in scored
                 loo, predictable, seconds = score(params, trial_factor)
                 if fresh:
-                    trials.append({"name": name, "value": value, "loo": loo, "seconds": seconds})
+                    trials.append({"name": name, "value": value, "loo": loo, "seconds": seconds,
+                                   "params": dict(params), "anchors": trial_factor})
                 # a setting that loses markers the defaults predict is out; one that predicts more is fine
                 covers = predictable is not None and (predictable | ~present | ~reference).all()
                 if covers and loo < best * (1.0 - MIN_GAIN):
