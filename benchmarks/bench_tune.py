@@ -9,21 +9,25 @@ the figures are not the ones the choice was made on:
 * on the bundled synthetic take, which has ground truth, the RMS over every vertex of the
   driven face against the true target face (cm), the defaults against the tuned settings:
   a leave-one-out gain that does not lower the truth error is no gain;
-* the cost: the tuning's time over one default set-up (float32, as ``animate`` builds it),
-  both measured in the same run;
+* the cost: the tuning's time over one default set-up (float32, as ``animate`` builds it;
+  the fastest of 3, in the same run);
+* where there is ground truth, the truth error with the settings tuned on each *other* take
+  (the real takes have no truth: does what their leave-one-out chose hurt a face whose truth
+  is known?);
 * where there is ground truth, whether leave-one-out orders the settings as the truth does:
   every setting the tuning tried is scored again on the held-out frames by both, and the
   rank correlation (Spearman) of the two scores is reported, with the truth error of the
   setting leave-one-out ranks first against the best truth error of any setting tried.
 
 Takes: the bundled synthetic take (the ICT target head; 100 markers), a second synthetic take
-with a sparser layout like a real one (``synthetic-40``: :func:`facedrive.motion.synthesize_take`
-seed 1, 40 markers, 10 s), and the real animface jaw take
+(``synthetic-expressive``: :func:`facedrive.motion.synthesize_take` seed 1, the sparsest layout
+it makes (80 markers), held expressions, other actor and target identities (seeds 5, 6)), and
+the real animface jaw take
 (../shared) on the ICT head and on the MakeHuman head, with the maps
 benchmarks/bench_real_captures.py builds (``register_markers`` from
 benchmarks/data/landmarks_<head>.json); the animate defaults (anchors auto).
 
-    nice -n 10 python benchmarks/bench_tune.py [--cases bundled,synthetic-40,jaw-ict,jaw-makehuman] [--frames 200] [--seed 0]
+    nice -n 10 python benchmarks/bench_tune.py [--cases bundled,synthetic-expressive,jaw-ict,jaw-makehuman] [--frames 200] [--seed 0]
         [--json docs/benchmarks/tune.json]
 """
 
@@ -40,6 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_cleaning import JAW, MAKEHUMAN, load_case  # noqa: E402
+from timing import best_time  # noqa: E402
 
 
 def load_tune_case(name: str):
@@ -47,8 +52,10 @@ def load_tune_case(name: str):
     from facedrive.datasets import load_face_model
     from facedrive.motion import load_bundled_take, synthesize_take
 
-    if name in ("bundled", "synthetic-40"):
-        synthetic = load_bundled_take() if name == "bundled" else synthesize_take(seed=1, n_markers=40)
+    if name in ("bundled", "synthetic-expressive"):
+        synthetic = (load_bundled_take() if name == "bundled" else
+                     synthesize_take(seed=1, n_markers=80, performance="expressive", actor_identity_seed=5,
+                                     target_identity_seed=6))
         mesh = load_face_model().mesh(synthetic.target_neutral())
         return mesh, synthetic.take, synthetic.marker_map, {}, lambda frames: synthetic.ground_truth(frames=frames)
     case = load_case(name)
@@ -94,17 +101,17 @@ def evaluate(prepared, params: dict, anchors: np.ndarray, frames: np.ndarray, tr
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", default="bundled,synthetic-40,jaw-ict,jaw-makehuman")
+    parser.add_argument("--cases", default="bundled,synthetic-expressive,jaw-ict,jaw-makehuman")
     parser.add_argument("--frames", type=int, default=200, help="tuning frames, and held-out frames (default 200)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args(argv)
     from scipy.stats import spearmanr
 
-    from facedrive.animate import DriverConfig, TakePreparation, prepare_take
+    from facedrive.animate import DriverConfig, TakePreparation, build_take_driver, prepare_take
     from facedrive.tune import tune_prepared
 
-    rows = []
+    rows, truths = [], {}
     for name in args.cases.split(","):
         case = load_tune_case(name)
         if case is None:
@@ -117,6 +124,7 @@ def main(argv=None) -> int:
                               progress=lambda done, total, name=name: print(f"  {name}: trial {done}/{total}",
                                                                             file=sys.stderr, end="\r"))
         print(f"{name}: {tuned.summary()} ({time.perf_counter() - started:.1f} s)", file=sys.stderr)
+        setup = best_time(lambda prepared=prepared: build_take_driver(DriverConfig(), prepared))
         frames = held_out_frames(prepared.solved_frames, tuned.frames, args.frames, args.seed)
         truth = ground_truth(frames) if ground_truth is not None else None
         before = evaluate(prepared, {}, prepared.anchors, frames, truth)
@@ -129,14 +137,15 @@ def main(argv=None) -> int:
             error = np.array([s["truth_cm"] for s in scores])
             ranking = {"settings": len(scores), "spearman": float(spearmanr(loo, error).statistic),
                        "truth_of_loo_best_cm": float(error[np.argmin(loo)]), "best_truth_cm": float(error.min())}
+            truths[name] = (prepared, frames, truth)
         row = {"case": name, "vertices": prepared.mesh.n_vertices, "markers": prepared.binding.n_markers,
                "frames": take.n_frames, "tuning_frames": len(tuned.frames), "held_out_frames": len(frames),
                "changed": {k: [str(a), str(b)] for k, (a, b) in tuned.changed.items()},
                "tuning_loo_cm": [tuned.default_loo, tuned.tuned_loo], "held_out_loo_cm": [before["loo_cm"],
                                                                                            after["loo_cm"]],
                "truth_cm": [before["truth_cm"], after["truth_cm"]] if truth is not None else None,
-               "ranking": ranking, "trials": len(tuned.trials), "tune_s": tuned.seconds, "setup_s": tuned.setup_seconds,
-               "cost_x_setup": tuned.cost}
+               "ranking": ranking, "trials": len(tuned.trials), "tune_s": tuned.seconds, "setup_s": setup,
+               "cost_x_setup": tuned.seconds / setup, "setting": (tuned.params, tuned.anchor_radius)}
         rows.append(row)
 
     print("| take / head | changed | LOO, tuning frames (cm) | LOO, held-out frames (cm) | truth RMS (cm) | trials "
@@ -159,6 +168,27 @@ def main(argv=None) -> int:
             k = r["ranking"]
             print(f"| {r['case']} | {k['settings']} | {k['spearman']:.2f} | {k['truth_of_loo_best_cm']:.4f} "
                   f"| {k['best_truth_cm']:.4f} |")
+    if truths:
+        import inspect
+
+        from facedrive.anchors import auto_anchors
+
+        default_radius = inspect.signature(auto_anchors).parameters["radius_factor"].default
+        print("\n| take with truth | settings tuned on | those settings | truth RMS, defaults -> those (cm) |")
+        print("|---|---|---|---|")
+        for name, (prepared, frames, truth) in truths.items():
+            own = next(r for r in rows if r["case"] == name)
+            for other in rows:
+                params, radius = other["setting"]
+                if other["case"] == name or (not params and radius in (None, default_radius)):
+                    continue  # its own, or the defaults again
+                score = evaluate(prepared, params, trial_anchors(prepared, radius), frames, truth)
+                other.setdefault("truth_elsewhere_cm", {})[name] = [own["truth_cm"][0], score["truth_cm"]]
+                described = ", ".join(f"{k} {v}" for k, v in params.items()) + f", anchors radius factor {radius}"
+                print(f"| {name} | {other['case']} | {described} | {own['truth_cm'][0]:.4f} -> "
+                      f"{score['truth_cm']:.4f} |")
+    for r in rows:
+        r.pop("setting")
     if args.json:
         args.json.write_text(json.dumps({"frames": args.frames, "seed": args.seed, "cases": rows}, indent=1) + "\n")
     return 0

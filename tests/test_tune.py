@@ -52,6 +52,7 @@ def test_tuning_is_never_worse_than_its_start_and_its_scores_are_the_leave_one_o
     assert {t["name"] for t in tuned.trials[1:]} <= {p.name for p in SSLPA_PARAMETERS} | {"anchors"}
     assert min(t["loo"] for t in tuned.trials) >= tuned.tuned_loo * (1 - MIN_GAIN)
     assert "leave-one-out RMS" in tuned.summary() and " cm " in tuned.summary()
+    assert tuned.anchor_radius is None and "anchors" not in {t["name"] for t in tuned.trials}  # given: not tuned
     # seeded: the same sample again
     np.testing.assert_array_equal(tune_prepared(prepared, DriverConfig(), frames=20, seed=3).frames, tuned.frames)
 
@@ -114,3 +115,19 @@ def test_animate_tune_drives_with_the_chosen_settings_and_says_the_gain(prepared
     tuned, fixed = np.load(tmp_path / "tuned.npz"), np.load(tmp_path / "fixed.npz")
     key = next(k for k in tuned.files if tuned[k].ndim == 3)
     np.testing.assert_allclose(tuned[key], fixed[key], atol=1e-5)
+
+
+def test_automatic_anchors_have_their_radius_tuned(prepared):
+    import dataclasses
+    import inspect
+
+    from facedrive.anchors import auto_anchors
+
+    automatic = dataclasses.replace(prepared, preparation=dataclasses.replace(prepared.preparation, anchors="auto"))
+    tuned = tune_prepared(automatic, DriverConfig(), frames=10)
+    default = inspect.signature(auto_anchors).parameters["radius_factor"].default
+    tried = [t["anchors"] for t in tuned.trials if t["name"] == "anchors"]
+    assert "none" in tried and len(tried) == 3 and default not in tried  # the default is the starting point
+    assert tuned.anchor_radius in (*tried, default)
+    if tuned.anchor_radius == "none":
+        assert len(tuned.anchors) == 0 and "anchors" in tuned.changed

@@ -83,6 +83,9 @@ class TuneResult:
         One set-up of the default driver as ``animate`` builds it (its take defaults).
     seconds : float
         The whole tuning.
+    anchor_radius : float, "none" or None
+        The automatic anchors' radius factor chosen (``"none"``: no anchors; None: the
+        anchors were given, not chosen).
     """
 
     params: dict
@@ -95,6 +98,7 @@ class TuneResult:
     trials: list = field(default_factory=list)
     setup_seconds: float = 0.0
     seconds: float = 0.0
+    anchor_radius: object = None
 
     @property
     def gain(self) -> float:
@@ -310,7 +314,7 @@ def tune_prepared(prepared, config, *, frames: int = DEFAULT_TUNE_FRAMES, seed: 
     anchors = anchors_of(factor)
     units = prepared.preparation.mesh_units
     return TuneResult(params, changed, anchors, default_loo, best, units, sample, trials, setup_seconds,
-                      time.perf_counter() - started)
+                      time.perf_counter() - started, factor)
 
 
 def _plan(registry: dict, current: dict, auto: bool, default_factor: float, method: str) -> list[tuple[str, tuple]]:
