@@ -261,3 +261,16 @@ def test_view_cleaning_needs_a_take(tmp_path, capsys):
     glb = cleaned_take(tmp_path, NAMES)["glb"]
     assert main(["view", str(glb), "--clean", "-o", str(tmp_path / "p.html")]) == 2
     assert "--clean: shows the cleaning of a take; give --take and --map" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+def test_a_cleaning_without_events_shows_the_least_trusted_marker_and_says_so(tmp_path):
+    inputs = cleaned_take(tmp_path, NAMES)
+    glb = inputs.pop("glb")
+    page = write_review_page(tmp_path / "page.html", glb, cleaning={"events": []}, **inputs).path
+    result = run_page(page, tmp_path / "profile", "const result = { state: JSON.parse(document.getElementById("
+                                                  "'report').textContent), scale: document.getElementById("
+                                                  "'faceScale').textContent };")
+    assert result["state"]["errors"] == [] and result["state"]["eventItems"] == 0
+    assert result["state"]["selectedMarker"] == "m5"  # the largest leave-one-out RMS (0.6 mm)
+    assert result["scale"].startswith("no cleaning events; face: leave-one-out RMS from 0.")
