@@ -412,6 +412,9 @@ def cmd_register(args) -> int:
     _check_output(out, [mesh_path, motion_path, landmarks_path], (".json", ".csv"))
     if args.preview:
         _check_output(Path(args.preview), [mesh_path, motion_path, landmarks_path, out], (".png", ".pdf", ".svg"))
+    report_path = Path(args.report) if args.report else None
+    if report_path is not None:
+        _check_output(report_path, [mesh_path, motion_path, landmarks_path, out], (".json",), option="--report")
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     landmarks = head_landmarks = None
@@ -436,9 +439,34 @@ def cmd_register(args) -> int:
         _info(line)
     for warning in registration.warnings:
         _info(f"warning: {warning}")
+    refinement = None
+    if args.refine:
+        from .refine import refine_registration
+
+        _info("refining the map by the take's motion (leave-one-marker-out over the take) ...")
+        registration, refinement = refine_registration(mesh, take, registration, mesh_units=args.mesh_units,
+                                                       mesh_up_axis=args.mesh_up_axis, stable_markers=stable,
+                                                       progress=_info)
+        for line in refinement.report(args.mesh_units).splitlines()[:-1]:
+            _info(line)
     write_marker_map(out, registration.mapping)
     print(registration.summary())
+    if refinement is not None:
+        print(refinement.summary(args.mesh_units))
     print(f"wrote {out}")
+    if report_path is not None:
+        import json
+
+        from .files import atomic_write
+
+        report = {"units": args.mesh_units, "summary": registration.summary(),
+                  "distance_to_surface": {n: float(d) for n, d in zip(registration.names, registration.distance,
+                                                                      strict=True)},
+                  "warnings": list(registration.warnings),
+                  "refinement": None if refinement is None else refinement.as_json()}
+        text = json.dumps(report, indent=1, allow_nan=False)
+        atomic_write(report_path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+        print(f"wrote {report_path}")
     if args.preview:
         render_registration(args.preview, mesh, registration)
         print(f"wrote {args.preview}")
@@ -673,6 +701,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snap", choices=SNAPS, default=SNAPS[0],
                    help=f"bind markers to surface points or to vertices (default {SNAPS[0]})")
     p.add_argument("--rigid", action="store_true", help="skip the non-rigid refinement after the similarity ICP")
+    from .refine import REFINE_BY_DEFAULT, REFINE_RADIUS
+
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=REFINE_BY_DEFAULT,
+                   help="after the geometric fit, move each marker's point on the skin (within "
+                        f"{REFINE_RADIUS:g} of the marker spacing) where the other markers predict its motion over "
+                        f"the take best, by leave-one-marker-out (default: {'on' if REFINE_BY_DEFAULT else 'off'}; "
+                        "docs/real-captures.md measures it)")
+    p.add_argument("--report", metavar="JSON", help="write the per-marker distances (and the refinement's moves and "
+                                                     "leave-one-out errors before/after) to this JSON file")
     p.add_argument("--preview", metavar="PNG", help="render the markers over the mesh, front and side, with names")
     _motion_file_options(p)
     p.set_defaults(func=cmd_register)

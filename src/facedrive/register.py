@@ -49,6 +49,7 @@ from .motion import Take, stabilise
 from .motion.auto import NEUTRAL_AUTO, choose_neutral_frames, choose_stable_markers
 from .motion.markers import SurfacePoint
 from .motion.stabilise import _procrustes
+from .surface_points import SurfacePoints
 
 __all__ = ["Registration", "register_markers", "render_registration", "front_skin", "SNAPS"]
 
@@ -85,6 +86,9 @@ class Registration:
     warnings : list of str
     landmark_error : (l,)
         Distance of each landmark marker's bound point from its landmark vertex.
+    front : (T,) bool over ``mesh.triangles()``, or None
+        The front skin the markers were bound to (where :func:`facedrive.refine.refine_map`
+        may move them).
     """
 
     mapping: dict
@@ -100,6 +104,7 @@ class Registration:
     converged: bool
     warnings: list = field(default_factory=list)
     landmark_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    front: np.ndarray | None = None
 
     def report(self) -> str:
         """Per-marker residuals, one line each, then the summary."""
@@ -211,17 +216,6 @@ def _triangle_weights(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
     w = (d00 * d21 - d01 * d20) / denom
     weights = np.clip(np.stack([1 - v - w, v, w], axis=1), 0.0, 1.0)
     return weights / weights.sum(axis=1, keepdims=True)
-
-
-def _polygon_of_triangle(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each fan triangle of ``triangulate(faces)``: its polygon and its corners' positions in it."""
-    k = faces.shape[1]
-    polygon = np.repeat(np.arange(len(faces)), k - 2)
-    slot = np.stack([np.zeros((len(faces), k - 2), np.int64),
-                     np.tile(np.arange(1, k - 1), (len(faces), 1)),
-                     np.tile(np.arange(2, k), (len(faces), 1))], axis=2).reshape(-1, 3)
-    real = (faces[polygon[:, None], slot] >= 0).all(axis=1)  # same filter as triangulate
-    return polygon[real], slot[real]
 
 
 # ----------------------------------------------------------------------------- registration
@@ -538,7 +532,7 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
                         f"of each other")
     landmark_error = np.linalg.norm(points[lm_rows] - vertices[lm_vertices], axis=1)
     return Registration(mapping, names, aligned, points, np.linalg.norm(points - aligned, axis=1), scale,
-                        rotation, translation, frames, iterations, converged, warnings, landmark_error)
+                        rotation, translation, frames, iterations, converged, warnings, landmark_error, front)
 
 
 def _closest(points, vertices, triangles):
@@ -549,26 +543,16 @@ def _closest(points, vertices, triangles):
 
 
 def _bind(mesh: Mesh, closest: np.ndarray, triangle: np.ndarray, names, snap: str):
-    triangles = mesh.triangles()
-    polygon, slot = _polygon_of_triangle(mesh.faces)
-    corners = triangles[triangle]
+    corners = mesh.triangles()[triangle]
     tri_weights = _triangle_weights(closest, mesh.vertices[corners])
-    mapping: dict = {}
-    points = np.empty_like(closest)
-    k = mesh.faces.shape[1]
-    for j, name in enumerate(names):  # one small dict entry per marker, not a hot path
-        if snap == "vertex":
-            v = int(corners[j, int(np.argmax(tri_weights[j]))])
-            mapping[name] = v
-            points[j] = mesh.vertices[v]
-            continue
-        face = int(polygon[triangle[j]])
-        weights = np.zeros(k)
-        np.add.at(weights, slot[triangle[j]], tri_weights[j])
-        size = int(np.count_nonzero(mesh.faces[face] >= 0))
-        mapping[name] = SurfacePoint(face, tuple(float(w) for w in np.round(weights[:size], 12)))
-        points[j] = tri_weights[j] @ mesh.vertices[corners[j]]
-    return mapping, points
+    if snap == "vertex":
+        vertices = corners[np.arange(len(corners)), np.argmax(tri_weights, axis=1)]
+        return {n: int(v) for n, v in zip(names, vertices, strict=True)}, mesh.vertices[vertices]
+    bound = SurfacePoints.on_triangles(mesh, triangle, tri_weights)
+    sizes = np.count_nonzero(mesh.faces[bound.faces] >= 0, axis=1)
+    mapping = {n: SurfacePoint(int(f), tuple(float(x) for x in np.round(w[:k], 12)))
+               for n, f, w, k in zip(names, bound.faces, bound.weights, sizes, strict=True)}
+    return mapping, np.einsum("mk,mkc->mc", tri_weights, mesh.vertices[corners])
 
 
 # ----------------------------------------------------------------------------- preview

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 from .errors import FaceDriveError, vertex_indices
 
-__all__ = ["SurfacePoints", "constraint_matrix", "WEIGHT_TOLERANCE"]
+__all__ = ["SurfacePoints", "constraint_matrix", "polygon_of_triangle", "WEIGHT_TOLERANCE"]
 
 #: How far a weight may fall below 0, and a row's sum stray from 1.
 WEIGHT_TOLERANCE = 1e-6
@@ -110,6 +110,48 @@ class SurfacePoints:
         weights = (faces[hits[idx]] == idx[:, None]).astype(np.float64)
         return cls(hits[idx], weights)
 
+    @classmethod
+    def on_triangles(cls, mesh, triangles, weights) -> SurfacePoints:
+        """Points given on the fan triangles of ``mesh.triangles()``, written on their polygons.
+
+        Parameters
+        ----------
+        mesh : Mesh
+        triangles : (m,) int array
+            Rows of ``mesh.triangles()`` (the fan triangulation of the polygons).
+        weights : (m, 3) float array
+            Barycentric weights on each triangle's corners, summing to 1.
+
+        Returns
+        -------
+        SurfacePoints
+            On each triangle's polygon, the weights at the polygon's corners (0 on the
+            corners the triangle lacks).
+
+        Examples
+        --------
+        >>> import numpy as np, facedrive as fd
+        >>> from facedrive.surface_points import SurfacePoints
+        >>> quad = fd.Mesh(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.]]), np.array([[0, 1, 2, 3]]))
+        >>> points = SurfacePoints.on_triangles(quad, [1], [[0.5, 0.0, 0.5]])  # triangle 0-2-3
+        >>> points.weights.tolist(), points.positions(quad).tolist()
+        ([[0.5, 0.0, 0.0, 0.5]], [[0.0, 0.5, 0.0]])
+        """
+        faces = mesh.faces
+        k = faces.shape[1]
+        polygon, slot = polygon_of_triangle(faces)
+        triangles = np.asarray(triangles, dtype=np.int64)
+        weights = np.asarray(weights, dtype=np.float64)
+        if triangles.ndim != 1 or weights.shape != (len(triangles), 3):
+            raise FaceDriveError(f"markers: expected (m,) triangles and (m, 3) weights, got {triangles.shape} and "
+                                 f"{weights.shape}")
+        if ((triangles < 0) | (triangles >= len(polygon))).any():
+            raise FaceDriveError(f"markers: triangle index outside the mesh's 0..{len(polygon) - 1}")
+        full = np.zeros((len(triangles), k))
+        rows = np.repeat(np.arange(len(triangles)), 3)
+        np.add.at(full, (rows, slot[triangles].ravel()), weights.ravel())
+        return cls(polygon[triangles], full)
+
     def corners(self, mesh) -> np.ndarray:
         """The vertex of each weight, (m, K) int64 with -1 for padding; checks the points against ``mesh``.
 
@@ -178,6 +220,37 @@ class SurfacePoints:
             f, n, _ = v.shape
             return np.asarray(S @ v.transpose(1, 0, 2).reshape(n, 3 * f)).reshape(len(self), f, 3).transpose(1, 0, 2)
         return np.asarray(S @ v)
+
+
+def polygon_of_triangle(faces) -> tuple[np.ndarray, np.ndarray]:
+    """For each fan triangle of ``triangulate(faces)``: its polygon and its corners' positions in it.
+
+    Parameters
+    ----------
+    faces : (P, K) int array
+        Polygons, -1 padded.
+
+    Returns
+    -------
+    polygon : (T,) int64
+    slot : (T, 3) int64
+        The polygon corner of each triangle corner.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> polygon, slot = polygon_of_triangle(np.array([[0, 1, 2, 3]]))
+    >>> polygon.tolist(), slot.tolist()
+    ([0, 0], [[0, 1, 2], [0, 2, 3]])
+    """
+    faces = np.asarray(faces)
+    k = faces.shape[1]
+    polygon = np.repeat(np.arange(len(faces)), k - 2)
+    slot = np.stack([np.zeros((len(faces), k - 2), np.int64),
+                     np.tile(np.arange(1, k - 1), (len(faces), 1)),
+                     np.tile(np.arange(2, k), (len(faces), 1))], axis=2).reshape(-1, 3)
+    real = (faces[polygon[:, None], slot] >= 0).all(axis=1)  # same filter as triangulate
+    return polygon[real], slot[real]
 
 
 def constraint_matrix(markers, mesh, *, name: str = "markers") -> tuple[sp.csr_matrix, np.ndarray | None]:
