@@ -1,14 +1,21 @@
 """The learned prior on the real jaw take, by leave-one-marker-out, with vertex and surface-point maps.
 
 For each head, the take is registered from the project's hand-picked landmarks
-(benchmarks/data/landmarks_<head>.json), as a surface-point map and snapped to vertices;
-SSLPA-LTSA's leave-one-marker-out RMS (every ``--frame-step``-th frame) is measured without
-and with ``prior=`` the head's own rig: the 53 ICT-FaceKit blendshapes (the bundled skin's)
-and the 34 MakeHuman expression units (../shared/data/makehuman/makehuman_head.npz). The
-prior's lambda is chosen by its own cross-validation over the rig's shapes, as ``animate
---prior`` does.
+(benchmarks/data/landmarks_<head>.json) and without landmarks (what ``facedrive register``
+writes), as a surface-point map and snapped to vertices. SSLPA-LTSA's leave-one-marker-out
+RMS (every ``--frame-step``-th frame, median-pose neutral) is measured without the prior and
+with ``prior=`` the head's own rig: the 53 ICT-FaceKit blendshapes (the bundled skin's) and
+the 34 MakeHuman expression units (../shared/data/makehuman/makehuman_head.npz), for every
+lambda of the prior's grid, exactly (:func:`facedrive.loo.prior_left_out`: the prior refitted
+to the other markers with that lambda, from one set-up). Reported:
 
-    nice -n 10 python benchmarks/bench_prior_real.py [--frame-step 40] [--heads ict,makehuman]
+* the lambda the prior's own cross-validation over the rig's shapes picks (what
+  ``FaceDriver(prior=)`` and ``animate --prior`` use) and the LOO with it;
+* the best lambda by the take's own LOO, and the LOO with it;
+* held out: lambda chosen by the LOO of the first half of the take (frames 0:795), the LOO of
+  the second half with it (each half prepared as a take of its own).
+
+    nice -n 10 python benchmarks/bench_prior_real.py [--frame-step 10] [--heads ict,makehuman]
 """
 
 from __future__ import annotations
@@ -16,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,19 +35,36 @@ MAKEHUMAN = SHARED / "makehuman"
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frame-step", type=int, default=40)
+    parser.add_argument("--frame-step", type=int, default=10)
     parser.add_argument("--heads", default="ict,makehuman")
+    parser.add_argument("--landmarks", default="hand,none", help="registrations: hand, none (default both)")
     args = parser.parse_args(argv)
     if not TAKE.exists() or not (MAKEHUMAN / "makehuman_head.npz").exists():
         print(f"needs {TAKE} and {MAKEHUMAN} (../shared); stopping", file=sys.stderr)
         return 1
+    from facedrive.animate import TakePreparation, prepare_take
     from facedrive.datasets import load_face_model
-    from facedrive.evaluate import leave_one_out
+    from facedrive.drivers import make_driver
+    from facedrive.loo import prior_left_out
     from facedrive.mesh import load_mesh
     from facedrive.motion import read_take
+    from facedrive.prior import LAMBDA_GRID, LearnedPrior
     from facedrive.register import register_markers
 
     take = read_take(TAKE)
+    half = take.n_frames // 2
+    parts = {"whole": take, "first": take.select(frames=slice(0, half)), "second": take.select(frames=slice(half, None))}
+
+    def sweep(mesh, part, mapping, rig):
+        """LOO RMS for every lambda on a part of the take, and the lambda the rig's cross-validation picks."""
+        prepared = prepare_take(mesh, parts[part], mapping, TakePreparation(neutral_frames="median"))
+        driver = make_driver("sslpa-ltsa", mesh, prepared.binding.markers, anchors=prepared.anchors, dtype="float64")
+        y = prepared.positions[:: args.frame_step]
+        y = y[np.isfinite(y).all(axis=(1, 2))]
+        predicted = prior_left_out(driver, rig, y, lambdas=LAMBDA_GRID)
+        rms = {lam: float(np.sqrt(np.mean(np.sum((p - y) ** 2, axis=2)))) for lam, p in predicted.items()}
+        return rms, LearnedPrior.for_driver(driver, rig).lam
+
     rows = []
     for head in args.heads.split(","):
         if head == "ict":
@@ -50,27 +73,33 @@ def main(argv=None) -> int:
         else:
             mesh = load_mesh(MAKEHUMAN / "head_neutral.obj")
             rig, rig_name = np.load(MAKEHUMAN / "makehuman_head.npz")["deltas"].astype(np.float64), "34 MakeHuman units"
-        landmarks = json.loads((ROOT / "benchmarks" / "data" / f"landmarks_{head}.json").read_text())
-        for kind in ("vertex", "surface"):
-            reg = register_markers(mesh, take, landmarks, snap=kind)
-            result = {}
-            for prior in (None, rig):
-                start = time.perf_counter()
-                options = {} if prior is None else {"prior": prior}
-                result[prior is not None] = (leave_one_out(mesh, take, reg.mapping, method="sslpa-ltsa",
-                                                           frame_step=args.frame_step, **options).rms,
-                                             time.perf_counter() - start)
-                print(f"  {head} {kind} prior={prior is not None}: {result[prior is not None][0]:.4f} cm",
-                      file=sys.stderr, flush=True)
-            rows.append((head, rig_name, kind, result[False], result[True]))
-    print("| head | rig (prior) | markers | LOO without prior (cm) | LOO with prior (cm) | change | time without / "
-          "with (s) |")
-    print("|---|---|---|---|---|---|---|")
-    for head, rig_name, kind, plain, prior in rows:
-        print(f"| {head} | {rig_name} | {kind} points | {plain[0]:.4f} | {prior[0]:.4f} | "
-              f"{100 * (prior[0] / plain[0] - 1):+.1f}% | {plain[1]:.0f} / {prior[1]:.0f} |")
-    print(f"\n(SSLPA-LTSA, every {args.frame_step}th frame of the {take.n_frames}-frame take, maps registered from "
-          f"the hand-picked landmarks)")
+        for how in args.landmarks.split(","):
+            landmarks = (json.loads((ROOT / "benchmarks" / "data" / f"landmarks_{head}.json").read_text())
+                         if how == "hand" else None)
+            for kind in ("vertex", "surface"):
+                mapping = register_markers(mesh, take, landmarks, snap=kind).mapping
+                whole, cv_lam = sweep(mesh, "whole", mapping, rig)
+                first, _ = sweep(mesh, "first", mapping, rig)
+                second, second_cv_lam = sweep(mesh, "second", mapping, rig)
+                best = min(whole, key=whole.get)
+                chosen = min(first, key=first.get)
+                rows.append((head, rig_name, how, kind, whole, cv_lam, best, second, chosen, second_cv_lam))
+                print(f"  {head} {how} {kind}: plain {whole[np.inf]:.4f}, rig-CV lambda {cv_lam:g} "
+                      f"{whole[cv_lam]:.4f}, best lambda {best:g} {whole[best]:.4f} cm", file=sys.stderr, flush=True)
+    print("| head | rig (prior) | registration | markers | LOO without prior (cm) | prior, lambda by the rig's CV | "
+          "prior, lambda by the take's LOO | held out: second half without / with lambda from the first half |")
+    print("|---|---|---|---|---|---|---|---|")
+
+    def cell(rms, lam, plain):
+        return f"{rms[lam]:.4f} ({100 * (rms[lam] / plain - 1):+.1f}%, lambda {lam:g})"
+
+    for head, rig_name, how, kind, whole, cv_lam, best, second, chosen, _ in rows:
+        plain = whole[np.inf]
+        print(f"| {head} | {rig_name} | {'hand landmarks' if how == 'hand' else 'no landmarks'} | {kind} points | "
+              f"{plain:.4f} | {cell(whole, cv_lam, plain)} | {cell(whole, best, plain)} | "
+              f"{second[np.inf]:.4f} / {cell(second, chosen, second[np.inf])} |")
+    print(f"\n(SSLPA-LTSA, every {args.frame_step}th frame of the {take.n_frames}-frame take, median-pose neutral; "
+          f"lambda is relative, on the grid {', '.join(f'{x:g}' for x in LAMBDA_GRID)}; inf = no prior)")
     return 0
 
 

@@ -112,3 +112,58 @@ def test_bad_input_is_refused(face_model, layout):
         loo.predict(np.full((len(markers), 3), np.inf))
     with pytest.raises(FaceDriveError, match="FaceDriver"):
         LeaveOneOut(object())
+
+
+@pytest.mark.parametrize("kind", ["vertex", "surface", "hard", "anchors"])
+def test_prior_left_out_equals_a_prior_refitted_without_each_marker(kind):
+    """prior_left_out against the definition: a driver set up without marker j, its prior fitted with that lambda."""
+    from facedrive.loo import prior_left_out
+    from facedrive.prior import LearnedPrior
+    from tests.helpers import quad_grid
+
+    mesh = quad_grid(9, 8)
+    rng = np.random.default_rng(1)
+    n, x = mesh.n_vertices, mesh.vertices
+    training = 0.05 * np.stack([np.stack([np.sin(a * x[:, 0] + b), np.cos(c * x[:, 1]), e * x[:, 0] * x[:, 1]], 1)
+                                for a, b, c, e in rng.normal(size=(6, 4))])
+    m = 12
+    markers = (SurfacePoints.on_triangles(mesh, rng.choice(len(mesh.triangles()), m, replace=False),
+                                          rng.dirichlet(np.ones(3), m)) if kind == "surface"
+               else rng.choice(n, m, replace=False))
+    options = {"dtype": "float64", **({"beta": np.inf} if kind == "hard" else {})}
+    if kind == "anchors":
+        options["anchors"] = np.setdiff1d(rng.choice(n, 5, replace=False), markers)
+    driver = fd.FaceDriver(mesh, markers, **options)
+    S = driver.constraint_matrix
+    shapes = (S @ training.transpose(1, 0, 2).reshape(n, -1)).reshape(m, len(training), 3).transpose(1, 0, 2)
+    y = S @ x + np.einsum("ft,tmc->fmc", rng.normal(size=(4, len(training))), shapes) \
+        + 0.01 * rng.normal(size=(4, m, 3))
+    lam = 1e-3
+    fast = prior_left_out(driver, training, y, lambdas=[lam, np.inf])
+    reference = np.zeros_like(y)
+    for j in range(m):
+        others = np.arange(m) != j
+        reduced = SurfacePoints(markers.faces[others], markers.weights[others]) if kind == "surface" \
+            else markers[others]
+        drv = fd.FaceDriver(mesh, reduced, **options)
+        drv.prior = LearnedPrior.for_driver(drv, training, lambdas=(lam,))
+        driven = drv.drive(y[:, others])
+        reference[:, j] = np.einsum("n,fnc->fc", S[j].toarray()[0], driven)
+    np.testing.assert_allclose(fast[lam], reference, atol=1e-10)
+    np.testing.assert_allclose(fast[np.inf], LeaveOneOut(driver).predict(y), atol=1e-12)
+    assert np.abs(fast[lam] - fast[np.inf]).max() > 1e-4  # the prior does change the predictions
+
+
+def test_prior_left_out_refusals():
+    from facedrive.datasets import load_face_model
+    from facedrive.loo import prior_left_out
+
+    model = load_face_model()
+    driver = fd.FaceDriver(model.mesh(), model.landmarks[:10])
+    y = model.neutral[model.landmarks[:10]][None]
+    with pytest.raises(FaceDriveError, match="positions"):
+        prior_left_out(driver, model.expressions[:3], y[0])
+    with pytest.raises(FaceDriveError, match="lambdas"):
+        prior_left_out(driver, model.expressions[:3], y, lambdas=[0.0])
+    with pytest.raises(FaceDriveError, match="prior"):
+        prior_left_out(driver, model.expressions[:3, :5], y)

@@ -46,7 +46,7 @@ import numpy as np
 
 from .errors import FaceDriveError, real_array
 
-__all__ = ["LeaveOneOut", "predict_left_out"]
+__all__ = ["LeaveOneOut", "predict_left_out", "prior_left_out"]
 
 _CHUNK_ENTRIES = 2_000_000  # entries of the (frames, k, m) per-frame matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the frame's reduced system is singular
@@ -220,3 +220,92 @@ def predict_left_out(driver, positions) -> np.ndarray:
     True
     """
     return LeaveOneOut(driver).predict(positions)
+
+
+def prior_left_out(driver, training, positions, lambdas=None) -> dict:
+    """Leave-one-marker-out predictions of ``driver`` with a learned prior, for each prior weight lambda.
+
+    A driver with a prior (:mod:`facedrive.prior`) is the plain driver plus ``V a``, the
+    subspace coefficients ``a = G y`` fitted to the markers. Leaving marker j out changes the
+    plain operator by one rank-one term (``K_{-j} = K_{:,-j} + K_{:,j} c_j^T``, with ``c_j``
+    the weights of j's plain prediction from the others, :class:`LeaveOneOut`), so the
+    reduced driver's prior, refitted to the other markers with the same basis and lambda,
+    needs only m x m matrices: its marker weights ``W``, its gain, and the correction at j's
+    point. Every marker and every lambda then costs a few r x r solves, so lambda can be
+    chosen by the take's own leave-one-out.
+
+    Parameters
+    ----------
+    driver : FaceDriver
+        The plain driver (no prior) of the markers.
+    training : (T, N, 3) array
+        The prior's example displacements.
+    positions : (F, m, 3) array
+        Marker positions, every marker seen in every frame.
+    lambdas : sequence of float, optional
+        Prior weights (default :data:`facedrive.prior.LAMBDA_GRID`; ``inf`` is the plain driver).
+
+    Returns
+    -------
+    dict float -> (F, m, 3) float64
+        Each lambda's leave-one-out predictions: what the driver with the prior, fitted
+        with that lambda to every marker but j, puts at marker j's point.
+
+    Examples
+    --------
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> drv = fd.FaceDriver(model.mesh(), model.landmarks, dtype="float64")
+    >>> y = model.neutral[model.landmarks] + model.expressions[:3, model.landmarks]
+    >>> predicted = prior_left_out(drv, model.expressions, y, lambdas=[1.0, np.inf])
+    >>> err = {lam: float(np.sqrt(np.mean((p - y) ** 2))) for lam, p in predicted.items()}
+    >>> bool(err[1.0] < err[np.inf])   # the rig's own shapes: the prior predicts them better
+    True
+    """
+    from .prior import LAMBDA_GRID, _at_markers, _basis, validated_training
+    from .solve import FaceDriver
+
+    if not isinstance(driver, FaceDriver) or driver.prior is not None:
+        raise FaceDriveError("driver: expected a FaceDriver without a prior (the prior is refitted per marker here)")
+    y = real_array(positions, "positions")
+    m = driver.n_markers
+    if y.ndim != 3 or y.shape[1:] != (m, 3) or not np.isfinite(y).all():
+        raise FaceDriveError(f"positions: expected finite positions of shape (F, {m}, 3)")
+    lambdas = [float(x) for x in (LAMBDA_GRID if lambdas is None else lambdas)]
+    if not lambdas or any(not (x > 0) for x in lambdas):
+        raise FaceDriveError("lambdas: expected positive weights (inf for none)")
+    d = validated_training(training, driver.mesh.n_vertices, name="prior")
+    loo = LeaveOneOut(driver)
+    plain = loo.predict(y)
+    weights = -loo._H / loo._diagonal[:, None]  # row j: the plain prediction of j from the others
+    K, _ = driver.affine_operator()
+    S = driver.constraint_matrix
+    SK = np.asarray(S @ K)
+    hard = np.isinf(driver.beta)
+    Q = np.asarray(K.T @ (driver.L @ K)) if hard else None
+    basis, scales = _basis(d)
+    u_l = _at_markers(S, basis)  # (r, m, 3)
+    displacement = y - np.asarray(S @ driver.mesh.vertices)
+    out = {lam: plain.copy() for lam in lambdas}
+    finite = [lam for lam in lambdas if np.isfinite(lam)]
+    for j in range(m):  # one small (m - 1) problem per marker
+        others = np.flatnonzero(np.arange(m) != j)
+        c = weights[j, others]
+        if hard:
+            P = np.eye(m)[:, others]
+            P[j] = c
+            W = P.T @ Q @ P
+        else:
+            W = driver.beta * (np.eye(m - 1) - (SK[np.ix_(others, others)] + np.outer(SK[others, j], c)))
+        W = 0.5 * (W + W.T)
+        ul = u_l[:, others]
+        weighted = np.einsum("ij,rjc->ric", W, ul)
+        normal = np.einsum("ric,sic->rs", ul, weighted)
+        at_j = u_l[:, j] - np.einsum("i,ric->rc", SK[j, others] + SK[j, j] * c, ul)  # (r, 3): S_j V of the reduced
+        rhs = weighted.reshape(len(basis), -1)
+        flat = displacement[:, others].reshape(len(y), -1)
+        for lam in finite:
+            gain = np.linalg.solve(normal + lam * np.diag(1.0 / scales**2), rhs)  # (r, 3(m-1))
+            out[lam][:, j] += (flat @ gain.T) @ at_j
+    return out
