@@ -350,3 +350,24 @@ def test_animate_command_region_scaling_and_a_baseline_method(tmp_path, syntheti
                  str(tmp_path / "regions.json")]) == 0
     assert main([*base, "-o", str(tmp_path / "c.npz"), "--regions", str(tmp_path / "regions.json")]) == 2
     assert not (tmp_path / "c.npz").exists()
+
+
+def test_the_prior_weight_is_chosen_by_the_takes_leave_one_out(face_model):
+    """A prior that explains the take is used (finite lambda, lower LOO); one of unrelated noise is dropped (inf)."""
+    markers = np.unique(face_model.landmarks[::4])
+    weights = np.zeros((6, len(face_model.expression_names)))
+    weights[:, face_model.expression_names.index("jawOpen")] = np.linspace(0, 1, 6)
+    frames = face_model.neutral + np.tensordot(weights, face_model.expressions, axes=1)
+    take = Take(frames[:, markers], [f"m{i}" for i in markers], 30.0, units="cm")
+    mapping = {f"m{i}": int(i) for i in markers}
+    options = dict(stabilise=False, retarget=None, anchors="none", neutral_frames="0:1")
+    said = []
+    result = animate_take(face_model.mesh(), take, mapping, prior=face_model.expressions[:30], report=said.append,
+                          **options)
+    chosen = [s for s in said if s.startswith("prior: lambda")]
+    assert len(chosen) == 1 and "by the take's leave-one-marker-out" in chosen[0] and "not used" not in chosen[0]
+    assert result.driver.prior is not None and np.isfinite(result.driver.prior.lam)
+    noise = np.random.default_rng(0).standard_normal((4, face_model.mesh().n_vertices, 3)) * 0.05
+    said = []
+    result = animate_take(face_model.mesh(), take, mapping, prior=noise, report=said.append, **options)
+    assert any("not used" in s for s in said) and result.driver.prior is None

@@ -444,8 +444,13 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
                         pose=pose, stabilisation=stabilisation, retargeter=retargeter)
 
 
-def build_take_driver(config: DriverConfig, prepared: PreparedTake):
+def build_take_driver(config: DriverConfig, prepared: PreparedTake, report=None):
     """The driver of ``config`` for a prepared take's markers (vertices or surface points) and anchors.
+
+    A learned prior (``prior=`` example displacements) gets its weight lambda from the take's
+    own leave-one-marker-out (:func:`facedrive.loo.choose_prior_lambda`, ``inf`` among the
+    choices: no prior where it does not help this take), not from its cross-validation over
+    the examples alone; the choice is passed to ``report``.
 
     Examples
     --------
@@ -458,8 +463,27 @@ def build_take_driver(config: DriverConfig, prepared: PreparedTake):
     >>> build_take_driver(DriverConfig("rbf"), prepared).n_markers == prepared.binding.n_markers
     True
     """
-    return make_driver(config.method, prepared.mesh, prepared.binding.markers, anchors=prepared.anchors,
-                       **config.driver_params())
+    params = config.driver_params()
+    training = params.pop("prior", None) if config.method.startswith("sslpa-") else None
+    driver = make_driver(config.method, prepared.mesh, prepared.binding.markers, anchors=prepared.anchors, **params)
+    if training is None:
+        return driver
+    from .loo import choose_prior_lambda
+    from .prior import LearnedPrior, check_prior_inputs
+
+    training = check_prior_inputs(training, prepared.mesh.n_vertices, None)
+    lam, rms = choose_prior_lambda(driver, training, prepared.positions)
+    how = "by the take's leave-one-marker-out"
+    if lam is None:  # no complete frame to measure on: the examples' own cross-validation
+        driver.prior = LearnedPrior.for_driver(driver, training)
+        lam, how = driver.prior.lam, "by cross-validation over the examples (no frame has every marker)"
+    elif np.isfinite(lam):
+        driver.prior = LearnedPrior.for_driver(driver, training, lambdas=(lam,))
+    if report is not None:
+        gain = (f" ({rms[np.inf]:.4g} -> {rms[lam]:.4g}, {100 * (rms[lam] / rms[np.inf] - 1):+.1f}%)" if rms else "")
+        report(f"prior: lambda {lam:g} {how}{gain}" + ("; the prior does not help this take, so it is not used"
+                                                         if np.isinf(lam) else ""))
+    return driver
 
 
 def drive_take(driver, prepared: PreparedTake, writer=None, *, batch_size: int = 500,
@@ -629,7 +653,7 @@ def animate_take(mesh, take: Take, marker_map: dict, *, method: str = DEFAULT_DR
     prepared = prepare_take(mesh, take, marker_map, preparation, report=report)
     t1 = time.perf_counter()
     if driver is None:
-        driver = build_take_driver(config, prepared)
+        driver = build_take_driver(config, prepared, report=report)
     setup = time.perf_counter() - t1
     result = drive_take(driver, prepared, writer, batch_size=config.batch_size, progress=progress)
     result.timings["setup"] = setup

@@ -10,8 +10,10 @@ itself; it is what ``facedrive evaluate`` prints.
 SSLPA drivers are set up once: leaving a marker out is an exact rank-one downdate of the
 factored system, and :class:`facedrive.loo.LeaveOneOut` predicts every marker of every
 sampled frame from that one set-up, with the operator in float64 (the numbers equal m
-separate set-ups to rounding). Other drivers, and SSLPA with a learned prior, are set up
-once per left-out marker (m set-ups), and ``note`` says so. The neutral and the other
+separate set-ups to rounding). With a learned prior, lambda is chosen as ``animate`` chooses
+it (by this leave-one-out, over the prior's grid) and the prior is refitted without each
+marker exactly (:func:`facedrive.loo.prior_left_out`). Other drivers are set up once per
+left-out marker (m set-ups), and ``note`` says so. The neutral and the other
 automatic choices are made on the whole take; frames where a marker is missing do not count.
 """
 
@@ -24,7 +26,7 @@ import numpy as np
 from .animate import TakePreparation, prepare_take, split_options
 from .drivers import DEFAULT_DRIVER, make_driver
 from .errors import FaceDriveError, positive_int
-from .loo import LeaveOneOut
+from .loo import LeaveOneOut, prior_left_out
 
 __all__ = ["CrossValidation", "leave_one_out"]
 
@@ -120,13 +122,25 @@ def leave_one_out(mesh, take, marker_map, *, method: str = DEFAULT_DRIVER, frame
     errors = np.full(binding.n_markers, np.nan)
     driver_params = config.driver_params()
     why_slow = ("downdate=False" if not downdate else "it has no exact downdate" if not method.startswith("sslpa-")
-                else "its learned prior is fitted to every marker" if driver_params.get("prior") is not None else "")
+                else "")
     if not why_slow:
         # float64: the downdate then equals separate set-ups to rounding
+        training = driver_params.pop("prior", None)
         driver = make_driver(method, mesh, binding.markers, anchors=prepared.anchors,
                              **{**driver_params, "dtype": "float64"})
         complete = np.isfinite(positions).all(axis=(1, 2))
-        if complete.any():
+        if complete.any() and training is not None:
+            # the prior as animate fits it: lambda by the take's leave-one-out, refitted without each marker
+            from .prior import check_prior_inputs
+
+            training = check_prior_inputs(training, mesh.n_vertices, None)
+            options = prior_left_out(driver, training, positions[complete])
+            squared = {lam: np.sum((p - positions[complete]) ** 2, axis=2) for lam, p in options.items()}
+            lam = min(squared, key=lambda k: float(np.mean(squared[k])))
+            if report is not None:
+                report(f"prior: lambda {lam:g} by the take's leave-one-marker-out")
+            errors = np.sqrt(np.mean(squared[lam], axis=0))
+        elif complete.any():
             predicted = LeaveOneOut(driver).predict(positions[complete])
             squared = np.sum((predicted - positions[complete]) ** 2, axis=2)
             errors = np.sqrt(np.mean(squared, axis=0))  # NaN for a marker the others cannot predict

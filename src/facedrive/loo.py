@@ -46,7 +46,7 @@ import numpy as np
 
 from .errors import FaceDriveError, real_array
 
-__all__ = ["LeaveOneOut", "predict_left_out", "prior_left_out"]
+__all__ = ["LeaveOneOut", "predict_left_out", "prior_left_out", "choose_prior_lambda", "PRIOR_LAMBDA_FRAMES"]
 
 _CHUNK_ENTRIES = 2_000_000  # entries of the (frames, k, m) per-frame matrices held at once
 _GAIN_LIMIT = 1e8  # an imputation gain this large means the frame's reduced system is singular
@@ -309,3 +309,50 @@ def prior_left_out(driver, training, positions, lambdas=None) -> dict:
             gain = np.linalg.solve(normal + lam * np.diag(1.0 / scales**2), rhs)  # (r, 3(m-1))
             out[lam][:, j] += (flat @ gain.T) @ at_j
     return out
+
+
+#: Frames (sampled evenly over the take) on which :func:`choose_prior_lambda` measures the leave-one-out.
+PRIOR_LAMBDA_FRAMES = 200
+
+
+def choose_prior_lambda(driver, training, positions, lambdas=None, *, max_frames: int = PRIOR_LAMBDA_FRAMES):
+    """The prior weight lambda with the lowest leave-one-marker-out RMS on a take (``inf``: no prior).
+
+    Parameters
+    ----------
+    driver : FaceDriver
+        The plain driver (no prior).
+    training : (T, N, 3) array
+    positions : (F, m, 3) array
+        The take's driving positions (NaN where missing: frames missing a marker are skipped).
+    lambdas : sequence of float, optional
+        Default :data:`facedrive.prior.LAMBDA_GRID` (which holds ``inf``).
+    max_frames : int
+        Complete frames sampled evenly.
+
+    Returns
+    -------
+    lam : float
+        The best lambda, or None when the take has no complete frame.
+    rms : dict float -> float
+        Each lambda's leave-one-out RMS over markers and frames.
+
+    Examples
+    --------
+    >>> import numpy as np, facedrive as fd
+    >>> from facedrive.datasets import load_face_model
+    >>> model = load_face_model()
+    >>> drv = fd.FaceDriver(model.mesh(), model.landmarks, dtype="float64")
+    >>> y = model.neutral[model.landmarks] + model.expressions[:3, model.landmarks]
+    >>> lam, rms = choose_prior_lambda(drv, model.expressions, y)
+    >>> bool(rms[lam] < rms[np.inf])
+    True
+    """
+    y = real_array(positions, "positions")
+    complete = np.flatnonzero(np.isfinite(y).all(axis=(1, 2)))
+    if len(complete) == 0:
+        return None, {}
+    take = complete[np.unique(np.round(np.linspace(0, len(complete) - 1, min(len(complete), max_frames))).astype(int))]
+    predicted = prior_left_out(driver, training, y[take], lambdas)
+    rms = {lam: float(np.sqrt(np.mean(np.sum((p - y[take]) ** 2, axis=2)))) for lam, p in predicted.items()}
+    return min(rms, key=rms.get), rms
