@@ -98,6 +98,26 @@ def test_register_command_on_the_real_take(tmp_path, capsys):
     assert "at least 3" in capsys.readouterr().err
 
 
+@pytest.mark.heavy
+@pytest.mark.skipif(not (SHARED / "animface" / "jaw.c3d").exists(), reason="../shared/data/animface is absent")
+def test_register_refine_writes_the_refined_map_and_its_report(tmp_path, capsys):
+    out, report = tmp_path / "map.json", tmp_path / "report.json"
+    head, take = str(SHARED / "makehuman" / "head_neutral.obj"), str(SHARED / "animface" / "jaw.c3d")
+    landmarks = str(LANDMARKS / "landmarks_makehuman.json")
+    assert main(["register", head, take, "--landmarks", landmarks, "-o", str(out), "--refine", "--report",
+                 str(report)]) == 0
+    written = json.loads(report.read_text())
+    refinement = written["refinement"]
+    assert set(refinement["markers"]) == set(read_marker_map(out)) and len(refinement["markers"]) == 41
+    assert refinement["loo_rms_after"] < refinement["loo_rms_before"]
+    assert all(0 <= m["moved"] <= refinement["radius"] + 1e-9 for m in refinement["markers"].values())
+    assert "refined by the take's motion" in capsys.readouterr().out
+    assert main(["register", head, take, "--landmarks", landmarks, "-o", str(tmp_path / "plain.json"), "--report",
+                 str(tmp_path / "plain_report.json")]) == 0
+    assert json.loads((tmp_path / "plain_report.json").read_text())["refinement"] is None
+    assert main(["register", head, take, "-o", str(tmp_path / "x.json"), "--report", str(tmp_path / "x.txt")]) == 2
+
+
 def _moving_layout(face_model):
     """A 44-marker layout on the ICT face (its four lower landmarks among them), in mm, turned, the jaw opening."""
     from facedrive.datasets.sampling import farthest_point_sample
