@@ -258,7 +258,7 @@ def prior_left_out(driver, training, positions, lambdas=None) -> dict:
     >>> model = load_face_model()
     >>> drv = fd.FaceDriver(model.mesh(), model.landmarks, dtype="float64")
     >>> y = model.neutral[model.landmarks] + model.expressions[:3, model.landmarks]
-    >>> predicted = prior_left_out(drv, model.expressions, y, lambdas=[1.0, np.inf])
+    >>> predicted = prior_left_out(drv, model.expressions[:8], y, lambdas=[1.0, np.inf])
     >>> err = {lam: float(np.sqrt(np.mean((p - y) ** 2))) for lam, p in predicted.items()}
     >>> bool(err[1.0] < err[np.inf])   # the rig's own shapes: the prior predicts them better
     True
@@ -344,7 +344,7 @@ def choose_prior_lambda(driver, training, positions, lambdas=None, *, max_frames
     >>> model = load_face_model()
     >>> drv = fd.FaceDriver(model.mesh(), model.landmarks, dtype="float64")
     >>> y = model.neutral[model.landmarks] + model.expressions[:3, model.landmarks]
-    >>> lam, rms = choose_prior_lambda(drv, model.expressions, y)
+    >>> lam, rms = choose_prior_lambda(drv, model.expressions[:8], y, lambdas=[0.1, 1.0, np.inf])
     >>> bool(rms[lam] < rms[np.inf])
     True
     """

@@ -22,14 +22,20 @@ One round, for a map and the take prepared as :func:`facedrive.animate.prepare_t
    depend on where the point is). The mean squared difference over the frames is a quadratic
    in ``w``: one Gram matrix of the nearby vertices' predicted displacements per marker
    serves every candidate.
-4. Each marker takes the candidate minimising that error plus ``penalty * E_0 * (d / r)^2``
-   (``E_0`` its error at the geometric point, ``d`` the distance from it, ``r`` the radius):
-   a move to the edge of the radius must buy at least ``penalty`` of the error.
+4. The sampled frames are cut into contiguous time blocks (the take's phases: rest, a wide jaw
+   opening, a smile ...). A marker moves only to a candidate that lowers its error in every
+   block, and among those to the one whose worst block improves most (its largest ratio to
+   the geometric point's error, plus ``penalty * (d / r)^2`` with ``d`` the distance from the
+   geometric point and ``r`` the radius). Minimising the error over all frames at once moved
+   the mouth and chin markers to fit the widest openings, and the map then predicted other
+   motion worse (docs/real-captures.md).
 
 All markers move at once; moving one changes the others' predictions, so the rounds repeat
 (the take re-prepared with the new map) while the map's leave-one-out RMS over the sampled
 frames falls, and a round that raises it is undone. The radius is a fraction of the markers'
-median nearest-neighbour spacing on the mesh: the mesh's and the layout's own scale.
+median nearest-neighbour spacing on the mesh, the candidates about radius / 16 apart: the
+mesh's and the layout's own scale. A shift of every marker alike is invisible to the motion
+(the markers say where they are relative to one another): that is the geometric fit's part.
 """
 
 from __future__ import annotations
@@ -41,7 +47,8 @@ from scipy.spatial import cKDTree
 
 from .errors import FaceDriveError, positive_int, positive_number
 
-__all__ = ["MapRefinement", "refine_map", "refine_registration", "REFINE_BY_DEFAULT", "REFINE_RADIUS", "REFINE_PENALTY", "REFINE_BLOCKS", "REFINE_ROUNDS", "REFINE_FRAMES"]
+__all__ = ["MapRefinement", "refine_map", "refine_registration", "REFINE_BY_DEFAULT", "REFINE_RADIUS", "REFINE_PENALTY",
+           "REFINE_BLOCKS", "REFINE_ROUNDS", "REFINE_FRAMES"]
 
 #: Whether ``facedrive register`` refines its map (``--refine`` / ``--no-refine``): chosen by held-out measurement,
 #: docs/real-captures.md.
