@@ -13,7 +13,8 @@ to the other markers with that lambda, from one set-up). Reported:
   ``FaceDriver(prior=)`` and ``animate --prior`` use) and the LOO with it;
 * the best lambda by the take's own LOO, and the LOO with it;
 * held out: lambda chosen by the LOO of the first half of the take (frames 0:795), the LOO of
-  the second half with it (each half prepared as a take of its own).
+  the second half with it (each half prepared as a take of its own), against the second half's
+  LOO with the rig's lambda and with its own best.
 
     nice -n 10 python benchmarks/bench_prior_real.py [--frame-step 10] [--heads ict,makehuman]
 """
@@ -87,17 +88,20 @@ def main(argv=None) -> int:
                 print(f"  {head} {how} {kind}: plain {whole[np.inf]:.4f}, rig-CV lambda {cv_lam:g} "
                       f"{whole[cv_lam]:.4f}, best lambda {best:g} {whole[best]:.4f} cm", file=sys.stderr, flush=True)
     print("| head | rig (prior) | registration | markers | LOO without prior (cm) | prior, lambda by the rig's CV | "
-          "prior, lambda by the take's LOO | held out: second half without / with lambda from the first half |")
+          "prior, lambda by the take's LOO | second half: without prior / lambda from the first half's LOO / "
+          "lambda by the rig's CV / by its own LOO |")
     print("|---|---|---|---|---|---|---|---|")
 
     def cell(rms, lam, plain):
         return f"{rms[lam]:.4f} ({100 * (rms[lam] / plain - 1):+.1f}%, lambda {lam:g})"
 
-    for head, rig_name, how, kind, whole, cv_lam, best, second, chosen, _ in rows:
+    for head, rig_name, how, kind, whole, cv_lam, best, second, chosen, second_cv_lam in rows:
         plain = whole[np.inf]
         print(f"| {head} | {rig_name} | {'hand landmarks' if how == 'hand' else 'no landmarks'} | {kind} points | "
               f"{plain:.4f} | {cell(whole, cv_lam, plain)} | {cell(whole, best, plain)} | "
-              f"{second[np.inf]:.4f} / {cell(second, chosen, second[np.inf])} |")
+              f"{second[np.inf]:.4f} / {cell(second, chosen, second[np.inf])} / "
+              f"{cell(second, second_cv_lam, second[np.inf])} / "
+              f"{cell(second, min(second, key=second.get), second[np.inf])} |")
     print(f"\n(SSLPA-LTSA, every {args.frame_step}th frame of the {take.n_frames}-frame take, median-pose neutral; "
           f"lambda is relative, on the grid {', '.join(f'{x:g}' for x in LAMBDA_GRID)}; inf = no prior)")
     return 0
