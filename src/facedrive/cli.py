@@ -439,7 +439,7 @@ def cmd_register(args) -> int:
         _info(line)
     for warning in registration.warnings:
         _info(f"warning: {warning}")
-    refinement = None
+    refinement, geometric = None, registration  # its distances are the markers' to the surface
     if args.refine:
         from .refine import refine_registration
 
@@ -450,7 +450,7 @@ def cmd_register(args) -> int:
         for line in refinement.report(args.mesh_units).splitlines()[:-1]:
             _info(line)
     write_marker_map(out, registration.mapping)
-    print(registration.summary())
+    print(geometric.summary())
     if refinement is not None:
         print(refinement.summary(args.mesh_units))
     print(f"wrote {out}")
@@ -459,10 +459,10 @@ def cmd_register(args) -> int:
 
         from .files import atomic_write
 
-        report = {"units": args.mesh_units, "summary": registration.summary(),
-                  "distance_to_surface": {n: float(d) for n, d in zip(registration.names, registration.distance,
+        report = {"units": args.mesh_units, "summary": geometric.summary(),
+                  "distance_to_surface": {n: float(d) for n, d in zip(geometric.names, geometric.distance,
                                                                       strict=True)},
-                  "warnings": list(registration.warnings),
+                  "warnings": list(geometric.warnings),
                   "refinement": None if refinement is None else refinement.as_json()}
         text = json.dumps(report, indent=1, allow_nan=False)
         atomic_write(report_path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
