@@ -323,14 +323,18 @@ def refine_map(mesh, take, marker_map, *, allowed=None, radius: float | None = N
         The geometric map (e.g. ``register_markers(...).mapping``); vertex maps move to
         vertices, surface-point maps to surface points.
     allowed : (T,) bool over ``mesh.triangles()``, optional
-        Where points may go (``register_markers`` passes its front skin; default: anywhere).
+        Where points may go (``refine_registration`` passes the registration's front skin;
+        default: anywhere).
     radius : float, optional
         Search radius in mesh units (default: ``radius_fraction`` of the markers' median
         nearest-neighbour spacing on the mesh).
     radius_fraction : float
     penalty : float
-        Fraction of a marker's error at its geometric point that a move to the edge of the
-        radius must buy (see the module docstring).
+        What a move to the edge of the radius must buy, as a fraction of the marker's error at
+        its geometric point in its worst time block (see the module docstring).
+    blocks : int
+        Contiguous time blocks of the sampled frames; a move must lower the marker's error in
+        every one (at least 2).
     rounds : int
         Rounds at most; a round that raises the map's leave-one-out RMS is undone and ends it.
     max_frames : int
