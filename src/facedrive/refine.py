@@ -24,11 +24,11 @@ One round, for a map and the take prepared as :func:`facedrive.animate.prepare_t
    serves every candidate.
 4. The sampled frames are cut into contiguous time blocks (the take's phases: rest, a wide jaw
    opening, a smile ...). A marker moves only to a candidate that lowers its error in every
-   block, and among those to the one whose worst block improves most (its largest ratio to
-   the geometric point's error, plus ``penalty * (d / r)^2`` with ``d`` the distance from the
-   geometric point and ``r`` the radius). Minimising the error over all frames at once moved
-   the mouth and chin markers to fit the widest openings, and the map then predicted other
-   motion worse (docs/real-captures.md).
+   block, and among those to the one with the lowest error over the take, plus
+   ``penalty * E_0 * (d / r)^2`` (``E_0`` the error at the geometric point, ``d`` the distance
+   from it, ``r`` the radius). Minimising the error over all frames without that condition
+   moved the mouth and chin markers to fit the widest openings, and the map then predicted
+   other motion worse (docs/real-captures.md).
 
 All markers move at once; moving one changes the others' predictions, so the rounds repeat
 (the take re-prepared with the new map) while the map's leave-one-out RMS over the sampled
@@ -55,8 +55,8 @@ __all__ = ["MapRefinement", "refine_map", "refine_registration", "REFINE_BY_DEFA
 REFINE_BY_DEFAULT = False
 #: The refinement's search radius, as a fraction of the markers' median nearest-neighbour spacing on the mesh.
 REFINE_RADIUS = 0.35
-#: How much of its error (as a fraction of the geometric point's, in its worst time block) a move to the edge of
-#: the radius must buy.
+#: How much of its error over the take (a fraction of the geometric point's) a move to the edge of the radius
+#: must buy.
 REFINE_PENALTY = 0.0
 #: Contiguous time blocks of the sampled frames: a move must lower the marker's error in every one.
 REFINE_BLOCKS = 6
@@ -265,18 +265,20 @@ def _choose(mesh, binding, positions, predicted, driver, candidates, radius, pen
 
 
 def _select(sums: np.ndarray, reach: np.ndarray, penalty: float) -> int:
-    """The candidate whose worst time block improves most on the geometric point's, or 0 when none improves all.
+    """The candidate with the lowest error over all blocks among those that lower it in every block (0: stay).
 
     ``sums`` (C, B): each candidate's summed squared error in each block; candidate 0 is the
     geometric point. A move must lower the marker's error in every block of the take (its
     whole range of motion, not the few frames of largest motion); among those that do, the
-    one with the smallest largest ratio to the geometric point's error, plus
+    one with the lowest total error relative to the geometric point's, plus
     ``penalty * (d / r)^2``.
     """
-    ratio = sums / np.maximum(sums[:1], np.finfo(np.float64).tiny)
-    score = ratio.max(axis=1) + penalty * reach**2
-    best = int(np.argmin(score))
-    return best if score[best] < 1.0 else 0
+    consistent = (sums < sums[:1]).all(axis=1)
+    consistent[0] = True
+    total = sums.sum(axis=1) / max(float(sums[0].sum()), np.finfo(np.float64).tiny)
+    score = np.where(consistent, total + penalty * reach**2, np.inf)
+    score[0] = 1.0
+    return int(np.argmin(score))
 
 
 def _apart(mesh, candidates, chosen, current) -> np.ndarray:
@@ -330,8 +332,8 @@ def refine_map(mesh, take, marker_map, *, allowed=None, radius: float | None = N
         nearest-neighbour spacing on the mesh).
     radius_fraction : float
     penalty : float
-        What a move to the edge of the radius must buy, as a fraction of the marker's error at
-        its geometric point in its worst time block (see the module docstring).
+        What a move to the edge of the radius must buy, as a fraction of the marker's error
+        over the take at its geometric point (see the module docstring).
     blocks : int
         Contiguous time blocks of the sampled frames; a move must lower the marker's error in
         every one (at least 2).
