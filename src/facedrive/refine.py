@@ -50,8 +50,9 @@ from .errors import FaceDriveError, positive_int, positive_number
 __all__ = ["MapRefinement", "refine_map", "refine_registration", "REFINE_BY_DEFAULT", "REFINE_RADIUS", "REFINE_PENALTY",
            "REFINE_BLOCKS", "REFINE_ROUNDS", "REFINE_FRAMES"]
 
-#: Whether ``facedrive register`` refines its map (``--refine`` / ``--no-refine``): chosen by held-out measurement,
-#: docs/real-captures.md.
+#: Whether ``facedrive register`` refines its map (``--refine`` / ``--no-refine``). Off: refined on the jaw take's
+#: second half, the registered maps predicted its first half's wider motion 4.5 % (ICT) and 6.5 % (MakeHuman)
+#: worse, more than the 0.3-2.2 % gained the other way round (docs/real-captures.md).
 REFINE_BY_DEFAULT = False
 #: The refinement's search radius, as a fraction of the markers' median nearest-neighbour spacing on the mesh.
 REFINE_RADIUS = 0.35
