@@ -383,11 +383,13 @@ def cmd_landmarks(args) -> int:
     from .mesh import load_mesh
 
     mesh_path, out = Path(args.mesh), Path(args.output)
-    _check_output(out, [mesh_path], (".json",))
+    _check_output(out, [mesh_path], (".html", ".htm") if args.pick else (".json",))
     if args.preview:
         _check_output(Path(args.preview), [mesh_path, out], (".png", ".pdf", ".svg"))
     mesh = load_mesh(mesh_path)
     _info(f"landmarks: {mesh.n_vertices} vertices ...")
+    if args.pick:
+        return _landmark_picker(mesh, mesh_path, out, args.preview)
     found = find_landmarks(mesh)
     for line in found.report().splitlines():
         _info(line)
@@ -398,6 +400,38 @@ def cmd_landmarks(args) -> int:
 
         render_landmarks(args.preview, mesh, found)
         print(f"wrote {args.preview}")
+    return EXIT_OK
+
+
+def _landmark_picker(mesh, mesh_path, out, preview) -> int:
+    """``facedrive landmarks MESH --pick -o PAGE``: the detected landmarks on a page to move them on.
+
+    Where detection fails the page still opens, every landmark unplaced, for the user to place.
+    """
+    from .export import write_picker_page
+    from .landmarks import LANDMARK_NAMES, LOW_CONFIDENCE, find_landmarks
+
+    try:
+        found = find_landmarks(mesh)
+    except FaceDriveError as error:
+        _info(f"landmarks: not found ({error}); the page opens with none placed")
+        found, message = None, f"not found: {error}; place each landmark by hand"
+    else:
+        for line in found.report().splitlines():
+            _info(line)
+        low = [n for n in LANDMARK_NAMES if found.confidence[n] < LOW_CONFIDENCE]
+        message = f"low confidence: {', '.join(low)}" if low else "every landmark found with confidence"
+    page = write_picker_page(out, mesh, LANDMARK_NAMES, vertices=None if found is None else found.vertices,
+                             confidence=None if found is None else found.confidence,
+                             frame=None if found is None else found.frame, low_confidence=LOW_CONFIDENCE,
+                             title=mesh_path.name, message=message)
+    print(f"wrote {out} ({page.file_bytes / 1e6:.1f} MB; {page.placed} of {len(LANDMARK_NAMES)} landmarks placed): "
+          f"open it, move the landmarks, save landmarks.json")
+    if preview and found is not None:
+        from .landmarks import render_landmarks
+
+        render_landmarks(preview, mesh, found)
+        print(f"wrote {preview}")
     return EXIT_OK
 
 
@@ -646,8 +680,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    f"({', '.join(LANDMARK_NAMES)}; left is the subject's left); each landmark's "
                                    "confidence is printed, a low one with a warning.")
     p.add_argument("mesh", metavar="MESH", help="neutral mesh (.obj, .ply, ...)")
-    p.add_argument("-o", "--output", required=True, metavar="LANDMARKS", help="landmark file to write (.json)")
+    p.add_argument("-o", "--output", required=True, metavar="LANDMARKS",
+                   help="landmark file to write (.json), or with --pick the picker page (.html)")
     p.add_argument("--preview", metavar="PNG", help="render the landmarks over the mesh, front and side")
+    p.add_argument("--pick", action="store_true",
+                   help="write an offline page (three.js) showing the detected landmarks and their confidence: "
+                        "select one, click a vertex to move it, save landmarks.json")
     p.set_defaults(func=cmd_landmarks)
 
     from .register import SNAPS

@@ -6,6 +6,7 @@ from .fbx import FbxReport, find_blender, write_fbx, write_morph_fbx
 from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, MorphBasis, morph_basis, noise_scale,
                    read_glb, vertex_normals, write_glb, write_morph_glb)
 from .livelink import LIVE_LINK_FACE_COLUMNS, arkit_mapping, write_livelink_csv
+from .picker import PickerPage, write_picker_page
 from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
 from .registry import OUTPUT_WRITERS, OutputWriter, open_frame_writer, output_writer, write_animation
 from .review import ReviewPage, write_review_page
@@ -46,6 +47,8 @@ __all__ = [
     "write_animation",
     "ReviewPage",
     "write_review_page",
+    "PickerPage",
+    "write_picker_page",
     "Rig",
     "RigFit",
     "fit_rig",

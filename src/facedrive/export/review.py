@@ -30,7 +30,7 @@ from ..files import atomic_write
 from ..mesh import as_mesh
 from .gltf import read_glb
 
-__all__ = ["ReviewPage", "write_review_page", "script_json", "build_page", "THREE_VERSION"]
+__all__ = ["ReviewPage", "write_review_page", "script_json", "build_page", "three_page", "THREE_VERSION"]
 
 THREE_VERSION = "r187"
 # bare names for the vendored modules; their relative imports are rewritten to these
@@ -69,10 +69,13 @@ class ReviewPage:
     file_bytes: int
 
 
-def _import_map() -> dict:
+def _import_map(names=None) -> dict:
+    """The import map of ``data:`` URLs for the vendored modules ``names`` (default all of them)."""
     folder = resources.files("facedrive") / "export" / "three"
     imports = {}
     for name, (file, rewrites) in _MODULES.items():
+        if names is not None and name not in names:
+            continue
         text = (folder / file).read_text(encoding="utf-8")
         for old, new in rewrites.items():
             if f"'{old}'" not in text:
@@ -189,14 +192,45 @@ def write_review_page(path, glb, *, take=None, marker_map=None, prepare=None, me
     if progress is not None:
         progress("review: page", 1, 2)
     # NaN is not JSON: missing values are None (null) in the data, never patched into the text
-    page = build_page({"IMPORT_MAP": script_json(_import_map()), "DATA": script_json(payload),
-                       "TITLE": _html_escape(payload["title"]),
-                       "THREE_LICENSE": _html_escape((resources.files("facedrive") / "export" / "three" / "LICENSE")
-                                                     .read_text(encoding="utf-8"))})
+    page = three_page("review.html", payload, payload["title"])
     atomic_write(path, lambda tmp: tmp.write_text(page, encoding="utf-8"))
     if progress is not None:
         progress("review: page", 2, 2)
     return ReviewPage(path, int(len(animation.times)), n_markers, residual, path.stat().st_size)
+
+
+def three_page(template: str, payload: dict, title: str, modules=None) -> str:
+    """A page of ``facedrive/export`` with three.js, its data and its title filled in, escaped.
+
+    The one way a page is made (``facedrive view``'s review page, ``facedrive landmarks
+    --pick``'s picker): the vendored three.js modules ``modules`` (default all) as an
+    import map of ``data:`` URLs, ``payload`` as JSON safe in a ``<script>`` element
+    (:func:`script_json`), ``title`` HTML-escaped, the three.js licence, in one pass
+    (:func:`build_page`).
+
+    Parameters
+    ----------
+    template : str
+        ``review.html`` or ``picker.html``.
+    payload : dict
+        JSON-serialisable (no NaN: give missing values as None).
+    title : str
+    modules : sequence of str, optional
+        Bare module names of the import map (``"three"``, ``"three/addons/OrbitControls"``...).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> page = three_page("picker.html", {"title": "</script>"}, "</script>", ["three"])
+    >>> "<title>&lt;/script&gt; - facedrive landmarks</title>" in page
+    True
+    """
+    licence = (resources.files("facedrive") / "export" / "three" / "LICENSE").read_text(encoding="utf-8")
+    return build_page({"IMPORT_MAP": script_json(_import_map(modules)), "DATA": script_json(payload),
+                       "TITLE": _html_escape(title), "THREE_LICENSE": _html_escape(licence)}, template)
 
 
 def _json_array(values: np.ndarray) -> list:
@@ -210,7 +244,7 @@ def _json_array(values: np.ndarray) -> list:
 # the element, "&" starts a character reference in some contexts, U+2028/9 end a line in older JavaScript
 _SCRIPT_UNSAFE = str.maketrans({"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028",
                                 "\u2029": "\\u2029"})
-_PLACEHOLDER = re.compile(r"__(IMPORT_MAP|DATA|TITLE|THREE_LICENSE)__")
+_PLACEHOLDER = re.compile(r"__([A-Z][A-Z_]*[A-Z])__")
 
 
 def script_json(value) -> str:
@@ -237,8 +271,8 @@ def script_json(value) -> str:
     return json.dumps(value, allow_nan=False).translate(_SCRIPT_UNSAFE)
 
 
-def build_page(parts: dict) -> str:
-    """The review page with each ``__NAME__`` placeholder replaced by ``parts[NAME]``, in one pass.
+def build_page(parts: dict, template: str = "review.html") -> str:
+    """A page template with each ``__NAME__`` placeholder replaced by ``parts[NAME]``, in one pass.
 
     Replacement text is never scanned again, so a part (a file name, the licence, the data)
     that happens to contain ``__DATA__`` or ``__TITLE__`` stays as it is. Each part must
@@ -248,7 +282,10 @@ def build_page(parts: dict) -> str:
     Parameters
     ----------
     parts : dict of str -> str
-        Every placeholder of ``review.html`` by name.
+        Every placeholder of the template by name.
+    template : str
+        A page of ``facedrive/export``: ``review.html`` (``facedrive view``) or
+        ``picker.html`` (``facedrive landmarks --pick``).
 
     Returns
     -------
@@ -260,11 +297,11 @@ def build_page(parts: dict) -> str:
     >>> "<title>__DATA__.glb - facedrive review</title>" in page
     True
     """
-    template = (resources.files("facedrive") / "export" / "review.html").read_text(encoding="utf-8")
-    missing = set(_PLACEHOLDER.findall(template)) ^ set(parts)
+    text = (resources.files("facedrive") / "export" / template).read_text(encoding="utf-8")
+    missing = set(_PLACEHOLDER.findall(text)) ^ set(parts)
     if missing:
-        raise FaceDriveError(f"review.html and export/review.py disagree on the placeholders {sorted(missing)}")
-    return _PLACEHOLDER.sub(lambda match: parts[match.group(1)], template)
+        raise FaceDriveError(f"{template} and its writer disagree on the placeholders {sorted(missing)}")
+    return _PLACEHOLDER.sub(lambda match: parts[match.group(1)], text)
 
 
 def _html_escape(text: str) -> str:
