@@ -1,10 +1,12 @@
 """Landmark detection (facedrive.landmarks.find_landmarks) on every head we can make.
 
 Heads: the ICT skin and several of its identities (same topology, other shapes), the
-MakeHuman head (../shared/data/makehuman, skipped when absent), ICT heads remeshed by
-libigl (``igl.decimate``: other vertices, other triangles; ``igl.upsample``: denser), with
-the eye and mouth holes closed (a fan over each loop but the neck's), and in mm, m and Z up
-(rotated a quarter turn about X), one turned by an arbitrary rotation.
+MakeHuman head (../shared/data/makehuman, skipped when absent), ICT heads and identities
+remeshed by libigl at five densities (``igl.decimate``: other vertices, other triangles;
+``igl.upsample``: denser), with the eye and mouth holes closed (a fan over each loop but
+the neck's), in mm, cm and m, Y and Z up (a quarter turn about X), one mirrored and one
+turned by an arbitrary rotation. (No isotropic remesher here: ``datasets.remesh`` only
+closes holes, and libigl's Python bindings have none.)
 
 Truth: ``benchmarks/data/landmarks_ict.json`` / ``landmarks_makehuman.json`` (the project's
 landmark vertices: marker name -> vertex, mapped to the six names). A remeshed head's truth
@@ -44,44 +46,65 @@ def truth_file(name: str) -> dict:
     return {MARKER_LANDMARK[marker]: int(v) for marker, v in marker_vertex.items()}
 
 
-def heads(identities: int):
-    """(name, mesh, truth vertex per landmark, cm per mesh unit) for every test head."""
+def heads(identities: int, levels=(8000, 5000, 4000, 3000, 2000), remeshed_identities: int = 2):
+    """(name, mesh, truth vertex per landmark, cm per mesh unit) for every test head.
+
+    ``identities`` ICT identities (seeded), each of ``levels`` (igl.decimate targets) on the
+    ICT head and on ``remeshed_identities`` identities, the MakeHuman head (as it is, in mm
+    Z up, decimated), closed eyes and mouth in cm, m and mm, Y and Z up, a mirrored head
+    (its subject's left is the original's right) and a turned one.
+    """
     import igl
 
     model = load_face_model()
     ict_truth = truth_file("ict")
     base = model.mesh()
+    tris = base.triangles()
     yield "ict", base, ict_truth, 1.0
     rng = np.random.default_rng(19)
+    shapes = [model.face(identity_weights=rng.standard_normal(model.identities.shape[0]))
+              for _ in range(max(identities, remeshed_identities))]
     for k in range(identities):
-        weights = rng.standard_normal(model.identities.shape[0])
-        yield f"ict identity {k + 1}", model.mesh(model.face(identity_weights=weights)), ict_truth, 1.0
-    if MAKEHUMAN.exists():
-        mh = load_mesh(MAKEHUMAN)
-        mh_truth = truth_file("makehuman")
-        yield "makehuman", mh, mh_truth, 1.0
-        yield "makehuman, mm, Z up", Mesh(10.0 * _z_up(mh.vertices), mh.faces), mh_truth, 0.1
+        yield f"ict identity {k + 1}", model.mesh(shapes[k]), ict_truth, 1.0
 
     def remeshed(name, vertices, faces, source_vertices, truth, unit):
         tree = cKDTree(vertices)
         carried = {lm: int(tree.query(source_vertices[v])[1]) for lm, v in truth.items()}
         return name, Mesh(vertices, faces), carried, unit
 
-    tris = base.triangles()
-    for target in (8000, 3000):
-        v, f, *_ = igl.decimate(base.vertices, tris, target)
-        yield remeshed(f"ict decimated to {len(v)} vertices", v, f, base.vertices, ict_truth, 1.0)
-    weights = rng.standard_normal(model.identities.shape[0])
-    other = model.face(identity_weights=weights)
-    v, f, *_ = igl.decimate(other, tris, 5000)
-    yield remeshed(f"ict identity 5 decimated to {len(v)}", v, f, other, ict_truth, 1.0)
+    for label, shape in [("ict", base.vertices)] + [(f"ict identity {k + 1}", shapes[k])
+                                                     for k in range(remeshed_identities)]:
+        for target in levels:
+            v, f, *_ = igl.decimate(shape, tris, target)
+            yield remeshed(f"{label} decimated to {len(v)}", v, f, shape, ict_truth, 1.0)
     v, f = igl.upsample(base.vertices, tris)
     yield remeshed(f"ict subdivided ({len(v)} vertices)", v, f, base.vertices, ict_truth, 1.0)
+    if MAKEHUMAN.exists():
+        mh = load_mesh(MAKEHUMAN)
+        mh_truth = truth_file("makehuman")
+        yield "makehuman", mh, mh_truth, 1.0
+        yield "makehuman, mm, Z up", Mesh(10.0 * _z_up(mh.vertices), mh.faces), mh_truth, 0.1
+        v, f, *_ = igl.decimate(mh.vertices, mh.triangles(), 2000)
+        yield remeshed(f"makehuman decimated to {len(v)}", v, f, mh.vertices, mh_truth, 1.0)
+        closed = close_holes(mh, keep_longest=False)
+        yield "makehuman, mouth bag closed, in m", Mesh(0.01 * closed.vertices, closed.faces), mh_truth, 100.0
     closed = close_holes(base)
     yield "ict, eyes and mouth closed", closed, ict_truth, 1.0
-    closed = close_holes(model.mesh(other))
-    yield "ict identity 5, closed, in m, Z up", Mesh(0.01 * _z_up(closed.vertices), closed.faces), ict_truth, 100.0
+    for k, (scale, unit, up) in enumerate(((0.01, 100.0, "m, Z up"), (10.0, 0.1, "mm, Y up"))):
+        closed = close_holes(model.mesh(shapes[k]))
+        vertices = scale * (_z_up(closed.vertices) if "Z" in up else closed.vertices)
+        yield f"ict identity {k + 1}, closed, in {up}", Mesh(vertices, closed.faces), ict_truth, unit
+    v, f, *_ = igl.decimate(shapes[0], tris, 3000)
+    closed = close_holes(Mesh(v, f))
+    yield remeshed(f"ict identity 1 decimated to {len(v)}, closed", closed.vertices, closed.faces, shapes[0],
+                   ict_truth, 1.0)
     yield "ict in mm, Z up", Mesh(10.0 * _z_up(base.vertices), base.faces), ict_truth, 0.1
+    yield "ict in m, Y up", Mesh(0.01 * base.vertices, base.faces), ict_truth, 100.0
+    swap = {"mouth_left": "mouth_right", "mouth_right": "mouth_left", "eye_outer_left": "eye_outer_right",
+            "eye_outer_right": "eye_outer_left"}
+    mirrored_faces = np.ascontiguousarray(base.faces[:, ::-1])  # reversed winding (ICT: quads, no padding)
+    yield ("ict identity 2, mirrored", Mesh(model.mesh(shapes[1]).vertices * [-1.0, 1.0, 1.0], mirrored_faces),
+           {swap.get(lm, lm): v for lm, v in ict_truth.items()}, 1.0)
     turn = Rotation.from_euler("xyz", [31, -47, 112], degrees=True).as_matrix()
     yield "ict turned (31, -47, 112 deg)", Mesh(base.vertices @ turn.T + [3, -7, 20], base.faces), ict_truth, 1.0
 

@@ -147,3 +147,31 @@ def test_landmarks_command(tmp_path, capsys, face_model):
     assert main(["register", str(mesh_path), str(mesh_path), "-o", str(tmp_path / "m.json"),
                  "--landmark-markers", "nose=NoseHead"]) == 2
     assert "--landmark-markers" in capsys.readouterr().err
+
+
+def test_a_coarse_head_says_its_landmarks_are_unsure(face_model):
+    """At about 1,500 vertices an edge is about the target (1 cm): every landmark's confidence says so."""
+    import igl
+
+    base = face_model.mesh()
+    vertices, triangles, *_ = igl.decimate(base.vertices, base.triangles(), 3000)
+    found = find_landmarks(fd.Mesh(vertices, triangles))
+    assert max(found.confidence.values()) < 0.5 and len(found.warnings) == len(LANDMARK_NAMES)
+    fine = find_landmarks(base)
+    assert min(fine.confidence.values()) > 0.5 and fine.warnings == []
+
+
+def test_landmark_markers_of_a_dense_synthetic_take():
+    """100 markers, some under the chin and on the lips: the chin is the front of the chin, the corners the outer ones."""
+    from facedrive.motion import stabilise, synthesize_take
+
+    synthetic = synthesize_take(seed=0, duration_s=3.0, actor_identity_seed=10)
+    take = synthetic.take
+    positions = stabilise(take, stable_markers=list(synthetic.marker_set.stable)).positions
+    neutral = np.nanmean(positions[synthetic.neutral_frames], axis=0)
+    seen = np.isfinite(neutral).all(axis=1)
+    names = [n for n, k in zip(take.marker_names, seen, strict=True) if k]
+    found = find_landmark_markers(neutral[seen], names, positions[:, seen])
+    # Multi-PIE 30, 8, 54 and 48: the nose tip, the chin, the subject's left and right mouth corners
+    assert found.markers == {"nose_tip": "lm_nose_03", "chin": "lm_jaw_08", "mouth_left": "lm_mouth_06",
+                             "mouth_right": "lm_mouth_00"}

@@ -27,13 +27,18 @@ The steps of :func:`find_landmarks`:
    (and the first view kept where the openings do not all show in the second).
 5. **Landmarks.** The corners are the lateral extremes of the blobs, the shorter side's
    replaced by the mirror image of the longer side's (a crease fades before its corner,
-   often more on one side), put on the nearest vertex seen there (a hole's rim, not what shows through
-   it); the nose tip is the most forward vertex around the nose; the chin is the most
+   often more on one side), put on the vertex nearest in 3-d to the skin there (the closed
+   depth image: a hole's rim, not what shows through it). Where the mesh has boundary
+   loops rimming the openings (at the skin, not a mouth bag's inner loop deep inside), the
+   outer eye corners are the eye rims' lateral extreme vertices and each mouth corner
+   reaches at least as far as the mouth's rim. The nose tip is the most forward surface
+   point on the symmetry plane around the nose; the chin is the most
    ``forward - up`` point of the symmetry line below the mouth (where the front of the
    chin turns under), looked for no farther below the mouth than the eyes are above it.
 
 Each landmark has a confidence in 0..1 from the evidence behind it (symmetry residual,
-how deep its opening is, how equal the two sides' corners came out);
+how deep its opening is, how equal the two sides' corners came out, how fine the mesh is
+around it: its vertex is only good to about half an edge);
 :attr:`Landmarks.warnings` names those under :data:`LOW_CONFIDENCE`.
 
 :func:`find_landmark_markers` finds the nose tip, chin and mouth corners among a take's
@@ -65,6 +70,9 @@ _CLOSING_RADIUS = 0.05  # of s: wider than the lips' crease or an eye opening is
 _NOSE_RADIUS = 0.35  # of s: the neighbourhood the nose stands out of
 _PLANE_BAND = 0.03  # of s: "on the symmetry plane"
 _NOSE_CANDIDATES = 3  # protrusions tried as the nose
+# the mesh's resolution at a landmark (mean edge length at its vertex, of s): the target of 1 cm on an
+# adult head (s about 12 cm) is about an edge where edges are 0.1 s long, so confidence falls to 0 there
+_FINE_EDGE, _COARSE_EDGE = 0.05, 0.12
 _THRESHOLDS = (0.2, 0.1, 0.06, 0.04, 0.025, 0.016, 0.010, 0.006, 0.004)  # top-hat depth levels, of s
 
 
@@ -358,19 +366,75 @@ def _extreme(view, blob, sign):
     return (pixel + 0.5) * view.cell + view.origin + [sign * view.cell, 0.0]
 
 
-def _corner_pair(view, left_blob, right_blob, plane_x):
+def _corner_pair(view, left_blob, right_blob, plane_x, left_rim=None, right_rim=None):
     """The two outer corners, the shorter side's made the mirror image of the longer's, and how unequal they were.
 
     A crease fades out before its corner, often more on one side: the symmetry plane says
-    where the other corner is.
+    where the other corner is. Where a blob has a rim (a boundary loop: ``(k, 2)`` image
+    positions of its vertices) reaching farther out than the blob, the rim's extreme is the
+    corner's side.
     """
     left, right = _extreme(view, left_blob, +1), _extreme(view, right_blob, -1)
+    if left_rim is not None:
+        far = left_rim[np.argmax(left_rim[:, 0])]
+        left = far if far[0] > left[0] else left
+    if right_rim is not None:
+        far = right_rim[np.argmin(right_rim[:, 0])]
+        right = far if far[0] < right[0] else right
     reach_left, reach_right = left[0] - plane_x, plane_x - right[0]
     if reach_left >= reach_right:  # the shorter side's corner is the mirror image of the longer side's
         right = np.array([2 * plane_x - left[0], left[1]])
     else:
         left = np.array([2 * plane_x - right[0], right[1]])
     return left, right, abs(reach_left - reach_right) / max(reach_left, reach_right, 1e-12)
+
+
+def _boundary_loops(mesh):
+    """The mesh's boundary loops as vertex index arrays (none for a closed mesh)."""
+    import igl
+
+    from .mesh import triangulate
+
+    return [np.asarray(loop, dtype=np.int64) for loop in igl.boundary_loop_all(triangulate(mesh.faces))]
+
+
+def _rim(vertices, loops, view, skin, blob, size):
+    """The boundary loop that rims ``blob``, or None.
+
+    A rim: most of its vertices fall in the blob's box (grown by a quarter of its width),
+    its centre lies within half the blob's width of the blob's, and it lies at the skin
+    (the closed depth image), not deep inside the head (a mouth bag's inner loop).
+    """
+    best = None
+    grow = 0.25 * blob.width
+    low = blob.pixels.min(axis=0) * view.cell + view.origin - grow
+    high = (blob.pixels.max(axis=0) + 1) * view.cell + view.origin + grow
+    height, width = skin.shape
+    for loop in loops:  # a handful of loops
+        local = vertices[loop] @ view.frame.T
+        inside = np.all((local[:, :2] >= low) & (local[:, :2] <= high), axis=1)
+        gap = np.linalg.norm(local[:, :2].mean(axis=0) - blob.centre)
+        if inside.mean() < 0.5 or gap > 0.5 * blob.width:
+            continue
+        col, row = np.floor((local[:, :2] - view.origin) / view.cell).astype(np.int64).T
+        col, row = np.clip(col, 0, width - 1), np.clip(row, 0, height - 1)
+        if np.median(skin[row, col] - local[:, 2]) > 0.03 * size:
+            continue
+        if best is None or gap < best[0]:
+            best = (gap, loop)
+    return None if best is None else best[1]
+
+
+def _snap(view, skin, tree, xy):
+    """The vertex nearest in 3-d to the skin's point seen at image position ``xy``.
+
+    The skin is the closed depth image: it bridges a hole, so a point at a hole's edge
+    is put on its rim, never on what shows through it.
+    """
+    height, width = skin.shape
+    col, row = np.clip(np.floor((xy - view.origin) / view.cell).astype(np.int64), 0, [width - 1, height - 1])
+    point = np.array([xy[0], xy[1], skin[row, col]]) @ view.frame
+    return int(tree.query(point)[1])
 
 
 # ----------------------------------------------------------------------------- the method
@@ -481,16 +545,32 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
     frame = view.frame  # x = y cross z: the subject's left, once the mouth is below the eyes
     mouth, eye_a, eye_b, eye_level, mouth_level, score = found  # eye_a is the one on +x: the subject's left
 
-    seen = _visible_vertices(view, vertices, size, found[:3])
-    mouth_left, mouth_right, mouth_asymmetry = _corner_pair(view, mouth, mouth, plane_x)
-    eye_left, eye_right, eye_asymmetry = _corner_pair(view, eye_a, eye_b, plane_x)
-    chosen = {"mouth_left": _nearest_visible(seen, mouth_left), "mouth_right": _nearest_visible(seen, mouth_right),
-              "eye_outer_left": _nearest_visible(seen, eye_left), "eye_outer_right": _nearest_visible(seen, eye_right)}
-    # the nose tip and the chin are points of the surface (the dense samples), then their nearest vertex:
-    # on a coarse mesh the vertex nearest the tip is not always the most forward vertex
+    # an opening's rim, where the mesh has one (a boundary loop at the front surface around the blob)
+    skin = ndimage.grey_closing(view.surface, footprint=_disc(_CLOSING_RADIUS * size / view.cell))
+    loops = _boundary_loops(mesh)
+    mouth_rim, left_rim, right_rim = (_rim(vertices, loops, view, skin, blob, size) for blob in (mouth, eye_a, eye_b))
+    rim_xy = None if mouth_rim is None else vertices[mouth_rim] @ frame[:2].T
+    mouth_left, mouth_right, mouth_asymmetry = _corner_pair(view, mouth, mouth, plane_x, rim_xy, rim_xy)
     nearest_vertex = cKDTree(vertices)
-    tip, nose_prominence = _nose_tip(samples, vertices[nose], frame, size)
-    chosen["nose_tip"] = int(nearest_vertex.query(samples[tip])[1])
+    chosen = {"mouth_left": _snap(view, skin, nearest_vertex, mouth_left),
+              "mouth_right": _snap(view, skin, nearest_vertex, mouth_right)}
+    if left_rim is not None and right_rim is not None:  # the eyes' rims: their outer corners are rim vertices
+        local = vertices @ frame.T
+        chosen["eye_outer_left"] = int(left_rim[np.argmax(local[left_rim, 0])])
+        chosen["eye_outer_right"] = int(right_rim[np.argmin(local[right_rim, 0])])
+        reach = local[chosen["eye_outer_left"], 0] - plane_x, plane_x - local[chosen["eye_outer_right"], 0]
+        eye_asymmetry = abs(reach[0] - reach[1]) / max(*reach, 1e-12)
+        eye_level = max(eye_level, _THRESHOLDS[0])  # a hole's rim: as sure as the deepest opening
+    else:
+        eye_left, eye_right, eye_asymmetry = _corner_pair(view, eye_a, eye_b, plane_x)
+        chosen["eye_outer_left"] = _snap(view, skin, nearest_vertex, eye_left)
+        chosen["eye_outer_right"] = _snap(view, skin, nearest_vertex, eye_right)
+    # the nose tip and the chin are points of the surface (the dense samples) on the symmetry plane, then their
+    # nearest vertex: on a coarse mesh the vertex nearest the tip is not always the most forward vertex
+    on_plane = np.abs(samples @ frame[0] - plane_x) < 2 * view.cell
+    nose_prominence = _nose_tip(samples, vertices[nose], frame, size)[1]
+    tip = _nose_tip(samples[on_plane], vertices[nose], frame, size)[0]
+    chosen["nose_tip"] = int(nearest_vertex.query(samples[on_plane][tip])[1])
     chin, chin_prominence = _chin(
         samples, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
         0.5 * (vertices[chosen["eye_outer_left"]] + vertices[chosen["eye_outer_right"]]), size)
@@ -498,6 +578,10 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
 
     confidence = _confidences(vertices, chosen, frame, plane_x, residual, eye_level, mouth_level, score,
                               mouth_asymmetry, eye_asymmetry, nose_prominence, chin_prominence, size)
+    # a landmark can be no surer than the mesh is fine around it: its vertex is only within half an edge
+    edge = _edge_length_at(vertices, triangles)
+    confidence = {name: value * _soft(edge[chosen[name]] / size, _FINE_EDGE, _COARSE_EDGE)
+                  for name, value in confidence.items()}
     warnings = [f"{name}: low confidence {confidence[name]:.2f}; check it (facedrive landmarks --preview)"
                 for name in LANDMARK_NAMES if confidence[name] < LOW_CONFIDENCE]
     return Landmarks({n: chosen[n] for n in LANDMARK_NAMES}, vertices[[chosen[n] for n in LANDMARK_NAMES]],
@@ -577,6 +661,15 @@ def _chin(vertices, frame, plane_x, mouth, eyes, size):
     others = np.abs(local[band, 1] - local[band[best], 1]) > 0.1 * size
     prominence = float(value[best] - value[others].max()) / size if others.any() else 0.0
     return int(band[best]), prominence
+
+
+def _edge_length_at(vertices, triangles):
+    """(n,) mean length of the edges at each vertex (0 where it has none)."""
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+    total = np.bincount(edges.ravel(), weights=np.repeat(length, 2), minlength=len(vertices))
+    count = np.bincount(edges.ravel(), minlength=len(vertices))
+    return total / np.maximum(count, 1)
 
 
 def _soft(value, good, bad):
@@ -736,7 +829,6 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
         raise FaceDriveError("markers: fewer than two markers lie on the face's symmetry line (the nose tip and "
                              "chin); name the landmark markers (--landmark-markers)")
     nose = int(on_plane[np.argmax(local[on_plane, 2])])
-    chin = int(on_plane[np.argmin(local[on_plane, 1])])
 
     # the mouth: on the plane below the nose, between the two neighbours that part most
     below = on_plane[local[on_plane, 1] < local[nose, 1]]
@@ -752,7 +844,16 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
         lips = int(np.argmax(-np.diff(local[below, 1])))
     upper, lower = below[lips], below[lips + 1]
     mouth_centre = 0.5 * (local[upper] + local[lower])
-    reach = max(1.25 * np.linalg.norm(local[upper] - local[lower]), 1.5 * spacing)
+    # the face's own scale: the nose tip's height above the mouth. The corners lie within 0.8 of it of the
+    # mouth's centre (a mouth is about 1.5 times as wide as the nose stands above it), the chin within 1.5
+    nose_height = float(local[nose, 1] - mouth_centre[1])
+    reach = max(1.25 * np.linalg.norm(local[upper] - local[lower]), 1.5 * spacing, 0.8 * nose_height)
+    # the chin: the front of the chin where it turns under (most forward-and-down on the plane below the lips),
+    # not a marker under the chin or on the neck
+    chin_band = on_plane[(local[on_plane, 1] < local[lower, 1]) & (local[on_plane, 1] > mouth_centre[1]
+                                                                    - 1.5 * nose_height)]
+    chin = int(chin_band[np.argmax(local[chin_band, 2] - local[chin_band, 1])]) if len(chin_band) else \
+        int(on_plane[np.argmin(local[on_plane, 1])])
     mouth_left, mouth_right = _outer_pair(local, mouth_centre, reach, plane_x)
     chosen = {"nose_tip": nose, "chin": chin, "mouth_left": mouth_left, "mouth_right": mouth_right}
     for name, index in chosen.items():

@@ -21,7 +21,8 @@ def close_holes(mesh, *, keep_longest: bool = True) -> Mesh:
     ----------
     mesh : Mesh
     keep_longest : bool
-        Leave the longest loop open (a head's neck cut).
+        Leave the longest loop open (by perimeter: a head's neck cut; the ICT mouth's
+        inner loop has more vertices than its neck's).
 
     Returns
     -------
@@ -41,7 +42,8 @@ def close_holes(mesh, *, keep_longest: bool = True) -> Mesh:
     import igl
 
     mesh = as_mesh(mesh)
-    loops = sorted((np.asarray(loop) for loop in igl.boundary_loop_all(triangulate(mesh.faces))), key=len)
+    loops = sorted((np.asarray(loop) for loop in igl.boundary_loop_all(triangulate(mesh.faces))),
+                   key=lambda loop: np.linalg.norm(mesh.vertices[loop] - mesh.vertices[np.roll(loop, -1)], axis=1).sum())
     if keep_longest:
         loops = loops[:-1]
     if not loops:
