@@ -34,6 +34,7 @@ from facedrive.mesh import Mesh, load_mesh
 
 DATA = Path(__file__).parent / "data"
 MAKEHUMAN = Path(__file__).resolve().parents[2] / "shared" / "data" / "makehuman" / "head_neutral.obj"
+TRUE_POINTS: dict = {}  # remeshed head -> landmark -> its true point (the source mesh's landmark vertex)
 
 #: the project's landmark files name the take's markers; these are the six landmarks they stand for
 MARKER_LANDMARK = {"NoseHead": "nose_tip", "Chin": "chin", "Mouth_Lend": "mouth_left", "Mouth_Rend": "mouth_right",
@@ -70,6 +71,8 @@ def heads(identities: int, levels=(8000, 5000, 4000, 3000, 2000), remeshed_ident
     def remeshed(name, vertices, faces, source_vertices, truth, unit):
         tree = cKDTree(vertices)
         carried = {lm: int(tree.query(source_vertices[v])[1]) for lm, v in truth.items()}
+        # the true landmark points, kept to score how far from them any vertex of the remeshed head can be
+        TRUE_POINTS[name] = {lm: source_vertices[v] for lm, v in truth.items()}
         return name, Mesh(vertices, faces), carried, unit
 
     for label, shape in [("ict", base.vertices)] + [(f"ict identity {k + 1}", shapes[k])
@@ -121,8 +124,8 @@ def main() -> None:
     args = parser.parse_args()
     short = {"nose_tip": "nose", "chin": "chin", "mouth_left": "mouth L", "mouth_right": "mouth R",
              "eye_outer_left": "eye L", "eye_outer_right": "eye R"}
-    header = ["head", "vertices"] + [short[n] for n in LANDMARK_NAMES] + ["mean", "max", "lowest conf.", "time (s)",
-                                                                        "target"]
+    header = ["head", "vertices", "edge (cm)"] + [short[n] for n in LANDMARK_NAMES] + [
+        "mean", "max", "to the true points: mean found / nearest vertex", "lowest conf.", "time (s)", "target"]
     if args.markdown:
         print("| " + " | ".join(header) + " |")
         print("|" + "---|" * len(header))
@@ -134,7 +137,7 @@ def main() -> None:
         try:
             found = find_landmarks(mesh)
         except Exception as error:  # a failed head is a row of the table, not the end of it
-            row = [name, str(mesh.n_vertices), f"FAILED: {error}"]
+            row = [name, str(mesh.n_vertices), "", f"FAILED: {error}"]
             print(("| " + " | ".join(row) + " |") if args.markdown else "  ".join(row))
             means.append(np.inf)
             maxima.append(np.inf)
@@ -146,9 +149,14 @@ def main() -> None:
         maxima.append(error.max())
         met = error.mean() <= 0.5 and error.max() <= 1.0
         low = min(found.confidence, key=found.confidence.get)
-        row = [name, str(mesh.n_vertices)] + [f"{e:.2f}" for e in error] + [
-            f"{error.mean():.2f}", f"{error.max():.2f}", f"{found.confidence[low]:.2f} ({short[low]})",
-            f"{seconds:.2f}", "met" if met else "MISSED"]
+        points = TRUE_POINTS.get(name, {lm: mesh.vertices[truth[lm]] for lm in LANDMARK_NAMES})
+        to_point = [unit * np.linalg.norm(mesh.vertices[found.vertices[lm]] - points[lm]) for lm in LANDMARK_NAMES]
+        floor = [unit * np.linalg.norm(mesh.vertices[truth[lm]] - points[lm]) for lm in LANDMARK_NAMES]
+        edge = unit * np.mean(np.linalg.norm(mesh.vertices[mesh.triangles()] - np.roll(mesh.vertices[mesh.triangles()],
+                                                                                     1, axis=1), axis=2))
+        row = [name, str(mesh.n_vertices), f"{edge:.2f}"] + [f"{e:.2f}" for e in error] + [
+            f"{error.mean():.2f}", f"{error.max():.2f}", f"{np.mean(to_point):.2f} / {np.mean(floor):.2f}",
+            f"{found.confidence[low]:.2f} ({short[low]})", f"{seconds:.2f}", "met" if met else "MISSED"]
         print(("| " + " | ".join(row) + " |") if args.markdown else "  ".join(row), flush=True)
     found = [(a, b) for a, b in zip(means, maxima, strict=True) if np.isfinite(a)]
     print(f"\n{len(means)} heads, {len(means) - len(found)} refused; errors in cm from the true landmark vertex; "

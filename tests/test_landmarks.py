@@ -113,7 +113,8 @@ def test_landmark_markers_of_a_layout_on_the_face(face_model):
     turn = Rotation.from_euler("xyz", [80, 10, -20], degrees=True).as_matrix()
     names = [f"m{k}" for k in picked]
     result = find_landmark_markers(10 * v[picked] @ turn.T, names, 10 * frames @ turn.T)
-    for name, marker in result.markers.items():  # cm from the true landmark
+    for name in ("nose_tip", "chin", "mouth_left", "mouth_right"):  # cm from the true landmark (no marker sits
+        marker = result.markers[name]                                 # on an eye corner in this layout)
         assert np.linalg.norm(v[int(marker[1:])] - v[truth[name]]) < 1.0, (name, marker)
     assert result.markers["nose_tip"] == f"m{truth['nose_tip']}"
     np.testing.assert_allclose(result.frame[0] @ turn, [1, 0, 0], atol=0.2)  # the subject's left: +X before the turn
@@ -128,7 +129,10 @@ def test_landmark_markers_of_the_real_take():
     positions = stabilise(take, stable_markers=choose_stable_markers(take).names).positions
     neutral = positions[choose_neutral_frames(positions, take.frame_rate).frames].mean(axis=0)
     expected = {"nose_tip": "NoseHead", "chin": "Chin", "mouth_left": "Mouth_Lend", "mouth_right": "Mouth_Rend"}
-    assert find_landmark_markers(neutral, take.marker_names, positions).markers == expected
+    with_motion = find_landmark_markers(neutral, take.marker_names, positions)
+    # the outer eye corners need the motion: the mirror pair near where the head has them that moves least
+    assert with_motion.markers == {**expected, "eye_outer_left": "Leye_Outside", "eye_outer_right": "Reye_Outside"}
+    assert with_motion.confidence["eye_outer_left"] > 0.5
     assert find_landmark_markers(neutral, take.marker_names, up_hint=[0, 1, 0]).markers == expected  # no motion
     assert find_landmark_markers(neutral, take.marker_names, up_hint=[0, 1, 0]).warnings == []
 
@@ -174,4 +178,5 @@ def test_landmark_markers_of_a_dense_synthetic_take():
     found = find_landmark_markers(neutral[seen], names, positions[:, seen])
     # Multi-PIE 30, 8, 54 and 48: the nose tip, the chin, the subject's left and right mouth corners
     assert found.markers == {"nose_tip": "lm_nose_03", "chin": "lm_jaw_08", "mouth_left": "lm_mouth_06",
-                             "mouth_right": "lm_mouth_00"}
+                             "mouth_right": "lm_mouth_00", "eye_outer_left": "lm_eye_l_03",
+                             "eye_outer_right": "lm_eye_r_00"}  # Multi-PIE 45 and 36

@@ -41,8 +41,9 @@ how deep its opening is, how equal the two sides' corners came out, how fine the
 around it: its vertex is only good to about half an edge);
 :attr:`Landmarks.warnings` names those under :data:`LOW_CONFIDENCE`.
 
-:func:`find_landmark_markers` finds the nose tip, chin and mouth corners among a take's
-markers from the neutral cloud's symmetry, shape and motion.
+:func:`find_landmark_markers` finds the nose tip, chin, mouth corners and (from the take's
+motion) the outer eye corners among a take's markers from the neutral cloud's symmetry,
+shape and motion.
 """
 
 from __future__ import annotations
@@ -73,6 +74,9 @@ _NOSE_CANDIDATES = 3  # protrusions tried as the nose
 # the mesh's resolution at a landmark (mean edge length at its vertex, of s): the target of 1 cm on an
 # adult head (s about 12 cm) is about an edge where edges are 0.1 s long, so confidence falls to 0 there
 _FINE_EDGE, _COARSE_EDGE = 0.05, 0.12
+# outer eye corners' distance apart over the mouth corners': 1.65-2.01 on ten ICT identities (median 1.76),
+# 1.79 on the MakeHuman head (from benchmarks/data/landmarks_*.json)
+_EYE_TO_MOUTH_WIDTH = 1.75
 _THRESHOLDS = (0.2, 0.1, 0.06, 0.04, 0.025, 0.016, 0.010, 0.006, 0.004)  # top-hat depth levels, of s
 
 
@@ -709,7 +713,8 @@ class MarkerLandmarks:
     Attributes
     ----------
     markers : dict of str -> str
-        Landmark name -> marker name, for the nose tip, chin and mouth corners.
+        Landmark name -> marker name: the nose tip, chin and mouth corners and, with the
+        take's motion, the outer eye corners.
     confidence : dict of str -> float
     frame : (3, 3) float64
         Rows: the actor's left, up and forward in the take's coordinates.
@@ -729,8 +734,8 @@ class MarkerLandmarks:
         return "\n".join(lines)
 
 
-def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> MarkerLandmarks:
-    """Which of a take's markers are the nose tip, the chin and the mouth corners.
+def find_landmark_markers(neutral, names, positions=None, *, up_hint=None, eye_width=None) -> MarkerLandmarks:
+    """Which of a take's markers are the nose tip, the chin, the mouth corners and the outer eye corners.
 
     From the neutral marker cloud's geometry and, where given, its motion over the take:
 
@@ -740,15 +745,20 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
       away from the viewer at its edges; up is the other, turned so the markers that move
       most over the take (the jaw, the lips) are at the bottom (or, without motion or
       when it is not clear, by the take's declared up axis ``up_hint``);
-    * nose tip: the most forward marker on the plane; chin: the lowest on the plane;
     * mouth: between the two neighbouring markers on the plane below the nose whose
       distance changes most over the take (the lips part), or the widest gap between
-      them without motion; its corners are the outermost markers beside it.
-    * the outer eye corners are not looked for: on the real take tried (41 markers) no
-      rule from the layout alone told them from the brows' and the forehead's markers
-      (the emptiest spot among the markers is not the eye; the actor's eye corners sit
-      half as high above the nose tip as the heads'). Four landmarks fix the similarity;
-      name the eye corners with ``--landmark-markers`` when they are known.
+      them without motion; its corners are the outermost markers beside it, within 0.8
+      nose heights of its centre (the face's own scale, whatever the marker density).
+    * nose tip: the most forward marker on the plane; chin: the most forward-and-down on
+      the plane below the lips, within 1.5 nose heights (the nose tip's height above the
+      mouth) of the mouth (not a marker under the chin);
+    * the outer eye corners, with motion only: where the head has them across
+      (``eye_width`` times the mouth corners' reach, within a quarter), from just below the
+      nose tip to 1.5 nose heights above it, the mirror pair that moves least over the
+      take, weighed by how far it is from that reach (eye corners sit on the skull's rim;
+      lids, brows and cheeks move). Its confidence says by how much the next pair moves
+      more; where no marker sits on an eye corner a pair is found all the same, so
+      :func:`facedrive.register.register_markers` reports them and uses them only when named.
 
     Parameters
     ----------
@@ -759,6 +769,10 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
         The stabilised take, for the motion cues.
     up_hint : (3,) float, optional
         The take's declared up direction: used when the motion does not tell up from down.
+    eye_width : float, optional
+        The outer eye corners' distance apart over the mouth corners', from the head the
+        take goes on (:func:`facedrive.register.register_markers` passes its mesh's);
+        default :data:`_EYE_TO_MOUTH_WIDTH`, measured on heads.
 
     Returns
     -------
@@ -806,11 +820,14 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
     if curvature.sum() > 0:  # a face curves away from the viewer at its edges
         forward = -forward
     up_votes = []
+    motion = None
     if positions is not None:
         take = np.asarray(positions, dtype=np.float64)
         motion = np.sqrt(np.nanmean(np.sum((take - neutral) ** 2, axis=2), axis=0))
         if np.isfinite(motion).all() and motion.std() > 0:
             up_votes.append(-float(np.corrcoef(u, motion)[0, 1]))  # the lower face moves more
+        else:
+            motion = None
     if up_hint is not None:  # the take's declared up axis
         hint = np.asarray(up_hint, dtype=np.float64)
         up_votes.append(float(np.clip(hint @ up / np.linalg.norm(hint), -1, 1)))
@@ -873,9 +890,57 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
                   "chin": symmetric * oriented,
                   "mouth_left": symmetric * oriented * mouth_pair,
                   "mouth_right": symmetric * oriented * mouth_pair}
+    if motion is not None:
+        eyes = _eye_corner_markers(local, motion, plane_x, chosen, nose_height, spacing,
+                                   _EYE_TO_MOUTH_WIDTH if eye_width is None else float(eye_width))
+        if eyes is not None:
+            (chosen["eye_outer_left"], chosen["eye_outer_right"]), sure = eyes
+            confidence["eye_outer_left"] = confidence["eye_outer_right"] = symmetric * oriented * sure
     warnings = [f"{name}: marker {names[chosen[name]]} has a low confidence {confidence[name]:.2f}; name it "
                 f"(--landmark-markers {name}=MARKER)" for name in chosen if confidence[name] < LOW_CONFIDENCE]
     return MarkerLandmarks({n: names[chosen[n]] for n in chosen}, confidence, frame, warnings)
+
+
+def _eye_corner_markers(local, motion, plane_x, chosen, nose_height, spacing, eye_width):
+    """((left, right) marker rows, confidence) of the outer eye corners, or None.
+
+    Where the head says they are across (``eye_width`` times the mouth corners' distance
+    from the plane, within a quarter of it), from just below the nose tip's height to 1.5
+    nose heights above it, a mirror pair (heights and reaches within a third of a nose
+    height and of the reach): the pair that moves least over the take (the eye corners sit
+    on the skull's rim; the brows, lids and cheeks around them move with expressions).
+    Confidence: how much more the next-best pair moves, and how well the two mirror.
+    """
+    x = local[:, 0] - plane_x
+    mouth = 0.5 * (x[chosen["mouth_left"]] - x[chosen["mouth_right"]])
+    height = local[:, 1] - local[chosen["nose_tip"], 1]
+    band = (height > -0.25 * nose_height) & (height < 1.5 * nose_height)
+    across = np.abs(np.abs(x) / (eye_width * mouth) - 1.0) < 0.25
+    taken = list(chosen.values())
+    left = np.setdiff1d(np.flatnonzero(band & across & (x > 0)), taken)
+    right = np.setdiff1d(np.flatnonzero(band & across & (x < 0)), taken)
+    if not len(left) or not len(right):
+        return None
+    mirror_gap = np.hypot(height[left][:, None] - height[right][None], x[left][:, None] + x[right][None])
+    pairs = mirror_gap < np.minimum(nose_height, eye_width * mouth) / 3
+    if not pairs.any():
+        return None
+    # least motion, and nearest to where the head says (an eyelid marker beside the corner moves about as little)
+    off = np.abs(np.abs(x) / (eye_width * mouth) - 1.0)
+    cost = np.where(pairs, (motion[left][:, None] + motion[right][None]) * (1 + off[left][:, None] + off[right][None]),
+                    np.inf)  # a handful by a handful
+    order = np.argsort(cost, axis=None)
+    best = np.unravel_index(order[0], cost.shape)
+    runner_up = cost.ravel()[order[1]] if len(order) > 1 and np.isfinite(cost.ravel()[order[1]]) else np.inf
+    # the runner-up that shares a marker with the best pair is the same call; compare with the best disjoint pair
+    disjoint = np.where(pairs & (np.arange(len(left))[:, None] != best[0]) & (np.arange(len(right))[None] != best[1]),
+                        cost, np.inf)
+    runner_up = min(runner_up, disjoint.min()) if np.isfinite(disjoint.min()) else runner_up
+    # motion within a tenth of the face's mean is no evidence (a take where only the jaw moves tells nothing here)
+    floor = 0.1 * float(np.mean(motion)) * (1 + off[left[best[0]]] + off[right[best[1]]])
+    margin = (runner_up + floor) / (cost[best] + floor) if floor > 0 else 1.0
+    sure = _soft(-margin, -1.5, -1.0) * _soft(mirror_gap[best] / spacing, 0.3, 1.5)
+    return (int(left[best[0]]), int(right[best[1]])), sure
 
 
 def _outer_pair(local, centre, reach, plane_x):

@@ -366,6 +366,16 @@ def _mirror_pairs(actor, lm_rows, spacing):
     return pairs
 
 
+def _eye_to_mouth_width(mesh, head_landmarks):
+    """The head's outer eye corners' distance apart over its mouth corners', or None without all four."""
+    names = ("eye_outer_left", "eye_outer_right", "mouth_left", "mouth_right")
+    if not all(n in head_landmarks for n in names):
+        return None
+    v = mesh.vertices[[int(head_landmarks[n]) for n in names]]
+    mouth = float(np.linalg.norm(v[2] - v[3]))
+    return float(np.linalg.norm(v[0] - v[1])) / mouth if mouth > 0 else None
+
+
 def _automatic_landmarks(mesh, names, actor, stabilised, mesh_up_axis, landmark_markers, head_landmarks):
     """Marker -> vertex for the landmarks found (or named) on both sides, their left/right pairs, and warnings."""
     from .landmarks import LANDMARK_NAMES, find_landmark_markers, find_landmarks
@@ -387,14 +397,23 @@ def _automatic_landmarks(mesh, names, actor, stabilised, mesh_up_axis, landmark_
     if len(named) < len(LANDMARK_NAMES):
         try:
             up = np.eye(3)[1 if mesh_up_axis == "y" else 2]
-            markers = find_landmark_markers(actor, names, stabilised, up_hint=up)
+            markers = find_landmark_markers(actor, names, stabilised, up_hint=up,
+                                            eye_width=_eye_to_mouth_width(mesh, head_landmarks))
         except FaceDriveError as error:
             if len(named) < 3:
                 raise FaceDriveError(f"{error}; or pass --landmarks") from None
             markers = None
         if markers is not None:
             warnings += [f"take landmarks: {w}" for w in markers.warnings]
-            named = {**markers.markers, **named}
+            # the eye corners found among the markers are reported, not used: where no marker sits on an eye
+            # corner the least-moving mirror pair near it is found all the same, and a landmark pulls its marker
+            # onto the corner vertex; four landmarks fix the similarity
+            eyes = [n for n in ("eye_outer_left", "eye_outer_right") if n in markers.markers and n not in named]
+            if eyes:
+                warnings.append("take landmarks: " + ", ".join(
+                    f"{n}={markers.markers[n]} (confidence {markers.confidence[n]:.2f})" for n in eyes)
+                    + " found but not used; name them (--landmark-markers) to use them")
+            named = {**{n: m for n, m in markers.markers.items() if n not in eyes}, **named}
     used = {n: m for n, m in named.items() if n in head_landmarks}
     if len(set(used.values())) < len(used):
         raise FaceDriveError(f"landmarks: one marker stands for two landmarks ({used}); name them "
