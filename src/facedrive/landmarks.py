@@ -944,9 +944,10 @@ def _eye_corner_markers(local, motion, plane_x, chosen, nose_height, spacing, ey
 
 
 def _outer_pair(local, centre, reach, plane_x):
-    """The outermost marker on each side within ``reach`` of ``centre`` that lies more beside it than above or below."""
+    """The outermost marker on each side within ``reach`` of ``centre`` (seen from the front: a mouth wraps back
+    at its corners) that lies more beside it than above or below."""
     offset = local - centre
-    near = (np.linalg.norm(offset, axis=1) < reach) & (np.abs(offset[:, 0]) > np.abs(offset[:, 1]))
+    near = (np.linalg.norm(offset[:, :2], axis=1) < reach) & (np.abs(offset[:, 0]) > np.abs(offset[:, 1]))
     left = np.flatnonzero(near & (local[:, 0] > plane_x))
     right = np.flatnonzero(near & (local[:, 0] < plane_x))
     return (int(left[np.argmax(local[left, 0])]) if len(left) else None,
