@@ -7,6 +7,8 @@ blendshape takes (``synthesize_blendshape_take``, 60 farthest-point markers). On
 take the truth is geometric: the marker bound nearest to the landmark's true vertex
 (benchmarks/data/landmarks_<head>.json) on the actor's neutral; the score is the distance
 (cm) of the chosen marker's vertex from that vertex, beside the best any marker could do.
+No declared up axis is given (``register`` gives the mesh's): the motion alone says which way
+is up.
 
     PYTHONPATH=src python benchmarks/bench_landmark_markers.py [--seeds 3] [--markdown]
 """

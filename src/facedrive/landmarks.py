@@ -575,10 +575,11 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
     nose_prominence = _nose_tip(samples, vertices[nose], frame, size)[1]
     tip = _nose_tip(samples[on_plane], vertices[nose], frame, size)[0]
     chosen["nose_tip"] = int(nearest_vertex.query(samples[on_plane][tip])[1])
+    profile = samples[on_plane]  # the symmetry line, as for the nose tip
     chin, chin_prominence = _chin(
-        samples, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
+        profile, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
         0.5 * (vertices[chosen["eye_outer_left"]] + vertices[chosen["eye_outer_right"]]), size)
-    chosen["chin"] = int(nearest_vertex.query(samples[chin])[1])
+    chosen["chin"] = int(nearest_vertex.query(profile[chin])[1])
 
     confidence = _confidences(vertices, chosen, frame, plane_x, residual, eye_level, mouth_level, score,
                               mouth_asymmetry, eye_asymmetry, nose_prominence, chin_prominence, size)
