@@ -113,7 +113,8 @@ def test_landmark_markers_of_a_layout_on_the_face(face_model):
     turn = Rotation.from_euler("xyz", [80, 10, -20], degrees=True).as_matrix()
     names = [f"m{k}" for k in picked]
     result = find_landmark_markers(10 * v[picked] @ turn.T, names, 10 * frames @ turn.T)
-    for name, marker in result.markers.items():  # cm from the true landmark
+    for name in ("nose_tip", "chin", "mouth_left", "mouth_right"):  # cm from the true landmark (no marker sits
+        marker = result.markers[name]                                 # on an eye corner in this layout)
         assert np.linalg.norm(v[int(marker[1:])] - v[truth[name]]) < 1.0, (name, marker)
     assert result.markers["nose_tip"] == f"m{truth['nose_tip']}"
     np.testing.assert_allclose(result.frame[0] @ turn, [1, 0, 0], atol=0.2)  # the subject's left: +X before the turn
@@ -128,7 +129,10 @@ def test_landmark_markers_of_the_real_take():
     positions = stabilise(take, stable_markers=choose_stable_markers(take).names).positions
     neutral = positions[choose_neutral_frames(positions, take.frame_rate).frames].mean(axis=0)
     expected = {"nose_tip": "NoseHead", "chin": "Chin", "mouth_left": "Mouth_Lend", "mouth_right": "Mouth_Rend"}
-    assert find_landmark_markers(neutral, take.marker_names, positions).markers == expected
+    with_motion = find_landmark_markers(neutral, take.marker_names, positions)
+    # the outer eye corners need the motion: the mirror pair near where the head has them that moves least
+    assert with_motion.markers == {**expected, "eye_outer_left": "Leye_Outside", "eye_outer_right": "Reye_Outside"}
+    assert with_motion.confidence["eye_outer_left"] > 0.5
     assert find_landmark_markers(neutral, take.marker_names, up_hint=[0, 1, 0]).markers == expected  # no motion
     assert find_landmark_markers(neutral, take.marker_names, up_hint=[0, 1, 0]).warnings == []
 
@@ -147,3 +151,32 @@ def test_landmarks_command(tmp_path, capsys, face_model):
     assert main(["register", str(mesh_path), str(mesh_path), "-o", str(tmp_path / "m.json"),
                  "--landmark-markers", "nose=NoseHead"]) == 2
     assert "--landmark-markers" in capsys.readouterr().err
+
+
+def test_a_coarse_head_says_its_landmarks_are_unsure(face_model):
+    """At about 1,500 vertices an edge is about the target (1 cm): every landmark's confidence says so."""
+    import igl
+
+    base = face_model.mesh()
+    vertices, triangles, *_ = igl.decimate(base.vertices, base.triangles(), 3000)
+    found = find_landmarks(fd.Mesh(vertices, triangles))
+    assert max(found.confidence.values()) < 0.5 and len(found.warnings) == len(LANDMARK_NAMES)
+    fine = find_landmarks(base)
+    assert min(fine.confidence.values()) > 0.5 and fine.warnings == []
+
+
+def test_landmark_markers_of_a_dense_synthetic_take():
+    """100 markers, some under the chin and on the lips: the chin is the front of the chin, the corners the outer ones."""
+    from facedrive.motion import stabilise, synthesize_take
+
+    synthetic = synthesize_take(seed=0, duration_s=3.0, actor_identity_seed=10)
+    take = synthetic.take
+    positions = stabilise(take, stable_markers=list(synthetic.marker_set.stable)).positions
+    neutral = np.nanmean(positions[synthetic.neutral_frames], axis=0)
+    seen = np.isfinite(neutral).all(axis=1)
+    names = [n for n, k in zip(take.marker_names, seen, strict=True) if k]
+    found = find_landmark_markers(neutral[seen], names, positions[:, seen])
+    # Multi-PIE 30, 8, 54 and 48: the nose tip, the chin, the subject's left and right mouth corners
+    assert found.markers == {"nose_tip": "lm_nose_03", "chin": "lm_jaw_08", "mouth_left": "lm_mouth_06",
+                             "mouth_right": "lm_mouth_00", "eye_outer_left": "lm_eye_l_03",
+                             "eye_outer_right": "lm_eye_r_00"}  # Multi-PIE 45 and 36

@@ -27,17 +27,23 @@ The steps of :func:`find_landmarks`:
    (and the first view kept where the openings do not all show in the second).
 5. **Landmarks.** The corners are the lateral extremes of the blobs, the shorter side's
    replaced by the mirror image of the longer side's (a crease fades before its corner,
-   often more on one side), put on the nearest vertex seen there (a hole's rim, not what shows through
-   it); the nose tip is the most forward vertex around the nose; the chin is the most
+   often more on one side), put on the vertex nearest in 3-d to the skin there (the closed
+   depth image: a hole's rim, not what shows through it). Where the mesh has boundary
+   loops rimming the openings (at the skin, not a mouth bag's inner loop deep inside), the
+   outer eye corners are the eye rims' lateral extreme vertices and each mouth corner
+   reaches at least as far as the mouth's rim. The nose tip is the most forward surface
+   point on the symmetry plane around the nose; the chin is the most
    ``forward - up`` point of the symmetry line below the mouth (where the front of the
    chin turns under), looked for no farther below the mouth than the eyes are above it.
 
 Each landmark has a confidence in 0..1 from the evidence behind it (symmetry residual,
-how deep its opening is, how equal the two sides' corners came out);
+how deep its opening is, how equal the two sides' corners came out, how fine the mesh is
+around it: its vertex is only good to about half an edge);
 :attr:`Landmarks.warnings` names those under :data:`LOW_CONFIDENCE`.
 
-:func:`find_landmark_markers` finds the nose tip, chin and mouth corners among a take's
-markers from the neutral cloud's symmetry, shape and motion.
+:func:`find_landmark_markers` finds the nose tip, chin, mouth corners and (from the take's
+motion) the outer eye corners among a take's markers from the neutral cloud's symmetry,
+shape and motion.
 """
 
 from __future__ import annotations
@@ -65,6 +71,12 @@ _CLOSING_RADIUS = 0.05  # of s: wider than the lips' crease or an eye opening is
 _NOSE_RADIUS = 0.35  # of s: the neighbourhood the nose stands out of
 _PLANE_BAND = 0.03  # of s: "on the symmetry plane"
 _NOSE_CANDIDATES = 3  # protrusions tried as the nose
+# the mesh's resolution at a landmark (mean edge length at its vertex, of s): the target of 1 cm on an
+# adult head (s about 12 cm) is about an edge where edges are 0.1 s long, so confidence falls to 0 there
+_FINE_EDGE, _COARSE_EDGE = 0.05, 0.12
+# outer eye corners' distance apart over the mouth corners': 1.65-2.01 on ten ICT identities (median 1.76),
+# 1.79 on the MakeHuman head (from benchmarks/data/landmarks_*.json)
+_EYE_TO_MOUTH_WIDTH = 1.75
 _THRESHOLDS = (0.2, 0.1, 0.06, 0.04, 0.025, 0.016, 0.010, 0.006, 0.004)  # top-hat depth levels, of s
 
 
@@ -358,19 +370,75 @@ def _extreme(view, blob, sign):
     return (pixel + 0.5) * view.cell + view.origin + [sign * view.cell, 0.0]
 
 
-def _corner_pair(view, left_blob, right_blob, plane_x):
+def _corner_pair(view, left_blob, right_blob, plane_x, left_rim=None, right_rim=None):
     """The two outer corners, the shorter side's made the mirror image of the longer's, and how unequal they were.
 
     A crease fades out before its corner, often more on one side: the symmetry plane says
-    where the other corner is.
+    where the other corner is. Where a blob has a rim (a boundary loop: ``(k, 2)`` image
+    positions of its vertices) reaching farther out than the blob, the rim's extreme is the
+    corner's side.
     """
     left, right = _extreme(view, left_blob, +1), _extreme(view, right_blob, -1)
+    if left_rim is not None:
+        far = left_rim[np.argmax(left_rim[:, 0])]
+        left = far if far[0] > left[0] else left
+    if right_rim is not None:
+        far = right_rim[np.argmin(right_rim[:, 0])]
+        right = far if far[0] < right[0] else right
     reach_left, reach_right = left[0] - plane_x, plane_x - right[0]
     if reach_left >= reach_right:  # the shorter side's corner is the mirror image of the longer side's
         right = np.array([2 * plane_x - left[0], left[1]])
     else:
         left = np.array([2 * plane_x - right[0], right[1]])
     return left, right, abs(reach_left - reach_right) / max(reach_left, reach_right, 1e-12)
+
+
+def _boundary_loops(mesh):
+    """The mesh's boundary loops as vertex index arrays (none for a closed mesh)."""
+    import igl
+
+    from .mesh import triangulate
+
+    return [np.asarray(loop, dtype=np.int64) for loop in igl.boundary_loop_all(triangulate(mesh.faces))]
+
+
+def _rim(vertices, loops, view, skin, blob, size):
+    """The boundary loop that rims ``blob``, or None.
+
+    A rim: most of its vertices fall in the blob's box (grown by a quarter of its width),
+    its centre lies within half the blob's width of the blob's, and it lies at the skin
+    (the closed depth image), not deep inside the head (a mouth bag's inner loop).
+    """
+    best = None
+    grow = 0.25 * blob.width
+    low = blob.pixels.min(axis=0) * view.cell + view.origin - grow
+    high = (blob.pixels.max(axis=0) + 1) * view.cell + view.origin + grow
+    height, width = skin.shape
+    for loop in loops:  # a handful of loops
+        local = vertices[loop] @ view.frame.T
+        inside = np.all((local[:, :2] >= low) & (local[:, :2] <= high), axis=1)
+        gap = np.linalg.norm(local[:, :2].mean(axis=0) - blob.centre)
+        if inside.mean() < 0.5 or gap > 0.5 * blob.width:
+            continue
+        col, row = np.floor((local[:, :2] - view.origin) / view.cell).astype(np.int64).T
+        col, row = np.clip(col, 0, width - 1), np.clip(row, 0, height - 1)
+        if np.median(skin[row, col] - local[:, 2]) > 0.03 * size:
+            continue
+        if best is None or gap < best[0]:
+            best = (gap, loop)
+    return None if best is None else best[1]
+
+
+def _snap(view, skin, tree, xy):
+    """The vertex nearest in 3-d to the skin's point seen at image position ``xy``.
+
+    The skin is the closed depth image: it bridges a hole, so a point at a hole's edge
+    is put on its rim, never on what shows through it.
+    """
+    height, width = skin.shape
+    col, row = np.clip(np.floor((xy - view.origin) / view.cell).astype(np.int64), 0, [width - 1, height - 1])
+    point = np.array([xy[0], xy[1], skin[row, col]]) @ view.frame
+    return int(tree.query(point)[1])
 
 
 # ----------------------------------------------------------------------------- the method
@@ -481,23 +549,44 @@ def find_landmarks(mesh, *, seed: int = 0) -> Landmarks:
     frame = view.frame  # x = y cross z: the subject's left, once the mouth is below the eyes
     mouth, eye_a, eye_b, eye_level, mouth_level, score = found  # eye_a is the one on +x: the subject's left
 
-    seen = _visible_vertices(view, vertices, size, found[:3])
-    mouth_left, mouth_right, mouth_asymmetry = _corner_pair(view, mouth, mouth, plane_x)
-    eye_left, eye_right, eye_asymmetry = _corner_pair(view, eye_a, eye_b, plane_x)
-    chosen = {"mouth_left": _nearest_visible(seen, mouth_left), "mouth_right": _nearest_visible(seen, mouth_right),
-              "eye_outer_left": _nearest_visible(seen, eye_left), "eye_outer_right": _nearest_visible(seen, eye_right)}
-    # the nose tip and the chin are points of the surface (the dense samples), then their nearest vertex:
-    # on a coarse mesh the vertex nearest the tip is not always the most forward vertex
+    # an opening's rim, where the mesh has one (a boundary loop at the front surface around the blob)
+    skin = ndimage.grey_closing(view.surface, footprint=_disc(_CLOSING_RADIUS * size / view.cell))
+    loops = _boundary_loops(mesh)
+    mouth_rim, left_rim, right_rim = (_rim(vertices, loops, view, skin, blob, size) for blob in (mouth, eye_a, eye_b))
+    rim_xy = None if mouth_rim is None else vertices[mouth_rim] @ frame[:2].T
+    mouth_left, mouth_right, mouth_asymmetry = _corner_pair(view, mouth, mouth, plane_x, rim_xy, rim_xy)
     nearest_vertex = cKDTree(vertices)
-    tip, nose_prominence = _nose_tip(samples, vertices[nose], frame, size)
-    chosen["nose_tip"] = int(nearest_vertex.query(samples[tip])[1])
+    chosen = {"mouth_left": _snap(view, skin, nearest_vertex, mouth_left),
+              "mouth_right": _snap(view, skin, nearest_vertex, mouth_right)}
+    if left_rim is not None and right_rim is not None:  # the eyes' rims: their outer corners are rim vertices
+        local = vertices @ frame.T
+        chosen["eye_outer_left"] = int(left_rim[np.argmax(local[left_rim, 0])])
+        chosen["eye_outer_right"] = int(right_rim[np.argmin(local[right_rim, 0])])
+        reach = local[chosen["eye_outer_left"], 0] - plane_x, plane_x - local[chosen["eye_outer_right"], 0]
+        eye_asymmetry = abs(reach[0] - reach[1]) / max(*reach, 1e-12)
+        eye_level = max(eye_level, _THRESHOLDS[0])  # a hole's rim: as sure as the deepest opening
+    else:
+        eye_left, eye_right, eye_asymmetry = _corner_pair(view, eye_a, eye_b, plane_x)
+        chosen["eye_outer_left"] = _snap(view, skin, nearest_vertex, eye_left)
+        chosen["eye_outer_right"] = _snap(view, skin, nearest_vertex, eye_right)
+    # the nose tip and the chin are points of the surface (the dense samples) on the symmetry plane, then their
+    # nearest vertex: on a coarse mesh the vertex nearest the tip is not always the most forward vertex
+    on_plane = np.abs(samples @ frame[0] - plane_x) < 2 * view.cell
+    nose_prominence = _nose_tip(samples, vertices[nose], frame, size)[1]
+    tip = _nose_tip(samples[on_plane], vertices[nose], frame, size)[0]
+    chosen["nose_tip"] = int(nearest_vertex.query(samples[on_plane][tip])[1])
+    profile = samples[on_plane]  # the symmetry line, as for the nose tip
     chin, chin_prominence = _chin(
-        samples, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
+        profile, frame, plane_x, 0.5 * (vertices[chosen["mouth_left"]] + vertices[chosen["mouth_right"]]),
         0.5 * (vertices[chosen["eye_outer_left"]] + vertices[chosen["eye_outer_right"]]), size)
-    chosen["chin"] = int(nearest_vertex.query(samples[chin])[1])
+    chosen["chin"] = int(nearest_vertex.query(profile[chin])[1])
 
     confidence = _confidences(vertices, chosen, frame, plane_x, residual, eye_level, mouth_level, score,
                               mouth_asymmetry, eye_asymmetry, nose_prominence, chin_prominence, size)
+    # a landmark can be no surer than the mesh is fine around it: its vertex is only within half an edge
+    edge = _edge_length_at(vertices, triangles)
+    confidence = {name: value * _soft(edge[chosen[name]] / size, _FINE_EDGE, _COARSE_EDGE)
+                  for name, value in confidence.items()}
     warnings = [f"{name}: low confidence {confidence[name]:.2f}; check it (facedrive landmarks --preview)"
                 for name in LANDMARK_NAMES if confidence[name] < LOW_CONFIDENCE]
     return Landmarks({n: chosen[n] for n in LANDMARK_NAMES}, vertices[[chosen[n] for n in LANDMARK_NAMES]],
@@ -579,6 +668,15 @@ def _chin(vertices, frame, plane_x, mouth, eyes, size):
     return int(band[best]), prominence
 
 
+def _edge_length_at(vertices, triangles):
+    """(n,) mean length of the edges at each vertex (0 where it has none)."""
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+    total = np.bincount(edges.ravel(), weights=np.repeat(length, 2), minlength=len(vertices))
+    count = np.bincount(edges.ravel(), minlength=len(vertices))
+    return total / np.maximum(count, 1)
+
+
 def _soft(value, good, bad):
     """1 at ``good`` and better, 0 at ``bad`` and worse, linear between."""
     return float(np.clip((bad - value) / (bad - good), 0.0, 1.0))
@@ -616,7 +714,8 @@ class MarkerLandmarks:
     Attributes
     ----------
     markers : dict of str -> str
-        Landmark name -> marker name, for the nose tip, chin and mouth corners.
+        Landmark name -> marker name: the nose tip, chin and mouth corners and, with the
+        take's motion, the outer eye corners.
     confidence : dict of str -> float
     frame : (3, 3) float64
         Rows: the actor's left, up and forward in the take's coordinates.
@@ -636,8 +735,8 @@ class MarkerLandmarks:
         return "\n".join(lines)
 
 
-def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> MarkerLandmarks:
-    """Which of a take's markers are the nose tip, the chin and the mouth corners.
+def find_landmark_markers(neutral, names, positions=None, *, up_hint=None, eye_width=None) -> MarkerLandmarks:
+    """Which of a take's markers are the nose tip, the chin, the mouth corners and the outer eye corners.
 
     From the neutral marker cloud's geometry and, where given, its motion over the take:
 
@@ -647,15 +746,20 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
       away from the viewer at its edges; up is the other, turned so the markers that move
       most over the take (the jaw, the lips) are at the bottom (or, without motion or
       when it is not clear, by the take's declared up axis ``up_hint``);
-    * nose tip: the most forward marker on the plane; chin: the lowest on the plane;
     * mouth: between the two neighbouring markers on the plane below the nose whose
       distance changes most over the take (the lips part), or the widest gap between
-      them without motion; its corners are the outermost markers beside it.
-    * the outer eye corners are not looked for: on the real take tried (41 markers) no
-      rule from the layout alone told them from the brows' and the forehead's markers
-      (the emptiest spot among the markers is not the eye; the actor's eye corners sit
-      half as high above the nose tip as the heads'). Four landmarks fix the similarity;
-      name the eye corners with ``--landmark-markers`` when they are known.
+      them without motion; its corners are the outermost markers beside it, within 0.8
+      nose heights of its centre (the face's own scale, whatever the marker density).
+    * nose tip: the most forward marker on the plane; chin: the most forward-and-down on
+      the plane below the lips, within 1.5 nose heights (the nose tip's height above the
+      mouth) of the mouth (not a marker under the chin);
+    * the outer eye corners, with motion only: where the head has them across
+      (``eye_width`` times the mouth corners' reach, within a quarter), from just below the
+      nose tip to 1.5 nose heights above it, the mirror pair that moves least over the
+      take, weighed by how far it is from that reach (eye corners sit on the skull's rim;
+      lids, brows and cheeks move). Its confidence says by how much the next pair moves
+      more; where no marker sits on an eye corner a pair is found all the same, so
+      :func:`facedrive.register.register_markers` reports them and uses them only when named.
 
     Parameters
     ----------
@@ -666,6 +770,10 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
         The stabilised take, for the motion cues.
     up_hint : (3,) float, optional
         The take's declared up direction: used when the motion does not tell up from down.
+    eye_width : float, optional
+        The outer eye corners' distance apart over the mouth corners', from the head the
+        take goes on (:func:`facedrive.register.register_markers` passes its mesh's);
+        default :data:`_EYE_TO_MOUTH_WIDTH`, measured on heads.
 
     Returns
     -------
@@ -713,11 +821,14 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
     if curvature.sum() > 0:  # a face curves away from the viewer at its edges
         forward = -forward
     up_votes = []
+    motion = None
     if positions is not None:
         take = np.asarray(positions, dtype=np.float64)
         motion = np.sqrt(np.nanmean(np.sum((take - neutral) ** 2, axis=2), axis=0))
         if np.isfinite(motion).all() and motion.std() > 0:
             up_votes.append(-float(np.corrcoef(u, motion)[0, 1]))  # the lower face moves more
+        else:
+            motion = None
     if up_hint is not None:  # the take's declared up axis
         hint = np.asarray(up_hint, dtype=np.float64)
         up_votes.append(float(np.clip(hint @ up / np.linalg.norm(hint), -1, 1)))
@@ -736,7 +847,6 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
         raise FaceDriveError("markers: fewer than two markers lie on the face's symmetry line (the nose tip and "
                              "chin); name the landmark markers (--landmark-markers)")
     nose = int(on_plane[np.argmax(local[on_plane, 2])])
-    chin = int(on_plane[np.argmin(local[on_plane, 1])])
 
     # the mouth: on the plane below the nose, between the two neighbours that part most
     below = on_plane[local[on_plane, 1] < local[nose, 1]]
@@ -752,7 +862,16 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
         lips = int(np.argmax(-np.diff(local[below, 1])))
     upper, lower = below[lips], below[lips + 1]
     mouth_centre = 0.5 * (local[upper] + local[lower])
-    reach = max(1.25 * np.linalg.norm(local[upper] - local[lower]), 1.5 * spacing)
+    # the face's own scale: the nose tip's height above the mouth. The corners lie within 0.8 of it of the
+    # mouth's centre (a mouth is about 1.5 times as wide as the nose stands above it), the chin within 1.5
+    nose_height = float(local[nose, 1] - mouth_centre[1])
+    reach = max(1.25 * np.linalg.norm(local[upper] - local[lower]), 1.5 * spacing, 0.8 * nose_height)
+    # the chin: the front of the chin where it turns under (most forward-and-down on the plane below the lips),
+    # not a marker under the chin or on the neck
+    chin_band = on_plane[(local[on_plane, 1] < local[lower, 1]) & (local[on_plane, 1] > mouth_centre[1]
+                                                                    - 1.5 * nose_height)]
+    chin = int(chin_band[np.argmax(local[chin_band, 2] - local[chin_band, 1])]) if len(chin_band) else \
+        int(on_plane[np.argmin(local[on_plane, 1])])
     mouth_left, mouth_right = _outer_pair(local, mouth_centre, reach, plane_x)
     chosen = {"nose_tip": nose, "chin": chin, "mouth_left": mouth_left, "mouth_right": mouth_right}
     for name, index in chosen.items():
@@ -772,15 +891,64 @@ def find_landmark_markers(neutral, names, positions=None, *, up_hint=None) -> Ma
                   "chin": symmetric * oriented,
                   "mouth_left": symmetric * oriented * mouth_pair,
                   "mouth_right": symmetric * oriented * mouth_pair}
+    if motion is not None:
+        eyes = _eye_corner_markers(local, motion, plane_x, chosen, nose_height, spacing,
+                                   _EYE_TO_MOUTH_WIDTH if eye_width is None else float(eye_width))
+        if eyes is not None:
+            (chosen["eye_outer_left"], chosen["eye_outer_right"]), sure = eyes
+            confidence["eye_outer_left"] = confidence["eye_outer_right"] = symmetric * oriented * sure
     warnings = [f"{name}: marker {names[chosen[name]]} has a low confidence {confidence[name]:.2f}; name it "
                 f"(--landmark-markers {name}=MARKER)" for name in chosen if confidence[name] < LOW_CONFIDENCE]
     return MarkerLandmarks({n: names[chosen[n]] for n in chosen}, confidence, frame, warnings)
 
 
+def _eye_corner_markers(local, motion, plane_x, chosen, nose_height, spacing, eye_width):
+    """((left, right) marker rows, confidence) of the outer eye corners, or None.
+
+    Where the head says they are across (``eye_width`` times the mouth corners' distance
+    from the plane, within a quarter of it), from just below the nose tip's height to 1.5
+    nose heights above it, a mirror pair (heights and reaches within a third of a nose
+    height and of the reach): the pair that moves least over the take (the eye corners sit
+    on the skull's rim; the brows, lids and cheeks around them move with expressions).
+    Confidence: how much more the next-best pair moves, and how well the two mirror.
+    """
+    x = local[:, 0] - plane_x
+    mouth = 0.5 * (x[chosen["mouth_left"]] - x[chosen["mouth_right"]])
+    height = local[:, 1] - local[chosen["nose_tip"], 1]
+    band = (height > -0.25 * nose_height) & (height < 1.5 * nose_height)
+    across = np.abs(np.abs(x) / (eye_width * mouth) - 1.0) < 0.25
+    taken = list(chosen.values())
+    left = np.setdiff1d(np.flatnonzero(band & across & (x > 0)), taken)
+    right = np.setdiff1d(np.flatnonzero(band & across & (x < 0)), taken)
+    if not len(left) or not len(right):
+        return None
+    mirror_gap = np.hypot(height[left][:, None] - height[right][None], x[left][:, None] + x[right][None])
+    pairs = mirror_gap < np.minimum(nose_height, eye_width * mouth) / 3
+    if not pairs.any():
+        return None
+    # least motion, and nearest to where the head says (an eyelid marker beside the corner moves about as little)
+    off = np.abs(np.abs(x) / (eye_width * mouth) - 1.0)
+    cost = np.where(pairs, (motion[left][:, None] + motion[right][None]) * (1 + off[left][:, None] + off[right][None]),
+                    np.inf)  # a handful by a handful
+    order = np.argsort(cost, axis=None)
+    best = np.unravel_index(order[0], cost.shape)
+    runner_up = cost.ravel()[order[1]] if len(order) > 1 and np.isfinite(cost.ravel()[order[1]]) else np.inf
+    # the runner-up that shares a marker with the best pair is the same call; compare with the best disjoint pair
+    disjoint = np.where(pairs & (np.arange(len(left))[:, None] != best[0]) & (np.arange(len(right))[None] != best[1]),
+                        cost, np.inf)
+    runner_up = min(runner_up, disjoint.min()) if np.isfinite(disjoint.min()) else runner_up
+    # motion within a tenth of the face's mean is no evidence (a take where only the jaw moves tells nothing here)
+    floor = 0.1 * float(np.mean(motion)) * (1 + off[left[best[0]]] + off[right[best[1]]])
+    margin = (runner_up + floor) / (cost[best] + floor) if floor > 0 else 1.0
+    sure = _soft(-margin, -1.5, -1.0) * _soft(mirror_gap[best] / spacing, 0.3, 1.5)
+    return (int(left[best[0]]), int(right[best[1]])), sure
+
+
 def _outer_pair(local, centre, reach, plane_x):
-    """The outermost marker on each side within ``reach`` of ``centre`` that lies more beside it than above or below."""
+    """The outermost marker on each side within ``reach`` of ``centre`` (seen from the front: a mouth wraps back
+    at its corners) that lies more beside it than above or below."""
     offset = local - centre
-    near = (np.linalg.norm(offset, axis=1) < reach) & (np.abs(offset[:, 0]) > np.abs(offset[:, 1]))
+    near = (np.linalg.norm(offset[:, :2], axis=1) < reach) & (np.abs(offset[:, 0]) > np.abs(offset[:, 1]))
     left = np.flatnonzero(near & (local[:, 0] > plane_x))
     right = np.flatnonzero(near & (local[:, 0] < plane_x))
     return (int(left[np.argmax(local[left, 0])]) if len(left) else None,
