@@ -243,6 +243,7 @@ def _animate_job(args):
     output = OutputConfig(Path(args.output), frame_format=args.frame_format,
                           preview=Path(args.preview) if args.preview else None, glb_targets=args.glb_targets,
                           glb_max_targets=args.glb_max_targets, glb_error_scale=args.glb_error_scale,
+                          glb_max_error=args.glb_max_error,
                           glb_encoding=args.glb_encoding, rig=Path(args.rig) if args.rig else None,
                           blender=Path(args.blender) if args.blender else None, curves=args.curves,
                           curves_map=Path(args.curves_map) if args.curves_map else None)
@@ -587,9 +588,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(GLB and FBX, which share the basis)")
     g.add_argument("--glb-max-targets", type=int, default=GLB_MAX_TARGETS,
                    help=f"most morph targets when they are chosen (default {GLB_MAX_TARGETS})")
+    g.add_argument("--glb-max-error", type=float, default=None, metavar="D",
+                   help="largest vertex error, over every vertex of every frame, that the chosen modes may leave "
+                        "against the exact frames, in mesh units (default: 1 mm in the mesh's --units)")
     g.add_argument("--glb-error-scale", type=float, default=None, metavar="D",
-                   help="RMS error in mesh units the chosen modes must reach (default: the take's own noise scale, "
-                        "the RMS of its temporally white modes)")
+                   help="an RMS error in mesh units the chosen modes must also reach (none by default; the take's "
+                        "noise scale, facedrive.export.noise_scale, drops marker noise)")
     g.add_argument("--glb-encoding", choices=GLB_ENCODINGS, default=None,
                    help=f"vertex data: {GLB_ENCODINGS[0]} (KHR_mesh_quantization, Blender 3.4 and three.js read it), "
                         f"{GLB_ENCODINGS[1]} (every glTF reader) or {GLB_ENCODINGS[2]} (quantized and "

@@ -94,6 +94,8 @@ class OutputConfig:
     glb_targets: int | None = constrained(None, check=_optional_int(0), help="motion modes to keep")
     glb_max_targets: int = constrained(GLB_MAX_TARGETS, check=integer(1), help="most morph targets when they are chosen")
     glb_error_scale: float | None = constrained(None, check=_optional_positive, help="RMS error the modes reach")
+    glb_max_error: float | None = constrained(None, check=_optional_positive,
+                                              help="largest vertex error of the basis, in mesh units (default 1 mm)")
     glb_encoding: str | None = constrained(None, check=choice(GLB_ENCODINGS, allow_none=True),
                                            help="GLB vertex data")
     rig: Path | None = constrained(None, check=_path, help="a blendshape rig to fit")
@@ -105,7 +107,8 @@ class OutputConfig:
         check_fields(self)
         kind = output_writer(self.output).key
         # the morph basis options apply to the GLB and to the FBX, which shares its basis
-        basis_only = {"glb_targets": self.glb_targets, "glb_error_scale": self.glb_error_scale}
+        basis_only = {"glb_targets": self.glb_targets, "glb_error_scale": self.glb_error_scale,
+                      "glb_max_error": self.glb_max_error}
         if kind not in (".glb", ".fbx"):
             given = [f"--{k.replace('_', '-')}" for k, value in basis_only.items() if value is not None]
             if given:
@@ -406,6 +409,7 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
             lines = write_animation(out, mesh, result.frames, result.frame_rate, units=units, up_axis=up_axis,
                                     frame_format=options.frame_format, rig=rig, glb_targets=options.glb_targets,
                                     glb_max_targets=options.glb_max_targets, glb_error_scale=options.glb_error_scale,
+                                    glb_max_error=options.glb_max_error,
                                     glb_encoding=options.glb_encoding, blender=options.blender,
                                     curves=options.curves, curves_map=options.curves_map,
                                     rig_source=f"--rig {options.rig}",

@@ -18,7 +18,7 @@ import pytest
 
 from facedrive.cli import main
 from facedrive.export import read_glb, write_glb, write_point_cache
-from tests.export.test_gltf import _face_animation
+from tests.export.test_gltf import _hard_face_take
 
 BLENDER = shutil.which("blender")
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -55,12 +55,13 @@ np.savez(out, frames=np.array(frames), positions=np.array(positions), start=scen
 
 @pytest.fixture(scope="module")
 def take_outputs(tmp_path_factory, face_model):
-    """A 24-frame face animation at 29.97 fps as GLB (both encodings) and the exact NPZ cache."""
+    """A 48-frame noisy face take with a rare bump at 29.97 fps as GLB (both encodings, the default basis) and the
+    exact NPZ cache."""
     folder = tmp_path_factory.mktemp("clients")
-    frames = _face_animation(face_model, 24)
+    frames = _hard_face_take(face_model)
     mesh = face_model.mesh()
-    reports = {enc: write_glb(folder / f"{enc}.glb", mesh, frames, 29.97, meters_per_unit=0.01, encoding=enc,
-                              error_scale=0.005) for enc in ("quantized", "float")}
+    reports = {enc: write_glb(folder / f"{enc}.glb", mesh, frames, 29.97, meters_per_unit=0.01, encoding=enc)
+               for enc in ("quantized", "float")}
     write_point_cache(folder / "exact.npz", mesh, frames, 29.97)
     return folder, frames, reports
 
@@ -92,6 +93,7 @@ def test_blender_imports_the_glb_at_the_take_rate_and_matches_the_point_cache(ta
         np.testing.assert_allclose(positions, glb.frames[frame], atol=1e-4)  # Blender = the file
         error = np.linalg.norm(positions[:n] - exact[frame], axis=1).max()
         assert error <= reports[encoding].max_error + 1e-4  # the file = the exact cache, to its reported error
+        assert error <= 0.1  # the default basis: within 1 mm at every frame
 
 
 def _chromium(page: Path, profile: Path, *extra: str, budget_ms: int = 5000) -> subprocess.CompletedProcess:

@@ -18,8 +18,8 @@ import pytest
 from facedrive.errors import FaceDriveError
 from facedrive.export import read_point_cache, write_point_cache
 from facedrive.export.fbx import find_blender, write_fbx, write_morph_fbx
-from facedrive.export.gltf import morph_basis
-from tests.export.test_gltf import _face_animation
+from facedrive.export.gltf import morph_basis, noise_scale
+from tests.export.test_gltf import _hard_face_take
 
 BLENDER = shutil.which("blender")
 needs_blender = pytest.mark.skipif(BLENDER is None, reason="Blender is not installed "
@@ -57,12 +57,14 @@ np.savez(out, frames=np.array(frames), positions=np.array(positions), start=scen
 
 @pytest.fixture(scope="module")
 def takes(tmp_path_factory, face_model):
-    """A 24-frame face take at 29.97 fps as FBX with the GLB's basis, a rig take at 24 fps as FBX, and the caches."""
+    """A 48-frame noisy face take with a rare bump at 29.97 fps as FBX with the GLB's basis, a rig take at 24 fps as
+    FBX, and the caches."""
     if BLENDER is None:
         pytest.skip("Blender is not installed (Debian: apt-get install blender python3-numpy)")
     folder = tmp_path_factory.mktemp("fbx")
     mesh = face_model.mesh()
-    frames = _face_animation(face_model, 24)
+    # rounded as the float32 cache keeps it, so a basis computed from the cache is the writer's
+    frames = _hard_face_take(face_model).astype(np.float32).astype(np.float64)
     write_point_cache(folder / "exact.npz", mesh, frames, 29.97)
     basis_report = write_fbx(folder / "basis.fbx", mesh, frames, 29.97, meters_per_unit=0.01)
     rng = np.random.default_rng(7)
@@ -105,9 +107,13 @@ def test_blender_reimports_the_basis_fbx_at_the_take_rate_within_0_1_cm_of_the_e
     positions = _mesh_coordinates(blender["positions"])
     assert positions.shape == exact.shape  # one Blender vertex per file vertex: UVs per corner, no seam copies
     error = np.linalg.norm(positions - exact, axis=2)
-    assert error.max() <= 0.1 and error.max() <= report.max_error + 1e-4
+    assert error.max() <= 0.1 and error.max() <= report.max_error + 1e-4  # every vertex of every frame
+    assert report.error_bound == pytest.approx(0.1)
+    # a basis cut at the noise scale (RMS) would leave the bump out, above 0.1 cm
+    cut = morph_basis(mesh, exact, error_scale=noise_scale(exact), max_error=np.inf)
+    assert np.linalg.norm(mesh.vertices + np.tensordot(cut.weights, cut.targets, axes=1) - exact, axis=2).max() > 0.1
     # the file is the GLB's basis, to float rounding: Blender rebuilds what morph_basis computed
-    basis = morph_basis(mesh, exact)
+    basis = morph_basis(mesh, exact, meters_per_unit=0.01)
     rebuilt = mesh.vertices + np.tensordot(basis.weights, basis.targets, axes=1)
     np.testing.assert_allclose(positions, rebuilt, atol=1e-4)
     assert tuple(blender["names"]) == basis.names

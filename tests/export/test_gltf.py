@@ -36,6 +36,17 @@ def _face_animation(model, n_frames: int = 12) -> np.ndarray:
     return np.einsum("fij,fnj->fni", rotation, frames)
 
 
+def _hard_face_take(model, n_frames: int = 48, seed: int = 5) -> np.ndarray:
+    """:func:`_face_animation` with 0.01 cm vertex noise and a 0.3 cm bump on a few cheek vertices in
+    one frame only: a take where a basis cut at the noise scale leaves a largest error above 0.1 cm."""
+    frames = _face_animation(model, n_frames)
+    rng = np.random.default_rng(seed)
+    frames = frames + rng.normal(0.0, 0.01, frames.shape)
+    cheek = np.argsort(np.linalg.norm(model.neutral - model.neutral[model.neutral[:, 0].argmax()], axis=1))[:5]
+    frames[n_frames // 3, cheek, 2] += 0.3
+    return frames
+
+
 def _document(path) -> dict:
     data = path.read_bytes()
     return json.loads(data[20 : 20 + struct.unpack_from("<I", data, 12)[0]])
@@ -190,18 +201,45 @@ def _smooth_modes_plus_noise(grid, n_modes=3, n_frames=240, noise=0.002, seed=4)
     return clean, clean + rng.normal(0.0, noise, clean.shape)
 
 
-def test_the_default_count_keeps_the_motion_and_drops_the_noise(grid, tmp_path):
+def test_the_noise_scale_as_rms_bound_keeps_the_motion_and_drops_the_noise(grid, tmp_path):
     clean, noisy = _smooth_modes_plus_noise(grid)
     # the noise's own RMS vertex length is found from the data alone
     np.testing.assert_allclose(noise_scale(noisy), 0.002 * np.sqrt(3), rtol=0.15)
-    report = write_glb(tmp_path / "denoised.glb", grid, noisy, 30.0, encoding="float")
+    report = write_glb(tmp_path / "denoised.glb", grid, noisy, 30.0, encoding="float",
+                       error_scale=noise_scale(noisy), max_error=np.inf)
     assert report.n_targets == 1 + 3  # the offset and the three real modes, not the noise
+    assert report.error_bound is None and report.error_scale == noise_scale(noisy)
     rebuilt = read_glb(tmp_path / "denoised.glb").file_frames
     rms = lambda a, b: np.sqrt(((a - b) ** 2).sum(axis=2).mean())  # noqa: E731
     assert rms(rebuilt, clean) < 0.5 * rms(noisy, clean)
     # asking for more modes keeps more of the noise
     more = write_glb(tmp_path / "more.glb", grid, noisy, 30.0, targets=20, encoding="float")
     assert more.n_targets == 21 and more.error_scale is None and more.rms_error < report.rms_error
+
+
+def _smooth_modes_plus_a_rare_bump(grid, n_frames=120):
+    """Three smooth modes over the whole take and a bump on two vertices in three frames only."""
+    clean, _ = _smooth_modes_plus_noise(grid, n_frames=n_frames)
+    frames = clean.copy()
+    frames[40:43, [5, 6], 2] += 0.02  # a 2 % bump: tiny RMS, large at its vertices
+    return frames
+
+
+@pytest.mark.parametrize("encoding", ["quantized", "float"])
+def test_the_default_count_bounds_the_largest_error_of_every_frame(grid, tmp_path, encoding):
+    frames = _smooth_modes_plus_a_rare_bump(grid)
+    bound = 0.002
+    report = write_glb(tmp_path / "bounded.glb", grid, frames, 30.0, encoding=encoding, max_error=bound)
+    errors = np.linalg.norm(read_glb(tmp_path / "bounded.glb").file_frames - frames, axis=2)
+    assert report.error_bound == bound and errors.max() <= bound  # every vertex of every frame
+    np.testing.assert_allclose(errors.max(), report.max_error, rtol=1e-5)
+    assert report.n_targets > 1 + 3  # the bump needs its own mode: the RMS alone would drop it
+    # the count is the smallest that meets the bound: one mode fewer does not
+    fewer = write_glb(tmp_path / "fewer.glb", grid, frames, 30.0, encoding=encoding, targets=report.n_targets - 2)
+    assert fewer.max_error > bound
+    # the default bound is 1 mm in the mesh's units
+    default = write_glb(tmp_path / "default.glb", grid, frames, 30.0, encoding=encoding, meters_per_unit=0.01)
+    assert default.error_bound == pytest.approx(0.1) and default.max_error <= 0.1
 
 
 def test_exact_rank_gives_offset_plus_one_target_per_mode(grid, tmp_path):
@@ -327,7 +365,8 @@ def test_named_targets_and_curves_round_trip(grid, tmp_path):
         ({"max_targets": 0}, "max_targets"),
         ({"max_targets": True}, "max_targets"),
         ({"targets": 2.0}, "targets"),
-        ({"targets": 70}, "exceed max_targets"),
+        ({"targets": 200}, "exceed max_targets"),
+        ({"max_error": 0.0}, "max_error"),
         ({"encoding": "draco"}, "encoding"),
     ],
 )

@@ -3,8 +3,8 @@ their Live Link Face curves; previews; validation."""
 
 from .cache import RAW_HEADER_BYTES, SEQUENCE_SUFFIXES, read_point_cache
 from .fbx import FbxReport, find_blender, write_fbx, write_morph_fbx
-from .gltf import (GLB_ENCODINGS, GLB_MAX_TARGETS, GlbAnimation, GlbReport, MorphBasis, morph_basis, noise_scale,
-                   read_glb, vertex_normals, write_glb, write_morph_glb)
+from .gltf import (GLB_ENCODINGS, GLB_MAX_ERROR_M, GLB_MAX_TARGETS, GlbAnimation, GlbReport, MorphBasis, morph_basis,
+                   noise_scale, read_glb, vertex_normals, write_glb, write_morph_glb)
 from .livelink import LIVE_LINK_FACE_COLUMNS, arkit_mapping, write_livelink_csv
 from .preview import PREVIEW_SUFFIXES, preview_gif, preview_mp4
 from .registry import OUTPUT_WRITERS, OutputWriter, open_frame_writer, output_writer, write_animation
@@ -18,6 +18,7 @@ from .validate import find_gltf_validator, gltf_validator_available, validate_gl
 __all__ = [
     "GLB_ENCODINGS",
     "GLB_MAX_TARGETS",
+    "GLB_MAX_ERROR_M",
     "GlbAnimation",
     "GlbReport",
     "noise_scale",

@@ -62,10 +62,13 @@ class FbxReport:
         Largest and RMS vertex distance, over all frames, between the given frames and what
         the file rebuilds (its float32 shapes and weights), in mesh units; NaN without frames.
     error_scale : float or None
-        The RMS error the target count was chosen to stay below (None when it was given).
+        The RMS error the target count was chosen to stay below (None when none was asked).
     file_bytes : int
     seconds : float
         Wall time, Blender's start included.
+    error_bound : float or None
+        The largest vertex error the target count was chosen to stay below (None when the
+        count was given or the shapes are a rig's).
     """
 
     path: Path
@@ -77,6 +80,7 @@ class FbxReport:
     error_scale: float | None
     file_bytes: int
     seconds: float
+    error_bound: float | None = None
 
 
 def find_blender(blender=None, *, check_numpy: bool = False) -> str:
@@ -168,7 +172,7 @@ def _polygon_loops(mesh: Mesh) -> dict:
 def write_morph_fbx(path, mesh: Mesh, targets, weights, frame_rate: float, *, target_names=None,
                     meters_per_unit: float = 1.0, up_axis: str = "y", name: str = "facedrive", blender=None,
                     frames=None, progress=None, error_scale: float | None = None,
-                    started: float | None = None) -> FbxReport:
+                    error_bound: float | None = None, started: float | None = None) -> FbxReport:
     """Write a mesh, blend shapes and their weight curves as FBX, through Blender's exporter.
 
     Parameters
@@ -272,11 +276,12 @@ def write_morph_fbx(path, mesh: Mesh, targets, weights, frame_rate: float, *, ta
         distance = np.sqrt(((rebuilt - frames) ** 2).sum(axis=2))
         max_error, rms_error = float(distance.max()), float(np.sqrt((distance**2).mean()))
     return FbxReport(path, len(weights), len(targets), n, max_error, rms_error, error_scale, path.stat().st_size,
-                     time.perf_counter() - started)
+                     time.perf_counter() - started, error_bound)
 
 
 def write_fbx(path, mesh: Mesh, frames, frame_rate: float, *, targets: int | None = None,
-              max_targets: int = GLB_MAX_TARGETS, error_scale: float | None = None, meters_per_unit: float = 1.0,
+              max_targets: int = GLB_MAX_TARGETS, error_scale: float | None = None, max_error: float | None = None,
+              meters_per_unit: float = 1.0,
               up_axis: str = "y", name: str = "facedrive", blender=None, progress=None) -> FbxReport:
     """Write a driven take as FBX with the GLB's morph basis as blend shapes (see the module notes).
 
@@ -287,8 +292,9 @@ def write_fbx(path, mesh: Mesh, frames, frame_rate: float, *, targets: int | Non
     mesh : Mesh
     frames : (F, N, 3) array
     frame_rate : float
-    targets, max_targets, error_scale
-        The basis's target count, as for :func:`facedrive.export.write_glb`.
+    targets, max_targets, error_scale, max_error
+        The basis's target count, as for :func:`facedrive.export.write_glb` (by default the
+        smallest count whose largest vertex error is at most 1 mm; FBX stores float32).
     meters_per_unit, up_axis, name, blender, progress
         As for :func:`write_morph_fbx`.
 
@@ -313,7 +319,9 @@ def write_fbx(path, mesh: Mesh, frames, frame_rate: float, *, targets: int | Non
     mesh = as_mesh(mesh, name="mesh")
     frames = _checked_frames(mesh, frames)
     find_blender(blender)  # before the basis is computed
-    basis = morph_basis(mesh, frames, targets=targets, max_targets=max_targets, error_scale=error_scale)
+    basis = morph_basis(mesh, frames, targets=targets, max_targets=max_targets, error_scale=error_scale,
+                        max_error=max_error, meters_per_unit=meters_per_unit)
     return write_morph_fbx(path, mesh, basis.targets, basis.weights, frame_rate, target_names=basis.names,
                            meters_per_unit=meters_per_unit, up_axis=up_axis, name=name, blender=blender,
-                           frames=frames, progress=progress, error_scale=basis.error_scale, started=started)
+                           frames=frames, progress=progress, error_scale=basis.error_scale,
+                           error_bound=basis.max_error, started=started)

@@ -5,12 +5,16 @@ per-frame vertex streams, but it has morph targets: a frame is ``base + sum_k w_
 
 Targets. :func:`write_glb` finds them by a truncated SVD of the displacements
 ``D_f = X_f - base`` (an affine rank-K fit ``D ≈ 1 mu^T + W V^T``, the Eckart-Young optimum
-for the mean-centred data). K is the smallest count whose RMS reconstruction error is
-below the driven animation's own error scale: the RMS size of its temporally white modes
-(:func:`noise_scale`), which is what marker noise leaves in a driven take. Keeping modes
-below that scale makes the file larger and, measured against the ground truth, no more
-accurate (docs/benchmarks/outputs.md). A cap (``max_targets``, 64 by
-default) bounds the file, and ``targets=K`` asks for exactly K modes.
+for the mean-centred data). K is the smallest count whose largest vertex error, over every
+vertex of every frame and measured on what the file stores (its rounding included), is at
+most ``max_error``: by default :data:`GLB_MAX_ERROR_M` (1 mm) in the mesh's units, which is
+what a user sees when the file is compared with the exact frames. The RMS error is a lower
+bound of the largest, so the search starts where the RMS reaches the bound and bisects up to
+the cap. An RMS bound (``error_scale``, e.g. :func:`noise_scale`, the RMS size of the take's
+temporally white modes) can be asked for as well; measured against the ground truth it
+drops marker noise (docs/benchmarks/outputs.md), but it leaves rare local motion out. A cap
+(``max_targets``, :data:`GLB_MAX_TARGETS`) bounds the file, and ``targets=K`` asks for
+exactly K modes.
 
 The weights are mapped affinely into [0, 1] and the constant part becomes one extra target,
 ``"offset"``, held at weight 1: every weight then lies in the default shape-key slider range
@@ -59,15 +63,20 @@ __all__ = [
     "noise_scale",
     "vertex_normals",
     "GLB_MAX_TARGETS",
+    "GLB_MAX_ERROR_M",
     "GLB_ENCODINGS",
     "WHITE_AUTOCORRELATION",
     "MIN_FRAMES_FOR_NOISE",
 ]
 
 #: Default cap on the morph targets of :func:`write_glb`, the ``"offset"`` target included.
-#: 64 keeps every client fast (three.js packs targets into one texture; Blender's shape-key
-#: panel stays usable) and is several times what the criterion picks on measured takes.
-GLB_MAX_TARGETS = 64
+#: 128 lets the largest-error bound be met on every measured take (the bundled noisy take
+#: needs 74 to 80, real takes 30 to 40; docs/benchmarks/outputs.md) and keeps clients
+#: usable (three.js packs targets into one texture array; Blender's shape-key panel).
+GLB_MAX_TARGETS = 128
+#: Default bound on the largest vertex error of the morph basis against the exact frames, in
+#: metres (converted to the mesh's units through ``meters_per_unit``): 1 mm.
+GLB_MAX_ERROR_M = 0.001
 #: Vertex-data encodings: ``"quantized"`` (KHR_mesh_quantization, the default, read by
 #: Blender 3.4 and three.js), ``"float"`` (plain float32, read by every glTF client) and
 #: ``"meshopt"`` (quantized, then EXT_meshopt_compression: for the web; three.js reads it with
@@ -100,12 +109,15 @@ class GlbReport:
         Largest and RMS per-vertex distance, over all frames, between the input frames and
         the frames the file rebuilds from its stored (rounded) data, in mesh units.
     error_scale : float or None
-        The RMS error the target count was chosen to stay below (None when it was given).
+        The RMS error the target count was chosen to stay below (None when none was asked).
     encoding : str
         One of :data:`GLB_ENCODINGS`.
     file_bytes : int
     seconds : float
         Wall time to build and write the file.
+    error_bound : float or None
+        The largest vertex error the target count was chosen to stay below, in mesh units
+        (None when the count was given or the targets are a rig's).
     """
 
     path: Path
@@ -118,6 +130,7 @@ class GlbReport:
     encoding: str
     file_bytes: int
     seconds: float
+    error_bound: float | None = None
 
 
 @dataclass(frozen=True)
@@ -272,48 +285,115 @@ def noise_scale(frames) -> float:
     return float(np.sqrt(_white_energy(eigenvalues, eigenvectors, rank) / (f * n)))
 
 
-def _target_basis(displacements: np.ndarray, n_modes: int | None, error_scale: float, max_modes: int):
-    """Affine truncated SVD of (F, N, 3) displacements.
-
-    Returns ``offset (N, 3)``, ``weights (F, K)`` in [0, 1], ``modes (K, N, 3)`` with
-    ``displacements ≈ offset + weights @ modes``, and the share of the motion's variance each
-    mode carries, and the error scale used. K is ``n_modes`` when given, else the smallest
-    count (at most ``max_modes``) whose RMS error is at most ``error_scale`` (default: the
-    RMS of the temporally white modes, :func:`noise_scale`).
-    """
-    f, n, _ = displacements.shape
-    flat = displacements.reshape(f, 3 * n).astype(np.float64)
-    mean = flat.mean(axis=0)
-    centred = flat - mean
-    eigenvalues, eigenvectors, rank = _spectrum(centred)
-    if error_scale is None:
-        error_scale = float(np.sqrt(_white_energy(eigenvalues, eigenvectors, rank) / (f * n)))
-    if n_modes is None:
-        # RMS per-vertex error after k modes, from the discarded energy (Eckart-Young)
-        discarded = np.concatenate([np.cumsum(eigenvalues[::-1])[::-1], [0.0]])
-        rms_after = np.sqrt(discarded / (f * n))
-        # when every discarded mode is white, the discarded and the white energy are the same sum
-        # added in another order: compare with a rounding margin, or the count would depend on the
-        # thread count of the eigensolver
-        reached = rms_after <= error_scale * (1.0 + 1e-9)
-        n_modes = int(np.argmax(reached)) if reached.any() else rank
-        n_modes = min(n_modes, rank, max_modes)
-    else:
-        n_modes = min(n_modes, rank)
-    singular = np.sqrt(eigenvalues[:n_modes])
-    modes = (eigenvectors[:, :n_modes].T @ centred) / singular[:, None]
-    scores = eigenvectors[:, :n_modes] * singular
+def _affine_basis(mean, modes, scores):
+    """Offset (3N,), weights (F, K) in [0, 1] and targets (K, 3N) from orthonormal modes and their scores."""
+    k = len(modes)
     # a mode's sign is arbitrary: make its largest component positive, so the file does not
     # depend on which sign the eigensolver returned
-    flip = np.sign(modes[np.arange(n_modes), np.abs(modes).argmax(axis=1)]) if n_modes else np.ones(0)
+    flip = np.sign(modes[np.arange(k), np.abs(modes).argmax(axis=1)]) if k else np.ones(0)
     modes, scores = modes * flip[:, None], scores * flip
     low, high = scores.min(axis=0), scores.max(axis=0)
     span = np.where(high > low, high - low, 1.0)
-    weights = (scores - low) / span
-    offset = mean + low @ modes
-    modes = (modes * span[:, None]).reshape(n_modes, n, 3)
-    share = eigenvalues[:n_modes] / eigenvalues.sum() if eigenvalues.sum() > 0 else np.zeros(n_modes)
-    return offset.reshape(n, 3), weights, modes, share, error_scale
+    return mean + low @ modes, (scores - low) / span, modes * span[:, None]
+
+
+def _float32_storage(base, targets):
+    """What a float32 file keeps of the base (N, 3) and the targets (K, N, 3)."""
+    return base.astype(np.float32).astype(np.float64), targets.astype(np.float32).astype(np.float64)
+
+
+def _quantized_storage(base, targets):
+    """What a KHR_mesh_quantization file keeps of the base (N, 3) and the targets (K, N, 3)."""
+    base_codes, target_codes, centre, scale = _quantize_positions(base, targets)
+    return centre + base_codes * (scale / 32767.0), target_codes * (scale / 32767.0)
+
+
+#: Values (frames x 3N) the largest-error check rebuilds at a time: bounds its memory (32 MB).
+_ERROR_CHUNK_VALUES = 1 << 22
+
+
+def _largest_error(shift, stored_targets, weights, displacements) -> float:
+    """Largest vertex distance between ``displacements`` and ``shift + weights @ stored_targets``.
+
+    ``displacements`` (F, 3N) float32 are the frames minus the rest shape, ``shift`` (3N,) what
+    the file's rounding moves the rest shape by, ``stored_targets`` (K, N, 3) as the file keeps
+    them; float32 throughout (displacements of a few cm round at 1e-6 cm, far below any bound).
+    """
+    f, n3 = displacements.shape
+    flat_targets = stored_targets.reshape(len(stored_targets), n3).astype(np.float32)
+    weights32 = weights.astype(np.float32)
+    shift32 = shift.astype(np.float32)
+    chunk = max(1, _ERROR_CHUNK_VALUES // n3)
+    largest = 0.0
+    for start in range(0, f, chunk):  # chunks of frames, each one matrix product
+        residual = weights32[start:start + chunk] @ flat_targets
+        residual += shift32
+        residual -= displacements[start:start + chunk]
+        residual *= residual
+        squared = residual[:, 0::3] + residual[:, 1::3] + residual[:, 2::3]
+        largest = max(largest, float(squared.max()))
+    return float(np.sqrt(largest))
+
+
+def _first_reached(values: np.ndarray, bound: float, default: int) -> int:
+    # compared with a rounding margin, or the count would depend on the eigensolver's threads
+    reached = values <= bound * (1.0 + 1e-9)
+    return int(np.argmax(reached)) if reached.any() else default
+
+
+def _target_basis(base: np.ndarray, frames: np.ndarray, n_modes: int | None, error_scale: float | None,
+                  max_error: float | None, max_modes: int, storage=_float32_storage):
+    """Affine truncated SVD of the displacements ``frames - base`` (F, N, 3).
+
+    Returns ``offset (N, 3)``, ``weights (F, K)`` in [0, 1] and ``modes (K, N, 3)`` with
+    ``frames - base ≈ offset + weights @ modes``. K is ``n_modes`` when given, else the
+    smallest count (at most ``max_modes``) that meets the bounds given: an RMS vertex error of
+    at most ``error_scale``, and a largest vertex error, over every vertex of every frame, of
+    at most ``max_error`` for what ``storage(base, targets)`` keeps (the file's rounding).
+    """
+    f, n, _ = frames.shape
+    flat = (frames - base).reshape(f, 3 * n)
+    mean = flat.mean(axis=0)
+    centred = flat - mean
+    del flat
+    eigenvalues, eigenvectors, rank = _spectrum(centred)
+    top = min(rank, max_modes if n_modes is None else n_modes)
+    singular = np.sqrt(eigenvalues[:top])
+    modes = (eigenvectors[:, :top].T @ centred) / singular[:, None]
+    scores = eigenvectors[:, :top] * singular
+    centred += mean
+    displacements = centred.astype(np.float32)  # for the largest-error check
+    del centred
+
+    def basis(k):
+        offset, weights, targets = _affine_basis(mean, modes[:k], scores[:, :k])
+        return offset.reshape(n, 3), weights, targets.reshape(k, n, 3)
+
+    if n_modes is None:
+        # RMS vertex error after k modes, from the discarded energy (Eckart-Young); it is a
+        # lower bound of the largest error, so no count below it can meet max_error
+        discarded = np.concatenate([np.cumsum(eigenvalues[::-1])[::-1], [0.0]])
+        rms_after = np.sqrt(discarded / (f * n))[:top + 1]
+        n_modes = max(_first_reached(rms_after, bound, top) for bound in (error_scale, max_error, np.inf)
+                      if bound is not None)
+        if max_error is not None and n_modes < top:
+
+            def meets(k):
+                offset, weights, targets = basis(k)
+                stored_base, stored_targets = storage(base, np.concatenate([offset[None], targets]))
+                largest = _largest_error((stored_base - base).ravel(), stored_targets,
+                                         np.concatenate([np.ones((f, 1)), weights], axis=1), displacements)
+                return largest <= max_error
+
+            # bisection over (low, top]: the largest error falls with the count, though not
+            # strictly, so the count found meets the bound and the one below it does not
+            if not meets(n_modes):
+                low, n_modes = n_modes, top
+                if meets(top):
+                    while n_modes - low > 1:
+                        middle = (low + n_modes) // 2
+                        low, n_modes = (low, middle) if meets(middle) else (middle, n_modes)
+    return basis(min(n_modes, top))
 
 
 # ----------------------------------------------------------------------------- binary layout
@@ -455,6 +535,7 @@ def write_morph_glb(
     progress=None,
     frames=None,
     error_scale: float | None = None,
+    error_bound: float | None = None,
     started: float | None = None,
 ) -> GlbReport:
     """Write a mesh, morph targets and their weight curves as a glTF 2.0 binary (``.glb``).
@@ -626,7 +707,7 @@ def write_morph_glb(
     if frames is not None:
         max_error, rms_error = _rebuild_error(stored_base, stored_targets, weights32, frames)
     return GlbReport(path, len(weights), len(targets), int(n_gltf), max_error, rms_error, error_scale, encoding,
-                     len(data), time.perf_counter() - started)
+                     len(data), time.perf_counter() - started, error_bound)
 
 
 def _with_seams(values: np.ndarray, seams: np.ndarray) -> np.ndarray:
@@ -654,6 +735,7 @@ def write_glb(
     targets: int | None = None,
     max_targets: int = GLB_MAX_TARGETS,
     error_scale: float | None = None,
+    max_error: float | None = None,
     encoding: str = "quantized",
     morph_normals: bool = True,
     meters_per_unit: float = 1.0,
@@ -677,12 +759,16 @@ def write_glb(
         Frames per second.
     targets : int, optional
         Motion modes to keep (the file then holds ``targets + 1`` targets with the offset);
-        by default the smallest count whose RMS error is below ``error_scale``.
+        by default the smallest count whose file meets ``max_error`` (and ``error_scale``).
     max_targets : int
         Most morph targets, the ``"offset"`` target included (:data:`GLB_MAX_TARGETS`).
     error_scale : float, optional
-        The RMS error, in mesh units, that the chosen modes must reach; default
-        :func:`noise_scale` of the frames, the animation's own error scale.
+        An RMS error, in mesh units, that the chosen modes must also reach (e.g.
+        :func:`noise_scale` of the frames, to drop marker noise); none by default.
+    max_error : float, optional
+        The largest vertex error, over every vertex of every frame, that the file (its
+        rounding included) may have against ``frames``, in mesh units; default
+        :data:`GLB_MAX_ERROR_M` (1 mm) divided by ``meters_per_unit``. ``math.inf`` turns it off.
     encoding : {"quantized", "float"}
         See :data:`GLB_ENCODINGS`.
     morph_normals : bool
@@ -721,11 +807,15 @@ def write_glb(
     mesh = as_mesh(mesh, name="mesh")
     frames = _checked_frames(mesh, frames)
     positive_number(frame_rate, "frame_rate")
-    basis = morph_basis(mesh, frames, targets=targets, max_targets=max_targets, error_scale=error_scale)
+    one_of(encoding, GLB_ENCODINGS, "encoding")
+    basis = morph_basis(mesh, frames, targets=targets, max_targets=max_targets, error_scale=error_scale,
+                        max_error=max_error, meters_per_unit=meters_per_unit,
+                        _storage=_float32_storage if encoding == "float" else _quantized_storage)
     _progress_step(progress, "GLB: target basis", 0, 3)
     return write_morph_glb(path, mesh, basis.targets, basis.weights, frame_rate, target_names=basis.names,
                            encoding=encoding, morph_normals=morph_normals, meters_per_unit=meters_per_unit, name=name,
-                           progress=progress, frames=frames, error_scale=basis.error_scale, started=started)
+                           progress=progress, frames=frames, error_scale=basis.error_scale,
+                           error_bound=basis.max_error, started=started)
 
 
 @dataclass(frozen=True)
@@ -741,17 +831,23 @@ class MorphBasis:
     names : tuple of str
         ``"offset"``, ``"motion_01"``, ... (modes by the share of the motion they carry).
     error_scale : float or None
-        The RMS error the count was chosen to stay below (None when ``targets`` was given).
+        The RMS error the count was chosen to stay below (None when none was asked or
+        ``targets`` was given).
+    max_error : float or None
+        The largest vertex error the count was chosen to stay below (None when ``targets``
+        was given).
     """
 
     targets: np.ndarray
     weights: np.ndarray
     names: tuple[str, ...]
     error_scale: float | None
+    max_error: float | None = None
 
 
 def morph_basis(mesh: Mesh, frames, *, targets: int | None = None, max_targets: int = GLB_MAX_TARGETS,
-                error_scale: float | None = None) -> MorphBasis:
+                error_scale: float | None = None, max_error: float | None = None, meters_per_unit: float = 1.0,
+                _storage=_float32_storage) -> MorphBasis:
     """The morph targets that :func:`write_glb` writes for an animation, for any morph-target format.
 
     The leading modes of the displacements from the mesh's rest shape, with their count
@@ -764,12 +860,17 @@ def morph_basis(mesh: Mesh, frames, *, targets: int | None = None, max_targets: 
         Its vertices are the rest shape.
     frames : (F, N, 3) array
     targets : int, optional
-        Motion modes to keep; by default the smallest count whose RMS error is below
-        ``error_scale``.
+        Motion modes to keep; by default the smallest count that meets ``max_error`` (and
+        ``error_scale`` when given).
     max_targets : int
         Most targets, the offset included.
     error_scale : float, optional
-        Default :func:`noise_scale` of the frames.
+        An RMS vertex error the modes must also reach, in mesh units (none by default).
+    max_error : float, optional
+        The largest vertex error over every vertex of every frame, in mesh units; default
+        :data:`GLB_MAX_ERROR_M` / ``meters_per_unit`` (1 mm); ``math.inf`` turns it off.
+    meters_per_unit : float
+        The mesh's unit in metres (0.01 for centimetres), for the default ``max_error``.
 
     Returns
     -------
@@ -795,11 +896,16 @@ def morph_basis(mesh: Mesh, frames, *, targets: int | None = None, max_targets: 
     if modes is not None and modes + 1 > cap:
         raise FaceDriveError(f"targets: {modes} modes plus the offset exceed max_targets={cap}")
     scale = None if error_scale is None else positive_number(error_scale, "error_scale")
-    offset, weights, modes_k, _share, scale = _target_basis(frames - mesh.vertices, modes, scale, cap - 1)
+    if max_error is None:
+        max_error = GLB_MAX_ERROR_M / positive_number(meters_per_unit, "meters_per_unit")
+    bound = positive_number(max_error, "max_error", allow_inf=True)
+    bound = None if np.isinf(bound) else bound
+    offset, weights, modes_k = _target_basis(mesh.vertices, frames, modes, scale, bound, cap - 1, _storage)
     all_targets = np.concatenate([offset[None], modes_k])
     all_weights = np.concatenate([np.ones((len(frames), 1)), weights], axis=1)
     names = (_OFFSET_TARGET, *(f"motion_{k:02d}" for k in range(1, len(all_targets))))
-    return MorphBasis(all_targets, all_weights, names, None if modes is not None else scale)
+    chosen = modes is None
+    return MorphBasis(all_targets, all_weights, names, scale if chosen else None, bound if chosen else None)
 
 
 # ----------------------------------------------------------------------------- GLB reading

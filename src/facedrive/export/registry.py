@@ -46,8 +46,22 @@ def _raw_writer(path, mesh, n_frames, frame_rate, **_):
     return RawFrameWriter(path, mesh, n_frames, frame_rate)
 
 
+def _basis_line(report, cap: int, glb_targets, units: str) -> str:
+    """How the morph basis's target count was chosen, for the GLB's and the FBX's report line."""
+    if glb_targets is not None:
+        return "as asked"
+    bound = report.error_bound
+    if report.n_targets >= cap and ((bound is not None and report.max_error > bound) or (
+            report.error_scale is not None and report.rms_error > report.error_scale)):
+        return f"stopped at the cap of {cap} targets, above the asked error; raise --glb-max-targets for more"
+    asked = [] if bound is None else [f"largest error at most {bound:.4g} {units}"]
+    if report.error_scale is not None:
+        asked.append(f"RMS at most {report.error_scale:.4g} {units}")
+    return ", ".join(asked) or "every mode up to the cap"
+
+
 def _glb(path, mesh, frames, frame_rate, *, units="cm", rig=None, glb_targets=None, glb_max_targets=None,
-         glb_error_scale=None, glb_encoding=None, progress=None, **_) -> list[str]:
+         glb_error_scale=None, glb_max_error=None, glb_encoding=None, progress=None, **_) -> list[str]:
     from .gltf import GLB_MAX_TARGETS, write_glb, write_morph_glb
 
     scale, encoding = METERS_PER_UNIT[units], glb_encoding or "quantized"
@@ -63,16 +77,9 @@ def _glb(path, mesh, frames, frame_rate, *, units="cm", rig=None, glb_targets=No
         return lines
     cap = GLB_MAX_TARGETS if glb_max_targets is None else glb_max_targets
     report = write_glb(path, mesh, frames, frame_rate, targets=glb_targets, max_targets=cap,
-                       error_scale=glb_error_scale, encoding=encoding, meters_per_unit=scale, progress=progress)
-    if glb_targets is not None:
-        chosen = "as asked"
-    elif report.n_targets >= cap and report.rms_error > report.error_scale:
-        chosen = (f"stopped at the cap of {cap} targets, above the error scale {report.error_scale:.4g} {units}; "
-                  f"raise --glb-max-targets for more")
-    elif glb_error_scale is None:
-        chosen = f"below the take's noise scale {report.error_scale:.4g} {units}"
-    else:
-        chosen = f"below the asked error scale {report.error_scale:.4g} {units}"
+                       error_scale=glb_error_scale, max_error=glb_max_error, encoding=encoding,
+                       meters_per_unit=scale, progress=progress)
+    chosen = _basis_line(report, cap, glb_targets, units)
     lines.append(f"GLB: {report.n_targets} morph targets ({chosen}), {report.encoding}, "
                  f"{report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s; error against the exact frames: RMS "
                  f"{report.rms_error:.4g} {units}, largest {report.max_error:.4g} {units}")
@@ -109,7 +116,8 @@ def _weights_csv(path, mesh, frames, frame_rate, *, units="cm", rig=None, curves
 
 
 def _fbx(path, mesh, frames, frame_rate, *, units="cm", up_axis="y", rig=None, glb_targets=None,
-         glb_max_targets=None, glb_error_scale=None, blender=None, progress=None, **_) -> list[str]:
+         glb_max_targets=None, glb_error_scale=None, glb_max_error=None, blender=None, progress=None,
+         **_) -> list[str]:
     from .fbx import write_fbx, write_morph_fbx
     from .gltf import GLB_MAX_TARGETS
 
@@ -124,9 +132,10 @@ def _fbx(path, mesh, frames, frame_rate, *, units="cm", up_axis="y", rig=None, g
                 f"FBX: {report.n_targets} rig blend shapes, {report.file_bytes / 1e6:.2f} MB in {report.seconds:.2f} s"]
     cap = GLB_MAX_TARGETS if glb_max_targets is None else glb_max_targets
     report = write_fbx(path, mesh, frames, frame_rate, targets=glb_targets, max_targets=cap,
-                       error_scale=glb_error_scale, meters_per_unit=scale, up_axis=up_axis, blender=blender,
-                       progress=progress)
-    return [f"FBX: {report.n_targets} blend shapes (the GLB's basis), {report.file_bytes / 1e6:.2f} MB in "
+                       error_scale=glb_error_scale, max_error=glb_max_error, meters_per_unit=scale, up_axis=up_axis,
+                       blender=blender, progress=progress)
+    return [f"FBX: {report.n_targets} blend shapes (the GLB's basis; "
+            f"{_basis_line(report, cap, glb_targets, units)}), {report.file_bytes / 1e6:.2f} MB in "
             f"{report.seconds:.2f} s; error against the exact frames: RMS {report.rms_error:.4g} {units}, "
             f"largest {report.max_error:.4g} {units}"]
 
