@@ -302,6 +302,8 @@ class AnimationResult:
     anchors: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     binding: object = None
     driving_positions: np.ndarray | None = None
+    stabilisation: object = None
+    retargeter: object = None
 
 
 def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparation | None = None, *,
@@ -543,7 +545,8 @@ def drive_take(driver, prepared: PreparedTake, writer=None, *, batch_size: int =
     return AnimationResult(frames, prepared.frame_rate, driver, prepared.binding.vertices, prepared.held_frames,
                            prepared.gaps, timings, stabilised=prepared.stabilised, retargeted=prepared.retargeted,
                            choices=list(prepared.choices), anchors=prepared.anchors, binding=prepared.binding,
-                           driving_positions=positions)
+                           driving_positions=positions, stabilisation=prepared.stabilisation,
+                           retargeter=prepared.retargeter)
 
 
 def _check_in_memory(source: str, n_frames: int, n_vertices: int) -> None:

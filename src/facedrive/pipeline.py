@@ -412,7 +412,7 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
                                     glb_max_error=options.glb_max_error,
                                     glb_encoding=options.glb_encoding, blender=options.blender,
                                     curves=options.curves, curves_map=options.curves_map,
-                                    rig_source=f"--rig {options.rig}",
+                                    rig_source=f"--rig {options.rig}", head_rotations=_head_rotations(result, options),
                                     progress=lambda label, done, total: bar.update(task, description=label,
                                                                                    completed=done, total=total))
         for line in lines:
@@ -427,6 +427,15 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False):
         say(f"preview {time.perf_counter() - started:.1f} s")
         print(f"wrote {options.preview}")
     return result
+
+
+def _head_rotations(result, options: OutputConfig):
+    """The head motion the take's stabilisation removed, in the mesh's axes, for Live Link curves; else None."""
+    if options.curves != "livelink":
+        return None
+    from .export.livelink import head_rotations
+
+    return head_rotations(result)
 
 
 def _write_preview(path: Path, mesh, result, progress) -> None:

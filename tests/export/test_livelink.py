@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from facedrive.errors import FaceDriveError
-from facedrive.export.livelink import (LIVE_LINK_FACE_COLUMNS, arkit_mapping, livelink_timecodes, read_curves_map,
-                                       write_livelink_csv)
+from facedrive.export.livelink import (LIVE_LINK_FACE_COLUMNS, arkit_mapping, head_angles, head_rotations,
+                                       livelink_timecodes, read_curves_map, write_livelink_csv)
 from facedrive.export.rig import Rig, fit_rig
 
 # The header of a CSV that Live Link Face exports, copied as published (for example by the Live Link Face CSV readers
@@ -39,7 +39,38 @@ def test_the_header_is_the_published_column_list(tmp_path):
     header, rows = _read(tmp_path / "c.csv")
     assert ",".join(header) == PUBLISHED_HEADER
     assert all(row[1] == "61" and len(row) == len(header) for row in rows)  # 52 blendshapes + 9 head and eye values
-    assert all(float(v) == 0.0 for row in rows for v in row[-9:])  # no head or eye rotation in a rig fit
+    assert all(float(v) == 0.0 for row in rows for v in row[-9:])  # no head motion given, no eye rotation
+
+
+def _rotation(yaw, pitch, roll):
+    """R_y(yaw) R_x(pitch) R_z(roll), angles in radians, (F,) each."""
+    c, s = np.cos, np.sin
+    one, zero = np.ones_like(yaw), np.zeros_like(yaw)
+    ry = np.stack([c(yaw), zero, s(yaw), zero, one, zero, -s(yaw), zero, c(yaw)], -1).reshape(-1, 3, 3)
+    rx = np.stack([one, zero, zero, zero, c(pitch), -s(pitch), zero, s(pitch), c(pitch)], -1).reshape(-1, 3, 3)
+    rz = np.stack([c(roll), -s(roll), zero, s(roll), c(roll), zero, zero, zero, one], -1).reshape(-1, 3, 3)
+    return ry @ rx @ rz
+
+
+def test_head_angles_reproduce_the_rotation_in_units_of_180_degrees(tmp_path):
+    rng = np.random.default_rng(3)
+    yaw, roll = rng.uniform(-np.pi, np.pi, (2, 40))
+    pitch = rng.uniform(-0.49 * np.pi, 0.49 * np.pi, 40)
+    rotations = _rotation(yaw, pitch, roll)
+    angles = head_angles(rotations)
+    np.testing.assert_allclose(angles, np.stack([yaw, pitch, roll], axis=1) / np.pi, atol=1e-12)
+    np.testing.assert_allclose(_rotation(*(np.pi * angles.T)), rotations, atol=1e-12)
+    # the nose (+z) of a positive yaw turns toward the face's left (+x), of a positive pitch down (-y)
+    assert (_rotation(np.array([0.3]), np.zeros(1), np.zeros(1)) @ [0, 0, 1])[0, 0] > 0
+    assert (_rotation(np.zeros(1), np.array([0.3]), np.zeros(1)) @ [0, 0, 1])[0, 1] < 0
+    rotations[5] = np.nan  # a frame without a head pose
+    write_livelink_csv(tmp_path / "h.csv", np.zeros((40, 1)), ["jawOpen"], 30.0, head=rotations)
+    header, rows = _read(tmp_path / "h.csv")
+    written = np.array([[float(v) for v in row[-9:]] for row in rows])
+    np.testing.assert_allclose(written[:, :3], np.where(np.arange(40)[:, None] == 5, 0.0, angles), atol=1e-8)
+    assert header[-9:-6] == ["HeadYaw", "HeadPitch", "HeadRoll"] and not written[:, 3:].any()  # eyes: 0
+    with pytest.raises(FaceDriveError, match="rotations for"):
+        write_livelink_csv(tmp_path / "bad.csv", np.zeros((3, 1)), ["jawOpen"], 30.0, head=rotations)
 
 
 def test_ict_style_names_map_automatically(face_model):
@@ -139,6 +170,19 @@ def test_cli_livelink_curves_equal_the_rig_weights_csv(sample, tmp_path, capsys)
     np.testing.assert_allclose(curves[:, header.index("BrowInnerUp") - 2],
                                weights[:, [shapes.index("browInnerUp_L"), shapes.index("browInnerUp_R")]].mean(axis=1),
                                atol=1e-6)
+    # the stabilised take's head motion is in the head columns: the same rotations as the stabilisation's
+    from facedrive.animate import animate_take
+    from facedrive.mesh import load_mesh
+    from facedrive.motion import read_take
+
+    mapping = {k: int(v) for k, v in json.loads(sample["marker-map.json"].read_text()).items()}
+    result = animate_take(load_mesh(sample["neutral.obj"]), read_take(sample["take.c3d"]), mapping,
+                          anchors=np.loadtxt(sample["anchors.txt"], dtype=np.int64), neutral_frames=slice(0, 30))
+    expected = head_rotations(result)
+    head = np.array([[float(v) for v in row[-9:-6]] for row in rows])
+    posed = np.isfinite(expected).all(axis=(1, 2))
+    assert posed.all() and np.abs(head).max() > 0.01  # the bundled take turns its head by several degrees
+    np.testing.assert_allclose(_rotation(*(np.pi * head.T)), expected, atol=1e-6)
 
 
 def test_cli_refuses_unmapped_rigs_and_misplaced_options_before_driving(sample, tmp_path, monkeypatch, capsys):

@@ -22,8 +22,18 @@ the ``_L`` / ``_R`` / ``Left`` / ``Right`` / ``.L`` / ``.R`` suffixes do not mat
 JSON object shape name -> ARKit name (``null`` leaves a shape out) that overrides the automatic
 choice. Several shapes on one curve (ARKit's one ``BrowInnerUp`` for a rig's left and right
 halves) give it their mean. Shapes that map to no curve and curves no shape drives are
-reported by name; a rig of which no shape maps is refused, never written as zeros. The head
-and eye columns are zero: a rig fit knows no head or eye rotation.
+reported by name; a rig of which no shape maps is refused, never written as zeros.
+
+Head columns. When the take was stabilised, the rigid head motion that stabilisation removed
+(its rotation per frame, reference pose -> frame, expressed in the mesh's axes) is written as
+``HeadYaw``, ``HeadPitch``, ``HeadRoll`` (:func:`head_angles`): the intrinsic decomposition
+``R = R_y(yaw) R_x(pitch) R_z(roll)`` in ARKit's face-anchor axes, which are the mesh's
+(+x the face's own left, +y up, +z out of the face), each a right-handed rotation about that
+axis (yaw > 0 turns the nose toward the face's left, pitch > 0 tips it down, roll > 0 tilts
+the top of the head toward the face's right), in Live Link Face's unit: the angle over 180
+degrees (Unreal's ARKit source maps -180..180 degrees to -1..1). Frames without a head pose,
+and takes that were not stabilised, have zeros there. The eye rotation columns are zero:
+markers do not track the eyeballs (a rig's ``eyeLook*`` shapes are in the blendshape columns).
 """
 
 from __future__ import annotations
@@ -40,7 +50,7 @@ from ..files import atomic_write
 from ._frames import _checked_suffix
 
 __all__ = ["ARKIT_BLENDSHAPES", "LIVE_LINK_FACE_COLUMNS", "HEAD_AND_EYE_COLUMNS", "ArkitMapping", "arkit_mapping",
-           "read_curves_map", "write_livelink_csv", "livelink_timecodes"]
+           "read_curves_map", "write_livelink_csv", "livelink_timecodes", "head_angles", "head_rotations"]
 
 #: ARKit's 52 blendshapes in the column order of Live Link Face's CSV.
 ARKIT_BLENDSHAPES = (
@@ -210,8 +220,66 @@ def livelink_timecodes(n_frames: int, frame_rate: float) -> list[str]:
             for h, m, s, f, u in zip(hour, minute, second, frame, subframe, strict=True)]
 
 
+def head_angles(rotations) -> np.ndarray:
+    """Live Link Face's ``HeadYaw``, ``HeadPitch``, ``HeadRoll`` of head rotations (see the module notes).
+
+    Parameters
+    ----------
+    rotations : (F, 3, 3) array
+        Head rotation per frame in the mesh's axes (+x the face's left, +y up, +z forward);
+        NaN for a frame without a pose.
+
+    Returns
+    -------
+    (F, 3) float64
+        Yaw, pitch and roll over 180 degrees (so in [-1, 1]), with ``R = R_y(yaw) R_x(pitch) R_z(roll)``;
+        0 where the rotation is NaN.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from facedrive.export.livelink import head_angles
+    >>> a = np.deg2rad(18.0)  # a turn of 18 degrees about +y (up): the nose toward the face's left
+    >>> turn = np.array([[[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]])
+    >>> head_angles(turn).round(6).tolist()
+    [[0.1, 0.0, 0.0]]
+    """
+    r = np.asarray(rotations, dtype=np.float64)
+    if r.ndim != 3 or r.shape[1:] != (3, 3):
+        raise FaceDriveError(f"head rotations: expected shape (F, 3, 3), got {r.shape}")
+    yaw = np.arctan2(r[:, 0, 2], r[:, 2, 2])
+    pitch = np.arcsin(np.clip(-r[:, 1, 2], -1.0, 1.0))
+    roll = np.arctan2(r[:, 1, 0], r[:, 1, 1])
+    angles = np.stack([yaw, pitch, roll], axis=1) / np.pi
+    return np.where(np.isfinite(angles), angles, 0.0)
+
+
+def head_rotations(result):
+    """The head rotations per frame in the mesh's axes of an animated take, or None when it was not stabilised.
+
+    Parameters
+    ----------
+    result : facedrive.animate.AnimationResult
+        Its ``stabilisation`` (the head motion removed) and, when retargeted, its
+        ``retargeter`` (which expresses the actor's head motion in the mesh's frame).
+
+    Returns
+    -------
+    (F, 3, 3) float64 or None
+        NaN on frames without a head pose.
+    """
+    stabilisation = getattr(result, "stabilisation", None)
+    if stabilisation is None:
+        return None
+    rotations, translations = stabilisation.rotations, stabilisation.translations
+    retargeter = getattr(result, "retargeter", None)
+    if retargeter is not None:
+        rotations, _ = retargeter.pose_to_mesh(rotations, translations)
+    return np.asarray(rotations, dtype=np.float64)
+
+
 def write_livelink_csv(path, weights, names, frame_rate: float, *, overrides: dict | None = None,
-                       source: str = "rig") -> ArkitMapping:
+                       source: str = "rig", head=None) -> ArkitMapping:
     """Write rig weight curves as a Live Link Face CSV (see the module notes for the layout).
 
     Parameters
@@ -227,6 +295,9 @@ def write_livelink_csv(path, weights, names, frame_rate: float, *, overrides: di
         Shape name -> ARKit name (or None), from :func:`read_curves_map`.
     source : str
         Named in the errors.
+    head : (F, 3, 3) array, optional
+        Head rotation per frame in the mesh's axes (NaN where unknown), written as the head
+        columns (:func:`head_angles`); zeros without it.
 
     Returns
     -------
@@ -255,9 +326,14 @@ def write_livelink_csv(path, weights, names, frame_rate: float, *, overrides: di
     for column, arkit in enumerate(ARKIT_BLENDSHAPES):
         if arkit in mapping.sources:
             curves[:, column] = weights[:, list(mapping.sources[arkit])].mean(axis=1)
-    cells = np.char.mod("%.8f", curves)
-    tail = ",0" * len(HEAD_AND_EYE_COLUMNS)
-    rows = [f"{code},{_BLENDSHAPE_COUNT},{','.join(row)}{tail}"
+    extra = np.zeros((len(weights), len(HEAD_AND_EYE_COLUMNS)))
+    if head is not None:
+        angles = head_angles(head)
+        if len(angles) != len(weights):
+            raise FaceDriveError(f"head: {len(angles)} rotations for {len(weights)} frames")
+        extra[:, :3] = angles
+    cells = np.char.mod("%.8f", np.concatenate([curves, extra], axis=1))
+    rows = [f"{code},{_BLENDSHAPE_COUNT},{','.join(row)}"
             for code, row in zip(livelink_timecodes(len(weights), frame_rate), cells, strict=True)]
     text = ",".join(LIVE_LINK_FACE_COLUMNS) + "\n" + "\n".join(rows) + "\n"
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -15,6 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import FaceDriveError, one_of
 from ..mesh import Mesh
 from .stream import FrameFolderWriter, FrameWriter, NpzFrameWriter, RawFrameWriter
@@ -97,7 +99,7 @@ CURVES_LAYOUTS = ("weights", "livelink")
 
 
 def _weights_csv(path, mesh, frames, frame_rate, *, units="cm", rig=None, curves="weights", curves_map=None,
-                 rig_source="rig", **_) -> list[str]:
+                 rig_source="rig", head_rotations=None, **_) -> list[str]:
     from .rig import fit_rig, write_weights_csv
 
     if rig is None:
@@ -108,8 +110,15 @@ def _weights_csv(path, mesh, frames, frame_rate, *, units="cm", rig=None, curves
         from .livelink import read_curves_map, write_livelink_csv
 
         overrides = read_curves_map(curves_map) if curves_map else None
-        mapping = write_livelink_csv(path, fit.weights, rig.names, frame_rate, overrides=overrides, source=rig_source)
-        lines.append(f"Live Link Face CSV: {len(mapping.sources)} of 52 ARKit curves from {len(rig.names)} rig shapes")
+        mapping = write_livelink_csv(path, fit.weights, rig.names, frame_rate, overrides=overrides, source=rig_source,
+                                     head=head_rotations)
+        if head_rotations is None:
+            head = "head columns 0 (the take was not stabilised: no head motion known)"
+        else:
+            posed = int(np.isfinite(head_rotations).all(axis=(1, 2)).sum())
+            head = f"head yaw/pitch/roll from the stabilisation ({posed} of {len(head_rotations)} frames posed)"
+        lines.append(f"Live Link Face CSV: {len(mapping.sources)} of 52 ARKit curves from {len(rig.names)} rig shapes; "
+                     f"{head}; eye rotation columns 0 (markers do not track the eyeballs)")
     else:
         write_weights_csv(path, fit, frame_rate)
     return lines
