@@ -33,7 +33,8 @@ import numpy as np
 import facedrive
 from facedrive.animate import animate_take
 from facedrive.datasets import load_face_model, static_vertices
-from facedrive.export import (read_glb, read_point_cache, read_usd, usd_available, write_glb, write_morph_glb,
+from facedrive.export import (noise_scale, read_glb, read_point_cache, read_usd, usd_available, write_glb,
+                              write_morph_glb,
                               write_obj_sequence, write_point_cache, write_review_page, write_usd)
 from facedrive.export.fbx import write_fbx, write_morph_fbx
 from facedrive.export.rig import Rig, fit_rig
@@ -184,6 +185,8 @@ def output_table(folder: Path, quick: bool):
                 ("GLB quantized, 16 targets", {"targets": 15}),
                 ("GLB float, 16 targets", {"targets": 15, "encoding": "float"}),
                 ("GLB quantized, 64 targets", {"targets": 63}),
+                ("GLB quantized, RMS at the noise scale (the previous default)",
+                 {"error_scale": noise_scale(frames), "max_error": np.inf}),
                 ("GLB meshopt, default count", {"encoding": "meshopt"})]
     for label, kwargs in settings:
         path = folder / (re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-") + ".glb")
@@ -240,26 +243,61 @@ def output_table(folder: Path, quick: bool):
 # ----------------------------------------------------------------------------- criterion
 
 
+SHARED = ROOT.parent / "shared" / "data"
+
+
+def _real_takes():
+    """The animface jaw take (../shared) driven on the ICT and the MakeHuman heads, when it is there."""
+    take_path, makehuman = SHARED / "animface" / "jaw.c3d", SHARED / "makehuman" / "head_neutral.obj"
+    if not take_path.exists() or not makehuman.exists():
+        print(f"criterion: {take_path} or {makehuman} absent: real takes skipped", file=sys.stderr)
+        return []
+    from facedrive.motion import read_take
+    from facedrive.register import register_markers
+
+    take = read_take(take_path)
+    takes = []
+    for head, mesh in (("ICT", load_face_model().mesh()), ("MakeHuman", load_mesh(makehuman))):
+        landmarks = json.loads((ROOT / "benchmarks" / "data" / f"landmarks_{head.lower()}.json").read_text())
+        mapping = register_markers(mesh, take, landmarks, snap="vertex").mapping
+        result = animate_take(mesh, take, mapping, anchors="auto")
+        takes.append((f"real jaw take on {head} ({mesh.n_vertices} vertices)", mesh,
+                      np.asarray(result.frames, dtype=np.float64), result.frame_rate, None))
+    return takes
+
+
 def criterion_table(quick: bool):
+    """The default count (largest error at most 1 mm) against the previous one (RMS at the noise scale), per take."""
     model = load_face_model()
     cases = [(seed, noise, fps) for seed in (0, 1, 2) for noise in (0.1, 0.3, 1.0) for fps in (30.0, 60.0)]
     if quick:
         cases = cases[:4]
-    rows = []
+    bundled = load_bundled_take()
+    mesh, frames, rate = _drive(bundled, model)
+    takes = [("bundled take (10 s, 0.3 mm noise)", mesh, frames, rate, bundled.ground_truth(model))]
     for seed, noise, fps in cases:
         synthetic = synthesize_take(seed=seed + 10, duration_s=6.0, fps=fps, noise_mm=noise, model=model)
         mesh, frames, rate = _drive(synthetic, model)
-        truth = synthetic.ground_truth(model)
+        takes.append((f"synthetic seed {seed + 10}, {noise} mm, {fps:g} fps", mesh, frames, rate,
+                      synthetic.ground_truth(model)))
+    takes += _real_takes()
+    rows = []
+    for label, mesh, frames, rate, truth in takes:
         with tempfile.TemporaryDirectory() as tmp:
-            chosen = write_glb(Path(tmp) / "c.glb", mesh, frames, rate, encoding="float")
+            chosen = write_glb(Path(tmp) / "c.glb", mesh, frames, rate, meters_per_unit=0.01)
             default = read_glb(Path(tmp) / "c.glb").file_frames
-            write_glb(Path(tmp) / "s.glb", mesh, frames, rate, targets=15, encoding="float")
-            sixteen = read_glb(Path(tmp) / "s.glb").file_frames
-        rows.append({"seed": seed + 10, "noise_mm": noise, "fps": fps, "targets": chosen.n_targets,
-                     "scale": chosen.error_scale, "rms_exact": chosen.rms_error, "truth_chosen": _rms(default, truth),
-                     "truth_16": _rms(sixteen, truth), "truth_exact": _rms(frames, truth)})
-        print(f"criterion: seed {seed + 10} noise {noise} mm {fps:g} fps -> {chosen.n_targets} targets",
-              file=sys.stderr)
+            old = write_glb(Path(tmp) / "o.glb", mesh, frames, rate, meters_per_unit=0.01,
+                            error_scale=noise_scale(frames), max_error=np.inf)
+            previous = read_glb(Path(tmp) / "o.glb").file_frames
+        rows.append({"take": label, "frames": len(frames), "targets": chosen.n_targets, "max": chosen.max_error,
+                     "rms": chosen.rms_error, "mb": chosen.file_bytes / 1e6, "seconds": chosen.seconds,
+                     "old_targets": old.n_targets, "old_max": old.max_error, "old_mb": old.file_bytes / 1e6,
+                     "old_seconds": old.seconds,
+                     "truth_chosen": float("nan") if truth is None else _rms(default, truth),
+                     "truth_old": float("nan") if truth is None else _rms(previous, truth),
+                     "truth_exact": float("nan") if truth is None else _rms(frames, truth)})
+        print(f"criterion: {label}: {old.n_targets} -> {chosen.n_targets} targets, largest error "
+              f"{old.max_error:.4f} -> {chosen.max_error:.4f} cm", file=sys.stderr)
     return rows
 
 
@@ -284,8 +322,11 @@ def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
     fbx, glb = by_label.get("FBX, default basis (Blender's exporter)"), by_label["GLB quantized, default count"]
     against_glb = "" if fbx is None else (
         f" FBX against the GLB (quantized, default count), same basis, same run: {fbx['bytes'] / glb['bytes']:.2f}x "
-        f"the size, {fbx['seconds'] / glb['seconds']:.1f}x the write time (Blender's start and its Python exporter, "
-        f"which loops over every vertex of every shape and bakes every frame).")
+        f"the size, {fbx['seconds'] / glb['seconds']:.1f}x the write time (Blender's start, about 1-2 s idle, and "
+        f"its Python exporter, which bakes every frame of every shape key; its per-vertex shape-key loop is "
+        f"replaced by facedrive's vectorised one, which took the export inside Blender from 20.2 s to 10.6 s, "
+        f"profiled, on this take's 74 shapes; the part facedrive's script feeds Blender with foreach_set is 0.6 s "
+        f"of it).")
     lines += ["", "Notes: " + "; ".join(f"{r['output']}: {r['note']}" for r in rows if r.get("note")) + "."
               + against_glb, "",
               "## Which clients read each", "",
@@ -299,20 +340,23 @@ def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
               "The validator does not check inside EXT_meshopt_compression (it reports it as unsupported, an "
               "info).", "",
               "## The morph-target count across takes", "",
-              "Synthetic 6 s takes (other seeds than the bundled one), three marker-noise levels and two frame rates. "
-              "The default count is the smallest whose RMS error is below the take's noise scale (the RMS of its "
-              "temporally white modes). RMS against the ground truth, cm:", "",
-              "| seed | noise (mm) | fps | targets | noise scale | RMS vs exact | truth: chosen | truth: 16 "
-              "| truth: exact |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "The default count is the smallest whose largest vertex error over every vertex of every frame, "
+              "measured on the file's stored (quantized) data, is at most 1 mm (`GLB_MAX_ERROR_M`; bisection "
+              "from the count where the RMS reaches 1 mm, cap 128 targets). The previous default stopped where "
+              "the RMS reached the take's noise scale. Quantized GLB of each take, both counts, same run; errors "
+              "against the exact frames, RMS against the ground truth where the take has one (cm):", "",
+              "| take | frames | targets | max err | RMS err | MB | write (s) | previous: targets | max err | MB "
+              "| write (s) | truth: chosen | truth: previous | truth: exact |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in criterion:
-        lines.append(f"| {c['seed']} | {c['noise_mm']} | {c['fps']:g} | {c['targets']} | {c['scale']:.4f} | "
-                     f"{c['rms_exact']:.4f} | {c['truth_chosen']:.4f} | {c['truth_16']:.4f} | {c['truth_exact']:.4f} |")
-    better = sum(c["truth_chosen"] <= c["truth_exact"] for c in criterion)
-    lines += ["", f"The chosen basis is at least as close to the ground truth as the exact frames in {better} of "
-              f"{len(criterion)} takes: the modes it leaves out are, on these takes, mostly marker noise. Its largest "
-              "vertex error against the exact frames is larger than its RMS (see the first table): a rare, local "
-              "motion that few frames share is cut with the noise; `--glb-targets` keeps more.", ""]
+        lines.append(f"| {c['take']} | {c['frames']} | {c['targets']} | {c['max']:.4f} | {c['rms']:.4f} | "
+                     f"{c['mb']:.2f} | {c['seconds']:.2f} | {c['old_targets']} | {c['old_max']:.4f} | "
+                     f"{c['old_mb']:.2f} | {c['old_seconds']:.2f} | {c['truth_chosen']:.4f} | {c['truth_old']:.4f} | "
+                     f"{c['truth_exact']:.4f} |")
+    met = sum(c["max"] <= 0.1 for c in criterion)
+    lines += ["", f"The largest error is at most 0.1 cm in {met} of {len(criterion)} takes. The cost is the size: "
+              "a noisy take needs many modes, because its noise reaches 1 mm at some vertex of some frame; "
+              "`--glb-max-error` trades it back (and `--glb-error-scale` bounds the RMS instead).", ""]
     return "\n".join(lines)
 
 

@@ -33,6 +33,10 @@ __all__ = ["PREVIEW_SUFFIXES", "preview_gif", "preview_mp4", "gif_delays", "DEFA
 
 #: Preview formats: animated GIF and H.264 MP4.
 PREVIEW_SUFFIXES = (".gif", ".mp4")
+#: x264's speed preset for MP4 previews. Measured on 300 frames of the ICT head at 480 x 544, CRF 15 (quality 7):
+#: "veryfast" encodes in 0.56x the CPU time of x264's default "medium", in a smaller file (0.37 against 0.42 MB),
+#: at 44.5 dB PSNR against the rendered frames (medium: 45.3 dB); "ultrafast" saves little more CPU for a 4x file.
+MP4_PRESET = "veryfast"
 #: Most images in a GIF preview by default: 20 s at 30 frames/s, a longer take at a fraction of its rate.
 DEFAULT_GIF_FRAMES = 600
 _MIN_GIF_DELAY_CS = 2
@@ -201,7 +205,7 @@ def preview_mp4(path, frames, faces, frame_rate: float, *, view="front", size: t
     def write(tmp: Path) -> None:  # each frame rendered, encoded (ffmpeg runs beside us) and dropped
         writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=rate, codec="libx264",
                                              pix_fmt_out="yuv420p", quality=int(quality), macro_block_size=2,
-                                             output_params=["-f", "mp4"])
+                                             output_params=["-preset", MP4_PRESET, "-f", "mp4"])
         writer.send(None)
         try:
             for image in preview_images(frames, triangles, view, (width, height), progress):

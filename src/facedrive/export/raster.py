@@ -85,9 +85,13 @@ def rasterise(polygons: np.ndarray, colours: np.ndarray, size: tuple[int, int]) 
     left, right = np.minimum(along, short), np.maximum(along, short)
     first_col = np.clip(np.ceil(left - 0.5), 0, width).astype(np.int64)
     end_col = np.clip(np.ceil(right - 0.5), 0, width).astype(np.int64)
-    span_index, column = _expand(first_col, np.maximum(end_col - first_col, 0))  # one entry per covered pixel
+    # one entry per covered pixel: a span's pixels are consecutive, so each is its span's first pixel (as a flat
+    # image index) plus its place among all the entries minus the span's first entry; two repeats, no gathers
+    count = np.maximum(end_col - first_col, 0)
+    entries = np.cumsum(count) - count
+    pixel = np.repeat(row * width + first_col - entries, count) + np.arange(int(count.sum()))
     rank = np.zeros(height * width, dtype=np.int32)  # 0: background; t + 1: triangle t
-    np.maximum.at(rank, row[span_index] * width + column, (triangle[span_index] + 1).astype(np.int32))
+    np.maximum.at(rank, pixel, np.repeat((triangle + 1).astype(np.int32), count))
     # the palette as one 32-bit word per colour: a 1-D gather, viewed back as bytes
     palette = np.zeros((len(colours) + 1, 4), dtype=np.uint8)
     palette[0, :3] = _BACKGROUND
@@ -138,6 +142,9 @@ def preview_images(frames, triangles: np.ndarray, view, size: tuple[int, int], p
     shift = np.array([width / 2 - scale * (x0 + x1) / 2, height / 2 + scale * (y0 + y1) / 2])
     flip = np.array([scale, -scale])  # image rows run downwards
     step = max(1, n // 50)
+
+    # one frame at a time; ffmpeg encodes in its own process meanwhile (drawing with two threads measured 1.2x
+    # the CPU time and no faster on a shared 2-core machine: numpy's loops here are short)
     for i in range(n):
         scene = _scene(np.asarray(frames[i], dtype=np.float64), triangles, camera)
         colours = np.rint(255 * _facecolors(scene, triangles, None, None, None, _SKIN)[:, :3]).astype(np.uint8)
