@@ -251,7 +251,7 @@ def head_angles(rotations) -> np.ndarray:
     pitch = np.arcsin(np.clip(-r[:, 1, 2], -1.0, 1.0))
     roll = np.arctan2(r[:, 1, 0], r[:, 1, 1])
     angles = np.stack([yaw, pitch, roll], axis=1) / np.pi
-    return np.where(np.isfinite(angles), angles, 0.0)
+    return np.where(np.isfinite(angles), angles, 0.0) + 0.0  # + 0.0: no "-0.0" in the file
 
 
 def head_rotations(result):
