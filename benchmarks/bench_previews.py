@@ -124,8 +124,9 @@ def _child(kind: str, take: str, out: str, n_old: int) -> dict:
         result["frames"] = len(subset)
     t1, c1 = time.perf_counter(), time.process_time()
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # the encoder's CPU seconds; not its peak: RUSAGE_CHILDREN's ru_maxrss counts the forked copy of this process
     result.update(wall_s=t1 - t0, cpu_s=c1 - c0, peak_mb=_peak_mb(), before_mb=before,
-                  encoder_cpu_s=children.ru_utime + children.ru_stime, encoder_peak_mb=children.ru_maxrss / 1024)
+                  encoder_cpu_s=children.ru_utime + children.ru_stime)
     if kind in ("mp4", "gif"):
         result["file_mb"] = os.path.getsize(out) / 1e6
     return result
@@ -136,13 +137,13 @@ def _run(kind: str, take: Path, folder: Path, n_old: int, baseline: Path | None 
     plain = kind.removesuffix("-before")
     out = folder / f"preview.{'gif' if plain == 'gif' else 'mp4'}"
     env = dict(os.environ)
-    if plain != kind:
+    if plain != kind:  # the child reports the plain kind; the caller files it under ``kind``
         env["PYTHONPATH"] = str(baseline) + os.pathsep + env.get("PYTHONPATH", "")
     done = subprocess.run([sys.executable, __file__, "--child", plain, str(take), str(out), str(n_old)],
                           capture_output=True, text=True, env=env)
     for line in done.stdout.splitlines():
         if line.startswith("RESULT "):
-            return json.loads(line[len("RESULT "):])
+            return {**json.loads(line[len("RESULT "):]), "kind": kind}
     return {"kind": kind, "error": (done.stderr.strip().splitlines() or ["no output"])[-1]}
 
 
@@ -151,14 +152,15 @@ def _unpack(commit: str, folder: Path) -> Path:
     root = Path(__file__).resolve().parents[1]
     archive = subprocess.run(["git", "-C", str(root), "archive", commit, "src/facedrive"], capture_output=True,
                              check=True).stdout
+    folder.mkdir(parents=True, exist_ok=True)
     subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True)
     return folder / "src"
 
 
 def _row(label: str, r: dict, target: bool) -> str:
-    met = "met" if r["wall_s"] <= 20 and r["peak_mb"] <= 500 and r["encoder_peak_mb"] <= 500 else "MISSED"
+    met = "met" if r["wall_s"] <= 20 and r["peak_mb"] <= 500 else "MISSED"
     return (f"| {label} | {r['wall_s']:.1f} s | {r['cpu_s']:.1f} + {r['encoder_cpu_s']:.1f} CPU-s | "
-            f"{r['peak_mb']:.0f} MB ({r['before_mb']:.0f} MB before it started); encoder {r['encoder_peak_mb']:.0f} MB "
+            f"{r['peak_mb']:.0f} MB ({r['before_mb']:.0f} MB before it started) "
             f"| {r['file_mb']:.1f} MB | {'<= 20 s, <= 500 MB: ' + met if target else ''} |")
 
 
@@ -172,7 +174,7 @@ def report(take: dict, runs: dict, repeats: int) -> str:
              f"measurement is a fresh child process, the fastest of {repeats}; peak memory is the child's whole "
              "resident set (`VmHWM`: Python, numpy, matplotlib, the take's frames as they are read); the encoder "
              "(ffmpeg, a child process: x264 preset `veryfast`, CRF 15, yuv420p, raw RGB frames through a pipe) is "
-             "shown beside, its CPU seconds and peak from `RUSAGE_CHILDREN`. The target counts wall time; on a "
+             "shown beside, its CPU seconds from `RUSAGE_CHILDREN` (its own peak memory is not measured). The target counts wall time; on a "
              "shared machine the CPU seconds are the steadier figure.", "",
              f"Take: {take['frames']:,} frames at {take['frame_rate']:.0f} frames/s on the {take['vertices']:,}-vertex "
              f"ICT head ({take['dtype']}, {take['frames'] * take['vertices'] * 12 / 1e6:.0f} MB of frames).", "",

@@ -112,7 +112,9 @@ def _scene(vertices: np.ndarray, triangles: np.ndarray, camera: np.ndarray) -> _
     # back-face culling: counter-clockwise (outward) triangles face the camera
     visible = np.flatnonzero((normals[:, 2] > 0) & (length > 0))
     depth = z[a[visible]] + z[b[visible]] + z[c[visible]]  # three times the mean: the same order
-    order = visible[np.argsort(depth, kind="stable")]
+    # numpy's default (SIMD) sort: 4-5x faster than the stable one on a face's 17k visible triangles, a
+    # third of a preview frame's time; triangles of exactly equal depth sums may come in either order
+    order = visible[np.argsort(depth)]
     shade = np.clip(normals[order] @ _LIGHT / length[order], 0.0, 1.0)
     corners = np.stack([triangles[order, k] for k in range(3)], axis=1)  # (T', 3) vertex indices
     polygons = np.stack([x[corners], y[corners]], axis=2)  # (T', 3, 2)
