@@ -186,7 +186,7 @@ def output_table(folder: Path, quick: bool):
                 ("GLB float, 16 targets", {"targets": 15, "encoding": "float"}),
                 ("GLB quantized, 64 targets", {"targets": 63}),
                 ("GLB quantized, RMS at the noise scale (the previous default)",
-                 {"error_scale": noise_scale(frames), "max_error": np.inf}),
+                 {"error_scale": noise_scale(frames), "max_error": np.inf, "max_targets": PREVIOUS_CAP}),
                 ("GLB meshopt, default count", {"encoding": "meshopt"})]
     for label, kwargs in settings:
         path = folder / (re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-") + ".glb")
@@ -244,6 +244,8 @@ def output_table(folder: Path, quick: bool):
 
 
 SHARED = ROOT.parent / "shared" / "data"
+#: The target cap of the previous default (RMS at the noise scale, at most 64 targets).
+PREVIOUS_CAP = 64
 
 
 def _real_takes():
@@ -287,7 +289,7 @@ def criterion_table(quick: bool):
             chosen = write_glb(Path(tmp) / "c.glb", mesh, frames, rate, meters_per_unit=0.01)
             default = read_glb(Path(tmp) / "c.glb").file_frames
             old = write_glb(Path(tmp) / "o.glb", mesh, frames, rate, meters_per_unit=0.01,
-                            error_scale=noise_scale(frames), max_error=np.inf)
+                            error_scale=noise_scale(frames), max_error=np.inf, max_targets=PREVIOUS_CAP)
             previous = read_glb(Path(tmp) / "o.glb").file_frames
         rows.append({"take": label, "frames": len(frames), "targets": chosen.n_targets, "max": chosen.max_error,
                      "rms": chosen.rms_error, "mb": chosen.file_bytes / 1e6, "seconds": chosen.seconds,
@@ -322,11 +324,10 @@ def markdown(rows, npz_seconds, driven_rms, shape, criterion, quick) -> str:
     fbx, glb = by_label.get("FBX, default basis (Blender's exporter)"), by_label["GLB quantized, default count"]
     against_glb = "" if fbx is None else (
         f" FBX against the GLB (quantized, default count), same basis, same run: {fbx['bytes'] / glb['bytes']:.2f}x "
-        f"the size, {fbx['seconds'] / glb['seconds']:.1f}x the write time (Blender's start, about 1-2 s idle, and "
-        f"its Python exporter, which bakes every frame of every shape key; its per-vertex shape-key loop is "
-        f"replaced by facedrive's vectorised one, which took the export inside Blender from 20.2 s to 10.6 s, "
-        f"profiled, on this take's 74 shapes; the part facedrive's script feeds Blender with foreach_set is 0.6 s "
-        f"of it).")
+        f"the size, {fbx['seconds'] / glb['seconds']:.1f}x the write time (Blender's start and its Python exporter, "
+        f"which bakes every frame of every shape key; facedrive replaces the exporter's per-vertex shape-key loop "
+        f"with a vectorised one, -10 % of Blender's CPU time on 64 shapes, docs/animation.md; the wall ratio "
+        f"swings with the machine's load).")
     lines += ["", "Notes: " + "; ".join(f"{r['output']}: {r['note']}" for r in rows if r.get("note")) + "."
               + against_glb, "",
               "## Which clients read each", "",
