@@ -385,11 +385,17 @@ def _target_basis(base: np.ndarray, frames: np.ndarray, n_modes: int | None, err
                                          np.concatenate([np.ones((f, 1)), weights], axis=1), displacements)
                 return largest <= max_error
 
-            # bisection over (low, top]: the largest error falls with the count, though not
-            # strictly, so the count found meets the bound and the one below it does not
+            # doubling from the RMS count, then bisection: the largest error falls with the count,
+            # though not strictly, so the count found meets the bound and the one below it does not
+            # (doubling first keeps the checks, each a product of the frames by k targets, small)
             if not meets(n_modes):
-                low, n_modes = n_modes, top
-                if meets(top):
+                low, high = n_modes, min(top, max(2 * n_modes, n_modes + 1))
+                met = meets(high)
+                while not met and high < top:
+                    low, high = high, min(top, 2 * high)
+                    met = meets(high)
+                n_modes = high  # top, unmet, when the cap stops the search
+                if met:
                     while n_modes - low > 1:
                         middle = (low + n_modes) // 2
                         low, n_modes = (low, middle) if meets(middle) else (middle, n_modes)
