@@ -13,6 +13,7 @@ from facedrive.animate import animate_take
 from facedrive.motion import parse_frame_range
 from facedrive.cli import main
 from facedrive.motion import Take, load_bundled_take, write_c3d, write_take
+from facedrive.export.gltf import GLB_MAX_TARGETS
 
 
 @pytest.fixture(scope="module")
@@ -241,7 +242,7 @@ def test_animate_option_errors_name_the_flag_before_reading_the_take(files, caps
     cases = [
         (["-o", d / "x.glb", "--glb-max-targets", "0"], "--glb-max-targets"),
         (["-o", d / "x.glb", "--glb-targets", "-1"], "--glb-targets"),
-        (["-o", d / "x.glb", "--glb-targets", "80"], "--glb-max-targets 64"),
+        (["-o", d / "x.glb", "--glb-targets", "200"], f"--glb-max-targets {GLB_MAX_TARGETS}"),
         (["-o", d / "x.glb", "--glb-error-scale", "-2"], "--glb-error-scale"),
         (["-o", d / "x.npz", "--glb-targets", "3"], "--glb-targets: applies to GLB and FBX output only"),
         (["-o", d / "x.fbx", "--glb-encoding", "float"], "--glb-encoding: applies to GLB output only"),

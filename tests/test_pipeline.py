@@ -9,6 +9,7 @@ import pytest
 import facedrive as fd
 from facedrive.animate import TakePreparation
 from facedrive.pipeline import OutputConfig, TakeInputs, job_from_fields
+from facedrive.export.gltf import GLB_MAX_TARGETS
 
 
 def test_a_row_maps_to_the_job_by_field_names():
@@ -37,7 +38,7 @@ def test_each_preparation_field_is_checked_where_it_is_declared(fields, match):
 @pytest.mark.parametrize(("fields", "match"), [
     (dict(output=Path("o.npz"), glb_targets=3), "--glb-targets: applies to GLB and FBX output only"),
     (dict(output=Path("o.csv")), "needs --rig"),
-    (dict(output=Path("o.glb"), glb_targets=80), "exceed --glb-max-targets 64"),
+    (dict(output=Path("o.glb"), glb_targets=200), f"exceed --glb-max-targets {GLB_MAX_TARGETS}"),
     (dict(output=Path("o.abc")), "unknown output '.abc'"),
     (dict(output=Path("o.npz"), blender=Path("blender")), "--blender: applies to FBX output only"),
     (dict(output=Path("o.glb"), curves="livelink"), "--curves: applies to a rig's weights CSV"),
