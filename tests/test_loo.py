@@ -1,4 +1,9 @@
-"""Fast leave-one-marker-out prediction (facedrive.loo) against one set-up per left-out marker."""
+"""Fast leave-one-marker-out prediction (facedrive.loo) against one set-up per left-out marker.
+
+The exactness checks run on the paper's sparse ICT face (620 vertices, the same landmarks and blendshapes): the
+reference is one set-up per left-out marker, which on the 11,248-vertex face costs seconds per case. One case
+runs on the full face too.
+"""
 
 from __future__ import annotations
 
@@ -28,34 +33,45 @@ def _reference(mesh, markers, options, y):
     return out
 
 
-@pytest.fixture(scope="module")
-def layout(face_model):
-    markers = np.unique(face_model.landmarks[::4])  # 17 landmarks over the face
+def _layout(model):
+    markers = np.unique(model.landmarks[::4])  # 17 landmarks over the face
     rng = np.random.default_rng(1)
-    frames = face_model.neutral + face_model.expressions[:3]
+    frames = model.neutral + model.expressions[:3]
     return markers, frames, rng
 
 
-@pytest.mark.parametrize("options", [
-    {}, {"formulation": "absolute"}, {"beta": np.inf}, {"anchors": "some"}, {"beta": np.inf, "anchors": "some"},
-    {"method": "lle"},
-])
-def test_predictions_equal_one_set_up_per_marker(face_model, layout, options):
-    markers, frames, rng = layout
-    mesh = face_model.mesh()
+@pytest.fixture(scope="module")
+def layout(sparse_face_model):
+    return _layout(sparse_face_model)
+
+
+def _check_against_one_set_up_per_marker(model, markers, frames, rng, options):
+    mesh = model.mesh()
     options = dict(options, dtype="float64")
-    if options.get("anchors") == "some":
-        options["anchors"] = np.setdiff1d(np.arange(0, mesh.n_vertices, 1500), markers)
+    if options.get("anchors") == "some":  # about 8 static vertices that are not markers
+        options["anchors"] = np.setdiff1d(np.arange(0, mesh.n_vertices, mesh.n_vertices // 8), markers)
     y = frames[:, markers] + rng.normal(scale=0.05, size=(3, len(markers), 3))
     predicted = LeaveOneOut(fd.FaceDriver(mesh, markers, **options)).predict(y)
     np.testing.assert_allclose(predicted, _reference(mesh, markers, options, y), atol=1e-10)
     assert not np.allclose(predicted, y, atol=1e-3)  # predicted, not copied
 
 
+@pytest.mark.parametrize("options", [
+    {}, {"formulation": "absolute"}, {"beta": np.inf}, {"anchors": "some"}, {"beta": np.inf, "anchors": "some"},
+    {"method": "lle"},
+])
+def test_predictions_equal_one_set_up_per_marker(sparse_face_model, layout, options):
+    _check_against_one_set_up_per_marker(sparse_face_model, *layout, options)
+
+
+def test_predictions_equal_one_set_up_per_marker_on_the_full_face(face_model):
+    _check_against_one_set_up_per_marker(face_model, *_layout(face_model), {})
+
+
 @pytest.mark.parametrize("beta", [10.0, np.inf])
-def test_surface_points_are_a_rank_one_downdate_too(face_model, layout, beta):
+def test_surface_points_are_a_rank_one_downdate_too(sparse_face_model, layout, beta):
     markers, frames, rng = layout
-    mesh = face_model.mesh()
+    mesh = sparse_face_model.mesh()
     points = SurfacePoints.from_vertices(markers, mesh)
     weights = rng.random(points.weights.shape) + 0.2
     points = SurfacePoints(points.faces, weights / weights.sum(axis=1, keepdims=True))
@@ -65,9 +81,9 @@ def test_surface_points_are_a_rank_one_downdate_too(face_model, layout, beta):
                                _reference(mesh, points, {"beta": beta, "dtype": "float64"}, y), atol=1e-10)
 
 
-def test_missing_markers_are_left_out_of_every_prediction(face_model, layout):
+def test_missing_markers_are_left_out_of_every_prediction(sparse_face_model, layout):
     markers, frames, rng = layout
-    mesh = face_model.mesh()
+    mesh = sparse_face_model.mesh()
     y = frames[:, markers] + rng.normal(scale=0.05, size=(3, len(markers), 3))
     y[1, 3] = np.nan
     y[2, [0, 7]] = np.nan
@@ -81,9 +97,9 @@ def test_missing_markers_are_left_out_of_every_prediction(face_model, layout):
         np.testing.assert_allclose(predicted[f, gone], driver.drive(y[f], missing="solve")[markers[gone]], atol=1e-10)
 
 
-def test_a_batch_equals_its_frames_and_float32_is_close(face_model, layout):
+def test_a_batch_equals_its_frames_and_float32_is_close(sparse_face_model, layout):
     markers, frames, rng = layout
-    mesh = face_model.mesh()
+    mesh = sparse_face_model.mesh()
     y = frames[:, markers] + rng.normal(scale=0.05, size=(3, len(markers), 3))
     exact = LeaveOneOut(fd.FaceDriver(mesh, markers, dtype="float64"))
     batch = exact.predict(y)
@@ -92,19 +108,19 @@ def test_a_batch_equals_its_frames_and_float32_is_close(face_model, layout):
     assert np.abs(rough - batch).max() < 1e-4 * np.ptp(mesh.vertices)
 
 
-def test_unpredictable_markers_and_frames_are_nan(face_model):
-    mesh = face_model.mesh()
+def test_unpredictable_markers_and_frames_are_nan(sparse_face_model):
+    mesh = sparse_face_model.mesh()
     # LTSA with d = 3 needs 4 non-coplanar labels: with 4 markers none can be left out
-    markers = face_model.landmarks[[0, 20, 40, 60]]
+    markers = sparse_face_model.landmarks[[0, 20, 40, 60]]
     driver = fd.FaceDriver(mesh, markers, dim=3, dtype="float64")
     loo = LeaveOneOut(driver)
     assert loo.unpredictable.all()
-    assert np.isnan(loo.predict(face_model.neutral[markers])).all()
+    assert np.isnan(loo.predict(sparse_face_model.neutral[markers])).all()
 
 
-def test_bad_input_is_refused(face_model, layout):
+def test_bad_input_is_refused(sparse_face_model, layout):
     markers, frames, _ = layout
-    driver = fd.FaceDriver(face_model.mesh(), markers)
+    driver = fd.FaceDriver(sparse_face_model.mesh(), markers)
     loo = LeaveOneOut(driver)
     with pytest.raises(FaceDriveError, match="expected shape"):
         loo.predict(np.zeros((2, 3)))
