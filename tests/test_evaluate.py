@@ -32,15 +32,16 @@ def test_left_out_markers_are_predicted_better_than_standing_still(face_model, m
     assert cv.rms > 0  # a left-out marker is predicted, not copied
 
 
-def test_the_prior_reaches_the_left_out_drivers(face_model):
-    """prior= goes to every left-out driver: with the take's own blendshape among the examples it predicts better."""
-    markers = np.unique(face_model.landmarks[::5])
-    _, take = _jaw_take(face_model, markers)
+def test_the_prior_reaches_the_left_out_drivers(sparse_face_model):
+    """prior= goes to every left-out driver: with the take's own blendshape among the examples it predicts better
+    (on the 620-vertex sparse face: a prior has no downdate, so this is one set-up per marker)."""
+    markers = np.unique(sparse_face_model.landmarks[::5])
+    _, take = _jaw_take(sparse_face_model, markers)
     mapping = {f"m{i}": int(i) for i in markers}
     options = dict(method="sslpa-ltsa", frame_step=1, stabilise=False, retarget=None, anchors="none",
                    neutral_frames="0:1")
-    plain = leave_one_out(face_model.mesh(), take, mapping, **options)
-    prior = leave_one_out(face_model.mesh(), take, mapping, prior=face_model.expressions[:30], **options)
+    plain = leave_one_out(sparse_face_model.mesh(), take, mapping, **options)
+    prior = leave_one_out(sparse_face_model.mesh(), take, mapping, prior=sparse_face_model.expressions[:30], **options)
     assert prior.rms < plain.rms
 
 
@@ -74,9 +75,9 @@ def test_evaluate_command(tmp_path, face_model, capsys):
 
 
 @pytest.mark.parametrize("method", ["sslpa-ltsa", "sslpa-lle"])
-def test_one_set_up_equals_one_set_up_per_marker(face_model, method):
-    markers = np.unique(face_model.landmarks[::5])
-    _, take = _jaw_take(face_model, markers)
+def test_one_set_up_equals_one_set_up_per_marker(sparse_face_model, method):
+    markers = np.unique(sparse_face_model.landmarks[::5])
+    _, take = _jaw_take(sparse_face_model, markers)
     rng = np.random.default_rng(0)
     take = Take(take.positions + rng.normal(scale=0.02, size=take.positions.shape), take.marker_names, 30.0,
                 units="cm")
@@ -84,8 +85,8 @@ def test_one_set_up_equals_one_set_up_per_marker(face_model, method):
     options = dict(method=method, frame_step=1, stabilise=False, retarget=None, neutral_frames="0:1",
                    dtype="float64")
     notes = []
-    fast = leave_one_out(face_model.mesh(), take, mapping, note=notes.append, **options)
-    slow = leave_one_out(face_model.mesh(), take, mapping, downdate=False, note=notes.append, **options)
+    fast = leave_one_out(sparse_face_model.mesh(), take, mapping, note=notes.append, **options)
+    slow = leave_one_out(sparse_face_model.mesh(), take, mapping, downdate=False, note=notes.append, **options)
     assert fast.fast and not slow.fast
     assert len(notes) == 1 and "once per marker" in notes[0]  # only the slow path says so
     np.testing.assert_allclose(fast.errors, slow.errors, rtol=1e-9, atol=1e-12)
