@@ -128,13 +128,15 @@ def test_review_page_plays_in_headless_chromium(tmp_path, capsys):
     shots = {}
     for seconds in (0.5, 4.0, 8.5):
         shot = tmp_path / f"shot-{seconds}.png"
-        run = _chromium(page, tmp_path / f"profile-{seconds}", f"--screenshot={shot}", f"{page.as_uri()}#t={seconds}")
+        # one launch a time: headless Chromium writes the screenshot and dumps the DOM of the same page
+        run = _chromium(page, tmp_path / f"profile-{seconds}", f"--screenshot={shot}", "--dump-dom",
+                        f"{page.as_uri()}#t={seconds}")
         assert shot.is_file(), run.stderr[-3000:]
         assert not _console_errors(run.stderr), _console_errors(run.stderr)
         import imageio.v3 as iio
 
         shots[seconds] = iio.imread(shot)[:, :, :3].astype(np.int16)
-        state = _page_report(_chromium(page, tmp_path / f"dom-{seconds}", "--dump-dom", f"{page.as_uri()}#t={seconds}"))
+        state = _page_report(run)
         assert state["ready"] and state["errors"] == [] and state["markers"] == 100
         assert state["frame"] == round(seconds * 30)
         assert state["morphTargets"] == len(read_glb(glb).target_names)
