@@ -47,6 +47,16 @@ def test_c3d_round_trip_past_255_markers(tmp_path):
     _assert_same(back, take, atol=0.03)
 
 
+def test_a_relative_c3d_path_is_read_from_the_current_folder(tmp_path, monkeypatch):
+    # the sandboxed parser is one child kept between files: a relative path is the caller's, not the child's
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        write_c3d(tmp_path / name / "take.c3d", _take(seed=ord(name)))
+    for name in ("a", "b"):
+        monkeypatch.chdir(tmp_path / name)
+        _assert_same(read_take("take.c3d"), _take(seed=ord(name)), atol=0.03)
+
+
 def test_c3d_with_other_suffix_case_is_written_in_place(tmp_path):
     take = _take()
     write_c3d(tmp_path / "TAKE.C3D", take)

@@ -225,7 +225,8 @@ def parse(path: Path, long_frames: int | None = None) -> dict:
     with _LOCK:
         worker = _worker()
         try:
-            reply = worker.ask((str(path), limit, long_frames), timeout)
+            # absolute: the child is kept between files and keeps the working folder it started in
+            reply = worker.ask((os.path.abspath(path), limit, long_frames), timeout)
         except _ChildDied as died:
             _retire()
             raise _unreadable(path, f"{died}; memory limit {limit / 2**20:.0f} MiB") from None
