@@ -1,7 +1,8 @@
 """The default path: the README's commands, run as written, on takes with ground truth.
 
-Each test runs a README command verbatim (its options untouched; on a generated take the
-files it names are written first, under the names it uses) and the best configuration
+Each test runs a README command verbatim through the CLI's ``main`` in this process (its
+options untouched; on a generated take the files it names are written first, under the names
+it uses; tests/test_readme.py runs the same lines in a shell) and the best configuration
 measured beside it: the same command with SSLPA-LTSA, the exact neutral frames and the
 exact anchors (static vertices of the head's blendshapes). It asserts the mean per-frame
 RMS against the truth of the README's command within ``FACTOR`` of the best one, so a
@@ -17,11 +18,11 @@ chosen: docs/animation.md, benchmarks/bench_neutral.py.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
-import os
 import shlex
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -72,15 +73,19 @@ EXPLICIT_ANIMATE = _readme_command(output="take.npz")
 
 
 def _run(command: str, folder: Path) -> subprocess.CompletedProcess:
-    # the facedrive of this interpreter first on PATH, as tests/test_readme.py runs the README, importing the
-    # package this test imports (a relative PYTHONPATH would not reach it from ``folder``)
-    import facedrive
+    """``command`` (a ``facedrive`` line) through the CLI's ``main`` in this process, from ``folder``.
 
-    package_root = str(Path(facedrive.__file__).resolve().parents[1])
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-           "PYTHONPATH": os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH")) if p),
-           "MPLBACKEND": "Agg"}
-    run = subprocess.run(["bash", "-c", command], cwd=folder, env=env, capture_output=True, text=True, timeout=900)
+    The same parser and code as the ``facedrive`` script, without a Python start and the package's import per
+    command; tests/test_readme.py runs the same lines as written, in a shell, through the installed script.
+    """
+    from facedrive.cli import main
+
+    words = shlex.split(command)
+    assert words[0] == "facedrive", command
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.chdir(folder), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(words[1:])
+    run = subprocess.CompletedProcess(words, code, out.getvalue(), err.getvalue())
     assert run.returncode == 0, f"{command}\n{run.stdout[-2000:]}\n{run.stderr[-2000:]}"
     return run
 
