@@ -323,7 +323,7 @@ MAX_PREPARED_MESH_COORDINATE = 1e150
 
 
 def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparation | None = None, *,
-                 report=None, consume: bool = False) -> PreparedTake:
+                 report=None, consume: bool = False, head_poses: bool = False) -> PreparedTake:
     """Everything before the driver: units, stabilisation, neutral, retargeting, anchors, held frames.
 
     Parameters
@@ -345,7 +345,11 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
         retargeted in place and becomes the driving positions, so that preparing a long take
         holds no second copy of it; the take's positions must not be used afterwards. The
         stabilisation's head poses are then kept only where the drive needs them
-        (``repose_head``). Default False: the take is left as it was.
+        (``repose_head``, or ``head_poses``). Default False: the take is left as it was.
+    head_poses : bool
+        Keep the stabilisation's per-frame head poses (rotations and translations, 96 bytes a
+        frame) of a consumed take, for outputs that carry the head motion (Live Link's head
+        columns). Default False.
 
     Returns
     -------
@@ -405,7 +409,7 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
         gaps = gap_report(take, options.max_gap_frames, markers=None if everything else names)
         # consumed and never reposed: no per-frame head pose is kept beside the positions
         stabilisation = stabilise_take(take, stable_markers=stable_markers, out=take.positions if consume else None,
-                                       poses=not consume or options.repose_head)
+                                       poses=not consume or options.repose_head or head_poses)
         valid_pose = stabilisation.valid
         positions = stabilisation.positions if everything else stabilisation.positions[:, columns]
     else:
@@ -454,7 +458,7 @@ def prepare_take(mesh, take: Take, marker_map: dict, preparation: TakePreparatio
     if stabilisation is not None and not options.repose_head:
         # its copy of the positions is no longer needed (the head poses are: cleaning maps samples through them,
         # unless the caller gave the take up to drive it)
-        stabilisation = None if consume else dataclasses.replace(stabilisation, take=None)
+        stabilisation = (None if consume and not head_poses else dataclasses.replace(stabilisation, take=None))
     timings["prepare"] = time.perf_counter() - t0
 
     solvable = valid_pose & np.isfinite(positions).all(axis=2).any(axis=1)

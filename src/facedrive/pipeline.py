@@ -374,7 +374,8 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False, tune: bool = Fal
     if job.inputs.clean:
         take = clean_job_take(job, mesh, take, mapping, say)
     # the take read here is given up to the preparation (prepared in place: no second copy of a long take)
-    prepared = prepare_take(mesh, take, mapping, job.preparation, report=say, consume=True)
+    prepared = prepare_take(mesh, take, mapping, job.preparation, report=say, consume=True,
+                            head_poses=job.outputs.curves == "livelink")
     if tune:
         from .tune import tune_prepared
 
