@@ -375,7 +375,7 @@ def run_take(job: TakeJob, *, driver=None, quiet: bool = False, tune: bool = Fal
         take = clean_job_take(job, mesh, take, mapping, say)
     # the take read here is given up to the preparation (prepared in place: no second copy of a long take)
     prepared = prepare_take(mesh, take, mapping, job.preparation, report=say, consume=True,
-                            head_poses=job.outputs.curves == "livelink")
+                            head_poses=job.output.curves == "livelink")
     if tune:
         from .tune import tune_prepared
 
