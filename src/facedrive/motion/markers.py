@@ -90,7 +90,8 @@ def _integer_entry(value, where: str, label: str) -> int:
         if cell.lstrip("+-").isdigit():
             value = int(cell)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise FaceDriveError(f"{where}: {label}: index {quoted(value) if isinstance(value, str) else value!r} "
+        shown = quoted(value) if isinstance(value, str) else repr(value)  # !r in the braces would repr the quote
+        raise FaceDriveError(f"{where}: {label}: index {shown} "
                              "is not an integer")
     value = int(value)
     if value < 0:
