@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # the suite runs on one worker a core (pytest -n auto): each worker's BLAS and the commands it starts get one
+    # thread, since several threads a worker would oversubscribe the cores (OpenBLAS spins while it waits)
+    for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_variable] = "1"
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker a core, at most 4 (each holds its own face models and drivers, about 1 GB)."""
+    return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
 import facedrive as fd
 

@@ -53,8 +53,8 @@ try:
 except ImportError:  # not POSIX: writes stay atomic, only the race detection is lost
     fcntl = None
 
-__all__ = ["atomic_write", "atomic_folder", "recover_folder", "AtomicFile", "confined_output", "remove_leftovers",
-           "temporary_folder"]
+__all__ = ["atomic_write", "atomic_folder", "recover_folder", "AtomicFile", "OutputBusy", "confined_output",
+           "remove_leftovers", "temporary_folder"]
 
 #: This host as it appears in the names of temporaries and in locks (letters, digits and '-').
 HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:40] or "localhost"
@@ -68,6 +68,10 @@ _LOCK_SUFFIX = ".facedrive-lock"
 # what facedrive 0.1 to 0.3 left (mkstemp / mkdtemp names, no owner): cleaned only under the target's own lock
 _LEGACY = r"\.{name}\.(?P<kind>{kinds})\.(?P<token>[A-Za-z0-9_]{{8}})(\.[^/]*)?"
 _NO_FOLLOW = getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+
+
+class OutputBusy(FaceDriveError):
+    """Another process holds the output's lock: it is being written right now."""
 
 
 def atomic_write(path, write_to) -> None:
@@ -630,7 +634,7 @@ class _Lock:
             except OSError as exc:
                 os.close(fd)
                 if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                    raise FaceDriveError(
+                    raise OutputBusy(
                         f"{path}: another process is writing it right now; wait for it to finish"
                     ) from None
                 raise FaceDriveError(f"{path}: cannot lock {lock_path} ({exc.strerror})") from None

@@ -15,6 +15,7 @@ file keyed by a hash of the input arrays and the parameters.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -27,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import FaceDriveError, one_of
-from ..files import atomic_write
+from ..files import OutputBusy, atomic_write
 from ..mesh import connected_components
 from .decimation import collapse_edges, triangle_frames
 from .ict import FaceModel, load_face_model
@@ -276,7 +277,9 @@ def _write_cache(path: Path, levels: dict, key: str, params: dict) -> None:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
 
-    atomic_write(path, write)
+    # another process writing the same cache (same key, same content) is left to finish it
+    with contextlib.suppress(OutputBusy):
+        atomic_write(path, write)
 
 
 def _cache_key(full: FaceModel, targets, params: dict) -> str:
