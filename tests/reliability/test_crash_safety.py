@@ -202,7 +202,9 @@ def test_a_second_writer_gets_a_clear_error_while_the_first_holds_the_folder(tmp
             "with atomic_folder(sys.argv[1]):\n    pass\n", str(folder))
     assert other.returncode == 1
     last = other.stderr.strip().splitlines()[-1]
-    assert last.startswith("facedrive.errors.FaceDriveError: ") and "another process is writing it" in last
+    # OutputBusy: the FaceDriveError that says another writer holds the output (a cache may leave it to that one)
+    assert last.startswith("facedrive.files.OutputBusy: ") and "another process is writing it" in last
+    assert issubclass(files.OutputBusy, fd.FaceDriveError)
     assert str(folder) in last
     assert _contents(folder) == {"frame_00000.obj": "first"}
 
