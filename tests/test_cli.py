@@ -178,3 +178,12 @@ def test_drive_with_anchors_holds_them(case, capsys):
     code, _, err = run(capsys, "drive", case["src"], "--markers", case["markers"], "--positions", case["pos"],
                        "-o", case["dir"] / "x.obj", "--anchors", anchors)
     assert code == 2 and "also a marker" in err
+
+
+def test_python_dash_m_facedrive_is_the_command():
+    """``python -m facedrive`` runs the same CLI as the script, with its exit codes."""
+    ok = subprocess.run([sys.executable, "-m", "facedrive", "--version"], capture_output=True, text=True)
+    assert ok.returncode == 0 and fd.__version__ in ok.stdout + ok.stderr
+    bad = subprocess.run([sys.executable, "-m", "facedrive", "drive", "missing.obj", "--markers", "m.txt",
+                          "--positions", "p.csv", "-o", "out.obj"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "missing.obj" in bad.stderr and "Traceback" not in bad.stderr
