@@ -21,9 +21,9 @@ def pytest_xdist_auto_num_workers(config):
     """``-n auto``: one worker a core, at most 4 (each holds its own face models and drivers, about 1 GB)."""
     return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
-import facedrive as fd
+import facedrive as fd  # noqa: E402  (after the BLAS limits above)
 
-from tests.helpers import ICT_DIR, quad_grid, tri_grid
+from tests.helpers import ICT_DIR, quad_grid, tri_grid  # noqa: E402
 
 
 @pytest.fixture
