@@ -17,6 +17,11 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     threadpool_limits(1)
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests marked slow first (stable otherwise): a long test started last would finish alone on one core."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 def pytest_xdist_auto_num_workers(config):
     """``-n auto``: one worker a core, at most 4 (each holds its own face models and drivers, about 1 GB)."""
     return max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))

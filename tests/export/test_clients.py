@@ -113,6 +113,7 @@ def _console_errors(log: str) -> list[str]:
     return [line for line in lines if re.search(r"ERROR:CONSOLE|Uncaught|Error", line)]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
 def test_review_page_plays_in_headless_chromium(tmp_path, capsys):
     from facedrive.sampledata import write_sample_data
@@ -201,6 +202,7 @@ if os.environ.get("CI") and (BLENDER is None or CHROMIUM is None):  # pragma: no
     print("facedrive: Blender or Chromium missing on CI; .ci/run installs them with apt-get")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
 def test_float_glb_loads_and_plays_in_three_js(tmp_path, capsys):
     # a float GLB once failed in three.js: the page's data lost its "NaN" letters (see test_review.py)

@@ -429,7 +429,7 @@ def _kill_worker_before_publishing(flag_folder: str, every_time: bool):
     return KillBeforePublishing()
 
 
-@pytest.mark.heavy  # a LocalCluster of worker processes, a killed worker restarted: 15 to 25 s on a loaded machine
+@pytest.mark.slow  # a LocalCluster of worker processes, a killed worker restarted: 5 to 7 s idle, 15 to 25 s loaded
 @pytest.mark.parametrize("every_time", [False, True])
 def test_a_dask_worker_killed_mid_batch_is_retried_or_its_row_named_and_the_rerun_leaves_nothing(
         animate_case, capsys, every_time):
