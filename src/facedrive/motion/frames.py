@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import FaceDriveError
+from ..errors import FaceDriveError, quoted
 
 __all__ = ["parse_frame_range"]
 
@@ -41,8 +41,8 @@ def parse_frame_range(text, n_frames: int, *, name: str = "--neutral-frames") ->
             else:
                 raise ValueError
         except ValueError:
-            raise FaceDriveError(f"{name}: expected A:B or A (frame indices), got {text!r}") from None
+            raise FaceDriveError(f"{name}: expected A:B or A (frame indices), got {quoted(text)}") from None
     start, stop, _ = s.indices(n_frames)
     if stop <= start:
-        raise FaceDriveError(f"{name}: the range {text!r} holds no frame of the take's {n_frames}")
+        raise FaceDriveError(f"{name}: the range {quoted(text)} holds no frame of the take's {n_frames}")
     return slice(start, stop)
