@@ -35,6 +35,7 @@ __all__ = [
     "integer",
     "boolean",
     "quoted",
+    "quoted_list",
 ]
 
 
@@ -55,6 +56,19 @@ def quoted(value, limit: int = 60) -> str:
     """
     text = repr(str(value))[1:-1]
     return f"'{text[:limit]}...'" if len(text) > limit else f"'{text}'"
+
+
+def quoted_list(names, limit: int = 5) -> str:
+    """The first ``limit`` of ``names``, each :func:`quoted`, and how many more there are.
+
+    Examples
+    --------
+    >>> print(quoted_list(["jaw", "chin"]), "/", quoted_list("abcdefg", limit=2))
+    'jaw', 'chin' / 'a', 'b' and 5 more
+    """
+    shown = ", ".join(quoted(n) for n in list(names)[:limit])
+    more = len(names) - limit
+    return shown + (f" and {more} more" if more > 0 else "")
 
 
 def one_of(value, choices, name: str):

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .animate import UP_AXES, DriverConfig, TakePreparation, build_take_driver, drive_take, prepare_take
-from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer
+from .errors import FaceDriveError, boolean, check_fields, choice, constrained, integer, quoted_list
 from .export.gltf import GLB_ENCODINGS, GLB_MAX_TARGETS
 from .export.registry import CURVES_LAYOUTS, FOLDER, output_writer
 from .motion.io import UNITS
@@ -249,12 +249,6 @@ def _info(msg: str) -> None:
     print(msg, file=sys.stderr)
 
 
-def _quoted(names, limit: int = 5) -> str:
-    from .motion.io import _name_list
-
-    return _name_list(names, limit)
-
-
 def _frame_list(frames, limit: int = 10) -> str:
     shown = ", ".join(str(int(f)) for f in frames[:limit])
     return shown + (f" and {len(frames) - limit} more" if len(frames) > limit else "")
@@ -274,12 +268,12 @@ def check_markers_seen(take, mapping: dict, preparation: TakePreparation) -> Non
     lost = [m for m in never if m in rigid] if preparation.stabilise else []
     if lost:
         raise FaceDriveError(
-            f"{take.source}: stable marker {_quoted(lost)} is missing in every frame; choose others with "
+            f"{take.source}: stable marker {quoted_list(lost)} is missing in every frame; choose others with "
             "--stable-markers or pass --no-stabilise"
         )
     unused = [m for m in never if m in mapping]
     if unused:
-        _info(f"warning: {take.source}: marker {_quoted(unused)} is missing in every frame; "
+        _info(f"warning: {take.source}: marker {quoted_list(unused)} is missing in every frame; "
               f"its vertex is not driven")
 
 
@@ -312,10 +306,10 @@ def check_curves(job: TakeJob, rig) -> None:
     overrides = read_curves_map(job.output.curves_map) if job.output.curves_map else None
     mapping = arkit_mapping(rig.names, overrides, source=f"--rig {job.output.rig}")
     if mapping.unmapped:
-        _info(f"warning: --rig {job.output.rig}: shape {_quoted(mapping.unmapped)} maps to no ARKit curve and is "
+        _info(f"warning: --rig {job.output.rig}: shape {quoted_list(mapping.unmapped)} maps to no ARKit curve and is "
               f"left out (map it with --curves-map)")
     if mapping.undriven:
-        _info(f"Live Link curves no rig shape drives (written as 0): {_quoted(mapping.undriven)}")
+        _info(f"Live Link curves no rig shape drives (written as 0): {quoted_list(mapping.undriven)}")
 
 
 # ----------------------------------------------------------------------------- the run

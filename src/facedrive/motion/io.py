@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import quoted, FaceDriveError, one_of, positive_number
+from ..errors import FaceDriveError, one_of, positive_number, quoted_list
 from ..files import atomic_write
 from ..limits import check_allocation, load_npy, load_npz
 
@@ -255,7 +255,7 @@ class Take:
         names = [names] if isinstance(names, str) else list(names)
         absent = [n for n in names if n not in lookup]
         if absent:
-            raise FaceDriveError(f"{self.source}: no marker named {_name_list(absent)}")
+            raise FaceDriveError(f"{self.source}: no marker named {quoted_list(absent)}")
         return np.array([lookup[n] for n in names], dtype=np.int64)
 
     def select(self, markers=None, frames=None) -> "Take":
@@ -324,12 +324,6 @@ def frame_blocks(n_frames: int, block: int = FRAME_BLOCK):
 def _writeable(positions: np.ndarray) -> np.ndarray:
     """The array itself where it may be overwritten, else a copy (a read-only buffer)."""
     return positions if positions.flags.writeable else positions.copy()
-
-
-def _name_list(names, limit: int = 5) -> str:
-    shown = ", ".join(quoted(n) for n in list(names)[:limit])
-    more = len(names) - limit
-    return shown + (f" and {more} more" if more > 0 else "")
 
 
 # --------------------------------------------------------------------------------------------

@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import FaceDriveError, quoted
+from ..errors import FaceDriveError, quoted, quoted_list
 from ..files import atomic_write
 from ..limits import load_json
 from ..surface_points import WEIGHT_TOLERANCE, SurfacePoints
-from .io import Take, _name_list
+from .io import Take
 
 __all__ = [
     "SurfacePoint",
@@ -417,7 +417,7 @@ def resolve_marker_map(take: Take, mapping: dict, mesh) -> tuple[np.ndarray, Mar
             absent.append(name)
     if absent:
         raise FaceDriveError(
-            f"{where}: {len(absent)} mapped markers are not in {take.source}: {_name_list(absent)}"
+            f"{where}: {len(absent)} mapped markers are not in {take.source}: {quoted_list(absent)}"
         )
     names = list(mapping)
     m = len(names)

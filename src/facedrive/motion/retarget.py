@@ -44,8 +44,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FaceDriveError, one_of
-from .io import Take, _name_list, frame_blocks
+from ..errors import FaceDriveError, one_of, quoted_list
+from .io import Take, frame_blocks
 from .stabilise import _procrustes
 
 __all__ = ["Retargeter", "neutral_pose", "SCALINGS"]
@@ -101,7 +101,7 @@ def neutral_pose(positions, frames=0, marker_names=None) -> np.ndarray:
         absent = np.flatnonzero(~seen)
         names = [marker_names[j] for j in absent] if marker_names is not None else [str(j) for j in absent]
         raise FaceDriveError(
-            f"frames: {len(absent)} markers are missing in every neutral frame: {_name_list(names)}"
+            f"frames: {len(absent)} markers are missing in every neutral frame: {quoted_list(names)}"
         )
     with np.errstate(invalid="ignore"):
         return np.nanmean(chosen, axis=0)
@@ -218,7 +218,7 @@ class Retargeter:
             lookup = {n: i for i, n in enumerate(marker_names)}
             absent = [m for m in members if m not in lookup]
             if absent:
-                raise FaceDriveError(f"regions: region '{region}' names unknown markers {_name_list(absent)}")
+                raise FaceDriveError(f"regions: region '{region}' names unknown markers {quoted_list(absent)}")
             return np.array([lookup[m] for m in members], dtype=np.int64)
         columns = np.asarray(members)
         if columns.dtype.kind not in "iu":

@@ -26,8 +26,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import FaceDriveError
-from .io import Take, _name_list, frame_blocks
+from ..errors import FaceDriveError, quoted_list
+from .io import Take, frame_blocks
 
 __all__ = [
     "DEFAULT_STABLE_MARKERS",
@@ -260,7 +260,7 @@ def stabilise(take: Take, stable_markers=None, reference=None, *, out=None, pose
                         None)
         if complete is None:
             raise FaceDriveError(
-                f"{take.source}: no frame holds all stable markers ({_name_list(names)}); pass reference="
+                f"{take.source}: no frame holds all stable markers ({quoted_list(names)}); pass reference="
             )
         ref = take.positions[complete, columns]
     elif isinstance(reference, (int, np.integer)) and not isinstance(reference, bool):
