@@ -59,16 +59,21 @@ def test_surface_point_markers_are_measured_at_their_points(face_model):
     np.testing.assert_allclose(on_points.errors, on_vertices.errors, rtol=1e-6, atol=1e-9)
 
 
-def test_evaluate_command(tmp_path, face_model, capsys):
-    markers = np.unique(face_model.landmarks[::5])
-    _, take = _jaw_take(face_model, markers)
-    write_take(tmp_path / "t.c3d", take)
-    (tmp_path / "map.json").write_text(json.dumps({f"m{i}": int(i) for i in markers}))
+def _evaluate_command(folder, face_model) -> list[str]:
+    """``facedrive evaluate`` on a jaw take of every fifth landmark, written to ``folder`` (the method left out)."""
     from facedrive.mesh import save_mesh
 
-    save_mesh(tmp_path / "head.obj", face_model.mesh())
-    args = ["evaluate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json"),
+    markers = np.unique(face_model.landmarks[::5])
+    _, take = _jaw_take(face_model, markers)
+    write_take(folder / "t.c3d", take)
+    (folder / "map.json").write_text(json.dumps({f"m{i}": int(i) for i in markers}))
+    save_mesh(folder / "head.obj", face_model.mesh())
+    return ["evaluate", str(folder / "head.obj"), str(folder / "t.c3d"), "--map", str(folder / "map.json"),
             "--frame-step", "2", "--no-stabilise", "--scaling", "off", "--anchors", "none", "--neutral-frames", "0:1"]
+
+
+def test_evaluate_command(tmp_path, face_model, capsys):
+    args = _evaluate_command(tmp_path, face_model)
     assert main([*args, "--methods", "rbf"]) == 0
     assert "| rbf |" in capsys.readouterr().out
     assert main([*args, "--methods", "nope"]) == 2
@@ -93,15 +98,7 @@ def test_one_set_up_equals_one_set_up_per_marker(sparse_face_model, method):
 
 
 def test_evaluate_says_when_it_falls_back(tmp_path, face_model, capsys):
-    markers = np.unique(face_model.landmarks[::5])
-    _, take = _jaw_take(face_model, markers)
-    write_take(tmp_path / "t.c3d", take)
-    (tmp_path / "map.json").write_text(json.dumps({f"m{i}": int(i) for i in markers}))
-    from facedrive.mesh import save_mesh
-
-    save_mesh(tmp_path / "head.obj", face_model.mesh())
-    args = ["evaluate", str(tmp_path / "head.obj"), str(tmp_path / "t.c3d"), "--map", str(tmp_path / "map.json"),
-            "--frame-step", "2", "--no-stabilise", "--scaling", "off", "--anchors", "none", "--neutral-frames", "0:1"]
+    args = _evaluate_command(tmp_path, face_model)
     assert main([*args, "--methods", "sslpa-ltsa,rbf"]) == 0
     captured = capsys.readouterr()
     assert "| sslpa-ltsa |" in captured.out and "| rbf |" in captured.out
