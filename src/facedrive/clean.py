@@ -76,7 +76,7 @@ Too corrupt
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -84,7 +84,7 @@ from .drivers import DEFAULT_DRIVER
 from .errors import FaceDriveError, positive_int, positive_number
 from .motion.io import UNITS, Take
 
-__all__ = ["clean_take", "CleanResult", "EVENT_KINDS", "DEFAULT_THRESHOLD"]
+__all__ = ["clean_take", "cleaning_preparation", "CleanResult", "EVENT_KINDS", "DEFAULT_THRESHOLD"]
 
 #: Kinds of events a cleaning reports.
 EVENT_KINDS = ("swap", "spike", "slip", "gap", "relabelled")
@@ -195,6 +195,23 @@ class _Frames:
         """
         scales = self.s[None, :, None] if j is None else np.reshape(self.s[j], (-1, 1))
         return (r @ self.Rr) / scales * self.mm
+
+
+#: TakePreparation fields that concern the drive, not the cleaning (held frames, gap limits, reposing).
+_DRIVE_ONLY_FIELDS = ("repose_head", "max_gap_frames", "empty_frames")
+
+
+def cleaning_preparation(preparation) -> dict:
+    """A :class:`~facedrive.animate.TakePreparation` as the keyword options of :func:`clean_take`.
+
+    Examples
+    --------
+    >>> from facedrive.animate import TakePreparation
+    >>> options = cleaning_preparation(TakePreparation(neutral_frames="0:30"))
+    >>> options["neutral_frames"], "empty_frames" in options
+    ('0:30', False)
+    """
+    return {k: v for k, v in asdict(preparation).items() if k not in _DRIVE_ONLY_FIELDS}
 
 
 def clean_take(mesh, take: Take, marker_map: dict, *, threshold: float = DEFAULT_THRESHOLD,

@@ -293,18 +293,17 @@ def cmd_view(args) -> int:
         cleaned = {}
 
         def prepare(mesh, take, mapping, units):  # as the take was animated, in the GLB's units
-            from dataclasses import asdict, replace
+            from dataclasses import replace
 
             from .animate import prepare_take
 
             # the leave-one-out predictions of a cleaning are the cleaning's own: with the take's anchors
             options = replace(preparation, mesh_units=units, anchors=preparation.anchors if shown_cleaning else "none")
             if args.clean:  # as animate --clean cleans it, in the GLB's units
-                from .clean import clean_take
+                from .clean import clean_take, cleaning_preparation
 
-                flat = {k: v for k, v in asdict(options).items()
-                        if k not in ("repose_head", "max_gap_frames", "empty_frames")}  # the drive's, not the cleaning's
-                result = clean_take(mesh, take, mapping, report=None if args.quiet else _info, **flat)
+                result = clean_take(mesh, take, mapping, report=None if args.quiet else _info,
+                                    **cleaning_preparation(options))
                 cleaned["report"], take = result.report(), result.take
             return prepare_take(mesh, take, mapping, options)
 
@@ -560,14 +559,11 @@ def cmd_clean(args) -> int:
     mesh = load_mesh(mesh_path)
     take = read_take(motion_path, units=args.units, up_axis=args.up_axis, frame_rate=args.frame_rate)
     mapping = read_marker_map(map_path)
-    import dataclasses
+    from .clean import clean_take, cleaning_preparation
 
-    from .clean import clean_take
-
-    preparation = {k: v for k, v in dataclasses.asdict(_preparation(args)).items()
-                   if k not in ("repose_head", "max_gap_frames", "empty_frames")}  # the drive's, not the cleaning's
     result = clean_take(mesh, take, mapping, threshold=args.threshold, max_spike_frames=args.max_spike_frames,
-                        fill_gaps=not args.no_fill, seed=args.seed, report=_info, **preparation)
+                        fill_gaps=not args.no_fill, seed=args.seed, report=_info,
+                        **cleaning_preparation(_preparation(args)))
     write_take(out, result.take)
     counts = result.report()["counts"]
     print(", ".join(f"{kind}: {n}" for kind, n in counts.items()) + f"; {int(result.changed.sum())} samples changed")

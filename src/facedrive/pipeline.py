@@ -468,16 +468,14 @@ def clean_job_take(job: TakeJob, mesh, take, mapping, say):
     The cleaning's model is SSLPA whatever drives the face: the job's SSLPA parameters when it
     drives with SSLPA, the defaults otherwise.
     """
-    from .clean import clean_take
+    from .clean import clean_take, cleaning_preparation
 
     started = time.perf_counter()
     method = job.driver.method if job.driver.method.startswith("sslpa-") else "sslpa-ltsa"
     params = job.driver.params if method == job.driver.method else {}
     params = {k: v for k, v in params.items() if k not in ("operator", "memory_budget", "dtype")}
-    preparation = dataclasses.asdict(job.preparation)
-    for key in ("repose_head", "max_gap_frames", "empty_frames"):  # the drive's concerns, not the cleaning's
-        preparation.pop(key)
-    result = clean_take(mesh, take, mapping, report=say, method=method, **preparation, **params)
+    result = clean_take(mesh, take, mapping, report=say, method=method, **cleaning_preparation(job.preparation),
+                        **params)
     counts = ", ".join(f"{n} {kind}" for kind, n in result.report()["counts"].items() if n) or "nothing to repair"
     say(f"cleaned {take.source}: {counts}; {int(result.changed.sum())} samples changed "
         f"({time.perf_counter() - started:.1f} s)")
