@@ -458,12 +458,7 @@ def _shape_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray
         rhs = once.reshape(n_markers, n_frames, 3)[index, frames[:, None]]  # (f, c, 3)
         view[index, frames[:, None]] = np.linalg.solve(np.eye(count) - block + 1e-12 * np.eye(count), rhs)
     residual = (filled - hat @ filled).reshape(n_markers, n_frames, 3).transpose(1, 0, 2)  # (F, m, 3)
-    squared = np.where(present, (residual**2).sum(axis=2), np.nan)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        typical = np.nanmedian(np.where(enough[:, None], squared, np.nan), axis=0)  # (m,)
-    squared = np.where(present, squared, np.where(np.isfinite(typical), typical, 0.0))
-    return np.where(enough, np.sqrt(squared.mean(axis=1)), np.inf)
+    return _frame_rms(np.where(present, (residual**2).sum(axis=2), np.nan), present, enough)
 
 
 def _smooth_basis(points: np.ndarray) -> np.ndarray:
@@ -571,7 +566,15 @@ def _mesh_scores(positions: np.ndarray, present: np.ndarray, enough: np.ndarray,
 
     scale, rotation, translation = similarity_fit(positions, mesh_points)  # batched over frames, NaN-aware
     fitted = scale[:, None, None] * np.einsum("fij,fmj->fmi", rotation, positions) + translation[:, None, :]
-    squared = ((fitted - mesh_points) ** 2).sum(axis=2)  # (F, m), NaN where missing
+    return _frame_rms(((fitted - mesh_points) ** 2).sum(axis=2), present, enough)  # NaN where missing
+
+
+def _frame_rms(squared: np.ndarray, present: np.ndarray, enough: np.ndarray) -> np.ndarray:
+    """(F,) RMS over markers of per-marker squared residuals (F, m), NaN where missing; inf where not ``enough``.
+
+    A missing marker counts at its typical squared residual (its median over the scored frames),
+    so that a frame is not scored better for missing its hardest marker.
+    """
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         typical = np.nanmedian(np.where(enough[:, None], squared, np.nan), axis=0)  # (m,)
