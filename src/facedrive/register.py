@@ -89,6 +89,8 @@ class Registration:
     front : (T,) bool over ``mesh.triangles()``, or None
         The front skin the markers were bound to (where :func:`facedrive.refine.refine_map`
         may move them).
+    units : str
+        The mesh's units (``mesh_units``), in which the summary prints the distances.
     """
 
     mapping: dict
@@ -105,19 +107,21 @@ class Registration:
     warnings: list = field(default_factory=list)
     landmark_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
     front: np.ndarray | None = None
+    #: The mesh's units, in which the distances and landmark errors are given.
+    units: str = "cm"
 
     def report(self) -> str:
         """Per-marker residuals, one line each, then the summary."""
-        lines = [f"{n:>20s}  {d:.3f}" for n, d in zip(self.names, self.distance, strict=True)]
+        lines = [f"{n:>20s}  {d:.3f} {self.units}" for n, d in zip(self.names, self.distance, strict=True)]
         lines.append(self.summary())
         return "\n".join(lines)
 
     def summary(self) -> str:
         text = (f"registered {len(self.names)} markers in {self.iterations} iterations: distance to the surface "
-                f"mean {self.distance.mean():.3f}, max {self.distance.max():.3f} "
+                f"mean {self.distance.mean():.3f} {self.units}, max {self.distance.max():.3f} {self.units} "
                 f"({self.names[int(self.distance.argmax())]}), scale {self.scale:.4g}")
         if len(self.landmark_error):
-            text += f"; landmarks off their vertices by {self.landmark_error.mean():.3f} on average"
+            text += f"; landmarks off their vertices by {self.landmark_error.mean():.3f} {self.units} on average"
         return text
 
 
@@ -578,7 +582,8 @@ def register_markers(mesh, take: Take, landmarks=None, *, neutral_frames=NEUTRAL
                         f"of each other")
     landmark_error = np.linalg.norm(points[lm_rows] - vertices[lm_vertices], axis=1)
     return Registration(mapping, names, aligned, points, np.linalg.norm(points - aligned, axis=1), scale,
-                        rotation, translation, frames, iterations, converged, warnings, landmark_error, front)
+                        rotation, translation, frames, iterations, converged, warnings, landmark_error, front,
+                        mesh_units)
 
 
 def _closest(points, vertices, triangles):

@@ -56,9 +56,12 @@ class StableChoice:
 
     names: list
     residual: float
+    #: The take's units, in which ``residual`` is given.
+    units: str = ""
 
     def __str__(self) -> str:
-        return f"stable markers (auto): {', '.join(self.names)}; rigidity residual {self.residual:.3g}"
+        unit = f" {self.units}" if self.units else ""
+        return f"stable markers (auto): {', '.join(self.names)}; rigidity residual {self.residual:.3g}{unit}"
 
 
 #: The scores a neutral policy adds up (see :func:`choose_neutral_frames`).
@@ -237,7 +240,7 @@ def choose_stable_markers(take: Take, count: int = 6, *, minimum: int = 4) -> St
                              f"{len(chosen)}); pass --stable-markers")
     sub = variation[np.ix_(chosen, chosen)]
     residual = float(np.sqrt((sub[np.triu_indices(len(chosen), 1)] ** 2).mean()))
-    return StableChoice([take.marker_names[usable[c]] for c in chosen], residual)
+    return StableChoice([take.marker_names[usable[c]] for c in chosen], residual, take.units or "")
 
 
 def _spread(points: np.ndarray) -> bool:
